@@ -1,0 +1,37 @@
+//! `inspecsub`: the command line. Thin by design: it parses arguments, shows progress and calls the
+//! library crates; nothing here knows how a fix is computed or a mosaic blended.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "inspecsub", version, about = "Underwater visual inspection: from a dive to a georeferenced photomosaic")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the channels every dive log may hold.
+    Channels,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result: anyhow::Result<()> = match cli.command {
+        Command::Channels => {
+            for c in types::Message::CHANNELS {
+                println!("{c}");
+            }
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
