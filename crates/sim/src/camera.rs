@@ -1,0 +1,1 @@
+//! The downward camera: ray casting into the relief, lights, turbid water.

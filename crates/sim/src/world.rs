@@ -1,0 +1,1 @@
+//! The seabed: relief, albedo texture, mussel colonies.
