@@ -1,1 +1,49 @@
-//! placeholder, replaced by the geo issue
+//! Geodesy and the surface unit (paper §2.2).
+//!
+//! - [`to_utm`] / [`from_utm`]: WGS84 ↔ UTM, any zone, both hemispheres.
+//! - [`LocalFrame`]: WGS84 ↔ the local NED frame {W} around a geodetic origin, exact through ECEF.
+//! - [`surface_unit`]: DGPS + MRU attitude + USBL → vehicle position in {W} with its full 3×3 covariance.
+#![deny(missing_docs)]
+
+mod local;
+pub mod surface_unit;
+mod utm;
+
+pub use local::LocalFrame;
+pub use utm::{Utm, epsg_code, from_utm, standard_zone, to_utm, to_utm_zone};
+
+/// Why a geodetic computation was refused; names the offending field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GeoError {
+    /// A value is NaN or infinite.
+    #[error("field `{field}` is not a finite number")]
+    NonFinite {
+        /// The offending field.
+        field: &'static str,
+    },
+    /// A latitude outside what the projection covers.
+    #[error("field `{field}` = {value}° is out of range ({min}° to {max}°)")]
+    LatitudeOutOfRange {
+        /// The offending field.
+        field: &'static str,
+        /// Its value, degrees.
+        value: f64,
+        /// Lowest accepted, degrees.
+        min: f64,
+        /// Highest accepted, degrees.
+        max: f64,
+    },
+    /// A UTM zone outside 1–60.
+    #[error("UTM zone {0} is invalid (1 to 60)")]
+    InvalidZone(u8),
+    /// A value that is finite but physically meaningless (negative range, zero sound speed, …).
+    #[error("field `{field}` = {value} is invalid: {reason}")]
+    Invalid {
+        /// The offending field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+}
