@@ -9,8 +9,8 @@ mod local;
 pub mod surface_unit;
 mod utm;
 
-pub use local::LocalFrame;
-pub use utm::{Utm, epsg_code, from_utm, standard_zone, to_utm, to_utm_zone};
+pub use local::{LocalFrame, ecef_to_geodetic, geodetic_to_ecef};
+pub use utm::{Utm, central_meridian_deg, epsg_code, from_utm, standard_zone, to_utm, to_utm_zone};
 
 /// Why a geodetic computation was refused; names the offending field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -33,6 +33,16 @@ pub enum GeoError {
         /// Highest accepted, degrees.
         max: f64,
     },
+    /// A position too far from the central meridian of a forced UTM zone (beyond 90° or 3900 km).
+    #[error("field `{field}` = {value}° is too far from the central meridian of UTM zone {zone}")]
+    TooFarFromMeridian {
+        /// The offending field.
+        field: &'static str,
+        /// Its value, degrees.
+        value: f64,
+        /// The zone asked for.
+        zone: u8,
+    },
     /// A UTM zone outside 1–60.
     #[error("UTM zone {0} is invalid (1 to 60)")]
     InvalidZone(u8),
@@ -46,4 +56,13 @@ pub enum GeoError {
         /// What is wrong with it.
         reason: &'static str,
     },
+}
+
+/// Rejects NaN and infinity, naming the field.
+pub(crate) fn check_finite(value: f64, field: &'static str) -> Result<(), GeoError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(GeoError::NonFinite { field })
+    }
 }
