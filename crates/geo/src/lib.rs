@@ -3,6 +3,13 @@
 //! - [`to_utm`] / [`from_utm`]: WGS84 ↔ UTM, any zone, both hemispheres.
 //! - [`LocalFrame`]: WGS84 ↔ the local NED frame {W} around a geodetic origin, exact through ECEF.
 //! - [`surface_unit`]: DGPS + MRU attitude + USBL → vehicle position in {W} with its full 3×3 covariance.
+//!
+//! Key decisions. (1) UTM is Karney's 6th-order Krüger series written here, because no well-kept Rust crate
+//! is millimetre-accurate across a zone (see the `utm` module); it agrees with Karney's 80-digit test set
+//! to a few nanometres. (2) {W} is not a flat-Earth approximation: WGS84 ↔ NED goes through ECEF and is
+//! exact at any range and height, and the surface unit rotates its boat-local vectors into {W}'s axes, so a
+//! boat kilometres from the origin still gets millimetre geometry. (3) The surface-unit covariance is a
+//! first-order propagation with analytic Jacobians of all ten inputs, checked against Monte Carlo.
 #![deny(missing_docs)]
 
 mod local;

@@ -437,3 +437,336 @@ fn check_usbl(u: &UsblRaw) -> Result<(), GeoError> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Rotation3};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+    use types::Geodetic;
+
+    const DEG: f64 = std::f64::consts::PI / 180.0;
+
+    fn gps_at(g: Geodetic, covariance: types::Cov3) -> GpsFix {
+        GpsFix {
+            time: 100.0,
+            latitude_deg: g.latitude_deg,
+            longitude_deg: g.longitude_deg,
+            height_m: g.height_m,
+            covariance,
+        }
+    }
+
+    fn attitude(roll: f64, pitch: f64, yaw: f64) -> SurfaceAttitude {
+        SurfaceAttitude {
+            time: 100.0,
+            roll_rad: roll,
+            pitch_rad: pitch,
+            yaw_rad: yaw,
+        }
+    }
+
+    fn usbl(range: f64, bearing: f64, elevation: f64) -> UsblRaw {
+        UsblRaw {
+            time: 100.0,
+            ping_time: 99.94,
+            slant_range_m: range,
+            bearing_rad: bearing,
+            elevation_rad: elevation,
+        }
+    }
+
+    /// A configuration whose only uncertainty is the one the test names.
+    fn exact_config() -> SurfaceUnitConfig {
+        SurfaceUnitConfig {
+            lever_arm_m: [0.0; 3],
+            sound_speed_sigma_mps: 0.0,
+            range_sigma_m: 0.0,
+            angle_sigma_rad: 0.0,
+            attitude_sigma_rad: [0.0; 3],
+            ..SurfaceUnitConfig::default()
+        }
+    }
+
+    const SITE: Geodetic = Geodetic {
+        latitude_deg: 41.37,
+        longitude_deg: 0.27,
+        height_m: 48.0,
+    };
+
+    #[test]
+    fn attitude_matrix_is_zyx_as_nalgebra_builds_it() {
+        let (r, p, y) = (0.17, -0.05, 2.3);
+        let ours = attitude_matrix(r, p, y);
+        let theirs = Rotation3::from_euler_angles(r, p, y).into_inner();
+        assert!((ours - theirs).abs().max() < 1e-15);
+    }
+
+    #[test]
+    fn usbl_vector_follows_the_transceiver_conventions_and_inverts() {
+        let v = usbl_vector(10.0, 90.0 * DEG, 0.0);
+        assert!((v[0]).abs() < 1e-12 && (v[1] - 10.0).abs() < 1e-12 && v[2].abs() < 1e-12);
+        let v = usbl_vector(10.0, 0.0, 90.0 * DEG);
+        assert!((v[2] - 10.0).abs() < 1e-12, "positive elevation points down");
+        for (r, b, e) in [(39.05, 1.1, 0.69), (5.0, -3.0, -0.2), (120.0, 0.0, 1.5)] {
+            let (r2, b2, e2) = usbl_raw_from_vector(usbl_vector(r, b, e));
+            assert!((r - r2).abs() < 1e-12 && (b - b2).abs() < 1e-12 && (e - e2).abs() < 1e-12);
+        }
+    }
+
+    /// Worked by hand: a boat heading east (yaw 90°), level, transceiver 1.5 m below the antenna, reply
+    /// straight ahead at sin(elevation) = 0.6, device range 50 m at 1500 m/s in water of 1530 m/s.
+    /// True range 50·1530/1500 = 51 m → (40.8, 0, 30.6) in the frame, + lever arm → (40.8, 0, 32.1);
+    /// heading east turns frame x into east: NED (0, 40.8, 32.1).
+    #[test]
+    fn hand_computed_geometry_heading_east_with_sound_speed_correction() {
+        let cfg = SurfaceUnitConfig {
+            lever_arm_m: [0.0, 0.0, 1.5],
+            sound_speed_mps: 1530.0,
+            ..exact_config()
+        };
+        let unit = SurfaceUnit::new(cfg, LocalFrame::new(SITE));
+        let fix = unit
+            .vehicle_fix(
+                &gps_at(SITE, [[0.0; 3]; 3]),
+                &attitude(0.0, 0.0, 90.0 * DEG),
+                &usbl(50.0, 0.0, 0.6f64.asin()),
+            )
+            .unwrap();
+        assert!(
+            fix.x.abs() < 1e-9 && (fix.y - 40.8).abs() < 1e-9 && (fix.z - 32.1).abs() < 1e-9,
+            "{fix:?}"
+        );
+        assert!(
+            (fix.time - 99.97).abs() < 1e-12,
+            "the fix refers to the ping/reply midpoint"
+        );
+    }
+
+    /// Worked by hand: the boat rolled 10° to starboard, the reply abeam to starboard 30 m out and 25 m down
+    /// in the frame. Rx(10°) maps (0, 30, 25) to (0, 30·cos10° − 25·sin10°, 30·sin10° + 25·cos10°)
+    /// = (0, 29.544233 − 4.341204, 5.209445 + 24.620194) = (0, 25.203028, 29.829639).
+    #[test]
+    fn hand_computed_geometry_rolled_boat() {
+        let unit = SurfaceUnit::new(exact_config(), LocalFrame::new(SITE));
+        let (r, b, e) = usbl_raw_from_vector([0.0, 30.0, 25.0]);
+        let fix = unit
+            .vehicle_fix(
+                &gps_at(SITE, [[0.0; 3]; 3]),
+                &attitude(10.0 * DEG, 0.0, 0.0),
+                &usbl(r, b, e),
+            )
+            .unwrap();
+        assert!(fix.x.abs() < 1e-9, "{fix:?}");
+        assert!(
+            (fix.y - 25.203028).abs() < 1e-5 && (fix.z - 29.829639).abs() < 1e-5,
+            "{fix:?}"
+        );
+    }
+
+    /// Worked by hand: reply ahead at 30° elevation, range 40 m, boat level heading north. Range error moves
+    /// the fix along d = (cos30°, 0, sin30°), elevation error across it along t = (−sin30°, 0, cos30°) by
+    /// 40 m per radian, bearing and yaw errors sideways (east) by the horizontal distance 40·cos30° per
+    /// radian, and the GPS error adds as it is. So, with one σa for both angles,
+    /// C = σr²·d dᵀ + (40σa)²·t tᵀ + (40·cos30°)²(σa² + σψ²)·e_E e_Eᵀ + C_gps.
+    #[test]
+    fn hand_computed_covariance() {
+        let (sr, se, sy) = (0.3, 0.01, 0.02);
+        let cfg = SurfaceUnitConfig {
+            range_sigma_m: sr,
+            angle_sigma_rad: se,
+            attitude_sigma_rad: [0.0, 0.0, sy],
+            ..exact_config()
+        };
+        let gps_cov = [[0.25, 0.05, 0.0], [0.05, 0.16, 0.0], [0.0, 0.0, 0.81]];
+        let unit = SurfaceUnit::new(cfg, LocalFrame::new(SITE));
+        let fix = unit
+            .vehicle_fix(
+                &gps_at(SITE, gps_cov),
+                &attitude(0.0, 0.0, 0.0),
+                &usbl(40.0, 0.0, 30.0 * DEG),
+            )
+            .unwrap();
+        let (c, s) = ((30.0 * DEG).cos(), (30.0 * DEG).sin());
+        let d = Vector3::new(c, 0.0, s);
+        let t = Vector3::new(-s, 0.0, c);
+        let east = Vector3::new(0.0, 1.0, 0.0);
+        let want = sr * sr * d * d.transpose()
+            + (40.0 * se).powi(2) * t * t.transpose()
+            + (40.0 * c).powi(2) * (se * se + sy * sy) * east * east.transpose()
+            + types::cov3_to_matrix(&gps_cov);
+        let got = types::cov3_to_matrix(&fix.covariance);
+        assert!((got - want).abs().max() < 1e-12, "{got} vs {want}");
+    }
+
+    /// The realistic case of the issue: transponder 25 m below and 30 m out from a boat rolling 10°, with a
+    /// correlated DGPS covariance and the default datasheet σ. First-order propagation against 10^5 Monte
+    /// Carlo samples of all ten inputs, element by element relative to the diagonal.
+    #[test]
+    fn propagated_covariance_matches_monte_carlo_and_is_not_diagonal() {
+        let cfg = SurfaceUnitConfig {
+            lever_arm_m: [0.4, -0.3, 1.5],
+            sound_speed_mps: 1485.0,
+            ..SurfaceUnitConfig::default()
+        };
+        // The frame's origin lies ~300 m from the boat, so the NED-at-antenna → {W} rotation is exercised.
+        let origin = Geodetic {
+            latitude_deg: 41.3675,
+            longitude_deg: 0.2685,
+            height_m: 45.0,
+        };
+        let unit = SurfaceUnit::new(cfg, LocalFrame::new(origin));
+        let gps_cov = [[0.36, 0.06, 0.02], [0.06, 0.25, -0.03], [0.02, -0.03, 0.81]];
+        let gps = gps_at(SITE, gps_cov);
+        let att = attitude(10.0 * DEG, 2.0 * DEG, 35.0 * DEG);
+        // The vehicle: 30 m horizontally from the transceiver (towards 120°), 25 m below it.
+        let antenna = Vector3::from(unit.frame().to_ned(&SITE));
+        let transceiver =
+            antenna + attitude_matrix(10.0 * DEG, 2.0 * DEG, 35.0 * DEG) * Vector3::new(0.4, -0.3, 1.5);
+        let az = 120.0 * DEG;
+        let vehicle = transceiver + Vector3::new(30.0 * az.cos(), 30.0 * az.sin(), 25.0);
+        let (r, b, e) = unit.expected_usbl(&gps, &att, vehicle.into()).unwrap();
+        let ping = usbl(r, b, e);
+        let fix = unit.vehicle_fix(&gps, &att, &ping).unwrap();
+        let p = Vector3::new(fix.x, fix.y, fix.z);
+        assert!(
+            (p - vehicle).norm() < 1e-6,
+            "the geometry inverts: {p} vs {vehicle}"
+        );
+        let propagated = types::cov3_to_matrix(&fix.covariance);
+
+        let geometry = unit.geometry(&gps, &att, Some(&ping)).unwrap();
+        let input_cov = unit.input_covariance(&gps, r);
+        let chol = input_cov
+            .cholesky()
+            .expect("input covariance is positive definite")
+            .l();
+        let mut rng = ChaCha8Rng::seed_from_u64(20120701);
+        let n = 100_000;
+        let (mut sum, mut sum2) = (Vector3::zeros(), Matrix3::zeros());
+        for _ in 0..n {
+            let z = Inputs::from_fn(|_, _| StandardNormal.sample(&mut rng));
+            let q = geometry.position(&(geometry.x + chol * z)) - p;
+            sum += q;
+            sum2 += q * q.transpose();
+        }
+        let mean = sum / n as f64;
+        let mc = (sum2 - n as f64 * mean * mean.transpose()) / (n as f64 - 1.0);
+        let mut worst = 0.0f64;
+        for i in 0..3 {
+            for j in 0..3 {
+                let scale = (propagated[(i, i)] * propagated[(j, j)]).sqrt();
+                let rel = (mc[(i, j)] - propagated[(i, j)]).abs() / scale;
+                assert!(
+                    rel <= 0.05,
+                    "element ({i},{j}): MC {} vs propagated {}",
+                    mc[(i, j)],
+                    propagated[(i, j)]
+                );
+                worst = worst.max(rel);
+            }
+        }
+        let corr = |i: usize, j: usize| propagated[(i, j)] / (propagated[(i, i)] * propagated[(j, j)]).sqrt();
+        let (ne, nd, ed) = (corr(0, 1), corr(0, 2), corr(1, 2));
+        println!(
+            "propagated σ = ({:.3}, {:.3}, {:.3}) m, correlations NE {ne:.3} ND {nd:.3} ED {ed:.3}; \
+             worst MC difference {:.2}% of the diagonal scale",
+            propagated[(0, 0)].sqrt(),
+            propagated[(1, 1)].sqrt(),
+            propagated[(2, 2)].sqrt(),
+            100.0 * worst
+        );
+        assert!(
+            ne.abs().max(nd.abs()).max(ed.abs()) > 0.2,
+            "the covariance should be far from diagonal"
+        );
+    }
+
+    #[test]
+    fn expected_usbl_inverts_vehicle_fix() {
+        let cfg = SurfaceUnitConfig {
+            lever_arm_m: [1.0, 0.5, 2.0],
+            sound_speed_mps: 1470.0,
+            ..Default::default()
+        };
+        let unit = SurfaceUnit::new(
+            cfg,
+            LocalFrame::new(Geodetic {
+                height_m: 0.0,
+                ..SITE
+            }),
+        );
+        let gps = gps_at(SITE, [[0.04, 0.0, 0.0], [0.0, 0.04, 0.0], [0.0, 0.0, 0.09]]);
+        let att = attitude(-0.12, 0.07, -2.5);
+        for target in [[10.0, -20.0, 30.0], [-150.0, 80.0, 60.0], [0.5, 0.5, 5.0]] {
+            let (r, b, e) = unit.expected_usbl(&gps, &att, target).unwrap();
+            let fix = unit.vehicle_fix(&gps, &att, &usbl(r, b, e)).unwrap();
+            let err = (fix.x - target[0])
+                .hypot(fix.y - target[1])
+                .hypot(fix.z - target[2]);
+            assert!(err < 1e-9, "{target:?} -> {fix:?}");
+        }
+    }
+
+    #[test]
+    fn bad_input_is_refused_naming_the_field() {
+        let unit = SurfaceUnit::new(SurfaceUnitConfig::default(), LocalFrame::new(SITE));
+        let gps = gps_at(SITE, [[0.04, 0.0, 0.0], [0.0, 0.04, 0.0], [0.0, 0.0, 0.09]]);
+        let att = attitude(0.0, 0.0, 0.0);
+        let ok = usbl(40.0, 0.3, 0.6);
+        let field = |r: Result<VehicleFix, GeoError>| match r.unwrap_err() {
+            GeoError::NonFinite { field } | GeoError::Invalid { field, .. } => field,
+            GeoError::LatitudeOutOfRange { field, .. } => field,
+            other => panic!("unexpected {other}"),
+        };
+        assert_eq!(
+            field(unit.vehicle_fix(&gps, &attitude(f64::NAN, 0.0, 0.0), &ok)),
+            "attitude.roll_rad"
+        );
+        assert_eq!(
+            field(unit.vehicle_fix(&gps, &att, &usbl(-1.0, 0.3, 0.6))),
+            "usbl.slant_range_m"
+        );
+        assert_eq!(
+            field(unit.vehicle_fix(&gps, &att, &usbl(40.0, 0.3, 2.0))),
+            "usbl.elevation_rad"
+        );
+        assert_eq!(
+            field(unit.vehicle_fix(&gps, &att, &usbl(40.0, f64::INFINITY, 0.6))),
+            "usbl.bearing_rad"
+        );
+        let late = SurfaceAttitude {
+            time: 103.0,
+            ..att.clone()
+        };
+        assert_eq!(field(unit.vehicle_fix(&gps, &late, &ok)), "attitude.time");
+        let far = GpsFix {
+            latitude_deg: 95.0,
+            ..gps.clone()
+        };
+        assert_eq!(field(unit.vehicle_fix(&far, &att, &ok)), "gps.latitude_deg");
+        let mut bad_cov = gps.clone();
+        bad_cov.covariance[1][1] = -0.1;
+        assert_eq!(field(unit.vehicle_fix(&bad_cov, &att, &ok)), "gps.covariance");
+        let cfg = SurfaceUnitConfig {
+            nominal_sound_speed_mps: 0.0,
+            ..Default::default()
+        };
+        let unit = SurfaceUnit::new(cfg, LocalFrame::new(SITE));
+        assert_eq!(
+            field(unit.vehicle_fix(&gps, &att, &ok)),
+            "nominal_sound_speed_mps"
+        );
+    }
+
+    #[test]
+    fn config_round_trips_through_serde_and_keeps_defaults() {
+        let cfg: SurfaceUnitConfig = serde_json::from_str(r#"{"lever_arm_m": [0.1, 0.2, 1.0]}"#).unwrap();
+        assert_eq!(cfg.lever_arm_m, [0.1, 0.2, 1.0]);
+        assert_eq!(cfg.nominal_sound_speed_mps, 1500.0);
+        assert!(cfg.validate().is_ok());
+        assert!(serde_json::from_str::<SurfaceUnitConfig>(r#"{"lever_arm": [0, 0, 1]}"#).is_err());
+    }
+}

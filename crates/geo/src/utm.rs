@@ -273,6 +273,8 @@ fn geodetic_tau(tau_p: f64, e: f64) -> f64 {
 }
 
 #[cfg(test)]
+// The reference values keep every published digit, beyond what an f64 holds, so they read as printed.
+#[allow(clippy::excessive_precision)]
 mod tests {
     use super::*;
 
