@@ -401,6 +401,15 @@ fn check_gps(gps: &GpsFix) -> Result<(), GeoError> {
             });
         }
     }
+    let c = types::cov3_to_matrix(&gps.covariance);
+    let min_eigenvalue = (0.5 * (c + c.transpose())).symmetric_eigenvalues().min();
+    if min_eigenvalue < -1e-9 * c.trace().max(1e-12) {
+        return Err(GeoError::Invalid {
+            field: "gps.covariance",
+            value: min_eigenvalue,
+            reason: "not positive semi-definite (smallest eigenvalue given)",
+        });
+    }
     Ok(())
 }
 
@@ -684,6 +693,40 @@ mod tests {
         );
     }
 
+    /// A boat 6 km from the origin of {W}: the fix must equal the vehicle's position computed the long way,
+    /// ECEF of the antenna + the boat-local NED vector turned into ECEF, then back into {W} by geodetic
+    /// coordinates. A flat-Earth composition would be off by ~5 cm here.
+    #[test]
+    fn a_boat_far_from_the_origin_keeps_exact_geometry() {
+        let cfg = SurfaceUnitConfig {
+            lever_arm_m: [0.5, 0.2, 1.5],
+            ..exact_config()
+        };
+        let frame = LocalFrame::new(Geodetic {
+            latitude_deg: 41.33,
+            longitude_deg: 0.22,
+            height_m: 40.0,
+        });
+        let unit = SurfaceUnit::new(cfg, frame.clone());
+        let att = attitude(0.1, -0.04, 1.2);
+        let (r, b, e) = (45.0, -0.8, 0.9);
+        let fix = unit
+            .vehicle_fix(&gps_at(SITE, [[0.0; 3]; 3]), &att, &usbl(r, b, e))
+            .unwrap();
+        let local = attitude_matrix(0.1, -0.04, 1.2)
+            * (Vector3::new(0.5, 0.2, 1.5) + Vector3::from(usbl_vector(r, b, e)));
+        let ecef = Vector3::from(crate::geodetic_to_ecef(&SITE))
+            + crate::local::ecef_to_ned_rotation(&SITE).transpose() * local;
+        let want = frame.to_ned(&crate::ecef_to_geodetic(ecef.into()));
+        let err = (fix.x - want[0]).hypot(fix.y - want[1]).hypot(fix.z - want[2]);
+        assert!(err < 1e-6, "{fix:?} vs {want:?}");
+        let flat = Vector3::from(frame.to_ned(&SITE)) + local;
+        assert!(
+            (flat - Vector3::from(want)).norm() > 0.01,
+            "the test should be sensitive to curvature"
+        );
+    }
+
     #[test]
     fn expected_usbl_inverts_vehicle_fix() {
         let cfg = SurfaceUnitConfig {
@@ -750,6 +793,10 @@ mod tests {
         let mut bad_cov = gps.clone();
         bad_cov.covariance[1][1] = -0.1;
         assert_eq!(field(unit.vehicle_fix(&bad_cov, &att, &ok)), "gps.covariance");
+        let mut not_psd = gps.clone();
+        not_psd.covariance[0][1] = 0.5;
+        not_psd.covariance[1][0] = 0.5;
+        assert_eq!(field(unit.vehicle_fix(&not_psd, &att, &ok)), "gps.covariance");
         let cfg = SurfaceUnitConfig {
             nominal_sound_speed_mps: 0.0,
             ..Default::default()
