@@ -1,0 +1,232 @@
+//! Running a scenario into a dive folder: the seabed, the survey flyer, the sensor suite, the camera, the
+//! log and the truth files.
+//!
+//! Determinism: every random draw comes from a ChaCha stream named by its sensor and seeded by the scenario,
+//! messages are written in (time, production order), and images are rendered in parallel batches but each
+//! from its own seed (the image number), written in order. The same scenario and seed give the same bytes.
+
+use crate::camera::{CameraPose, RenderError, Renderer};
+use crate::config::{ConfigError, ScenarioConfig};
+use crate::relief::Relief;
+use crate::sensors::VehicleTruth;
+use crate::suite::{ImageRequest, SensorSuite};
+use crate::survey::SurveyFlyer;
+use crate::world::{Area, OrthoView, Seabed, WorldError};
+use dive_io::{DiveError, DiveSummary, DiveWriter};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use types::DiveInfo;
+
+impl Relief for Seabed {
+    fn bottom_z(&self, x: f64, y: f64) -> f64 {
+        self.height_at(x, y)
+    }
+
+    fn ray_range(&self, origin: Vector3<f64>, dir: Vector3<f64>, max_range: f64) -> Option<f64> {
+        self.intersect_ray(&origin, &dir, max_range).map(|h| h.t)
+    }
+}
+
+/// Why a simulation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The scenario is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The seabed could not be built (e.g. an unreadable orthophoto).
+    #[error("world: {0}")]
+    World(#[from] WorldError),
+    /// The camera could not be set up.
+    #[error("camera: {0}")]
+    Render(#[from] RenderError),
+    /// The dive log could not be written.
+    #[error(transparent)]
+    Dive(#[from] DiveError),
+    /// A file could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// An image could not be encoded or written.
+    #[error("{path}: {source}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's error.
+        source: image::ImageError,
+    },
+}
+
+/// Where a running simulation stands, for a progress bar.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Simulated time reached, s.
+    pub sim_time_s: f64,
+    /// Length of the dive, s.
+    pub duration_s: f64,
+    /// Images written so far.
+    pub images: u64,
+    /// What is being done.
+    pub stage: Stage,
+}
+
+/// The stages of [`run_scenario`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Building the seabed.
+    World,
+    /// Flying the dive.
+    Dive,
+    /// Writing the truth files.
+    Truth,
+    /// Done.
+    Done,
+}
+
+/// What a finished simulation wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// The dive log's summary.
+    pub log: DiveSummary,
+    /// Images written.
+    pub images: u64,
+    /// USBL pings sent, replies that were gross outliers, and pings without a reply.
+    pub pings: (u64, u64, u64),
+    /// Replies the surface unit could not turn into a fix.
+    pub fix_errors: u64,
+}
+
+/// Builds the bottom of a scenario.
+pub fn build_seabed(cfg: &ScenarioConfig) -> Result<Seabed, WorldError> {
+    match &cfg.orthophoto {
+        Some(spec) => Seabed::from_orthophoto(spec),
+        None => Seabed::generate(&cfg.world, cfg.seed),
+    }
+}
+
+/// The dive's anchor as stored in the log.
+pub fn dive_info(cfg: &ScenarioConfig) -> DiveInfo {
+    DiveInfo {
+        origin: cfg.origin.into(),
+        start_unix_s: cfg.start_unix_s,
+        description: if cfg.description.is_empty() {
+            format!("simulated dive, scenario `{}`, seed {}", cfg.name, cfg.seed)
+        } else {
+            format!("{} (simulated, scenario `{}`, seed {})", cfg.description, cfg.name, cfg.seed)
+        },
+        simulated: true,
+    }
+}
+
+/// Simulates the scenario into the dive folder `out` (created if needed): `log.mcap`, `dive.toml`,
+/// `images/NNNNNN.png`, `camera.toml`, `scenario.toml` and `truth/` (orthophoto, targets, trajectory).
+/// `progress` is called a few hundred times over the run.
+pub fn run_scenario(cfg: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&Progress)) -> Result<RunSummary, SimError> {
+    cfg.validate(&format!("scenario `{}`", cfg.name))?;
+    let mut report = |sim_time_s: f64, images: u64, stage: Stage| {
+        progress(&Progress { sim_time_s, duration_s: cfg.duration_s, images, stage })
+    };
+    report(0.0, 0, Stage::World);
+    let seabed = build_seabed(cfg)?;
+    let renderer = if cfg.camera.enabled { Some(Renderer::new(&cfg.camera.model, &cfg.camera.render)?) } else { None };
+
+    let mut writer = DiveWriter::create(out, &dive_info(cfg))?;
+    write_file(&out.join("camera.toml"), toml::to_string(&cfg.camera.model).unwrap_or_default().as_bytes())?;
+    write_file(&out.join("scenario.toml"), cfg.to_toml().as_bytes())?;
+    let truth_dir = out.join("truth");
+    std::fs::create_dir_all(&truth_dir).map_err(|source| SimError::Io { path: truth_dir.clone(), source })?;
+    let traj_path = truth_dir.join("trajectory.csv");
+    let io_traj = |source| SimError::Io { path: traj_path.clone(), source };
+    let mut traj = std::io::BufWriter::new(std::fs::File::create(&traj_path).map_err(io_traj)?);
+    writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r").map_err(io_traj)?;
+
+    let mut flyer = SurveyFlyer::new(cfg.survey.clone(), &seabed, cfg.seed);
+    let mut suite = SensorSuite::new(cfg, &seabed);
+    let batch = if cfg.camera.batch > 0 { cfg.camera.batch } else { 4 * rayon::current_num_threads() };
+    let dt = cfg.tick_s;
+    let ticks = (cfg.duration_s / dt).round() as u64;
+    let traj_every = ((0.1 / dt).round() as u64).max(1);
+    let report_every = (ticks / 200).max(1);
+    let mut images = 0u64;
+    for i in 0..=ticks {
+        let t = i as f64 * dt;
+        let s = flyer.advance(t, if i == 0 { 0.0 } else { dt }, &seabed);
+        let truth = VehicleTruth { time: t, eta: s.eta, nu: s.nu };
+        suite.advance(truth);
+        if i % traj_every == 0 {
+            let [x, y, z, roll, pitch, yaw] = s.eta;
+            let [u, v, w, _, _, r] = s.nu;
+            writeln!(traj, "{t:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}").map_err(io_traj)?;
+        }
+        // Nothing produced later can be more than a couple of seconds older than the tick.
+        for m in suite.drain(t - 2.0) {
+            writer.write(&m)?;
+        }
+        if suite.images_waiting() >= batch
+            && let Some(r) = &renderer
+        {
+            images += render_batch(r, &seabed, &suite.take_images(), out, cfg.seed)?;
+        }
+        if i % report_every == 0 {
+            report(t, images, Stage::Dive);
+        }
+    }
+    for m in suite.drain_all() {
+        if m.time() <= cfg.duration_s {
+            writer.write(&m)?;
+        }
+    }
+    if let Some(r) = &renderer {
+        images += render_batch(r, &seabed, &suite.take_images(), out, cfg.seed)?;
+    }
+    traj.flush().map_err(io_traj)?;
+    drop(traj);
+    let pings = suite.pings();
+    let ping_counts = (
+        pings.len() as u64,
+        pings.iter().filter(|p| p.outlier && p.reply_time.is_some()).count() as u64,
+        pings.iter().filter(|p| p.reply_time.is_none()).count() as u64,
+    );
+    let fix_errors = suite.fix_errors();
+    drop(suite);
+    let log = writer.finish()?;
+
+    report(cfg.duration_s, images, Stage::Truth);
+    let sv = &cfg.survey;
+    let half_diag = 0.5 * sv.length_m.hypot(sv.width_m) + sv.lane_spacing_m + cfg.truth.margin_m;
+    let area = Area::centred(sv.center_ne_m[0], sv.center_ne_m[1], 2.0 * half_diag, 2.0 * half_diag);
+    let view = OrthoView { area, metres_per_pixel: if cfg.truth.orthophoto { cfg.truth.orthophoto_m_per_px } else { 0.05 } };
+    seabed.write_truth(out, &view)?;
+    report(cfg.duration_s, images, Stage::Done);
+    Ok(RunSummary { log, images, pings: ping_counts, fix_errors })
+}
+
+/// Renders a batch of pictures in parallel and writes them, in order.
+fn render_batch(r: &Renderer, seabed: &Seabed, batch: &[ImageRequest], out: &Path, seed: u64) -> Result<u64, SimError> {
+    let encoded: Vec<(PathBuf, Result<Vec<u8>, image::ImageError>)> = batch
+        .par_iter()
+        .map(|req| {
+            let [x, y, z, roll, pitch, yaw] = req.truth.eta;
+            let pose = CameraPose { x, y, z, roll, pitch, yaw };
+            // One noise seed per image, so the bytes do not depend on batching or threads.
+            let img = r.render(seabed, &pose, seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index);
+            let mut png = Vec::new();
+            let res = img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map(|_| png);
+            (out.join(crate::suite::image_file(req.index)), res)
+        })
+        .collect();
+    for (path, res) in encoded {
+        let bytes = res.map_err(|source| SimError::Image { path: path.clone(), source })?;
+        write_file(&path, &bytes)?;
+    }
+    Ok(batch.len() as u64)
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
+    std::fs::write(path, bytes).map_err(|source| SimError::Io { path: path.to_path_buf(), source })
+}

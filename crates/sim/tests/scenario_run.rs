@@ -1,0 +1,110 @@
+//! Running whole scenarios: the dive folder opens, every channel is there at its rate, faults appear at
+//! their times, and the same seed gives the same bytes.
+
+use dive_io::DiveReader;
+use inspecsub_sim as sim;
+use sim::ScenarioConfig;
+use std::collections::BTreeMap;
+use std::path::Path;
+use types::Message;
+
+fn run(cfg: &ScenarioConfig, dir: &Path) -> sim::RunSummary {
+    sim::run_scenario(cfg, dir, &mut |_| {}).expect("scenario runs")
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("inspecsub-sim-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn the_test_preset_writes_a_dive_with_every_channel_at_its_rate() {
+    let cfg = ScenarioConfig::preset("test").unwrap();
+    let dir = tmp("channels");
+    let summary = run(&cfg, &dir);
+    let reader = DiveReader::open(&dir).unwrap();
+    assert!(reader.info().simulated);
+    let mut by: BTreeMap<String, Vec<Message>> = BTreeMap::new();
+    let mut last = f64::NEG_INFINITY;
+    for m in reader.messages().unwrap() {
+        let m = m.unwrap();
+        assert!(m.time() >= last - 1e-12, "time order");
+        last = m.time();
+        by.entry(m.channel().to_string()).or_default().push(m);
+    }
+    let d = cfg.duration_s;
+    let s = &cfg.sensors;
+    let expect = |ch: &str, rate: f64, per: usize| {
+        let n = by.get(ch).map_or(0, Vec::len);
+        let want = ((d * rate).floor() as usize + 1) * per;
+        assert_eq!(n, want, "{ch}: {n} messages, want {want}");
+    };
+    expect("dvl", s.dvl.rate_hz, 1);
+    expect("depth", s.depth.rate_hz, 1);
+    expect("heading", s.compass.rate_hz, 1);
+    expect("altitude", s.echosounder.rate_hz, 1);
+    expect("gps", s.gps.rate_hz, 1);
+    expect("surface_attitude", s.mru.rate_hz, 1);
+    expect("housing", s.housing.rate_hz, s.housing.housings.len());
+    expect("image", cfg.camera.rate_hz, 1);
+    let pings = by.get("usbl").map_or(0, Vec::len);
+    assert!(pings >= 3 && pings <= 9, "usbl {pings}");
+    assert!(by.get("vehicle_fix").map_or(0, Vec::len) >= pings - 1);
+    assert!(by.get("truth_pose").map_or(0, Vec::len) >= by["depth"].len());
+    assert!(!by.get("truth_boat").map_or(true, Vec::is_empty));
+    // Images exist and are of the configured size.
+    assert_eq!(summary.images as usize, by["image"].len());
+    for m in &by["image"] {
+        let Message::Image(e) = m else { unreachable!() };
+        let img = image::open(dir.join(&e.file)).unwrap();
+        assert_eq!((img.width(), img.height()), (cfg.camera.model.width, cfg.camera.model.height));
+    }
+    assert!(dir.join("camera.toml").exists() && dir.join("truth/trajectory.csv").exists());
+    assert!(dir.join("truth/targets.csv").exists());
+    let cam: types::CameraModel = toml::from_str(&std::fs::read_to_string(dir.join("camera.toml")).unwrap()).unwrap();
+    assert_eq!(cam, cfg.camera.model);
+    // The leak injected at 5 s trips the batteries' detector then and not before.
+    for m in &by["housing"] {
+        let Message::Housing(h) = m else { unreachable!() };
+        assert_eq!(h.leak, h.housing == "batteries" && h.time >= 5.0, "{h:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn dir_bytes(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn one_seed_gives_the_same_bytes_and_two_seeds_differ() {
+    let mut cfg = ScenarioConfig::preset("test").unwrap();
+    cfg.duration_s = 3.0;
+    let (a, b, c) = (tmp("det-a"), tmp("det-b"), tmp("det-c"));
+    run(&cfg, &a);
+    run(&cfg, &b);
+    cfg.seed = 2;
+    run(&cfg, &c);
+    let (fa, fb, fc) = (dir_bytes(&a), dir_bytes(&b), dir_bytes(&c));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (k, v) in &fa {
+        assert!(v == &fb[k], "{k} differs between two runs of one seed");
+    }
+    assert_ne!(fa["log.mcap"], fc["log.mcap"]);
+    assert_ne!(fa["images/000001.png"], fc["images/000001.png"]);
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
