@@ -1,1 +1,579 @@
-//! The downward camera: ray casting into the relief, lights, turbid water.
+//! The downward B/W camera: ray casting into the relief, two halogen spots, turbid water, the sensor
+//! (issue 3 item 5; paper §2.1 "Cámaras y focos", §6: visibility 40–80 cm, lights always on, images
+//! "a veces demasiado cercanas y a veces completamente oscuras").
+//!
+//! Key decision: every pixel is a ray cast exactly into the bilinear relief (see `world::grid`), so
+//! rocks occlude and shift with the viewpoint just as the real data's parallax breaks the mosaic's planar
+//! assumption, and each pixel's albedo is read through its own footprint so nothing aliases. The water is
+//! single-scattering radiative transfer reduced to what a 2 fps simulator can afford: Beer–Lambert on the
+//! light → bottom → camera path, and a backscatter veil integrated along the camera ray from the two spots
+//! (Henyey–Greenstein phase) on a coarse grid of rays and interpolated in image position and range. The
+//! veil is smooth across the image but not in range, so it is tabulated against range per coarse ray and
+//! each pixel reads it at its own hit distance: a rock nearer the camera gets less veil, as it should.
+
+mod sensor;
+mod water;
+
+use image::GrayImage;
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use types::{CameraModel, TruthPose};
+
+use crate::world::Seabed;
+
+/// The vehicle's pose in {W} when the picture is taken; the camera's mounting comes from
+/// [`CameraModel::offset_m`] and its axes from [`CameraModel`]'s documentation (optical axis {V} +z,
+/// image u along {V} +y, image v along {V} −x).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraPose {
+    /// North, m.
+    pub x: f64,
+    /// East, m.
+    pub y: f64,
+    /// Down, m.
+    pub z: f64,
+    /// Roll, rad.
+    pub roll: f64,
+    /// Pitch, rad.
+    pub pitch: f64,
+    /// Yaw, rad, clockwise from north.
+    pub yaw: f64,
+}
+
+impl CameraPose {
+    /// Level pose at (x, y, z) with heading `yaw`.
+    pub fn level(x: f64, y: f64, z: f64, yaw: f64) -> Self {
+        Self {
+            x,
+            y,
+            z,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw,
+        }
+    }
+
+    /// The pose of a truth record.
+    pub fn from_truth(t: &TruthPose) -> Self {
+        Self {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+            roll: t.roll,
+            pitch: t.pitch,
+            yaw: t.yaw,
+        }
+    }
+
+    /// Rotation {V} → {W}, ZYX Euler (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll).
+    pub fn rotation(&self) -> Matrix3<f64> {
+        let (sr, cr) = self.roll.sin_cos();
+        let (sp, cp) = self.pitch.sin_cos();
+        let (sy, cy) = self.yaw.sin_cos();
+        Matrix3::new(
+            cy * cp,
+            cy * sp * sr - sy * cr,
+            cy * sp * cr + sy * sr,
+            sy * cp,
+            sy * sp * sr + cy * cr,
+            sy * sp * cr - cy * sr,
+            -sp,
+            cp * sr,
+            cp * cr,
+        )
+    }
+
+    /// The vehicle's origin in {W}.
+    pub fn position(&self) -> Vector3<f64> {
+        Vector3::new(self.x, self.y, self.z)
+    }
+}
+
+/// Rotation camera frame → {V}: camera x (image u) is {V} +y, camera y (image v) is {V} −x, camera z
+/// (optical axis) is {V} +z.
+pub fn camera_to_vehicle() -> Matrix3<f64> {
+    Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Where a {W} point appears in the image (distorted pixel), or `None` behind the camera.
+pub fn project(camera: &CameraModel, pose: &CameraPose, p_w: &Vector3<f64>) -> Option<(f64, f64)> {
+    let r_wv = pose.rotation();
+    let o = pose.position() + r_wv * Vector3::from(camera.offset_m);
+    let pc = (r_wv * camera_to_vehicle()).transpose() * (p_w - o);
+    if pc.z <= 1e-9 {
+        return None;
+    }
+    Some(camera.project_normalised(pc.x / pc.z, pc.y / pc.z))
+}
+
+/// One halogen spot on its arm (the paper's Aqualex Vario Pro S80).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpotLight {
+    /// Lamp position in {V}, m.
+    pub position_m: [f64; 3],
+    /// The point in {V} the beam axis goes through, m.
+    pub aim_m: [f64; 3],
+    /// Radiant intensity on the beam axis, W/sr (visible band).
+    pub intensity_w_sr: f64,
+    /// Half-angle of the beam to the middle of its soft edge, degrees.
+    pub half_angle_deg: f64,
+    /// Width of the soft edge, degrees (intensity falls from full to zero over it).
+    pub edge_deg: f64,
+}
+
+/// The water between lights, bottom and camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WaterConfig {
+    /// Beam attenuation coefficient c = a + b, 1/m.
+    pub attenuation_per_m: f64,
+    /// Single-scattering albedo b / c (turbid reservoir water with mineral silt: 0.8–0.9).
+    pub scattering_albedo: f64,
+    /// Henyey–Greenstein asymmetry g of the scattering phase function (natural waters ≈ 0.85–0.95).
+    pub phase_g: f64,
+    /// Fraction of the scattering coefficient that blurs the image (small-angle forward scatter).
+    pub forward_fraction: f64,
+    /// Angular σ of the forward-scatter blur, mrad.
+    pub forward_blur_mrad: f64,
+    /// Downwelling daylight irradiance at the bottom, W/m² (0 at Mequinenza: sunlight is absorbed within a
+    /// few metres, paper §6).
+    pub ambient_w_m2: f64,
+}
+
+/// The camera's sensor and electronics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Exposure time, s.
+    pub exposure_s: f64,
+    /// Electrons collected per second per unit radiance (W sr⁻¹ m⁻²) reaching a pixel: lens aperture,
+    /// pixel area and quantum efficiency together.
+    pub responsivity_e: f64,
+    /// Electrons per grey level (system gain).
+    pub electrons_per_dn: f64,
+    /// Read noise, electrons rms.
+    pub read_noise_e: f64,
+    /// Grey level of no light (black level), DN.
+    pub black_level_dn: f64,
+    /// Vignetting strength in [0, 1]: brightness falls as 1 − s·(1 − cos⁴θ) off axis.
+    pub vignetting: f64,
+    /// Add photon and read noise (off for geometry tests).
+    pub noise: bool,
+}
+
+/// Everything the renderer needs besides the bottom, the camera model and the pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderConfig {
+    /// The spots (two on the paper's vehicle).
+    pub lights: Vec<SpotLight>,
+    /// The water.
+    pub water: WaterConfig,
+    /// The sensor.
+    pub sensor: SensorConfig,
+    /// Cast shadows from the spots (rocks shadow the bottom, since the lights are off the camera axis).
+    pub shadows: bool,
+    /// Longest camera ray followed, m; beyond it the water is opaque.
+    pub max_range_m: f64,
+    /// Spacing of the coarse rays that sample the backscatter veil, pixels.
+    pub veil_grid_px: u32,
+}
+
+impl Default for WaterConfig {
+    fn default() -> Self {
+        Self::mequinenza()
+    }
+}
+
+impl WaterConfig {
+    /// Mequinenza (paper §6): very turbid, visibility 40–80 cm with the lights on. c = 2.8 m⁻¹ is an
+    /// attenuation length of 36 cm; with b/c = 0.85 the veil outshines the bottom beyond about 1 m of
+    /// altitude, which is the reported behaviour.
+    pub fn mequinenza() -> Self {
+        Self {
+            attenuation_per_m: 2.8,
+            scattering_albedo: 0.85,
+            phase_g: 0.9,
+            forward_fraction: 0.5,
+            forward_blur_mrad: 4.0,
+            ambient_w_m2: 0.0,
+        }
+    }
+
+    /// Clear lake water: c = 0.25 m⁻¹, a little daylight at the bottom.
+    pub fn clear() -> Self {
+        Self {
+            attenuation_per_m: 0.25,
+            scattering_albedo: 0.6,
+            phase_g: 0.92,
+            forward_fraction: 0.5,
+            forward_blur_mrad: 1.0,
+            ambient_w_m2: 0.05,
+        }
+    }
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        // A high-sensitivity analogue B/W camera digitised to 8 bits: about 5000 e⁻ full scale,
+        // read noise ~1.5 DN (typical of 2010-era CCD surveillance cameras).
+        Self {
+            exposure_s: 0.02,
+            responsivity_e: 4.0e6,
+            electrons_per_dn: 20.0,
+            read_noise_e: 30.0,
+            black_level_dn: 4.0,
+            vignetting: 0.5,
+            noise: true,
+        }
+    }
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        Self::mequinenza()
+    }
+}
+
+impl RenderConfig {
+    /// Ictineu's two spots on arms 0.45 m port and starboard of the camera, slightly aft, aimed at the
+    /// bottom under the camera at 0.6 m, in Mequinenza water.
+    pub fn mequinenza() -> Self {
+        let spot = |side: f64| SpotLight {
+            position_m: [-0.1, 0.45 * side, 0.2],
+            aim_m: [0.0, 0.0, 0.85],
+            intensity_w_sr: 10.0,
+            half_angle_deg: 35.0,
+            edge_deg: 15.0,
+        };
+        Self {
+            lights: vec![spot(-1.0), spot(1.0)],
+            water: WaterConfig::mequinenza(),
+            sensor: SensorConfig::default(),
+            shadows: true,
+            max_range_m: 6.0,
+            veil_grid_px: 16,
+        }
+    }
+
+    /// The same vehicle in clear water (the issue's `clear` preset), with a shorter exposure.
+    pub fn clear() -> Self {
+        let mut c = Self::mequinenza();
+        c.water = WaterConfig::clear();
+        c.sensor.exposure_s = 0.004;
+        c.max_range_m = 30.0;
+        c
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        let bad = |field: String, reason: &str| {
+            Err(RenderError::Config {
+                field,
+                reason: reason.to_string(),
+            })
+        };
+        for (k, l) in self.lights.iter().enumerate() {
+            if !l.position_m.iter().chain(&l.aim_m).all(|v| v.is_finite()) {
+                return bad(format!("lights[{k}].position_m/aim_m"), "must be finite");
+            }
+            if (Vector3::from(l.aim_m) - Vector3::from(l.position_m)).norm() < 1e-6 {
+                return bad(format!("lights[{k}].aim_m"), "must differ from position_m");
+            }
+            if !(l.intensity_w_sr.is_finite() && l.intensity_w_sr >= 0.0) {
+                return bad(format!("lights[{k}].intensity_w_sr"), "must be non-negative");
+            }
+            if !(l.half_angle_deg.is_finite() && l.half_angle_deg > 0.0 && l.half_angle_deg < 90.0) {
+                return bad(format!("lights[{k}].half_angle_deg"), "must be in (0, 90)");
+            }
+            if !(l.edge_deg.is_finite() && l.edge_deg >= 0.0 && l.edge_deg < 2.0 * l.half_angle_deg) {
+                return bad(
+                    format!("lights[{k}].edge_deg"),
+                    "must be in [0, 2·half_angle_deg)",
+                );
+            }
+        }
+        let w = &self.water;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if !nonneg(w.attenuation_per_m) {
+            return bad("water.attenuation_per_m".into(), "must be non-negative");
+        }
+        if !(nonneg(w.scattering_albedo) && w.scattering_albedo <= 1.0) {
+            return bad("water.scattering_albedo".into(), "must be in [0, 1]");
+        }
+        if !(w.phase_g.is_finite() && w.phase_g > -1.0 && w.phase_g < 1.0) {
+            return bad("water.phase_g".into(), "must be in (-1, 1)");
+        }
+        if !(nonneg(w.forward_fraction) && w.forward_fraction <= 1.0) {
+            return bad("water.forward_fraction".into(), "must be in [0, 1]");
+        }
+        if !nonneg(w.forward_blur_mrad) {
+            return bad("water.forward_blur_mrad".into(), "must be non-negative");
+        }
+        if !nonneg(w.ambient_w_m2) {
+            return bad("water.ambient_w_m2".into(), "must be non-negative");
+        }
+        let s = &self.sensor;
+        for (f, v) in [
+            ("sensor.exposure_s", s.exposure_s),
+            ("sensor.responsivity_e", s.responsivity_e),
+            ("sensor.read_noise_e", s.read_noise_e),
+            ("sensor.black_level_dn", s.black_level_dn),
+        ] {
+            if !nonneg(v) {
+                return bad(f.into(), "must be non-negative");
+            }
+        }
+        if !(s.electrons_per_dn.is_finite() && s.electrons_per_dn > 0.0) {
+            return bad("sensor.electrons_per_dn".into(), "must be positive");
+        }
+        if !(nonneg(s.vignetting) && s.vignetting <= 1.0) {
+            return bad("sensor.vignetting".into(), "must be in [0, 1]");
+        }
+        if !(self.max_range_m.is_finite() && self.max_range_m > 0.0) {
+            return bad("max_range_m".into(), "must be positive");
+        }
+        if self.veil_grid_px == 0 {
+            return bad("veil_grid_px".into(), "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// Why a renderer could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// A configuration field is out of range.
+    #[error("render config: field `{field}`: {reason}")]
+    Config {
+        /// The field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The camera model is unusable.
+    #[error("camera model: {0}")]
+    Camera(String),
+}
+
+/// A renderer for one camera model and configuration; it precomputes the undistorted ray of every pixel,
+/// so a dive builds it once and renders every image through it.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    camera: CameraModel,
+    cfg: RenderConfig,
+    /// Per pixel: unit ray in the camera frame, and its angular size (rad).
+    rays: Vec<[f32; 4]>,
+    /// Per pixel: vignetting factor.
+    vignette: Vec<f32>,
+}
+
+/// The linear (pre-sensor) image of one render, for tests and tools.
+#[derive(Debug, Clone)]
+pub struct LinearImage {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Radiance reaching the camera from the bottom, after attenuation and forward scatter, W sr⁻¹ m⁻².
+    pub signal: Vec<f32>,
+    /// Backscatter veil radiance, W sr⁻¹ m⁻².
+    pub veil: Vec<f32>,
+    /// Distance camera → bottom per pixel, m (infinite where the ray saw only water).
+    pub range_m: Vec<f32>,
+}
+
+/// Per-image geometry in {W}.
+struct Frame {
+    origin: Vector3<f64>,
+    r_wc: Matrix3<f64>,
+    lights: Vec<water::LightW>,
+}
+
+impl Renderer {
+    /// Validates `cfg` and precomputes the pixel rays of `camera`.
+    pub fn new(camera: &CameraModel, cfg: &RenderConfig) -> Result<Self, RenderError> {
+        cfg.validate()?;
+        let c = camera;
+        if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
+            return Err(RenderError::Camera(format!(
+                "image size {}×{} out of range",
+                c.width, c.height
+            )));
+        }
+        if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0) {
+            return Err(RenderError::Camera("focal lengths must be positive".into()));
+        }
+        if ![c.cx, c.cy, c.k1, c.k2]
+            .iter()
+            .chain(&c.offset_m)
+            .all(|v| v.is_finite())
+        {
+            return Err(RenderError::Camera(
+                "principal point, distortion and offset must be finite".into(),
+            ));
+        }
+        let (w, h) = (c.width as usize, c.height as usize);
+        let dir = |u: f64, v: f64| {
+            let (xn, yn) = c.unproject_normalised(u, v);
+            Vector3::new(xn, yn, 1.0).normalize()
+        };
+        let rows: Vec<Vec<([f32; 4], f32)>> = (0..h)
+            .into_par_iter()
+            .map(|v| {
+                (0..w)
+                    .map(|u| {
+                        let d = dir(u as f64, v as f64);
+                        // Angular pixel size from the neighbouring rays (geometric mean of both axes).
+                        let du = (dir(u as f64 + 0.5, v as f64) - dir(u as f64 - 0.5, v as f64)).norm();
+                        let dv = (dir(u as f64, v as f64 + 0.5) - dir(u as f64, v as f64 - 0.5)).norm();
+                        let cos4 = d.z.powi(4);
+                        let vig = 1.0 - cfg.sensor.vignetting * (1.0 - cos4);
+                        (
+                            [d.x as f32, d.y as f32, d.z as f32, (du * dv).sqrt() as f32],
+                            vig as f32,
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut rays = Vec::with_capacity(w * h);
+        let mut vignette = Vec::with_capacity(w * h);
+        for row in rows {
+            for (r, v) in row {
+                rays.push(r);
+                vignette.push(v);
+            }
+        }
+        Ok(Self {
+            camera: camera.clone(),
+            cfg: cfg.clone(),
+            rays,
+            vignette,
+        })
+    }
+
+    /// The camera model.
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RenderConfig {
+        &self.cfg
+    }
+
+    fn frame(&self, pose: &CameraPose) -> Frame {
+        let r_wv = pose.rotation();
+        let p = pose.position();
+        let origin = p + r_wv * Vector3::from(self.camera.offset_m);
+        let lights = self
+            .cfg
+            .lights
+            .iter()
+            .map(|l| water::LightW::new(l, &p, &r_wv))
+            .collect();
+        Frame {
+            origin,
+            r_wc: r_wv * camera_to_vehicle(),
+            lights,
+        }
+    }
+
+    #[inline]
+    fn ray_w(&self, frame: &Frame, k: usize) -> (Vector3<f64>, f64) {
+        let r = self.rays[k];
+        (
+            frame.r_wc * Vector3::new(r[0] as f64, r[1] as f64, r[2] as f64),
+            r[3] as f64,
+        )
+    }
+
+    /// The picture the camera takes at `pose`: 8-bit grey, noise drawn from `rng_seed` (ChaCha8, one
+    /// stream per row, so the bytes do not depend on the thread count).
+    pub fn render(&self, seabed: &Seabed, pose: &CameraPose, rng_seed: u64) -> GrayImage {
+        let lin = self.render_linear(seabed, pose);
+        sensor::expose(&lin, &self.vignette, &self.cfg.sensor, rng_seed)
+    }
+
+    /// Radiances before the sensor: bottom signal (attenuated, forward-scattered), veil, range.
+    pub fn render_linear(&self, seabed: &Seabed, pose: &CameraPose) -> LinearImage {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let frame = self.frame(pose);
+        let water = water::Water::new(&self.cfg.water);
+        let mut signal = vec![0f32; w * h];
+        let mut range = vec![f32::INFINITY; w * h];
+        signal
+            .par_chunks_mut(w)
+            .zip(range.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(v, (srow, rrow))| {
+                for u in 0..w {
+                    let (d, pix) = self.ray_w(&frame, v * w + u);
+                    let Some(hit) = seabed.intersect_ray(&frame.origin, &d, self.cfg.max_range_m) else {
+                        continue;
+                    };
+                    let p = hit.point;
+                    let n = seabed.normal_at(p.x, p.y);
+                    let cos_view = (-n.dot(&d)).max(0.25);
+                    let albedo = seabed.albedo_filtered(p.x, p.y, hit.t * pix / cos_view);
+                    let e = water.irradiance(seabed, &frame.lights, &p, &n, self.cfg.shadows);
+                    srow[u] = (albedo / std::f64::consts::PI * e * water.transmittance(hit.t)) as f32;
+                    rrow[u] = hit.t as f32;
+                }
+            });
+        let sigma_px = self.cfg.water.forward_blur_mrad * 1e-3 * self.camera.fx;
+        water.forward_scatter(&mut signal, &range, w, h, sigma_px);
+        let veil = water.veil(self, &frame, &range, self.cfg.veil_grid_px as usize);
+        LinearImage {
+            width: w,
+            height: h,
+            signal,
+            veil,
+            range_m: range,
+        }
+    }
+
+    /// The albedo seen through the camera at `pose` with no water, light or sensor: grey =
+    /// round(255·albedo), 0 where a ray meets no bottom. The geometry reference for tests.
+    pub fn render_albedo(&self, seabed: &Seabed, pose: &CameraPose) -> GrayImage {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let frame = self.frame(pose);
+        let mut buf = vec![0u8; w * h];
+        buf.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+            for (u, px) in row.iter_mut().enumerate() {
+                let (d, pix) = self.ray_w(&frame, v * w + u);
+                if let Some(hit) = seabed.intersect_ray(&frame.origin, &d, self.cfg.max_range_m) {
+                    let n = seabed.normal_at(hit.point.x, hit.point.y);
+                    let cos_view = (-n.dot(&d)).max(0.25);
+                    let a = seabed.albedo_filtered(hit.point.x, hit.point.y, hit.t * pix / cos_view);
+                    *px = (255.0 * a).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        });
+        GrayImage::from_raw(w as u32, h as u32, buf).expect("buffer sized to the image")
+    }
+}
+
+/// Renders one picture (builds a [`Renderer`]; a dive should build one and reuse it).
+pub fn render(
+    seabed: &Seabed,
+    camera: &CameraModel,
+    cfg: &RenderConfig,
+    pose: &CameraPose,
+    rng_seed: u64,
+) -> Result<GrayImage, RenderError> {
+    Ok(Renderer::new(camera, cfg)?.render(seabed, pose, rng_seed))
+}
+
+/// The albedo through the camera without water, light or sensor (see [`Renderer::render_albedo`]).
+pub fn render_truth_albedo(
+    seabed: &Seabed,
+    camera: &CameraModel,
+    cfg: &RenderConfig,
+    pose: &CameraPose,
+) -> Result<GrayImage, RenderError> {
+    Ok(Renderer::new(camera, cfg)?.render_albedo(seabed, pose))
+}

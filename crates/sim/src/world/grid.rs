@@ -1,0 +1,445 @@
+//! The bottom as a regular grid of depths, bilinear between nodes, with a two-level min/max hierarchy
+//! for ray casting.
+//!
+//! Rays are cast exactly against the bilinear patches: along a ray the patch height is a quadratic in the
+//! ray parameter, so the first crossing inside a cell is found in closed form and no step size can skip a
+//! thin ledge at a grazing angle. The walk visits blocks of `BLOCK`×`BLOCK` cells first (2D DDA) and enters
+//! a block only where the ray's depth range overlaps the block's [shallowest, deepest] interval, so a ray
+//! through the empty water column costs a handful of block steps.
+
+use nalgebra::Vector3;
+
+/// Cells per block side of the coarse level.
+pub const BLOCK: usize = 16;
+
+/// Where a ray meets the bottom.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayHit {
+    /// Ray parameter (distance when the direction is a unit vector), m.
+    pub t: f64,
+    /// The point in {W}, NED metres.
+    pub point: Vector3<f64>,
+}
+
+/// Depths (NED z, positive down) on a regular north/east grid.
+#[derive(Debug, Clone)]
+pub struct HeightGrid {
+    /// North of node (0, 0), m.
+    pub x0: f64,
+    /// East of node (0, 0), m.
+    pub y0: f64,
+    /// Node spacing, m.
+    pub cell: f64,
+    /// Nodes along north.
+    pub ni: usize,
+    /// Nodes along east.
+    pub nj: usize,
+    /// Depth of node (i, j) at `i * nj + j`, m.
+    pub depth: Vec<f32>,
+    /// Rock cover of node (i, j) in 0..=255 (empty when the bottom carries no material map).
+    pub rock: Vec<u8>,
+    bni: usize,
+    bnj: usize,
+    block_min: Vec<f32>,
+    block_max: Vec<f32>,
+    min_depth: f64,
+    max_depth: f64,
+}
+
+impl HeightGrid {
+    /// A grid from its nodes; builds the hierarchy. `depth.len()` must be `ni * nj`, with ni, nj ≥ 2.
+    pub fn new(x0: f64, y0: f64, cell: f64, ni: usize, nj: usize, depth: Vec<f32>, rock: Vec<u8>) -> Self {
+        assert!(
+            ni >= 2 && nj >= 2 && depth.len() == ni * nj && (rock.is_empty() || rock.len() == depth.len())
+        );
+        let mut g = Self {
+            x0,
+            y0,
+            cell,
+            ni,
+            nj,
+            depth,
+            rock,
+            bni: 0,
+            bnj: 0,
+            block_min: Vec::new(),
+            block_max: Vec::new(),
+            min_depth: 0.0,
+            max_depth: 0.0,
+        };
+        g.rebuild_hierarchy();
+        g
+    }
+
+    /// Recomputes the block bounds after the nodes changed.
+    pub fn rebuild_hierarchy(&mut self) {
+        let (ci, cj) = (self.ni - 1, self.nj - 1);
+        self.bni = ci.div_ceil(BLOCK);
+        self.bnj = cj.div_ceil(BLOCK);
+        self.block_min = vec![f32::INFINITY; self.bni * self.bnj];
+        self.block_max = vec![f32::NEG_INFINITY; self.bni * self.bnj];
+        for bi in 0..self.bni {
+            let i1 = ((bi + 1) * BLOCK).min(ci);
+            for bj in 0..self.bnj {
+                let j1 = ((bj + 1) * BLOCK).min(cj);
+                let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                for i in bi * BLOCK..=i1 {
+                    for &d in &self.depth[i * self.nj + bj * BLOCK..=i * self.nj + j1] {
+                        lo = lo.min(d);
+                        hi = hi.max(d);
+                    }
+                }
+                self.block_min[bi * self.bnj + bj] = lo;
+                self.block_max[bi * self.bnj + bj] = hi;
+            }
+        }
+        let lo = self.block_min.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = self.block_max.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        self.min_depth = lo as f64;
+        self.max_depth = hi as f64;
+    }
+
+    /// (shallowest, deepest) depth of the grid, m.
+    pub fn depth_range(&self) -> (f64, f64) {
+        (self.min_depth, self.max_depth)
+    }
+
+    /// North extent (max) of the grid, m.
+    pub fn x1(&self) -> f64 {
+        self.x0 + (self.ni - 1) as f64 * self.cell
+    }
+
+    /// East extent (max) of the grid, m.
+    pub fn y1(&self) -> f64 {
+        self.y0 + (self.nj - 1) as f64 * self.cell
+    }
+
+    #[inline]
+    fn node(&self, i: usize, j: usize) -> f32 {
+        self.depth[i * self.nj + j]
+    }
+
+    /// Cell index and fraction of a coordinate, clamped to the grid.
+    #[inline]
+    fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
+        let gi = ((x - self.x0) / self.cell).clamp(0.0, (self.ni - 1) as f64);
+        let gj = ((y - self.y0) / self.cell).clamp(0.0, (self.nj - 1) as f64);
+        let i = (gi as usize).min(self.ni - 2);
+        let j = (gj as usize).min(self.nj - 2);
+        (i, j, gi - i as f64, gj - j as f64)
+    }
+
+    /// Bilinear depth at (x, y), m; outside the grid the edge value.
+    #[inline]
+    pub fn depth_at(&self, x: f64, y: f64) -> f64 {
+        let (i, j, s, r) = self.locate(x, y);
+        let h00 = self.node(i, j) as f64;
+        let h10 = self.node(i + 1, j) as f64;
+        let h01 = self.node(i, j + 1) as f64;
+        let h11 = self.node(i + 1, j + 1) as f64;
+        let a = h00 + s * (h10 - h00);
+        let b = h01 + s * (h11 - h01);
+        a + r * (b - a)
+    }
+
+    /// Bilinear rock cover at (x, y) in [0, 1] (0 without a material map).
+    #[inline]
+    pub fn rock_at(&self, x: f64, y: f64) -> f32 {
+        if self.rock.is_empty() {
+            return 0.0;
+        }
+        let (i, j, s, r) = self.locate(x, y);
+        let (s, r) = (s as f32, r as f32);
+        let n = |i: usize, j: usize| self.rock[i * self.nj + j] as f32;
+        let a = n(i, j) + s * (n(i + 1, j) - n(i, j));
+        let b = n(i, j + 1) + s * (n(i + 1, j + 1) - n(i, j + 1));
+        (a + r * (b - a)) * (1.0 / 255.0)
+    }
+
+    /// Central-difference gradient (∂z/∂x, ∂z/∂y) at node (i, j), one-sided on the border.
+    #[inline]
+    fn node_gradient(&self, i: usize, j: usize) -> (f64, f64) {
+        let (im, ip) = (i.saturating_sub(1), (i + 1).min(self.ni - 1));
+        let (jm, jp) = (j.saturating_sub(1), (j + 1).min(self.nj - 1));
+        let gx = (self.node(ip, j) - self.node(im, j)) as f64 / ((ip - im) as f64 * self.cell);
+        let gy = (self.node(i, jp) - self.node(i, jm)) as f64 / ((jp - jm) as f64 * self.cell);
+        (gx, gy)
+    }
+
+    /// Unit normal of the bottom at (x, y), pointing into the water (up, −z in NED). Gradients are taken at
+    /// the nodes and interpolated, so shading is smooth across cells (no faceting at the grid spacing).
+    pub fn normal_at(&self, x: f64, y: f64) -> Vector3<f64> {
+        let (i, j, s, r) = self.locate(x, y);
+        let g00 = self.node_gradient(i, j);
+        let g10 = self.node_gradient(i + 1, j);
+        let g01 = self.node_gradient(i, j + 1);
+        let g11 = self.node_gradient(i + 1, j + 1);
+        let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
+        let gx = lerp(lerp(g00.0, g10.0, s), lerp(g01.0, g11.0, s), r);
+        let gy = lerp(lerp(g00.1, g10.1, s), lerp(g01.1, g11.1, s), r);
+        Vector3::new(gx, gy, -1.0).normalize()
+    }
+
+    /// The first point where the ray `origin + t·dir`, t in [0, t_max], meets the bottom (the bilinear
+    /// surface over the grid). Rays leaving the grid's footprint miss.
+    pub fn intersect(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t_max: f64) -> Option<RayHit> {
+        // Work in grid units: gx = (x − x0)/cell, gy = (y − y0)/cell, z in metres.
+        let inv_cell = 1.0 / self.cell;
+        let ox = (origin.x - self.x0) * inv_cell;
+        let oy = (origin.y - self.y0) * inv_cell;
+        let (dx, dy, dz) = (dir.x * inv_cell, dir.y * inv_cell, dir.z);
+        let (oz, ci, cj) = (origin.z, (self.ni - 1) as f64, (self.nj - 1) as f64);
+
+        // Clip to the slab between the shallowest and deepest point, and to the grid's footprint.
+        let (mut t0, mut t1) = (0.0f64, t_max);
+        if dz.abs() < 1e-12 {
+            if oz < self.min_depth || oz > self.max_depth {
+                return None;
+            }
+        } else {
+            let ta = (self.min_depth - oz) / dz;
+            let tb = (self.max_depth - oz) / dz;
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+        }
+        for (o, d, hi) in [(ox, dx, ci), (oy, dy, cj)] {
+            if d.abs() < 1e-15 {
+                if o < 0.0 || o > hi {
+                    return None;
+                }
+            } else {
+                let ta = (0.0 - o) / d;
+                let tb = (hi - o) / d;
+                t0 = t0.max(ta.min(tb));
+                t1 = t1.min(ta.max(tb));
+            }
+        }
+        if t0 > t1 {
+            return None;
+        }
+
+        let bsize = BLOCK as f64;
+        let ray = Ray {
+            ox,
+            oy,
+            oz,
+            dx,
+            dy,
+            dz,
+        };
+        // Coarse DDA over blocks.
+        let hit = dda(&ray, t0, t1, bsize, self.bni, self.bnj, |bi, bj, ta, tb| {
+            let k = bi * self.bnj + bj;
+            let (za, zb) = (oz + dz * ta, oz + dz * tb);
+            let zhi = za.max(zb);
+            if zhi < self.block_min[k] as f64 {
+                // The ray stays above the block's highest point.
+                return None;
+            }
+            // Fine DDA over this block's cells.
+            let (i0, j0) = (bi * BLOCK, bj * BLOCK);
+            let ni = BLOCK.min(self.ni - 1 - i0);
+            let nj = BLOCK.min(self.nj - 1 - j0);
+            let sub = Ray {
+                ox: ray.ox - i0 as f64,
+                oy: ray.oy - j0 as f64,
+                ..ray
+            };
+            dda(&sub, ta, tb, 1.0, ni, nj, |li, lj, ca, cb| {
+                self.cell_hit(&ray, i0 + li, j0 + lj, ca, cb)
+            })
+        });
+        hit.map(|t| RayHit {
+            t,
+            point: origin + dir * t,
+        })
+    }
+
+    /// Exact first crossing of the ray with the bilinear patch of cell (i, j) over [ta, tb].
+    #[inline]
+    fn cell_hit(&self, ray: &Ray, i: usize, j: usize, ta: f64, tb: f64) -> Option<f64> {
+        let h00 = self.node(i, j) as f64;
+        let h10 = self.node(i + 1, j) as f64;
+        let h01 = self.node(i, j + 1) as f64;
+        let h11 = self.node(i + 1, j + 1) as f64;
+        let (za, zb) = (ray.oz + ray.dz * ta, ray.oz + ray.dz * tb);
+        let lo = h00.min(h10).min(h01).min(h11);
+        if za.max(zb) < lo {
+            return None;
+        }
+        // Patch h(s, r) = a + b s + c r + d s r with s, r the offsets inside the cell.
+        let (a, b, c, d) = (h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11);
+        let s0 = ray.ox - i as f64;
+        let r0 = ray.oy - j as f64;
+        // f(t) = z(t) − h(t) = f0 + f1 t + f2 t²; the ray is under the bottom where f ≥ 0.
+        let f0 = ray.oz - (a + b * s0 + c * r0 + d * s0 * r0);
+        let f1 = ray.dz - (b * ray.dx + c * ray.dy + d * (s0 * ray.dy + r0 * ray.dx));
+        let f2 = -d * ray.dx * ray.dy;
+        let f = |t: f64| f0 + t * (f1 + t * f2);
+        let fa = f(ta);
+        if fa >= 0.0 {
+            return Some(ta);
+        }
+        // Where f peaks inside the interval (if it does), a crossing may lie before it even when f(tb) < 0.
+        let mut end = tb;
+        if f(tb) < 0.0 {
+            if f2 >= 0.0 {
+                return None;
+            }
+            let tp = -f1 / (2.0 * f2);
+            if !(tp > ta && tp < tb) || f(tp) < 0.0 {
+                return None;
+            }
+            end = tp;
+        }
+        Some(root_in(&f, ta, end, f0, f1, f2))
+    }
+}
+
+/// A ray in grid units (x, y in cells, z in metres).
+#[derive(Clone, Copy)]
+struct Ray {
+    ox: f64,
+    oy: f64,
+    oz: f64,
+    dx: f64,
+    dy: f64,
+    dz: f64,
+}
+
+/// The crossing of f from negative at `ta` to non-negative at `tb`: the quadratic's root in the interval,
+/// polished by a few bisection steps if rounding put it outside.
+fn root_in(f: &dyn Fn(f64) -> f64, ta: f64, tb: f64, f0: f64, f1: f64, f2: f64) -> f64 {
+    let candidate = if f2.abs() < 1e-12 * (f1.abs() + 1e-30) {
+        -f0 / f1
+    } else {
+        let disc = (f1 * f1 - 4.0 * f2 * f0).max(0.0).sqrt();
+        // Numerically stable pair of roots.
+        let q = -0.5 * (f1 + f1.signum() * disc);
+        let (r1, r2) = (q / f2, if q != 0.0 { f0 / q } else { f64::NAN });
+        let inside = |r: f64| r.is_finite() && r >= ta - 1e-9 && r <= tb + 1e-9;
+        match (inside(r1), inside(r2)) {
+            (true, true) => r1.min(r2),
+            (true, false) => r1,
+            (false, true) => r2,
+            _ => f64::NAN,
+        }
+    };
+    if candidate.is_finite() && candidate >= ta - 1e-9 && candidate <= tb + 1e-9 {
+        return candidate.clamp(ta, tb);
+    }
+    let (mut lo, mut hi) = (ta, tb);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) >= 0.0 { hi = mid } else { lo = mid }
+    }
+    hi
+}
+
+/// 2D DDA (Amanatides & Woo) over square cells of side `size` in the ray's units, from t0 to t1, over
+/// cells [0, ni) × [0, nj); calls `visit(i, j, t_enter, t_exit)` in order until it returns a hit.
+#[inline]
+fn dda<F>(ray: &Ray, t0: f64, t1: f64, size: f64, ni: usize, nj: usize, mut visit: F) -> Option<f64>
+where
+    F: FnMut(usize, usize, f64, f64) -> Option<f64>,
+{
+    let px = (ray.ox + ray.dx * t0) / size;
+    let py = (ray.oy + ray.dy * t0) / size;
+    let mut i = (px.floor() as i64).clamp(0, ni as i64 - 1);
+    let mut j = (py.floor() as i64).clamp(0, nj as i64 - 1);
+    let axis = |d: f64, cell: i64, o: f64| -> (i64, f64, f64) {
+        if d > 0.0 {
+            let next = ((cell + 1) as f64 * size - o) / d;
+            (1, next, size / d)
+        } else if d < 0.0 {
+            let next = (cell as f64 * size - o) / d;
+            (-1, next, -size / d)
+        } else {
+            (0, f64::INFINITY, f64::INFINITY)
+        }
+    };
+    let (si, mut ti, dti) = axis(ray.dx, i, ray.ox);
+    let (sj, mut tj, dtj) = axis(ray.dy, j, ray.oy);
+    let mut t = t0;
+    loop {
+        let t_exit = ti.min(tj).min(t1);
+        if let Some(hit) = visit(i as usize, j as usize, t, t_exit) {
+            return Some(hit);
+        }
+        if t_exit >= t1 {
+            return None;
+        }
+        t = t_exit;
+        if ti < tj {
+            i += si;
+            ti += dti;
+        } else {
+            j += sj;
+            tj += dtj;
+        }
+        if i < 0 || j < 0 || i >= ni as i64 || j >= nj as i64 {
+            return None;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tilted(n: usize) -> HeightGrid {
+        // z = 10 + 0.3 x − 0.2 y on a 1 cm grid.
+        let cell = 0.01;
+        let mut d = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                d.push((10.0 + 0.3 * i as f64 * cell - 0.2 * j as f64 * cell) as f32);
+            }
+        }
+        HeightGrid::new(0.0, 0.0, cell, n, n, d, Vec::new())
+    }
+
+    #[test]
+    fn rays_hit_a_plane_where_algebra_says() {
+        let g = tilted(101);
+        for (o, dir) in [
+            (Vector3::new(0.3, 0.4, 9.0), Vector3::new(0.0, 0.0, 1.0)),
+            (Vector3::new(0.3, 0.4, 9.0), Vector3::new(0.2, -0.1, 1.0)),
+            // Grazing: 8.5° below the horizontal, against the slope.
+            (Vector3::new(0.7, 0.2, 9.97), Vector3::new(-0.5, 0.3, 0.087)),
+        ] {
+            let d = dir.normalize();
+            // Plane: z − 0.3 x + 0.2 y = 10.
+            let t = (10.0 - (o.z - 0.3 * o.x + 0.2 * o.y)) / (d.z - 0.3 * d.x + 0.2 * d.y);
+            let hit = g.intersect(&o, &d, 100.0).expect("hit");
+            assert!(t > 0.0 && (hit.t - t).abs() < 1e-5, "{} vs {}", hit.t, t);
+        }
+    }
+
+    #[test]
+    fn a_grazing_ray_does_not_pass_through_a_one_cell_spike() {
+        let n = 200;
+        let mut d = vec![5.0f32; n * n];
+        d[100 * n + 150] = 4.0; // a needle 1 m tall at x = 1.00, y = 1.50
+        let g = HeightGrid::new(0.0, 0.0, 0.01, n, n, d, Vec::new());
+        // Nearly horizontal ray at 4.9 m depth, along +y through x = 1.0.
+        let o = Vector3::new(1.0, 0.0, 4.9);
+        let dir = Vector3::new(0.0, 1.0, 0.001).normalize();
+        let hit = g.intersect(&o, &dir, 10.0).expect("hit the needle");
+        assert!((hit.point.y - 1.49).abs() < 0.011, "{:?}", hit.point);
+        // And a ray pointing up from under the water column never hits.
+        assert!(
+            g.intersect(&Vector3::new(1.0, 1.0, 3.0), &Vector3::new(0.0, 0.0, -1.0), 10.0)
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn normals_point_up_and_follow_the_slope() {
+        let g = tilted(51);
+        let n = g.normal_at(0.2, 0.2);
+        let expect = Vector3::new(0.3, -0.2, -1.0).normalize();
+        // f32 depths near 10 m carry ~1 µm of rounding, i.e. 1e-4 of slope over a 1 cm cell.
+        assert!((n - expect).norm() < 1e-3, "{n:?}");
+    }
+}

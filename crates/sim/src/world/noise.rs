@@ -1,0 +1,151 @@
+//! Seeded, band-limited gradient noise: the raw material of the relief and the texture.
+//!
+//! Written here rather than taken from a noise crate because the renderer needs two things those crates
+//! do not expose together: every octave of a fractal sum faded out individually once its wavelength falls
+//! below twice the pixel footprint (so a far view averages the grain instead of aliasing it), and a lattice
+//! hash keyed by the world seed, so a layer is a pure function of (x, y, seed) with no tables to build.
+
+/// Cell-corner hash (a 32-bit integer mix in the style of Murmur3's finaliser).
+#[inline]
+fn hash(ix: i32, iy: i32, seed: u32) -> u32 {
+    let mut h = (ix as u32).wrapping_mul(0x8da6_b343) ^ (iy as u32).wrapping_mul(0xd816_3841) ^ seed;
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7feb_352d);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846c_a68b);
+    h ^= h >> 16;
+    h
+}
+
+/// Sixteen unit gradients, evenly spread over the circle.
+const GRADIENTS: [(f32, f32); 16] = {
+    let mut g = [(0.0f32, 0.0f32); 16];
+    // cos/sin of k·22.5° written out, because const fn trigonometry is not available.
+    let c = [
+        1.0, 0.923_88, 0.707_107, 0.382_683, 0.0, -0.382_683, -0.707_107, -0.923_88, -1.0, -0.923_88,
+        -0.707_107, -0.382_683, 0.0, 0.382_683, 0.707_107, 0.923_88,
+    ];
+    let mut k = 0;
+    while k < 16 {
+        g[k] = (c[k], c[(k + 12) % 16]);
+        k += 1;
+    }
+    g
+};
+
+#[inline]
+fn fade(t: f32) -> f32 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+/// Gradient (Perlin-style) noise at (x, y) in lattice units; zero mean, roughly within [-1, 1].
+#[inline]
+pub fn gradient(x: f32, y: f32, seed: u32) -> f32 {
+    let xf = x.floor();
+    let yf = y.floor();
+    let (ix, iy) = (xf as i32, yf as i32);
+    let (fx, fy) = (x - xf, y - yf);
+    let dot = |cx: i32, cy: i32, dx: f32, dy: f32| {
+        let (gx, gy) = GRADIENTS[(hash(cx, cy, seed) >> 28) as usize];
+        gx * dx + gy * dy
+    };
+    let n00 = dot(ix, iy, fx, fy);
+    let n10 = dot(ix + 1, iy, fx - 1.0, fy);
+    let n01 = dot(ix, iy + 1, fx, fy - 1.0);
+    let n11 = dot(ix + 1, iy + 1, fx - 1.0, fy - 1.0);
+    let (u, v) = (fade(fx), fade(fy));
+    let a = n00 + u * (n10 - n00);
+    let b = n01 + u * (n11 - n01);
+    // 1.4 brings the 2D Perlin range (±√½) close to ±1.
+    1.4 * (a + v * (b - a))
+}
+
+/// Weight of a component of wavelength `wavelength_m` seen through a pixel footprint `footprint_m`:
+/// one above four footprints, zero at the Nyquist limit (two footprints), smooth in between.
+#[inline]
+pub fn band_weight(wavelength_m: f32, footprint_m: f32) -> f32 {
+    let t = ((wavelength_m / footprint_m.max(1e-6)) - 2.0) * 0.5;
+    smoothstep01(t)
+}
+
+/// Fractal sum of `octaves` octaves of gradient noise, the first of wavelength `wavelength_m`, each next
+/// one half as long and `gain` times as strong, divided by the sum of the amplitudes: a zero-mean field in
+/// roughly [-1, 1]. Octaves finer than the footprint allows are dropped (their mean, zero, is what a pixel
+/// sees).
+#[inline]
+pub fn fbm(x: f64, y: f64, wavelength_m: f32, octaves: u32, gain: f32, footprint_m: f32, seed: u32) -> f32 {
+    // The normaliser counts every octave, evaluated or not, so a far view is the same field minus its
+    // fine detail rather than a rescaled one.
+    let mut norm = 0.0;
+    let mut amp = 1.0;
+    for _ in 0..octaves {
+        norm += amp;
+        amp *= gain;
+    }
+    let mut sum = 0.0;
+    let mut amp = 1.0;
+    let mut lambda = wavelength_m;
+    for o in 0..octaves {
+        let w = band_weight(lambda, footprint_m);
+        if w <= 0.0 {
+            break;
+        }
+        // Each octave is evaluated in lattice units; dividing in f64 before going to f32 keeps precision far
+        // from the origin (a 30 m area at 1 mm wavelength is 3·10⁴ lattice cells).
+        let inv = 1.0 / lambda as f64;
+        let n = gradient(
+            (x * inv) as f32,
+            (y * inv) as f32,
+            seed.wrapping_add(o.wrapping_mul(0x9e37_79b9)),
+        );
+        sum += w * amp * n;
+        amp *= gain;
+        lambda *= 0.5;
+    }
+    if norm > 0.0 { sum / norm } else { 0.0 }
+}
+
+/// Smoothstep on [0, 1] (clamped).
+#[inline]
+pub fn smoothstep01(t: f32) -> f32 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Smoothstep from `e0` to `e1` (either order).
+#[inline]
+pub fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
+    smoothstep01((x - e0) / (e1 - e0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gradient_noise_is_zero_mean_bounded_and_seeded() {
+        let (mut s, mut s2, mut mx) = (0.0f64, 0.0f64, 0.0f32);
+        let n = 200;
+        for i in 0..n {
+            for j in 0..n {
+                let v = gradient(i as f32 * 0.173, j as f32 * 0.191, 7);
+                s += v as f64;
+                s2 += (v * v) as f64;
+                mx = mx.max(v.abs());
+            }
+        }
+        let m = s / (n * n) as f64;
+        let sd = (s2 / (n * n) as f64 - m * m).sqrt();
+        assert!(m.abs() < 0.03, "mean {m}");
+        assert!(sd > 0.15 && sd < 0.5, "sd {sd}");
+        assert!(mx <= 1.05, "max {mx}");
+        assert_ne!(gradient(3.3, 4.4, 1), gradient(3.3, 4.4, 2));
+    }
+
+    #[test]
+    fn octaves_below_nyquist_are_dropped() {
+        // With a footprint of 1 m, a 1 mm grain contributes nothing.
+        assert_eq!(fbm(1.23, 4.56, 0.001, 3, 0.5, 1.0, 3), 0.0);
+        assert!(band_weight(0.01, 0.001) == 1.0 && band_weight(0.002, 0.001) == 0.0);
+    }
+}

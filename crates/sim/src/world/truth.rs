@@ -1,0 +1,109 @@
+//! Truth products of a seabed: the orthophoto of an area and the mussel targets in it.
+
+use std::io::Write;
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::{Area, Seabed, WorldError};
+
+/// Which part of the bottom an orthophoto shows and at what pixel size.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OrthoView {
+    /// The rectangle, {W}.
+    pub area: Area,
+    /// Pixel size, m (1 mm is the mosaic's resolution).
+    pub metres_per_pixel: f64,
+}
+
+/// Geometry of a written orthophoto (`truth/orthophoto.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OrthophotoInfo {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Pixel size, m.
+    pub metres_per_pixel: f64,
+    /// North of the centre of the top-left pixel in {W}, m. Rows run south, columns east.
+    pub north_m: f64,
+    /// East of the centre of the top-left pixel in {W}, m.
+    pub east_m: f64,
+    /// Pixel value = round(255 · albedo).
+    pub encoding: String,
+}
+
+impl OrthoView {
+    /// Pixel counts and top-left pixel centre.
+    pub fn info(&self) -> OrthophotoInfo {
+        let m = self.metres_per_pixel;
+        let width = (self.area.east_len_m / m).round().max(1.0) as u32;
+        let height = (self.area.north_len_m / m).round().max(1.0) as u32;
+        OrthophotoInfo {
+            width,
+            height,
+            metres_per_pixel: m,
+            north_m: self.area.north_min_m + self.area.north_len_m - 0.5 * m,
+            east_m: self.area.east_min_m + 0.5 * m,
+            encoding: "grey = round(255 * albedo); north up".to_string(),
+        }
+    }
+}
+
+/// Renders the albedo over `view`, each pixel filtered over its own footprint.
+pub fn orthophoto(seabed: &Seabed, view: &OrthoView) -> image::GrayImage {
+    let info = view.info();
+    let (w, h) = (info.width as usize, info.height as usize);
+    let m = view.metres_per_pixel;
+    let mut buf = vec![0u8; w * h];
+    buf.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
+        let x = info.north_m - r as f64 * m;
+        for (c, px) in row.iter_mut().enumerate() {
+            let a = seabed.albedo_filtered(x, info.east_m + c as f64 * m, m);
+            *px = (255.0 * a).round().clamp(0.0, 255.0) as u8;
+        }
+    });
+    image::GrayImage::from_raw(info.width, info.height, buf).expect("buffer sized to the image")
+}
+
+/// Writes the truth files under `dir/truth/`.
+pub fn write(seabed: &Seabed, dir: &Path, view: &OrthoView) -> Result<OrthophotoInfo, WorldError> {
+    if !(view.metres_per_pixel.is_finite() && view.metres_per_pixel > 0.0) {
+        return Err(WorldError::Config {
+            field: "metres_per_pixel",
+            reason: "must be positive".into(),
+        });
+    }
+    let truth = dir.join("truth");
+    std::fs::create_dir_all(&truth).map_err(|source| WorldError::Io {
+        path: truth.clone(),
+        source,
+    })?;
+    let info = view.info();
+    let png = truth.join("orthophoto.png");
+    orthophoto(seabed, view)
+        .save(&png)
+        .map_err(|source| WorldError::Image {
+            path: png.clone(),
+            source,
+        })?;
+    let json = truth.join("orthophoto.json");
+    let text = serde_json::to_string_pretty(&info).expect("plain struct serialises");
+    std::fs::write(&json, text).map_err(|source| WorldError::Io {
+        path: json.clone(),
+        source,
+    })?;
+    let csv = truth.join("targets.csv");
+    let io = |source| WorldError::Io {
+        path: csv.clone(),
+        source,
+    };
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv).map_err(io)?);
+    writeln!(f, "x,y,z,diameter_m").map_err(io)?;
+    for m in seabed.mussels().iter().filter(|m| view.area.contains(m.x, m.y)) {
+        writeln!(f, "{:.5},{:.5},{:.5},{:.5}", m.x, m.y, m.z, m.diameter_m).map_err(io)?;
+    }
+    f.flush().map_err(io)?;
+    Ok(info)
+}
