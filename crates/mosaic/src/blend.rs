@@ -1,0 +1,1211 @@
+//! Blending (paper §5.5): from placed images to one seamless mosaic raster.
+//!
+//! 1. Every output pixel looks into the images that cover it (grid → {W} → inverse homography →
+//!    distortion → bilinear sample of the flat-field-compensated log image) and takes the one whose
+//!    weight — falling with the distance to the image centre — is highest: the *composite* and its label
+//!    map, whose label boundaries are the seams.
+//! 2. Gradient domain: inside one label the target gradient is that image's own; across a seam it is the
+//!    average of the two images' gradients over that edge (each image sampled on both sides), or zero
+//!    ([`SeamGradients`]). The intensities are recovered by solving the screened Poisson equation
+//!    `−∇²I + s·I = −div G + s·composite` with Neumann conditions on the coverage mask
+//!    ([`crate::poisson`]). Everything happens on `ln(I + 1)`, where the gains of different exposures and
+//!    the lighting are offsets, which is what gradient-domain blending removes exactly.
+//!
+//! Key decision (bounded memory): **coarse global solve + per-tile fine solves.** The whole mosaic is
+//! solved once at a coarse resolution (factor 2^k, at most [`BlendConfig::coarse_max_px`] cells, sampled
+//! from each image's pyramid level so nothing aliases); that carries every low frequency across the
+//! whole survey, which no tile can see. Then the fine mosaic is produced tile by tile, band by band: each
+//! tile plus a margin is composited and solved at full resolution with Dirichlet values on its margin's
+//! outer ring equal to the *fine composite plus the upsampled coarse correction* (`I_c − composite_c`);
+//! the margin lets the boundary's small high-frequency error decay before the tile's core, so tiles agree
+//! where they meet. Memory is the coarse problem plus a few tiles plus the images one band touches,
+//! whatever the mosaic's size; rows leave through a sink in order (the GeoTIFF writer streams them).
+//! When the whole mosaic fits in the coarse cap, the coarse solve *is* the full-resolution solve.
+
+use crate::ImagePlacement;
+use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator};
+use crate::poisson::{CellKind, PoissonConfig, PoissonError, PoissonSolver};
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use thiserror::Error;
+use types::CameraModel;
+
+/// Label of a pixel no image covers.
+pub const NO_LABEL: u32 = u32::MAX;
+
+/// How gradients across a seam are compensated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeamGradients {
+    /// The mean of both images' gradients over the seam edge (keeps texture that crosses the seam).
+    Average,
+    /// Zero: the seam edge asks for no change at all (the simplest form of Pérez et al.).
+    Zero,
+}
+
+/// Parameters of the blending; one TOML section `[blend]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BlendConfig {
+    /// Side of the square tiles of the fine pass, output pixels (the memory cap of one tile solve).
+    pub tile_px: usize,
+    /// Margin solved around every tile and thrown away, output pixels.
+    pub margin_px: usize,
+    /// Most cells of the coarse global solve; a mosaic of at most this many pixels is solved in one piece.
+    pub coarse_max_px: usize,
+    /// Screening weight `s` (per pixel², dimensionless): how strongly the result is held to the
+    /// composite's own level; tiny, so that seams are removed but the mean level is defined.
+    pub screening: f32,
+    /// Seam-gradient compensation.
+    pub seam_gradients: SeamGradients,
+    /// Percentiles (0–100) of the blended mosaic mapped to 0 and 255 in the 8-bit output; `None` writes
+    /// the blended intensities as they are.
+    pub stretch_percentiles: Option<(f64, f64)>,
+    /// Estimate and divide out a flat field (the spots' lighting).
+    pub compensate_lighting: bool,
+    /// The flat-field estimate.
+    pub flat_field: FlatFieldConfig,
+    /// The multigrid solver.
+    pub poisson: PoissonConfig,
+}
+
+impl Default for BlendConfig {
+    fn default() -> Self {
+        Self {
+            tile_px: 512,
+            margin_px: 48,
+            coarse_max_px: 2_000_000,
+            screening: 1e-6,
+            seam_gradients: SeamGradients::Average,
+            stretch_percentiles: Some((0.5, 99.5)),
+            compensate_lighting: true,
+            flat_field: FlatFieldConfig::default(),
+            poisson: PoissonConfig::default(),
+        }
+    }
+}
+
+/// What stops a blend.
+#[derive(Debug, Error)]
+pub enum BlendError {
+    /// An image could not be read.
+    #[error("cannot read image {file}: {reason}")]
+    Image {
+        /// The file.
+        file: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The inputs are unusable.
+    #[error("blend: {0}")]
+    BadInput(String),
+    /// The Poisson solver refused a problem (a bug if it happens: the blender builds the problems).
+    #[error(transparent)]
+    Poisson(#[from] PoissonError),
+    /// The sink refused rows (e.g. the GeoTIFF could not be written).
+    #[error("writing the mosaic: {0}")]
+    Sink(String),
+}
+
+/// The output raster: `width × height` pixels and the affine map from a pixel centre's indices to {W}.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MosaicGrid {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `[north, east] = pixel_to_world · [col, row, 1]` for the centre of pixel (col, row), metres.
+    pub pixel_to_world: [[f64; 3]; 2],
+}
+
+impl MosaicGrid {
+    /// A grid whose rows run along {W}'s east axis and columns along south; the top-left pixel's
+    /// corner is at (`north_max`, `east_min`).
+    pub fn north_up(north_max: f64, east_min: f64, pixel_m: f64, width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            pixel_to_world: [
+                [0.0, -pixel_m, north_max - 0.5 * pixel_m],
+                [pixel_m, 0.0, east_min + 0.5 * pixel_m],
+            ],
+        }
+    }
+
+    /// {W} (north, east) of the centre of pixel (col, row); fractional indices allowed.
+    pub fn world(&self, col: f64, row: f64) -> (f64, f64) {
+        let m = &self.pixel_to_world;
+        (
+            m[0][0] * col + m[0][1] * row + m[0][2],
+            m[1][0] * col + m[1][1] * row + m[1][2],
+        )
+    }
+
+    fn matrix(&self) -> Matrix3<f64> {
+        let m = &self.pixel_to_world;
+        Matrix3::new(
+            m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], 0.0, 0.0, 1.0,
+        )
+    }
+
+    /// The grid coarser by `factor`: its pixel (C, R) covers fine pixels `C·f .. C·f + f`.
+    pub fn coarsened(&self, factor: usize) -> Self {
+        let f = factor as f64;
+        let o = (f - 1.0) / 2.0;
+        let m = &self.pixel_to_world;
+        let row = |r: [f64; 3]| [r[0] * f, r[1] * f, r[0] * o + r[1] * o + r[2]];
+        Self {
+            width: self.width.div_ceil(factor),
+            height: self.height.div_ceil(factor),
+            pixel_to_world: [row(m[0]), row(m[1])],
+        }
+    }
+}
+
+/// Where the blender gets its images: 8-bit grey, the size of the camera model.
+pub trait ImageSource: Sync {
+    /// Loads image `index` (its placement's `file` is given for messages and file-based sources).
+    fn load(&self, index: usize, file: &Path) -> Result<image::GrayImage, BlendError>;
+}
+
+/// Reads image files (any format the `image` crate decodes; colour is converted to luma).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FileImages;
+
+impl ImageSource for FileImages {
+    fn load(&self, _index: usize, file: &Path) -> Result<image::GrayImage, BlendError> {
+        image::open(file)
+            .map(|i| i.to_luma8())
+            .map_err(|e| BlendError::Image {
+                file: file.to_path_buf(),
+                reason: e.to_string(),
+            })
+    }
+}
+
+/// Images already in memory, indexed like the placements.
+#[derive(Debug, Clone, Default)]
+pub struct MemoryImages(pub Vec<image::GrayImage>);
+
+impl ImageSource for MemoryImages {
+    fn load(&self, index: usize, file: &Path) -> Result<image::GrayImage, BlendError> {
+        self.0.get(index).cloned().ok_or_else(|| BlendError::Image {
+            file: file.to_path_buf(),
+            reason: format!("no image {index} in memory"),
+        })
+    }
+}
+
+/// Rows of the blended mosaic, handed to the sink top to bottom.
+#[derive(Debug)]
+pub struct BlendedRows<'a> {
+    /// First row.
+    pub y0: usize,
+    /// Number of rows.
+    pub rows: usize,
+    /// Row length.
+    pub width: usize,
+    /// Blended `ln(I + 1)`, NaN outside coverage.
+    pub log: &'a [f32],
+    /// The plain composite `ln(I + 1)` (highest weight image per pixel), NaN outside coverage.
+    pub composite: &'a [f32],
+    /// Index of the placement each composite pixel came from, [`NO_LABEL`] outside coverage.
+    pub labels: &'a [u32],
+    /// 8-bit grey after the tone map, 0 outside coverage.
+    pub gray: &'a [u8],
+    /// 255 inside coverage, 0 outside.
+    pub alpha: &'a [u8],
+}
+
+/// What a blend did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlendStats {
+    /// Output size.
+    pub width: usize,
+    /// Output size.
+    pub height: usize,
+    /// Coarse factor of the global solve (1: solved in one piece at full resolution).
+    pub coarse_factor: usize,
+    /// Fine tiles solved (0 when the coarse solve was the full one).
+    pub tiles: usize,
+    /// Covered output pixels.
+    pub covered_px: usize,
+    /// Most multigrid iterations of any solve.
+    pub max_solver_cycles: usize,
+    /// Worst final relative residual of any solve.
+    pub worst_residual: f64,
+    /// Linear intensities mapped to 0 and 255.
+    pub tone_range: (f64, f64),
+    /// Images that contributed.
+    pub images_used: usize,
+    /// Images left out, with the reason.
+    pub images_skipped: Vec<(PathBuf, String)>,
+    /// Images that went into the flat field (0: none estimated).
+    pub flat_field_images: usize,
+}
+
+/// Progress of a long step: (step name, done, total).
+pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+/// Everything a blend needs.
+pub struct BlendInputs<'a> {
+    /// The images' placements in {W}.
+    pub placements: &'a [ImagePlacement],
+    /// The camera that took them (its distortion is applied when sampling).
+    pub camera: &'a CameraModel,
+    /// Where the pixels come from.
+    pub source: &'a dyn ImageSource,
+    /// The output raster.
+    pub grid: &'a MosaicGrid,
+    /// Parameters.
+    pub config: &'a BlendConfig,
+    /// A flat field estimated elsewhere; `None` estimates one here when the config asks for it.
+    pub flat_field: Option<FlatField>,
+}
+
+/// One image as seen from one grid.
+#[derive(Debug, Clone)]
+struct View {
+    index: usize,
+    /// Grid pixel indices → homogeneous undistorted image pixel.
+    g: [f64; 9],
+    /// Bounding box in grid pixels, [x0, x1) × [y0, y1).
+    bbox: [usize; 4],
+    /// Pyramid level to sample.
+    level: usize,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Cam {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    k1: f64,
+    k2: f64,
+    w: f64,
+    h: f64,
+    half_u: f64,
+    half_v: f64,
+}
+
+impl Cam {
+    fn new(c: &CameraModel) -> Self {
+        let (w, h) = (c.width as f64, c.height as f64);
+        Self {
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            k1: c.k1,
+            k2: c.k2,
+            w,
+            h,
+            half_u: c.cx.max(w - 1.0 - c.cx).max(0.5),
+            half_v: c.cy.max(h - 1.0 - c.cy).max(0.5),
+        }
+    }
+
+    /// Distorted pixel of grid pixel (c, r) through view `g`, or None outside the image.
+    #[inline]
+    fn image_point(&self, g: &[f64; 9], c: f64, r: f64) -> Option<(f64, f64)> {
+        let z = g[6] * c + g[7] * r + g[8];
+        if z <= 0.0 {
+            return None;
+        }
+        let uu = (g[0] * c + g[1] * r + g[2]) / z;
+        let vv = (g[3] * c + g[4] * r + g[5]) / z;
+        let (xn, yn) = ((uu - self.cx) / self.fx, (vv - self.cy) / self.fy);
+        let r2 = xn * xn + yn * yn;
+        let d = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
+        let (u, v) = (self.cx + self.fx * xn * d, self.cy + self.fy * yn * d);
+        (u >= 0.0 && v >= 0.0 && u <= self.w - 1.0 && v <= self.h - 1.0).then_some((u, v))
+    }
+
+    /// The blending weight: highest at the image centre, zero on its border.
+    #[inline]
+    fn weight(&self, u: f64, v: f64) -> f64 {
+        let dx = ((u - self.cx) / self.half_u).min(1.0);
+        let dy = ((v - self.cy) / self.half_v).min(1.0);
+        (1.0 - dx * dx) * (1.0 - dy * dy) + 1e-9
+    }
+}
+
+/// A compensated log image and its 2× box pyramid.
+struct SourceImage {
+    /// Levels kept; `levels[k]` is None when level k was dropped to save memory.
+    levels: Vec<Option<Plane>>,
+}
+
+struct Plane {
+    w: usize,
+    h: usize,
+    data: Vec<f32>,
+}
+
+impl Plane {
+    fn half(&self) -> Plane {
+        let (w, h) = (self.w.div_ceil(2), self.h.div_ceil(2));
+        let mut data = vec![0.0; w * h];
+        for y in 0..h {
+            let (y0, y1) = (2 * y, (2 * y + 1).min(self.h - 1));
+            for x in 0..w {
+                let (x0, x1) = (2 * x, (2 * x + 1).min(self.w - 1));
+                let a = &self.data;
+                data[y * w + x] = 0.25
+                    * (a[y0 * self.w + x0] + a[y0 * self.w + x1] + a[y1 * self.w + x0] + a[y1 * self.w + x1]);
+            }
+        }
+        Plane { w, h, data }
+    }
+
+    #[inline]
+    fn bilinear(&self, u: f64, v: f64) -> f32 {
+        let u = u.clamp(0.0, (self.w - 1) as f64);
+        let v = v.clamp(0.0, (self.h - 1) as f64);
+        let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.w - 1), (y0 + 1).min(self.h - 1));
+        let (fx, fy) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
+        let a = &self.data;
+        let top = a[y0 * self.w + x0] + fx * (a[y0 * self.w + x1] - a[y0 * self.w + x0]);
+        let bot = a[y1 * self.w + x0] + fx * (a[y1 * self.w + x1] - a[y1 * self.w + x0]);
+        top + fy * (bot - top)
+    }
+}
+
+impl SourceImage {
+    fn build(img: &image::GrayImage, flat: &FlatField, keep_from: usize, keep_to: usize) -> Self {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let mut plane = Plane {
+            w,
+            h,
+            data: flat.compensate_log(img.as_raw(), w, h),
+        };
+        let mut levels = Vec::new();
+        for k in 0..=keep_to {
+            let next = (k < keep_to).then(|| plane.half());
+            levels.push((k >= keep_from).then_some(plane));
+            match next {
+                Some(p) => plane = p,
+                None => break,
+            }
+        }
+        Self { levels }
+    }
+
+    #[inline]
+    fn sample(&self, level: usize, u: f64, v: f64) -> f32 {
+        let p = self.levels[level].as_ref().expect("level kept");
+        let s = (1u32 << level) as f64;
+        p.bilinear((u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5)
+    }
+}
+
+type Cache = HashMap<usize, Arc<SourceImage>>;
+
+/// The views of every usable placement on `grid`, or an error naming a degenerate placement.
+fn views_for(
+    grid: &MosaicGrid,
+    placements: &[ImagePlacement],
+    usable: &[bool],
+    cam: &Cam,
+    max_level: usize,
+) -> Result<Vec<View>, BlendError> {
+    let m = grid.matrix();
+    let m_inv = m
+        .try_inverse()
+        .ok_or_else(|| BlendError::BadInput("the mosaic grid's pixel-to-world map is singular".into()))?;
+    let mut views = Vec::new();
+    let camera_model = |u: f64, v: f64| {
+        // Undistort a border pixel by fixed-point iteration (same as CameraModel::unproject_normalised).
+        let (xd, yd) = ((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..30 {
+            let r2 = x * x + y * y;
+            let d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
+            x = xd / d;
+            y = yd / d;
+        }
+        (cam.cx + cam.fx * x, cam.cy + cam.fy * y)
+    };
+    for (index, p) in placements.iter().enumerate() {
+        if !usable[index] {
+            continue;
+        }
+        let h = p.image_to_world;
+        let h_inv = h
+            .try_inverse()
+            .filter(|_| h.iter().all(|v| v.is_finite()))
+            .ok_or_else(|| {
+                BlendError::BadInput(format!(
+                    "placement of {} has a singular or non-finite homography",
+                    p.file.display()
+                ))
+            })?;
+        let g = h_inv * m;
+        let to_grid = m_inv * h;
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        let n = 24;
+        let mut border = Vec::with_capacity(4 * n);
+        for i in 0..n {
+            let t = i as f64 / n as f64;
+            border.push((t * (cam.w - 1.0), 0.0));
+            border.push((cam.w - 1.0, t * (cam.h - 1.0)));
+            border.push(((1.0 - t) * (cam.w - 1.0), cam.h - 1.0));
+            border.push((0.0, (1.0 - t) * (cam.h - 1.0)));
+        }
+        let mut ok = true;
+        for (u, v) in border {
+            let (uu, vv) = camera_model(u, v);
+            let q = to_grid * nalgebra::Vector3::new(uu, vv, 1.0);
+            if q.z <= 0.0 || !q.x.is_finite() || !q.y.is_finite() {
+                ok = false;
+                break;
+            }
+            let (gx, gy) = (q.x / q.z, q.y / q.z);
+            x0 = x0.min(gx);
+            y0 = y0.min(gy);
+            x1 = x1.max(gx);
+            y1 = y1.max(gy);
+        }
+        if !ok {
+            return Err(BlendError::BadInput(format!(
+                "placement of {} puts the image behind the camera",
+                p.file.display()
+            )));
+        }
+        let clip = |v: f64, hi: usize| v.clamp(0.0, hi as f64) as usize;
+        let bbox = [
+            clip(x0.floor() - 1.0, grid.width),
+            clip(x1.ceil() + 2.0, grid.width),
+            clip(y0.floor() - 1.0, grid.height),
+            clip(y1.ceil() + 2.0, grid.height),
+        ];
+        if bbox[0] >= bbox[1] || bbox[2] >= bbox[3] {
+            continue; // entirely off this grid
+        }
+        // Image pixels per grid pixel near the image centre → pyramid level.
+        let c = to_grid * nalgebra::Vector3::new(cam.cx, cam.cy, 1.0);
+        let (gc, gr) = (c.x / c.z, c.y / c.z);
+        let at = |dc: f64, dr: f64| {
+            let q = h_inv * m * nalgebra::Vector3::new(gc + dc, gr + dr, 1.0);
+            (q.x / q.z, q.y / q.z)
+        };
+        let (p0, pu, pv) = (at(0.0, 0.0), at(1.0, 0.0), at(0.0, 1.0));
+        let det = ((pu.0 - p0.0) * (pv.1 - p0.1) - (pu.1 - p0.1) * (pv.0 - p0.0)).abs();
+        let footprint = det.sqrt();
+        let level = if footprint >= 2.0 {
+            (footprint.log2().floor() as usize).min(max_level)
+        } else {
+            0
+        };
+        let gm: [f64; 9] = std::array::from_fn(|i| g[(i / 3, i % 3)]);
+        views.push(View {
+            index,
+            g: gm,
+            bbox,
+            level,
+        });
+    }
+    Ok(views)
+}
+
+/// One rectangle of a grid, composited and ready to solve.
+struct Region {
+    x0: usize,
+    y0: usize,
+    w: usize,
+    h: usize,
+    label: Vec<u32>,
+    value: Vec<f32>,
+}
+
+/// Composites a rectangle: per pixel the highest-weight view and its sample.
+fn composite(views: &[View], cands: &[usize], cache: &Cache, cam: &Cam, rect: [usize; 4]) -> Region {
+    let [x0, x1, y0, y1] = rect;
+    let (w, h) = (x1 - x0, y1 - y0);
+    let mut label = vec![NO_LABEL; w * h];
+    let mut value = vec![f32::NAN; w * h];
+    label
+        .par_chunks_mut(w)
+        .zip(value.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(ry, (lrow, vrow))| {
+            let y = y0 + ry;
+            let row_cands: Vec<usize> = cands
+                .iter()
+                .copied()
+                .filter(|&k| views[k].bbox[2] <= y && y < views[k].bbox[3])
+                .collect();
+            for rx in 0..w {
+                let x = x0 + rx;
+                let (mut best, mut best_w, mut best_uv) = (usize::MAX, 0.0, (0.0, 0.0));
+                for &k in &row_cands {
+                    let v = &views[k];
+                    if x < v.bbox[0] || x >= v.bbox[1] {
+                        continue;
+                    }
+                    if let Some((u, vv)) = cam.image_point(&v.g, x as f64, y as f64) {
+                        let wt = cam.weight(u, vv);
+                        if wt > best_w {
+                            (best, best_w, best_uv) = (k, wt, (u, vv));
+                        }
+                    }
+                }
+                if best != usize::MAX {
+                    let v = &views[best];
+                    lrow[rx] = best as u32;
+                    vrow[rx] = cache[&v.index].sample(v.level, best_uv.0, best_uv.1);
+                }
+            }
+        });
+    Region {
+        x0,
+        y0,
+        w,
+        h,
+        label,
+        value,
+    }
+}
+
+/// Sample of view `k` at grid pixel (x, y), if it covers it.
+#[inline]
+fn sample_view(views: &[View], cache: &Cache, cam: &Cam, k: usize, x: usize, y: usize) -> Option<f32> {
+    let v = &views[k];
+    cam.image_point(&v.g, x as f64, y as f64)
+        .map(|(u, vv)| cache[&v.index].sample(v.level, u, vv))
+}
+
+/// The right-hand side `Σ_q g_{p→q} + s·composite_p` of a region.
+fn gradient_rhs(
+    r: &Region,
+    views: &[View],
+    cache: &Cache,
+    cam: &Cam,
+    mode: SeamGradients,
+    s: f32,
+) -> Vec<f32> {
+    let (w, h) = (r.w, r.h);
+    let mut b = vec![0.0f32; w * h];
+    let edge = |p: usize, q: usize, px: usize, py: usize, qx: usize, qy: usize| -> f32 {
+        let (la, lb) = (r.label[p], r.label[q]);
+        if la == lb {
+            return r.value[p] - r.value[q];
+        }
+        if mode == SeamGradients::Zero {
+            return 0.0;
+        }
+        let (gx, gy, hx, hy) = (r.x0 + px, r.y0 + py, r.x0 + qx, r.y0 + qy);
+        let a_q = sample_view(views, cache, cam, la as usize, hx, hy);
+        let b_p = sample_view(views, cache, cam, lb as usize, gx, gy);
+        let mut acc = 0.0;
+        let mut n = 0;
+        if let Some(aq) = a_q {
+            acc += r.value[p] - aq;
+            n += 1;
+        }
+        if let Some(bp) = b_p {
+            acc += bp - r.value[q];
+            n += 1;
+        }
+        if n == 0 { 0.0 } else { acc / n as f32 }
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            if r.label[p] == NO_LABEL {
+                continue;
+            }
+            b[p] += s * r.value[p];
+            if x + 1 < w && r.label[p + 1] != NO_LABEL {
+                let g = edge(p, p + 1, x, y, x + 1, y);
+                b[p] += g;
+                b[p + 1] -= g;
+            }
+            if y + 1 < h && r.label[p + w] != NO_LABEL {
+                let g = edge(p, p + w, x, y, x, y + 1);
+                b[p] += g;
+                b[p + w] -= g;
+            }
+        }
+    }
+    b
+}
+
+/// The coarse solution's correction (blended − composite), upsampled to fine pixels.
+struct CoarseCorrection {
+    factor: usize,
+    w: usize,
+    h: usize,
+    /// NaN where the coarse grid has no coverage.
+    corr: Vec<f32>,
+}
+
+impl CoarseCorrection {
+    fn at(&self, x: usize, y: usize) -> f32 {
+        let f = self.factor as f64;
+        let o = (f - 1.0) / 2.0;
+        let cx = ((x as f64 - o) / f).clamp(0.0, (self.w - 1) as f64);
+        let cy = ((y as f64 - o) / f).clamp(0.0, (self.h - 1) as f64);
+        let (x0, y0) = (cx.floor() as usize, cy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.w - 1), (y0 + 1).min(self.h - 1));
+        let (fx, fy) = (cx - x0 as f64, cy - y0 as f64);
+        let mut acc = 0.0f64;
+        let mut wsum = 0.0f64;
+        for (xx, yy, wt) in [
+            (x0, y0, (1.0 - fx) * (1.0 - fy)),
+            (x1, y0, fx * (1.0 - fy)),
+            (x0, y1, (1.0 - fx) * fy),
+            (x1, y1, fx * fy),
+        ] {
+            let v = self.corr[yy * self.w + xx];
+            if v.is_finite() && wt > 0.0 {
+                acc += wt * v as f64;
+                wsum += wt;
+            }
+        }
+        if wsum > 0.0 {
+            return (acc / wsum) as f32;
+        }
+        // No covered coarse neighbour (coverage thinner than a coarse cell): the nearest covered in a
+        // small window, else no correction.
+        let r = 2isize;
+        let (mut best, mut bd) = (0.0f32, f64::MAX);
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (xx, yy) = (x0 as isize + dx, y0 as isize + dy);
+                if xx < 0 || yy < 0 || xx as usize >= self.w || yy as usize >= self.h {
+                    continue;
+                }
+                let v = self.corr[yy as usize * self.w + xx as usize];
+                let d = ((xx as f64 - cx).powi(2) + (yy as f64 - cy).powi(2)).sqrt();
+                if v.is_finite() && d < bd {
+                    (best, bd) = (v, d);
+                }
+            }
+        }
+        best
+    }
+}
+
+/// Maps blended log intensities to 8 bits.
+#[derive(Debug, Clone, Copy)]
+struct ToneMap {
+    lo: f64,
+    hi: f64,
+}
+
+impl ToneMap {
+    #[inline]
+    fn apply(&self, log: f32) -> u8 {
+        let lin = (log as f64).exp() - 1.0;
+        let t = (lin - self.lo) / (self.hi - self.lo) * 255.0;
+        t.round().clamp(0.0, 255.0) as u8
+    }
+}
+
+/// Blends the placed images onto `inputs.grid`, streaming the result to `sink` band by band, top to
+/// bottom. Images that cannot be read are left out and listed in the returned stats.
+pub fn blend(
+    inputs: BlendInputs<'_>,
+    sink: &mut dyn FnMut(&BlendedRows<'_>) -> Result<(), BlendError>,
+    progress: Progress<'_>,
+) -> Result<BlendStats, BlendError> {
+    let BlendInputs {
+        placements,
+        camera,
+        source,
+        grid,
+        config,
+        flat_field,
+    } = inputs;
+    if placements.is_empty() {
+        return Err(BlendError::BadInput("no images to blend".into()));
+    }
+    if grid.width == 0 || grid.height == 0 {
+        return Err(BlendError::BadInput(format!(
+            "empty mosaic grid {}×{}",
+            grid.width, grid.height
+        )));
+    }
+    if config.tile_px < 16 || config.coarse_max_px < 16 {
+        return Err(BlendError::BadInput(format!(
+            "tile_px ({}) and coarse_max_px ({}) must be at least 16",
+            config.tile_px, config.coarse_max_px
+        )));
+    }
+    let cam = Cam::new(camera);
+    let (cw, ch) = (camera.width, camera.height);
+    let skipped: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
+    let load = |i: usize| -> Option<image::GrayImage> {
+        let file = &placements[i].file;
+        match source.load(i, file) {
+            Ok(img) if (img.width(), img.height()) == (cw, ch) => Some(img),
+            Ok(img) => {
+                let why = format!(
+                    "is {}×{}, the camera model says {cw}×{ch}",
+                    img.width(),
+                    img.height()
+                );
+                skipped.lock().expect("lock").push((i, why));
+                None
+            }
+            Err(e) => {
+                skipped.lock().expect("lock").push((i, e.to_string()));
+                None
+            }
+        }
+    };
+
+    // Pass 1: the flat field (and which images can be read at all).
+    let n = placements.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let flat = match flat_field {
+        Some(f) => f,
+        None if config.compensate_lighting => {
+            let est = FlatFieldEstimator::new(config.flat_field.clone())
+                .map_err(|e| BlendError::BadInput(e.to_string()))?;
+            let means: Vec<Option<Vec<f32>>> = (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let r = load(i).map(|img| est.cell_means(img.as_raw(), cw as usize, ch as usize));
+                    progress(
+                        "lighting",
+                        done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                        n,
+                    );
+                    r
+                })
+                .collect();
+            let mut est = est;
+            for m in means.into_iter().flatten() {
+                est.add_cells(m, cw as usize, ch as usize)
+                    .map_err(|e| BlendError::BadInput(e.to_string()))?;
+            }
+            est.finish()
+        }
+        None => FlatField::identity(cw as usize, ch as usize),
+    };
+    let mut usable = vec![true; n];
+    for (i, _) in skipped.lock().expect("lock").iter() {
+        usable[*i] = false;
+    }
+
+    // Pass 2: the coarse global solve.
+    let mut factor = 1usize;
+    while grid.width.div_ceil(factor) * grid.height.div_ceil(factor) > config.coarse_max_px {
+        factor *= 2;
+    }
+    let coarse_grid = if factor == 1 {
+        grid.clone()
+    } else {
+        grid.coarsened(factor)
+    };
+    let max_level = ((cw.min(ch).max(1) as f64).log2().floor() as usize).saturating_sub(2);
+    let coarse_views = views_for(&coarse_grid, placements, &usable, &cam, max_level)?;
+    done.store(0, std::sync::atomic::Ordering::Relaxed);
+    let loaded: Vec<Option<(usize, Arc<SourceImage>)>> = coarse_views
+        .par_iter()
+        .map(|v| {
+            let r = load(v.index).map(|img| {
+                (
+                    v.index,
+                    Arc::new(SourceImage::build(&img, &flat, v.level, v.level)),
+                )
+            });
+            progress(
+                "coarse: loading",
+                done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                coarse_views.len(),
+            );
+            r
+        })
+        .collect();
+    let coarse_cache: Cache = loaded.into_iter().flatten().collect();
+    let coarse_views: Vec<View> = coarse_views
+        .into_iter()
+        .filter(|v| coarse_cache.contains_key(&v.index))
+        .collect();
+    let all: Vec<usize> = (0..coarse_views.len()).collect();
+    if coarse_views.is_empty() {
+        return Err(BlendError::BadInput(
+            "no readable image covers the mosaic grid".into(),
+        ));
+    }
+    let solver = PoissonSolver::new(config.poisson.clone());
+    let rect = [0, coarse_grid.width, 0, coarse_grid.height];
+    progress("coarse: solving", 0, 1);
+    let region = composite(&coarse_views, &all, &coarse_cache, &cam, rect);
+    let (solution, stats0) =
+        solve_region(&region, &coarse_views, &coarse_cache, &cam, config, &solver, None)?;
+    progress("coarse: solving", 1, 1);
+    let mut max_cycles = stats0.cycles;
+    let mut worst = stats0.final_residual();
+    let tone = tone_map(&solution, config.stretch_percentiles);
+    let mut images_in_coarse: std::collections::HashSet<u32> =
+        region.label.iter().copied().filter(|&l| l != NO_LABEL).collect();
+    let covered_coarse = region.label.iter().filter(|&&l| l != NO_LABEL).count();
+    if covered_coarse == 0 {
+        return Err(BlendError::BadInput("no image covers the mosaic grid".into()));
+    }
+
+    let mut covered_px = 0usize;
+    let mut tiles = 0usize;
+    let mut emit =
+        |y0: usize, rows: usize, log: &[f32], comp: &[f32], labels: &[u32]| -> Result<usize, BlendError> {
+            let gray: Vec<u8> = log
+                .iter()
+                .map(|&v| if v.is_finite() { tone.apply(v) } else { 0 })
+                .collect();
+            let alpha: Vec<u8> = log.iter().map(|&v| if v.is_finite() { 255 } else { 0 }).collect();
+            let covered = alpha.iter().filter(|&&a| a > 0).count();
+            sink(&BlendedRows {
+                y0,
+                rows,
+                width: grid.width,
+                log,
+                composite: comp,
+                labels,
+                gray: &gray,
+                alpha: &alpha,
+            })?;
+            Ok(covered)
+        };
+
+    let images_used;
+    if factor == 1 {
+        // The coarse solve was the full-resolution one: stream it out in bands.
+        let band = config.tile_px;
+        let labels: Vec<u32> = region
+            .label
+            .iter()
+            .map(|&l| {
+                if l == NO_LABEL {
+                    NO_LABEL
+                } else {
+                    coarse_views[l as usize].index as u32
+                }
+            })
+            .collect();
+        for y0 in (0..grid.height).step_by(band) {
+            let rows = band.min(grid.height - y0);
+            let span = y0 * grid.width..(y0 + rows) * grid.width;
+            covered_px += emit(
+                y0,
+                rows,
+                &solution[span.clone()],
+                &region.value[span.clone()],
+                &labels[span],
+            )?;
+            progress("blending", y0 + rows, grid.height);
+        }
+        images_used = images_in_coarse.len();
+    } else {
+        let corr = CoarseCorrection {
+            factor,
+            w: coarse_grid.width,
+            h: coarse_grid.height,
+            corr: solution.iter().zip(&region.value).map(|(s, v)| s - v).collect(),
+        };
+        drop(coarse_cache);
+        images_in_coarse.clear();
+        let fine_views = views_for(grid, placements, &usable, &cam, 0)?;
+        let mut cache: Cache = HashMap::new();
+        let (t, m) = (config.tile_px, config.margin_px);
+        let mut used = std::collections::HashSet::new();
+        for by in (0..grid.height).step_by(t) {
+            let bh = t.min(grid.height - by);
+            let (ry0, ry1) = (by.saturating_sub(m), (by + bh + m).min(grid.height));
+            let band_views: Vec<usize> = (0..fine_views.len())
+                .filter(|&k| fine_views[k].bbox[2] < ry1 && fine_views[k].bbox[3] > ry0)
+                .collect();
+            let needed: std::collections::HashSet<usize> =
+                band_views.iter().map(|&k| fine_views[k].index).collect();
+            cache.retain(|i, _| needed.contains(i));
+            let missing: Vec<usize> = needed
+                .iter()
+                .copied()
+                .filter(|i| !cache.contains_key(i))
+                .collect();
+            let fresh: Vec<Option<(usize, Arc<SourceImage>)>> = missing
+                .par_iter()
+                .map(|&i| load(i).map(|img| (i, Arc::new(SourceImage::build(&img, &flat, 0, 0)))))
+                .collect();
+            cache.extend(fresh.into_iter().flatten());
+            let band_views: Vec<usize> = band_views
+                .into_iter()
+                .filter(|&k| cache.contains_key(&fine_views[k].index))
+                .collect();
+            let xs: Vec<usize> = (0..grid.width).step_by(t).collect();
+            let results: Vec<Result<TileOut, BlendError>> = xs
+                .par_iter()
+                .map(|&bx| {
+                    let bw = t.min(grid.width - bx);
+                    let rect = [bx.saturating_sub(m), (bx + bw + m).min(grid.width), ry0, ry1];
+                    let cands: Vec<usize> = band_views
+                        .iter()
+                        .copied()
+                        .filter(|&k| fine_views[k].bbox[0] < rect[1] && fine_views[k].bbox[1] > rect[0])
+                        .collect();
+                    let region = composite(&fine_views, &cands, &cache, &cam, rect);
+                    let (sol, st) = solve_region(
+                        &region,
+                        &fine_views,
+                        &cache,
+                        &cam,
+                        config,
+                        &solver,
+                        Some((&corr, [0, grid.width, 0, grid.height])),
+                    )?;
+                    Ok(TileOut {
+                        bx,
+                        bw,
+                        region,
+                        sol,
+                        cycles: st.cycles,
+                        residual: st.final_residual(),
+                    })
+                })
+                .collect();
+            let mut log = vec![f32::NAN; bh * grid.width];
+            let mut comp = vec![f32::NAN; bh * grid.width];
+            let mut labels = vec![NO_LABEL; bh * grid.width];
+            for r in results {
+                let tile = r?;
+                tiles += 1;
+                max_cycles = max_cycles.max(tile.cycles);
+                worst = worst.max(tile.residual);
+                let reg = &tile.region;
+                for yy in 0..bh {
+                    let ry = by + yy - reg.y0;
+                    for xx in 0..tile.bw {
+                        let rx = tile.bx + xx - reg.x0;
+                        let src = ry * reg.w + rx;
+                        let dst = yy * grid.width + tile.bx + xx;
+                        log[dst] = tile.sol[src];
+                        comp[dst] = reg.value[src];
+                        let l = reg.label[src];
+                        labels[dst] = if l == NO_LABEL {
+                            NO_LABEL
+                        } else {
+                            fine_views[l as usize].index as u32
+                        };
+                        if l != NO_LABEL {
+                            used.insert(labels[dst]);
+                        }
+                    }
+                }
+            }
+            covered_px += emit(by, bh, &log, &comp, &labels)?;
+            progress("blending", by + bh, grid.height);
+        }
+        images_used = used.len();
+    }
+    let mut images_skipped: Vec<(PathBuf, String)> = skipped
+        .into_inner()
+        .expect("lock")
+        .into_iter()
+        .map(|(i, why)| (placements[i].file.clone(), why))
+        .collect();
+    images_skipped.sort();
+    images_skipped.dedup();
+    Ok(BlendStats {
+        width: grid.width,
+        height: grid.height,
+        coarse_factor: factor,
+        tiles,
+        covered_px,
+        max_solver_cycles: max_cycles,
+        worst_residual: worst,
+        tone_range: (tone.lo, tone.hi),
+        images_used,
+        images_skipped,
+        flat_field_images: flat.images,
+    })
+}
+
+struct TileOut {
+    bx: usize,
+    bw: usize,
+    region: Region,
+    sol: Vec<f32>,
+    cycles: usize,
+    residual: f64,
+}
+
+/// Solves one region; with `coarse`, the region's outer ring (where it is not the grid's border) is held
+/// at composite + upsampled coarse correction, and that is also the initial guess.
+fn solve_region(
+    r: &Region,
+    views: &[View],
+    cache: &Cache,
+    cam: &Cam,
+    config: &BlendConfig,
+    solver: &PoissonSolver,
+    coarse: Option<(&CoarseCorrection, [usize; 4])>,
+) -> Result<(Vec<f32>, crate::poisson::SolveStats), BlendError> {
+    let s = config.screening;
+    let b = gradient_rhs(r, views, cache, cam, config.seam_gradients, s);
+    let (w, h) = (r.w, r.h);
+    let mut kind: Vec<CellKind> = r
+        .label
+        .iter()
+        .map(|&l| {
+            if l == NO_LABEL {
+                CellKind::Outside
+            } else {
+                CellKind::Free
+            }
+        })
+        .collect();
+    let mut x: Vec<f32> = r
+        .value
+        .iter()
+        .map(|&v| if v.is_finite() { v } else { 0.0 })
+        .collect();
+    if let Some((corr, [gx0, gx1, gy0, gy1])) = coarse {
+        for y in 0..h {
+            for xx in 0..w {
+                let p = y * w + xx;
+                if kind[p] == CellKind::Outside {
+                    continue;
+                }
+                let (gx, gy) = (r.x0 + xx, r.y0 + y);
+                x[p] += corr.at(gx, gy);
+                let ring = (xx == 0 && gx > gx0)
+                    || (xx + 1 == w && gx + 1 < gx1)
+                    || (y == 0 && gy > gy0)
+                    || (y + 1 == h && gy + 1 < gy1);
+                if ring {
+                    kind[p] = CellKind::Fixed;
+                }
+            }
+        }
+    }
+    let stats = solver.solve(w, h, &kind, &b, s, &mut x)?;
+    for (v, k) in x.iter_mut().zip(&kind) {
+        if *k == CellKind::Outside {
+            *v = f32::NAN;
+        }
+    }
+    Ok((x, stats))
+}
+
+fn tone_map(log: &[f32], pct: Option<(f64, f64)>) -> ToneMap {
+    let Some((plo, phi)) = pct else {
+        return ToneMap { lo: 0.0, hi: 255.0 };
+    };
+    let mut lin: Vec<f64> = log
+        .iter()
+        .filter(|v| v.is_finite())
+        .map(|&v| (v as f64).exp() - 1.0)
+        .collect();
+    if lin.is_empty() {
+        return ToneMap { lo: 0.0, hi: 255.0 };
+    }
+    lin.sort_by(f64::total_cmp);
+    let at = |p: f64| lin[((p / 100.0).clamp(0.0, 1.0) * (lin.len() - 1) as f64).round() as usize];
+    let (lo, hi) = (at(plo), at(phi));
+    if hi - lo > 1e-6 {
+        ToneMap { lo, hi }
+    } else {
+        ToneMap { lo: 0.0, hi: 255.0 }
+    }
+}
+
+/// Mean intensity step across seams: for every pair of 4-neighbours with different labels, the jump
+/// `|v_p − v_q|` minus what the local gradient on both sides predicts (so smooth texture that crosses a
+/// seam scores near zero and an exposure step scores its height). Values are any per-pixel quantity
+/// (e.g. blended or composite log intensity); NaN pixels are skipped.
+pub fn seam_step(values: &[f32], labels: &[u32], width: usize, height: usize) -> f64 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    let ok = |i: usize| labels[i] != NO_LABEL && values[i].is_finite();
+    for y in 0..height {
+        for x in 0..width {
+            let p = y * width + x;
+            for (dx, dy) in [(1usize, 0usize), (0, 1)] {
+                let (qx, qy) = (x + dx, y + dy);
+                if qx + dx >= width || qy + dy >= height || x < dx || y < dy {
+                    continue;
+                }
+                let q = qy * width + qx;
+                let (pp, qq) = ((y - dy) * width + (x - dx), (qy + dy) * width + qx + dx);
+                if !(ok(p) && ok(q) && ok(pp) && ok(qq)) || labels[p] == labels[q] {
+                    continue;
+                }
+                let jump = (values[q] - values[p]) as f64;
+                let predicted = 0.5 * ((values[p] - values[pp]) as f64 + (values[qq] - values[q]) as f64);
+                sum += (jump - predicted).abs();
+                n += 1;
+            }
+        }
+    }
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+/// The whole blended mosaic in memory (for tests, previews and small mosaics).
+#[derive(Debug, Clone)]
+pub struct BlendedMosaic {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Blended `ln(I + 1)`, NaN outside.
+    pub log: Vec<f32>,
+    /// Plain composite `ln(I + 1)`, NaN outside.
+    pub composite: Vec<f32>,
+    /// Placement index per pixel, [`NO_LABEL`] outside.
+    pub labels: Vec<u32>,
+    /// 8-bit output.
+    pub gray: Vec<u8>,
+    /// 8-bit coverage.
+    pub alpha: Vec<u8>,
+    /// What the blend did.
+    pub stats: BlendStats,
+}
+
+/// [`blend`] into memory.
+pub fn blend_to_memory(inputs: BlendInputs<'_>, progress: Progress<'_>) -> Result<BlendedMosaic, BlendError> {
+    let (w, h) = (inputs.grid.width, inputs.grid.height);
+    let mut out = BlendedMosaic {
+        width: w,
+        height: h,
+        log: vec![f32::NAN; w * h],
+        composite: vec![f32::NAN; w * h],
+        labels: vec![NO_LABEL; w * h],
+        gray: vec![0; w * h],
+        alpha: vec![0; w * h],
+        stats: BlendStats {
+            width: w,
+            height: h,
+            coarse_factor: 1,
+            tiles: 0,
+            covered_px: 0,
+            max_solver_cycles: 0,
+            worst_residual: 0.0,
+            tone_range: (0.0, 0.0),
+            images_used: 0,
+            images_skipped: Vec::new(),
+            flat_field_images: 0,
+        },
+    };
+    let stats = {
+        let mut sink = |rows: &BlendedRows<'_>| -> Result<(), BlendError> {
+            let span = rows.y0 * w..(rows.y0 + rows.rows) * w;
+            out.log[span.clone()].copy_from_slice(rows.log);
+            out.composite[span.clone()].copy_from_slice(rows.composite);
+            out.labels[span.clone()].copy_from_slice(rows.labels);
+            out.gray[span.clone()].copy_from_slice(rows.gray);
+            out.alpha[span].copy_from_slice(rows.alpha);
+            Ok(())
+        };
+        blend(inputs, &mut sink, progress)?
+    };
+    out.stats = stats;
+    Ok(out)
+}
