@@ -107,7 +107,8 @@ impl Default for CameraConfig {
 pub struct TruthConfig {
     /// Pixel size of the truth orthophoto, m. Default 0.001.
     pub orthophoto_m_per_px: f64,
-    /// Margin around the survey rectangle covered by the orthophoto, m.
+    /// Margin around the survey rectangle (and its turns) covered by the orthophoto, m. Default 0.5, about
+    /// half a camera footprint.
     pub margin_m: f64,
     /// Write the orthophoto at all (it is the slowest truth file).
     pub orthophoto: bool,
@@ -115,7 +116,7 @@ pub struct TruthConfig {
 
 impl Default for TruthConfig {
     fn default() -> Self {
-        Self { orthophoto_m_per_px: 0.001, margin_m: 1.0, orthophoto: true }
+        Self { orthophoto_m_per_px: 0.001, margin_m: 0.5, orthophoto: true }
     }
 }
 

@@ -197,9 +197,16 @@ pub fn run_scenario(cfg: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     let log = writer.finish()?;
 
     report(cfg.duration_s, images, Stage::Truth);
+    // The surveyed rectangle (turns included) plus the margin, as its north/east bounding box.
     let sv = &cfg.survey;
-    let half_diag = 0.5 * sv.length_m.hypot(sv.width_m) + sv.lane_spacing_m + cfg.truth.margin_m;
-    let area = Area::centred(sv.center_ne_m[0], sv.center_ne_m[1], 2.0 * half_diag, 2.0 * half_diag);
+    let (sh, ch) = sv.heading_deg.to_radians().sin_cos();
+    let (along, across) = (sv.length_m + sv.lane_spacing_m + 2.0 * cfg.truth.margin_m, sv.width_m + 2.0 * cfg.truth.margin_m);
+    let area = Area::centred(
+        sv.center_ne_m[0],
+        sv.center_ne_m[1],
+        ch.abs() * along + sh.abs() * across,
+        sh.abs() * along + ch.abs() * across,
+    );
     let view = OrthoView { area, metres_per_pixel: if cfg.truth.orthophoto { cfg.truth.orthophoto_m_per_px } else { 0.05 } };
     seabed.write_truth(out, &view)?;
     report(cfg.duration_s, images, Stage::Done);

@@ -314,9 +314,10 @@ impl<'a> SensorSuite<'a> {
             self.next_ping += self.usbl.next_interval();
         }
         while let Some(&tp) = self.pending_pings.front() {
-            // Wait until the history covers the reply (three one-way trips is a safe margin).
+            // Wait until the history covers the reply (three one-way trips is a safe margin) and the MRU
+            // sample after it has come.
             let d = (self.truth_at(tp).position() - self.boat.frame(tp).position).norm();
-            let needed = tp + 3.0 * d / self.usbl_sound_speed() + self.usbl.config().turnaround_s + 0.02;
+            let needed = tp + 3.0 * d / self.usbl_sound_speed() + self.usbl.config().turnaround_s + self.mru.1.period + 0.02;
             if t < needed {
                 break;
             }
@@ -359,16 +360,12 @@ impl<'a> SensorSuite<'a> {
             self.push_boat_truth_any(raw.time);
             // The computer combines the reply with the latest DGPS fix and the MRU sample of its design.
             let gps = self.gps_log.iter().rev().find(|g| g.time <= raw.time).cloned();
-            let att_time = match self.usbl.config().attitude_sample {
-                AttitudeSample::Ping => tp,
-                AttitudeSample::Reply => raw.time,
+            let att = match self.usbl.config().attitude_sample {
+                // The paper's unit: the sample it had read when it sent the ping.
+                AttitudeSample::Ping => self.mru_log.iter().rev().find(|a| a.time <= tp).cloned(),
+                // The corrected unit waits for the next MRU sample and interpolates to the reply's arrival.
+                AttitudeSample::Reply => self.attitude_at(raw.time),
             };
-            let att = self
-                .mru_log
-                .iter()
-                .filter(|a| a.time <= raw.time)
-                .min_by(|a, b| (a.time - att_time).abs().total_cmp(&(b.time - att_time).abs()))
-                .cloned();
             if let (Some(gps), Some(att)) = (gps, att) {
                 let skew = 1.5 * self.gps.1.period + 0.1;
                 match self.usbl.vehicle_fix(&raw, &gps, &att, self.mru.0.sigma_rad(), skew, &self.local) {
@@ -382,6 +379,25 @@ impl<'a> SensorSuite<'a> {
             self.push(Message::Usbl(raw));
         }
         self.pings.push(record);
+    }
+
+    /// The logged MRU attitude interpolated at `t` (the nearest sample at the ends of the log).
+    fn attitude_at(&self, t: Time) -> Option<SurfaceAttitude> {
+        let log = &self.mru_log;
+        let i = log.partition_point(|a| a.time <= t);
+        match (i.checked_sub(1).and_then(|j| log.get(j)), log.get(i)) {
+            (Some(a), Some(b)) if b.time > a.time => {
+                let f = (t - a.time) / (b.time - a.time);
+                Some(SurfaceAttitude {
+                    time: t,
+                    roll_rad: a.roll_rad + f * (b.roll_rad - a.roll_rad),
+                    pitch_rad: a.pitch_rad + f * (b.pitch_rad - a.pitch_rad),
+                    yaw_rad: types::wrap_angle(a.yaw_rad + f * types::wrap_angle(b.yaw_rad - a.yaw_rad)),
+                })
+            }
+            (Some(a), _) => Some(a.clone()),
+            (None, b) => b.cloned(),
+        }
     }
 
     fn push_boat_truth_any(&mut self, t: Time) {

@@ -66,7 +66,7 @@ impl Default for MruConfig {
 pub enum AttitudeSample {
     /// The MRU sample read when the ping was sent: the paper's unit, wrong when the boat rolls.
     Ping,
-    /// The MRU sample nearest to the reply's arrival: the corrected unit.
+    /// The MRU attitude interpolated at the reply's arrival: the corrected unit.
     Reply,
 }
 

@@ -75,7 +75,7 @@ impl Default for VehicleConfig {
         let c45 = std::f64::consts::FRAC_1_SQRT_2;
         // Rhombus: the bow pair points forward and inward, the stern pair forward and outward, so equal
         // setpoints give pure surge and the yaw, sway and surge columns are independent.
-        let h = |x: f64, y: f64, dy: f64| ThrusterConfig { position_m: [x, y, 0.05], direction: [c45, dy * c45, 0.0] };
+        let h = |x: f64, y: f64, dy: f64| ThrusterConfig { position_m: [x, y, 0.02], direction: [c45, dy * c45, 0.0] };
         let vert = |y: f64| ThrusterConfig { position_m: [0.0, y, 0.0], direction: [0.0, 0.0, 1.0] };
         Self {
             mass_kg: 52.0,
@@ -88,7 +88,8 @@ impl Default for VehicleConfig {
             quadratic_damping: [120.0, 180.0, 210.0, 10.0, 15.0, 20.0],
             // The paper's foam (10.5 l, 0.6 kg) trimmed to about 0.5 kgf of positive buoyancy.
             net_buoyancy_n: 4.9,
-            metacentric_height_m: 0.05,
+            // Heavy batteries low and foam high (paper §2.1): a stiff 8 cm.
+            metacentric_height_m: 0.08,
             max_thrust_n: 22.0,
             reverse_thrust_ratio: 1.0,
             thruster_time_constant_s: 0.2,
@@ -180,6 +181,11 @@ impl VehicleState {
     /// Rotation {V} → {W}.
     pub fn rotation(&self) -> Rotation3<f64> {
         Rotation3::from_euler_angles(self.eta[3], self.eta[4], self.eta[5])
+    }
+
+    /// This state as the sample a [`crate::SensorSuite`] is fed at `time`.
+    pub fn sample(&self, time: Time) -> crate::VehicleTruth {
+        crate::VehicleTruth { time, eta: self.eta, nu: self.nu }
     }
 }
 
