@@ -4,6 +4,8 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod simulate;
+
 #[derive(Parser)]
 #[command(name = "inspecsub", version, about = "Underwater visual inspection: from a dive to a georeferenced photomosaic")]
 struct Cli {
@@ -15,6 +17,8 @@ struct Cli {
 enum Command {
     /// List the channels every dive log may hold.
     Channels,
+    /// Fly a simulated dive (vehicle, surface unit, sensors, camera) into a dive folder with its truth.
+    Simulate(simulate::SimulateArgs),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +30,7 @@ fn main() -> ExitCode {
             }
             Ok(())
         }
+        Command::Simulate(args) => simulate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,83 @@
+//! `inspecsub simulate`: fly a simulated dive into a dive folder (the `sim` crate does the work).
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `inspecsub simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// A shipped scenario: mequinenza (turbid, rocky, 25 m deep), clear (the easy case), test (tiny).
+    #[arg(long, conflicts_with = "world")]
+    pub preset: Option<String>,
+    /// A scenario file (TOML: world, boat, vehicle, sensors, survey, camera, faults, duration, seed).
+    #[arg(long, value_name = "FILE.toml")]
+    pub world: Option<PathBuf>,
+    /// Seed of every random stream (overrides the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Length of the dive, s (overrides the scenario's).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// The dive folder to write.
+    #[arg(long, value_name = "DIVE")]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the subcommand.
+pub fn run(args: SimulateArgs) -> Result<()> {
+    let mut cfg = match (&args.preset, &args.world) {
+        (Some(p), None) => sim::ScenarioConfig::preset(p)?,
+        (None, Some(f)) => sim::ScenarioConfig::load(f)?,
+        (None, None) => sim::ScenarioConfig::preset("mequinenza")?,
+        (Some(_), Some(_)) => bail!("give --preset or --world, not both"),
+    };
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    if let Some(d) = args.duration {
+        cfg.duration_s = d;
+    }
+    let source = args.world.as_ref().map_or_else(|| format!("preset `{}`", cfg.name), |p| p.display().to_string());
+    cfg.validate(&source)?;
+
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg:<16} [{bar:40}] {percent:>3}% {elapsed_precise} eta {eta}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let summary = sim::run_scenario(&cfg, &args.out, &mut |p| {
+        let msg = match p.stage {
+            sim::Stage::World => "building seabed".to_string(),
+            sim::Stage::Dive => format!("{:.0} s, {} img", p.sim_time_s, p.images),
+            sim::Stage::Truth => "truth files".to_string(),
+            sim::Stage::Done => "done".to_string(),
+        };
+        bar.set_message(msg);
+        bar.set_position((1000.0 * p.sim_time_s / p.duration_s).clamp(0.0, 1000.0) as u64);
+    })
+    .with_context(|| format!("simulating {source} into {}", args.out.display()))?;
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    let (pings, outliers, dropouts) = summary.pings;
+    println!(
+        "{}: {:.0} s simulated in {:.1} s ({:.0}× real time): {} messages, {} images, {} USBL pings ({} outliers, {} dropouts)",
+        args.out.display(),
+        cfg.duration_s,
+        wall,
+        cfg.duration_s / wall.max(1e-9),
+        summary.log.message_count,
+        summary.images,
+        pings,
+        outliers,
+        dropouts
+    );
+    Ok(())
+}
