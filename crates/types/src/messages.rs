@@ -68,6 +68,11 @@ macro_rules! messages {
                 match self { $( Message::$variant(m) => m.time, )* }
             }
 
+            /// The time, for the edge that converts a device clock into the dive clock.
+            pub fn time_mut(&mut self) -> &mut Time {
+                match self { $( Message::$variant(m) => &mut m.time, )* }
+            }
+
             /// Rejects NaN and infinite values, naming the field.
             pub fn check_finite(&self) -> Result<(), NonFinite> {
                 match self {
