@@ -166,6 +166,10 @@ messages! {
     TruthPose(TruthPose) = "truth_pose" { time, x, y, z, roll, pitch, yaw, u, v, w, r },
     /// Ground-truth pose of the surface-unit frame (simulated dives only).
     TruthBoat(TruthPose) = "truth_boat" { time, x, y, z, roll, pitch, yaw, u, v, w, r },
+    /// The mission and safety timeline, one per control cycle: mode, active behaviours, events, abort.
+    Mission(MissionStatus) = "mission" { time },
+    /// The control loop, one per control cycle: setpoints, estimates and forces per DOF.
+    Control(ControlStatus) = "control" { time, velocity_setpoint, velocity_estimate, force_demand_n, force_achieved_n, estimate },
 }
 
 /// Velocity over the bottom in {V} from the DVL (m/s).
@@ -339,6 +343,44 @@ pub struct TruthPose {
     pub w: f64,
     /// Yaw rate, rad/s.
     pub r: f64,
+}
+
+/// One control cycle of the mission and safety timeline (paper §3.4–3.5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct MissionStatus {
+    /// Cycle time, s.
+    pub time: Time,
+    /// `teleoperated`, `semi_autonomous` or `autonomous`.
+    pub mode: String,
+    /// `running`, `succeeded`, `failed`, `aborted` or `idle` (no mission).
+    pub state: String,
+    /// The enabled behaviours, e.g. `KeepDepth#2`.
+    pub active: Vec<String>,
+    /// What happened in this cycle: tasks started / ended, events, alarms.
+    pub events: Vec<String>,
+    /// Safety level: 0 ok, 1 warning, 2 abort and surface, 3 emergency (thrusters off).
+    pub safety_level: u8,
+    /// Why the mission was aborted, once it has been.
+    pub abort_reason: Option<String>,
+}
+
+/// One control cycle of the velocity loop, per DOF in the order surge, sway, heave, yaw.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ControlStatus {
+    /// Cycle time, s.
+    pub time: Time,
+    /// Coordinated velocity setpoint: m/s (u, v, w) and rad/s (r).
+    pub velocity_setpoint: [f64; 4],
+    /// Estimated velocity, same units.
+    pub velocity_estimate: [f64; 4],
+    /// Force / moment the velocity controller asked for, N and N·m.
+    pub force_demand_n: [f64; 4],
+    /// What the thrusters deliver after saturation, N and N·m.
+    pub force_achieved_n: [f64; 4],
+    /// Navigator estimate x, y, z (m, {W}) and yaw (rad).
+    pub estimate: [f64; 4],
+    /// Filtered altitude above the bottom, m, when the bottom is seen.
+    pub altitude_m: Option<f64>,
 }
 
 #[cfg(test)]

@@ -1,0 +1,294 @@
+//! Perception (§3.4): what the behaviours know of the vehicle and its surroundings, rebuilt every
+//! cycle — the navigator's estimate (the `nav` crate's EKF, fed online), an environment detector for the
+//! bottom (filtered echosounder: outlier gate + α-β filter on the *bottom depth*, so the vehicle's own
+//! heave is not mistaken for relief), an obstacle-ahead flag, the housings and the sensors' ages.
+
+use nav::{NavConfig, Navigator};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use types::{HousingStatus, Message, Time, wrap_angle};
+
+/// Parameters of the environment detector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvironmentConfig {
+    /// α of the α-β filter on the bottom depth (0–1; lower is smoother).
+    pub alpha: f64,
+    /// β of the α-β filter (rate gain).
+    pub beta: f64,
+    /// A reading further than this from the median of the last ones is an outlier, m.
+    pub outlier_gate_m: f64,
+    /// Readings in the median window.
+    pub median_window: usize,
+    /// No valid reading for this long: the bottom is lost, s.
+    pub bottom_timeout_s: f64,
+    /// Look-ahead of the obstacle detector, s.
+    pub lookahead_s: f64,
+    /// An obstacle is a bottom predicted closer than this within the look-ahead, m.
+    pub min_clearance_m: f64,
+}
+
+impl Default for EnvironmentConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 0.6,
+            beta: 0.15,
+            outlier_gate_m: 0.5,
+            median_window: 5,
+            bottom_timeout_s: 3.0,
+            lookahead_s: 2.0,
+            min_clearance_m: 0.25,
+        }
+    }
+}
+
+/// The bottom as the environment detector sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BottomEstimate {
+    /// Filtered bottom depth under the vehicle, m.
+    pub depth_m: f64,
+    /// Its rate of change in time as the vehicle moves, m/s (positive: the bottom gets deeper).
+    pub rate_mps: f64,
+    /// Filtered altitude: bottom depth − vehicle depth, m.
+    pub altitude_m: f64,
+    /// Time of the last valid reading, s.
+    pub time: Time,
+}
+
+/// The filtered echosounder and the obstacle detector.
+#[derive(Debug, Clone)]
+pub struct EnvironmentDetector {
+    cfg: EnvironmentConfig,
+    recent: VecDeque<f64>,
+    state: Option<(f64, f64, Time)>,
+    /// Readings rejected as outliers.
+    pub outliers: u64,
+}
+
+impl EnvironmentDetector {
+    /// A detector with no reading yet.
+    pub fn new(cfg: EnvironmentConfig) -> Self {
+        Self { cfg, recent: VecDeque::new(), state: None, outliers: 0 }
+    }
+
+    /// Feeds one echosounder range taken at `time` when the vehicle was at depth `vehicle_depth_m`.
+    pub fn feed(&mut self, time: Time, altitude_m: f64, vehicle_depth_m: f64) {
+        if !(altitude_m.is_finite() && vehicle_depth_m.is_finite()) {
+            return;
+        }
+        let b = vehicle_depth_m + altitude_m;
+        let mut sorted: Vec<f64> = self.recent.iter().copied().collect();
+        self.recent.push_back(b);
+        while self.recent.len() > self.cfg.median_window.max(1) {
+            self.recent.pop_front();
+        }
+        if sorted.len() >= 3 {
+            sorted.sort_by(f64::total_cmp);
+            let med = sorted[sorted.len() / 2];
+            if (b - med).abs() > self.cfg.outlier_gate_m {
+                self.outliers += 1;
+                return;
+            }
+        }
+        self.state = Some(match self.state {
+            None => (b, 0.0, time),
+            Some((d, r, t0)) => {
+                let dt = (time - t0).max(1e-3);
+                let pred = d + r * dt;
+                let e = b - pred;
+                (pred + self.cfg.alpha * e, r + self.cfg.beta * e / dt, time)
+            }
+        });
+    }
+
+    /// The bottom at `now` for a vehicle at `vehicle_depth_m`, or `None` when lost.
+    pub fn bottom(&self, now: Time, vehicle_depth_m: f64) -> Option<BottomEstimate> {
+        let (d, r, t) = self.state?;
+        if now - t > self.cfg.bottom_timeout_s {
+            return None;
+        }
+        // The rate comes from a noisy difference: bound it so one bad pair cannot throw the vehicle.
+        let r = r.clamp(-1.0, 1.0);
+        let depth = d + r * (now - t).max(0.0);
+        Some(BottomEstimate { depth_m: depth, rate_mps: r, altitude_m: depth - vehicle_depth_m, time: t })
+    }
+
+    /// Whether the bottom, extrapolated along its trend, comes within the clearance in the look-ahead.
+    pub fn obstacle_ahead(&self, now: Time, vehicle_depth_m: f64, vertical_speed_mps: f64) -> bool {
+        self.bottom(now, vehicle_depth_m).is_some_and(|b| {
+            let h = self.cfg.lookahead_s;
+            let ahead = b.depth_m + b.rate_mps.min(0.0) * h - (vehicle_depth_m + vertical_speed_mps.max(0.0) * h);
+            ahead < self.cfg.min_clearance_m
+        })
+    }
+}
+
+/// What the behaviours and the supervisor see in one cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldModel {
+    /// Cycle time, s.
+    pub time: Time,
+    /// The navigator is initialised and gives an estimate.
+    pub nav_ok: bool,
+    /// x, y, z in {W} (m) and yaw (rad).
+    pub pose: [f64; 4],
+    /// u, v, w (m/s) and r (rad/s) in {V}.
+    pub velocity: [f64; 4],
+    /// Horizontal position standard deviation, m.
+    pub position_std_m: f64,
+    /// No absolute fix for longer than the navigator's timeout.
+    pub fix_stale: bool,
+    /// No DVL velocity for longer than its timeout.
+    pub dvl_stale: bool,
+    /// The latest pressure depth, m (the supervisor checks depth limits on the raw sensor).
+    pub depth_measured_m: Option<f64>,
+    /// The bottom, when seen.
+    pub bottom: Option<BottomEstimate>,
+    /// The bottom, extrapolated along its trend, is about to come too close.
+    pub obstacle_ahead: bool,
+    /// The latest status of every housing.
+    pub housings: Vec<HousingStatus>,
+    /// Arrival time of the last message per vehicle sensor channel (`dvl`, `depth`, `heading`,
+    /// `altitude`, `housing`, `vehicle_fix`).
+    pub last_seen: Vec<(&'static str, Time)>,
+}
+
+impl WorldModel {
+    /// Age at this cycle of the last message of `channel`, s (∞ if never seen).
+    pub fn age(&self, channel: &str) -> f64 {
+        self.last_seen.iter().find(|(c, _)| *c == channel).map_or(f64::INFINITY, |(_, t)| self.time - t)
+    }
+
+    /// Heading error `target − yaw` wrapped to (−π, π].
+    pub fn heading_error(&self, target_rad: f64) -> f64 {
+        wrap_angle(target_rad - self.pose[3])
+    }
+}
+
+const WATCHED: [&str; 6] = ["dvl", "depth", "heading", "altitude", "housing", "vehicle_fix"];
+
+/// The perception module: the navigator, the environment detector and the bookkeeping.
+#[derive(Debug, Clone)]
+pub struct Perception {
+    nav: Navigator,
+    env: EnvironmentDetector,
+    housings: Vec<HousingStatus>,
+    last_seen: [Option<Time>; 6],
+    depth_measured: Option<f64>,
+    /// Messages the navigator refused (counted, not fatal: the navigator's report says why).
+    pub nav_rejections: u64,
+}
+
+impl Perception {
+    /// Perception with a fresh navigator.
+    pub fn new(nav: NavConfig, env: EnvironmentConfig) -> Self {
+        Self {
+            nav: Navigator::new(nav),
+            env: EnvironmentDetector::new(env),
+            housings: Vec::new(),
+            last_seen: [None; 6],
+            depth_measured: None,
+            nav_rejections: 0,
+        }
+    }
+
+    /// The navigator.
+    pub fn navigator(&self) -> &Navigator {
+        &self.nav
+    }
+
+    /// Takes one sensor message as it arrives (`arrival` = the cycle time that read it).
+    pub fn feed(&mut self, msg: &Message, arrival: Time) {
+        let ch = msg.channel();
+        if let Some(i) = WATCHED.iter().position(|c| *c == ch) {
+            self.last_seen[i] = Some(arrival);
+        }
+        if self.nav.feed(msg).is_err() {
+            self.nav_rejections += 1;
+        }
+        match msg {
+            Message::Depth(d) if d.depth_m.is_finite() => self.depth_measured = Some(d.depth_m),
+            Message::Altitude(a) => {
+                let z = self
+                    .nav
+                    .estimate_at(a.time)
+                    .map(|e| e.position()[2])
+                    .ok()
+                    .or(self.depth_measured);
+                if let Some(z) = z {
+                    self.env.feed(a.time, a.altitude_m, z);
+                }
+            }
+            Message::Housing(h) => match self.housings.iter_mut().find(|x| x.housing == h.housing) {
+                Some(x) => *x = h.clone(),
+                None => self.housings.push(h.clone()),
+            },
+            _ => {}
+        }
+    }
+
+    /// The world model at `now`.
+    pub fn world(&self, now: Time) -> WorldModel {
+        let est = self.nav.estimate_at(now).ok();
+        let (nav_ok, pose, velocity, std, fix_stale, dvl_stale) = match &est {
+            Some(e) => {
+                let m = &e.state.mean;
+                let std = (e.std(0).powi(2) + e.std(1).powi(2)).sqrt();
+                (true, [m[0], m[1], m[2], wrap_angle(m[3])], [m[4], m[5], m[6], m[7]], std, e.stale.fix, e.stale.dvl)
+            }
+            None => (false, [0.0; 4], [0.0; 4], f64::INFINITY, true, true),
+        };
+        let z = if nav_ok { pose[2] } else { self.depth_measured.unwrap_or(0.0) };
+        let last_seen = WATCHED.iter().zip(self.last_seen).filter_map(|(c, t)| t.map(|t| (*c, t))).collect();
+        WorldModel {
+            time: now,
+            nav_ok,
+            pose,
+            velocity,
+            position_std_m: std,
+            fix_stale,
+            dvl_stale,
+            depth_measured_m: self.depth_measured,
+            bottom: self.env.bottom(now, z),
+            obstacle_ahead: self.env.obstacle_ahead(now, z, velocity[2]),
+            housings: self.housings.clone(),
+            last_seen,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_filter_follows_a_slope_and_rejects_a_spike() {
+        let mut d = EnvironmentDetector::new(EnvironmentConfig::default());
+        // Vehicle at 24 m over a bottom deepening at 0.05 m/s; one reading hits a fish.
+        for k in 0..50 {
+            let t = k as f64 * 0.2;
+            let alt = if k == 30 { 0.2 } else { 1.0 + 0.05 * t };
+            d.feed(t, alt, 24.0);
+        }
+        let b = d.bottom(9.8, 24.0).unwrap();
+        assert!((b.depth_m - (25.0 + 0.05 * 9.8)).abs() < 0.02, "{b:?}");
+        assert!((b.rate_mps - 0.05).abs() < 0.02, "{b:?}");
+        assert_eq!(d.outliers, 1);
+        assert!(d.bottom(20.0, 24.0).is_none(), "bottom must be lost after the timeout");
+    }
+
+    #[test]
+    fn a_rising_bottom_is_an_obstacle_ahead() {
+        let mut d = EnvironmentDetector::new(EnvironmentConfig::default());
+        for k in 0..30 {
+            let t = k as f64 * 0.2;
+            d.feed(t, 1.0 - 0.15 * t, 24.0);
+        }
+        assert!(d.obstacle_ahead(5.8, 24.0, 0.0));
+        let mut flat = EnvironmentDetector::new(EnvironmentConfig::default());
+        for k in 0..30 {
+            flat.feed(k as f64 * 0.2, 1.0, 24.0);
+        }
+        assert!(!flat.obstacle_ahead(5.8, 24.0, 0.0));
+    }
+}
