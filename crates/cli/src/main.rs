@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod log;
 mod simulate;
 
 #[derive(Parser)]
@@ -17,6 +18,11 @@ struct Cli {
 enum Command {
     /// List the channels every dive log may hold.
     Channels,
+    /// Look into a dive log: `info`, `export` (CSV), `import` (raw device captures).
+    Log {
+        #[command(subcommand)]
+        command: log::LogCommand,
+    },
     /// Fly a simulated dive (vehicle, surface unit, sensors, camera) into a dive folder with its truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -30,6 +36,7 @@ fn main() -> ExitCode {
             }
             Ok(())
         }
+        Command::Log { command } => log::run(command),
         Command::Simulate(args) => simulate::run(args),
     };
     match result {
