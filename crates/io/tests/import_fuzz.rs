@@ -2,19 +2,19 @@
 
 mod import_common;
 
-use import_common::{with_checksum, write};
-use inspecsub_io::import::{Format, ImportOptions, import_files};
+use import_common::with_checksum;
+use inspecsub_io::import::{self, Format, ImportOptions};
 use proptest::prelude::*;
+use std::path::Path;
 
 fn import_bytes(format: Format, name: &str, bytes: &[u8]) {
-    let dir = tempfile::tempdir().unwrap();
-    let p = write(dir.path(), name, bytes);
-    match import_files(format, &[p], &ImportOptions::default()) {
+    match import::import_bytes(format, Path::new(name), bytes, &ImportOptions::default()) {
         Ok(imp) => {
             for m in &imp.messages {
                 assert!(m.check_finite().is_ok(), "{m:?}");
             }
             let r = &imp.reports[0];
+            assert!(r.errors() <= r.lines, "{r}");
             let _ = r.to_string();
         }
         // CSV headers may be rejected; that is an answer, not a panic.
@@ -97,7 +97,7 @@ fn pd6_like() -> impl Strategy<Value = String> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
     #[test]
     fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2048)) {

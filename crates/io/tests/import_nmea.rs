@@ -356,3 +356,22 @@ fn midnight_rollover_moves_to_the_next_day() {
     );
     assert!(close(f[0].height_m, 545.4 + 46.9, 1e-9));
 }
+
+#[test]
+fn a_file_without_a_date_takes_the_date_of_another_file_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let dated = write(
+        dir.path(),
+        "a.nmea",
+        format!("{}\n", with_checksum("GPZDA,120000.00,01,05,2024,00,00")),
+    );
+    let gga = with_checksum("GPGGA,120001.00,4807.038,N,01131.000,E,2,08,0.9,545.4,M,46.9,M,,");
+    let undated = write(dir.path(), "b.nmea", format!("{gga}\n"));
+    let imp = import_files(Format::Nmea, &[undated, dated], &ImportOptions::default()).unwrap();
+    assert_eq!(imp.reports[0].count(Issue::DateAssumed), 1, "{}", imp.reports[0]);
+    assert!(close(imp.info.start_unix_s, unix(2024, 5, 1, 12, 0, 1.0), 1e-6));
+    assert!(matches!(
+        import_files(Format::Nmea, &[], &ImportOptions::default()),
+        Err(inspecsub_io::import::ImportError::NoFiles)
+    ));
+}

@@ -21,7 +21,7 @@ mod report;
 mod table;
 
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -194,6 +194,9 @@ impl Parsed {
     }
 }
 
+/// One input: the name it is reported under and its bytes.
+pub(crate) type Source<'a> = (PathBuf, Box<dyn BufRead + 'a>);
+
 pub(crate) fn open(path: &Path) -> Result<BufReader<File>, ImportError> {
     File::open(path)
         .map(|f| BufReader::with_capacity(1 << 16, f))
@@ -219,15 +222,38 @@ pub fn import_files(format: Format, files: &[PathBuf], opts: &ImportOptions) -> 
     if files.is_empty() {
         return Err(ImportError::NoFiles);
     }
+    let mut sources: Vec<Source<'_>> = Vec::with_capacity(files.len());
+    for p in files {
+        sources.push((p.clone(), Box::new(open(p)?)));
+    }
+    import_sources(format, sources, opts)
+}
+
+/// [`import_files`] for a capture already in memory; `name` names it in the report (and, for CSV, its
+/// stem is the default channel).
+pub fn import_bytes(
+    format: Format,
+    name: &Path,
+    bytes: &[u8],
+    opts: &ImportOptions,
+) -> Result<Import, ImportError> {
+    import_sources(format, vec![(name.to_path_buf(), Box::new(bytes))], opts)
+}
+
+fn import_sources(
+    format: Format,
+    sources: Vec<Source<'_>>,
+    opts: &ImportOptions,
+) -> Result<Import, ImportError> {
     let parsed: Vec<Parsed> = match format {
-        Format::Nmea => nmea0183::import(files, opts)?,
-        Format::Pd6 => files
-            .iter()
-            .map(|p| pd6::import(p, opts))
+        Format::Nmea => nmea0183::import(sources, opts)?,
+        Format::Pd6 => sources
+            .into_iter()
+            .map(|(p, r)| pd6::import(&p, r, opts))
             .collect::<Result<_, _>>()?,
-        Format::Csv => files
-            .iter()
-            .map(|p| table::import(p, opts))
+        Format::Csv => sources
+            .into_iter()
+            .map(|(p, r)| table::import(&p, r, opts))
             .collect::<Result<_, _>>()?,
     };
     Ok(assemble(parsed, opts))

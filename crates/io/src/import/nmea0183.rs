@@ -34,8 +34,9 @@ use types::{Altitude, GpsFix, Heading, Message, wrap_angle};
 
 use super::clock::{seconds_of_day, split_host_prefix, unix_s};
 use super::lines::{BoundedLines, RawLine};
-use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, io_error, open};
+use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, Source, io_error};
 use crate::import::report::FileReport;
+use std::io::BufRead;
 
 /// NMEA parameters: accuracies the sentences do not carry. SI units, radians.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -122,10 +123,10 @@ struct FileRecords {
 }
 
 /// Imports NMEA files: parse all, then put times of day on dates (a file without a date may borrow one).
-pub(crate) fn import(files: &[PathBuf], opts: &ImportOptions) -> Result<Vec<Parsed>, ImportError> {
-    let parsed: Vec<FileRecords> = files
-        .iter()
-        .map(|p| parse_file(p, opts))
+pub(crate) fn import(sources: Vec<Source<'_>>, opts: &ImportOptions) -> Result<Vec<Parsed>, ImportError> {
+    let parsed: Vec<FileRecords> = sources
+        .into_iter()
+        .map(|(p, input)| parse_file(&p, input, opts))
         .collect::<Result<_, _>>()?;
     let borrowed = parsed
         .iter()
@@ -136,8 +137,8 @@ pub(crate) fn import(files: &[PathBuf], opts: &ImportOptions) -> Result<Vec<Pars
         .collect())
 }
 
-fn parse_file(path: &Path, opts: &ImportOptions) -> Result<FileRecords, ImportError> {
-    let mut lines = BoundedLines::new(open(path)?, opts.max_line_bytes);
+fn parse_file(path: &Path, input: impl BufRead, opts: &ImportOptions) -> Result<FileRecords, ImportError> {
+    let mut lines = BoundedLines::new(input, opts.max_line_bytes);
     let mut report = FileReport::new(path.to_path_buf(), Format::Nmea);
     let mut records = Vec::new();
     while let Some((n, raw)) = lines.next_line().map_err(|e| io_error(path, e))? {
@@ -563,7 +564,17 @@ fn resolve(f: FileRecords, borrowed: Option<&(NaiveDate, PathBuf)>, opts: &Impor
             Some(_) => {}
         }
     }
-    let day0 = day0.or(opts.date).or_else(|| borrowed.map(|b| b.0));
+    let day0 = day0.or(opts.date).or_else(|| {
+        let (date, from) = borrowed?;
+        if let Some(r) = records.iter().find(|r| r.tod.is_some() && r.host.is_none()) {
+            out.report.add(
+                Issue::DateAssumed,
+                r.line,
+                format!("no RMC/ZDA: date {date} of {}", from.display()),
+            );
+        }
+        Some(*date)
+    });
 
     // Sentence times (Unix seconds) and effective times (host time when present).
     let sentence_time: Vec<Option<f64>> = records
@@ -608,6 +619,8 @@ fn resolve(f: FileRecords, borrowed: Option<&(NaiveDate, PathBuf)>, opts: &Impor
             .map(|g| g.1)
     };
     let any_gga = records.iter().any(|r| matches!(r.body, Body::Gga(_)));
+    // Without an effective time, a record lacks a date when the file has times of day, else any time.
+    let any_timed = records.iter().any(|r| r.tod.is_some());
 
     for (i, r) in records.iter().enumerate() {
         let produces = match &r.body {
@@ -619,7 +632,7 @@ fn resolve(f: FileRecords, borrowed: Option<&(NaiveDate, PathBuf)>, opts: &Impor
             continue;
         }
         let Some(time) = effective[i] else {
-            if r.tod.is_some() || first_timed.is_none() && records.iter().any(|q| q.tod.is_some()) {
+            if any_timed {
                 out.report.add(
                     Issue::NoDate,
                     r.line,

@@ -34,7 +34,8 @@ use types::{Altitude, DvlVelocity, Heading, Message, wrap_angle};
 use super::clock::{split_host_prefix, unix_s};
 use super::lines::{BoundedLines, RawLine};
 use super::nmea0183::clip;
-use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, io_error, open};
+use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, io_error};
+use std::io::BufRead;
 
 /// The "bad velocity" marker of RDI formats.
 pub const BAD_VELOCITY: i64 = -32768;
@@ -182,8 +183,8 @@ fn timestamp(f: &str) -> Check<f64> {
     ))
 }
 
-pub(crate) fn import(path: &Path, opts: &ImportOptions) -> Result<Parsed, ImportError> {
-    let mut lines = BoundedLines::new(open(path)?, opts.max_line_bytes);
+pub(crate) fn import(path: &Path, input: impl BufRead, opts: &ImportOptions) -> Result<Parsed, ImportError> {
+    let mut lines = BoundedLines::new(input, opts.max_line_bytes);
     let mut out = Parsed::new(path, Format::Pd6);
     let mut ens = Ensemble::default();
     while let Some((n, raw)) = lines.next_line().map_err(|e| io_error(path, e))? {

@@ -46,6 +46,8 @@ pub enum Issue {
     HeightNotEllipsoidal,
     /// Note: a date that disagrees with the first date of the file.
     DateDisagrees,
+    /// Note: the file has no date of its own; the date of another file of the import is used.
+    DateAssumed,
     /// Note: a value the importer deliberately did not apply (e.g. a DPT offset to the water line).
     NotApplied,
 }
@@ -61,6 +63,7 @@ impl Issue {
                 | Issue::AssumedAccuracy
                 | Issue::HeightNotEllipsoidal
                 | Issue::DateDisagrees
+                | Issue::DateAssumed
                 | Issue::NotApplied
         )
     }
@@ -85,6 +88,7 @@ impl Issue {
             Issue::AssumedAccuracy => "accuracy derived",
             Issue::HeightNotEllipsoidal => "height not ellipsoidal",
             Issue::DateDisagrees => "date disagrees",
+            Issue::DateAssumed => "date from another file",
             Issue::NotApplied => "value not applied",
         }
     }

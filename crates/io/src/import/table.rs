@@ -14,7 +14,8 @@ use types::Message;
 use super::clock::{parse_iso8601, parse_unix_seconds};
 use super::lines::{BoundedLines, RawLine};
 use super::nmea0183::clip;
-use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, io_error, open};
+use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, io_error};
+use std::io::BufRead;
 
 /// How the `time` column of a CSV is written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -148,7 +149,7 @@ fn split_record(line: &str) -> Result<Vec<String>, String> {
     }
 }
 
-pub(crate) fn import(path: &Path, opts: &ImportOptions) -> Result<Parsed, ImportError> {
+pub(crate) fn import(path: &Path, input: impl BufRead, opts: &ImportOptions) -> Result<Parsed, ImportError> {
     let channel = match &opts.channel {
         Some(c) => c.clone(),
         None => path
@@ -168,7 +169,7 @@ pub(crate) fn import(path: &Path, opts: &ImportOptions) -> Result<Parsed, Import
         column,
         message,
     };
-    let mut lines = BoundedLines::new(open(path)?, opts.max_line_bytes);
+    let mut lines = BoundedLines::new(input, opts.max_line_bytes);
     let mut out = Parsed::new(path, Format::Csv);
 
     // The header: the first line that is not blank.
