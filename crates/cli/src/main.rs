@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod log;
+mod mosaic_cmd;
 mod simulate;
 
 #[derive(Parser)]
@@ -23,6 +24,9 @@ enum Command {
         #[command(subcommand)]
         command: log::LogCommand,
     },
+    /// Build the georeferenced photomosaic (mosaic.tif, mosaic.png, mosaic.json) of a dive or of your own
+    /// images + navigation.
+    Mosaic(mosaic_cmd::MosaicArgs),
     /// Fly a simulated dive (vehicle, surface unit, sensors, camera) into a dive folder with its truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -37,6 +41,7 @@ fn main() -> ExitCode {
             Ok(())
         }
         Command::Log { command } => log::run(command),
+        Command::Mosaic(args) => mosaic_cmd::run(args),
         Command::Simulate(args) => simulate::run(args),
     };
     match result {
