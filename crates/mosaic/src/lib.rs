@@ -8,8 +8,52 @@
 
 use std::path::PathBuf;
 
+// Registration half (§5.1–5.4).
+pub mod align;
+pub mod blend;
+pub mod direct;
+pub mod features;
+pub mod geotiff;
+pub mod homography;
+pub mod lighting;
+pub mod matching;
+pub mod output;
+pub mod pairs;
+pub mod poisson;
+pub mod ransac;
+pub mod register;
+
+pub use register::{PairKind, PairReport, PoseInput, RegisterConfig, Registration, register};
+
+/// What can go wrong in the mosaic pipeline; every variant names the file or the item at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum MosaicError {
+    /// An image could not be read or decoded.
+    #[error("cannot read image {file}: {reason}")]
+    Image {
+        /// The image file.
+        file: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The input is unusable as given (empty, non-finite, inconsistent sizes).
+    #[error("bad input: {0}")]
+    BadInput(String),
+    /// A cache file could not be written or read.
+    #[error("feature cache {file}: {reason}")]
+    Cache {
+        /// The cache file.
+        file: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The global alignment's linear system could not be solved.
+    #[error("global alignment failed: {0}")]
+    Alignment(String),
+}
+
 /// Where one image lies on the bottom.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ImagePlacement {
     /// The image file.
     pub file: PathBuf,

@@ -1,0 +1,359 @@
+//! SURF (Bay, Tuytelaars & Van Gool 2006), as §5.1 of the paper uses it: the fast-Hessian detector on an
+//! integral image over octaves of box filters, a dominant orientation from Haar responses in a sliding 60°
+//! window, and the 64-d descriptor of 4×4 sub-regions × (Σdx, Σdy, Σ|dx|, Σ|dy|).
+//!
+//! Written here rather than taken from a crate: no maintained Rust crate implements SURF (imageproc and kornia
+//! carry FAST/ORB/AKAZE-like detectors only), and the paper names SURF.
+
+use super::image::{GrayImage, IntegralImage};
+use super::{Descriptor, FeatureDetector, FeatureSet, Keypoint};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the fast-Hessian detector and the descriptor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SurfConfig {
+    /// Octaves of box-filter sizes (octave o uses 4 filters of sizes 3·(2^(o+1)·(k+1)+1), k = 0..3).
+    pub octaves: usize,
+    /// Sampling step of the first octave, pixels (doubles each octave). 1 keeps the finest features of small
+    /// images; 2 is Bay's default and halves the cost.
+    pub initial_step: usize,
+    /// Minimum determinant-of-Hessian response (intensities normalised to about [0, 1]).
+    pub hessian_threshold: f32,
+    /// At most this many features per image, the strongest, spread over a grid.
+    pub max_features: usize,
+    /// Grid cells across and down used to spread the kept features (turbid images concentrate texture).
+    pub spread_grid: [usize; 2],
+    /// Skip the orientation (U-SURF): valid only when the images keep their heading.
+    pub upright: bool,
+}
+
+impl Default for SurfConfig {
+    fn default() -> Self {
+        Self {
+            octaves: 4,
+            initial_step: 2,
+            hessian_threshold: 2e-4,
+            max_features: 1000,
+            spread_grid: [8, 6],
+            upright: false,
+        }
+    }
+}
+
+/// The SURF detector + descriptor.
+#[derive(Debug, Clone, Default)]
+pub struct Surf {
+    /// Its parameters.
+    pub config: SurfConfig,
+}
+
+impl Surf {
+    /// A SURF with these parameters.
+    pub fn new(config: SurfConfig) -> Self {
+        Self { config }
+    }
+}
+
+/// One layer of the scale space: determinant-of-Hessian responses and Laplacian signs on a grid.
+struct ResponseLayer {
+    width: usize,
+    height: usize,
+    step: usize,
+    filter: usize,
+    response: Vec<f32>,
+    laplacian_positive: Vec<bool>,
+}
+
+impl ResponseLayer {
+    fn compute(ii: &IntegralImage, step: usize, filter: usize) -> Self {
+        let width = ii.width() / step;
+        let height = ii.height() / step;
+        let mut response = vec![0.0f32; width * height];
+        let mut laplacian_positive = vec![false; width * height];
+        let l = (filter / 3) as i64;
+        let b = ((filter - 1) / 2) as i64;
+        let w = filter as i64;
+        let inv_area = 1.0 / (w * w) as f64;
+        for gy in 0..height {
+            let r = (gy * step) as i64;
+            for gx in 0..width {
+                let c = (gx * step) as i64;
+                let dxx = ii.box_sum(c - b, r - l + 1, w, 2 * l - 1)
+                    - 3.0 * ii.box_sum(c - l / 2, r - l + 1, l, 2 * l - 1);
+                let dyy = ii.box_sum(c - l + 1, r - b, 2 * l - 1, w)
+                    - 3.0 * ii.box_sum(c - l + 1, r - l / 2, 2 * l - 1, l);
+                let dxy = ii.box_sum(c - l, r - l, l, l) + ii.box_sum(c + 1, r + 1, l, l)
+                    - ii.box_sum(c + 1, r - l, l, l)
+                    - ii.box_sum(c - l, r + 1, l, l);
+                let (dxx, dyy, dxy) = (dxx * inv_area, dyy * inv_area, dxy * inv_area);
+                let k = gy * width + gx;
+                response[k] = (dxx * dyy - 0.81 * dxy * dxy) as f32;
+                laplacian_positive[k] = dxx + dyy >= 0.0;
+            }
+        }
+        Self {
+            width,
+            height,
+            step,
+            filter,
+            response,
+            laplacian_positive,
+        }
+    }
+
+    #[inline]
+    fn at(&self, x: usize, y: usize) -> f32 {
+        self.response[y * self.width + x]
+    }
+}
+
+/// Haar wavelet response along x (right half minus left half) of side `s` centred at (x, y).
+#[inline]
+fn haar_x(ii: &IntegralImage, x: i64, y: i64, s: i64) -> f64 {
+    let h = s / 2;
+    ii.box_sum(x, y - h, h, s) - ii.box_sum(x - h, y - h, h, s)
+}
+
+/// Haar wavelet response along y (bottom half minus top half).
+#[inline]
+fn haar_y(ii: &IntegralImage, x: i64, y: i64, s: i64) -> f64 {
+    let h = s / 2;
+    ii.box_sum(x - h, y, s, h) - ii.box_sum(x - h, y - h, s, h)
+}
+
+impl FeatureDetector for Surf {
+    fn name(&self) -> String {
+        let c = &self.config;
+        format!(
+            "surf64-o{}-s{}-t{:e}-n{}-g{}x{}-u{}",
+            c.octaves,
+            c.initial_step,
+            c.hessian_threshold,
+            c.max_features,
+            c.spread_grid[0],
+            c.spread_grid[1],
+            c.upright
+        )
+    }
+
+    fn detect(&self, image: &GrayImage) -> FeatureSet {
+        let ii = IntegralImage::new(image);
+        let mut kps = detect_keypoints(&ii, &self.config);
+        select_spread(&mut kps, image.width(), image.height(), &self.config);
+        let mut descriptors = Vec::with_capacity(kps.len());
+        for kp in &mut kps {
+            if !self.config.upright {
+                kp.orientation_rad = orientation(&ii, kp);
+            }
+            descriptors.push(descriptor(&ii, kp));
+        }
+        FeatureSet {
+            keypoints: kps,
+            descriptors,
+        }
+    }
+}
+
+fn detect_keypoints(ii: &IntegralImage, cfg: &SurfConfig) -> Vec<Keypoint> {
+    let mut out = Vec::new();
+    let step0 = cfg.initial_step.max(1);
+    for o in 0..cfg.octaves {
+        let step = step0 << o;
+        if ii.width() / step < 8 || ii.height() / step < 8 {
+            break;
+        }
+        let layers: Vec<ResponseLayer> = (0..4)
+            .map(|k| ResponseLayer::compute(ii, step, 3 * ((1 << (o + 1)) * (k + 1) + 1)))
+            .collect();
+        for m in 1..3 {
+            let (bot, mid, top) = (&layers[m - 1], &layers[m], &layers[m + 1]);
+            let border = (top.filter / 2 + 1).div_ceil(step);
+            if mid.width <= 2 * border || mid.height <= 2 * border {
+                continue;
+            }
+            for y in border..mid.height - border {
+                for x in border..mid.width - border {
+                    let v = mid.at(x, y);
+                    if v <= cfg.hessian_threshold || !is_local_max(v, x, y, bot, mid, top) {
+                        continue;
+                    }
+                    if let Some(kp) = interpolate(x, y, bot, mid, top) {
+                        out.push(kp);
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+#[inline]
+fn is_local_max(
+    v: f32,
+    x: usize,
+    y: usize,
+    bot: &ResponseLayer,
+    mid: &ResponseLayer,
+    top: &ResponseLayer,
+) -> bool {
+    for layer in [bot, mid, top] {
+        for yy in y - 1..=y + 1 {
+            for xx in x - 1..=x + 1 {
+                if std::ptr::eq(layer, mid) && xx == x && yy == y {
+                    continue;
+                }
+                if layer.at(xx, yy) >= v {
+                    return false;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Quadratic fit of the response in (x, y, scale) around a discrete maximum (Brown & Lowe 2002).
+fn interpolate(
+    x: usize,
+    y: usize,
+    bot: &ResponseLayer,
+    mid: &ResponseLayer,
+    top: &ResponseLayer,
+) -> Option<Keypoint> {
+    let v = mid.at(x, y) as f64;
+    let r = |l: &ResponseLayer, dx: isize, dy: isize| {
+        l.at((x as isize + dx) as usize, (y as isize + dy) as usize) as f64
+    };
+    let dx = (r(mid, 1, 0) - r(mid, -1, 0)) / 2.0;
+    let dy = (r(mid, 0, 1) - r(mid, 0, -1)) / 2.0;
+    let ds = (r(top, 0, 0) - r(bot, 0, 0)) / 2.0;
+    let dxx = r(mid, 1, 0) + r(mid, -1, 0) - 2.0 * v;
+    let dyy = r(mid, 0, 1) + r(mid, 0, -1) - 2.0 * v;
+    let dss = r(top, 0, 0) + r(bot, 0, 0) - 2.0 * v;
+    let dxy = (r(mid, 1, 1) - r(mid, -1, 1) - r(mid, 1, -1) + r(mid, -1, -1)) / 4.0;
+    let dxs = (r(top, 1, 0) - r(top, -1, 0) - r(bot, 1, 0) + r(bot, -1, 0)) / 4.0;
+    let dys = (r(top, 0, 1) - r(top, 0, -1) - r(bot, 0, 1) + r(bot, 0, -1)) / 4.0;
+    let h = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
+    let off = -h.try_inverse()? * nalgebra::Vector3::new(dx, dy, ds);
+    if off.iter().any(|o| o.abs() >= 0.5 || !o.is_finite()) {
+        return None;
+    }
+    let step = mid.step as f64;
+    let filter = mid.filter as f64 + off[2] * (mid.filter - bot.filter) as f64;
+    Some(Keypoint {
+        x: (x as f64 + off[0]) * step,
+        y: (y as f64 + off[1]) * step,
+        scale: 1.2 * filter / 9.0,
+        orientation_rad: 0.0,
+        response: v as f32,
+        laplacian_positive: mid.laplacian_positive[y * mid.width + x],
+    })
+}
+
+/// Keeps the strongest `max_features`, at most a fair share per grid cell first so that a bright, textured
+/// corner of a turbid image does not take them all.
+fn select_spread(kps: &mut Vec<Keypoint>, width: usize, height: usize, cfg: &SurfConfig) {
+    kps.sort_by(|a, b| b.response.total_cmp(&a.response));
+    if kps.len() <= cfg.max_features {
+        return;
+    }
+    let [gx, gy] = [cfg.spread_grid[0].max(1), cfg.spread_grid[1].max(1)];
+    let cap = cfg.max_features.div_ceil(gx * gy);
+    let mut count = vec![0usize; gx * gy];
+    let mut keep = vec![false; kps.len()];
+    let mut kept = 0;
+    for (k, kp) in kps.iter().enumerate() {
+        let cx = ((kp.x / width as f64 * gx as f64) as usize).min(gx - 1);
+        let cy = ((kp.y / height as f64 * gy as f64) as usize).min(gy - 1);
+        if count[cy * gx + cx] < cap && kept < cfg.max_features {
+            count[cy * gx + cx] += 1;
+            keep[k] = true;
+            kept += 1;
+        }
+    }
+    for k in keep.iter_mut() {
+        if kept >= cfg.max_features {
+            break;
+        }
+        if !*k {
+            *k = true;
+            kept += 1;
+        }
+    }
+    let mut it = keep.iter();
+    kps.retain(|_| *it.next().unwrap_or(&false));
+}
+
+/// Dominant orientation: Haar responses of side 4s at the points of radius 6s, Gaussian (σ = 2.5s) weighted,
+/// summed in a 60° window slid around the circle; the longest sum gives the angle.
+fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
+    const N: usize = 109;
+    let s = kp.scale.round().max(1.0) as i64;
+    let (xc, yc) = (kp.x.round() as i64, kp.y.round() as i64);
+    let mut resp = [(0.0f64, 0.0f64, 0.0f64); N];
+    let mut n = 0;
+    for j in -6i64..=6 {
+        for i in -6i64..=6 {
+            if i * i + j * j >= 36 {
+                continue;
+            }
+            let g = (-((i * i + j * j) as f64) / (2.0 * 2.5 * 2.5)).exp();
+            let rx = g * haar_x(ii, xc + i * s, yc + j * s, 4 * s);
+            let ry = g * haar_y(ii, xc + i * s, yc + j * s, 4 * s);
+            resp[n] = (rx, ry, ry.atan2(rx));
+            n += 1;
+        }
+    }
+    let two_pi = std::f64::consts::TAU;
+    let (mut best, mut best_ang) = (0.0, 0.0);
+    let mut start = 0.0;
+    while start < two_pi {
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for &(rx, ry, a) in &resp[..n] {
+            let d = (a - start).rem_euclid(two_pi);
+            if d < std::f64::consts::FRAC_PI_3 {
+                sx += rx;
+                sy += ry;
+            }
+        }
+        let m = sx * sx + sy * sy;
+        if m > best {
+            best = m;
+            best_ang = sy.atan2(sx);
+        }
+        start += 0.15;
+    }
+    best_ang
+}
+
+/// The 64-d descriptor on a 20s × 20s window rotated to the keypoint's orientation.
+fn descriptor(ii: &IntegralImage, kp: &Keypoint) -> Descriptor {
+    let mut d = [0.0f32; 64];
+    let s = kp.scale;
+    let (c, sn) = (kp.orientation_rad.cos(), kp.orientation_rad.sin());
+    let haar = (2.0 * s.round()).max(2.0) as i64;
+    let inv2sig2 = 1.0 / (2.0 * (3.3 * s) * (3.3 * s));
+    for l in 0..20 {
+        let v = (l as f64 - 9.5) * s;
+        for k in 0..20 {
+            let u = (k as f64 - 9.5) * s;
+            let x = (kp.x + u * c - v * sn).round() as i64;
+            let y = (kp.y + u * sn + v * c).round() as i64;
+            let rx = haar_x(ii, x, y, haar);
+            let ry = haar_y(ii, x, y, haar);
+            let g = (-(u * u + v * v) * inv2sig2).exp();
+            let du = (g * (rx * c + ry * sn)) as f32;
+            let dv = (g * (-rx * sn + ry * c)) as f32;
+            let bin = ((l / 5) * 4 + k / 5) * 4;
+            d[bin] += du;
+            d[bin + 1] += dv;
+            d[bin + 2] += du.abs();
+            d[bin + 3] += dv.abs();
+        }
+    }
+    let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if norm > 0.0 {
+        d.iter_mut().for_each(|v| *v /= norm);
+    }
+    d
+}

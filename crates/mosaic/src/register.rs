@@ -1,0 +1,916 @@
+//! The registration driver (§5.1–5.4): prepare every image once, register consecutive pairs, align
+//! globally, then repeatedly look for non-consecutive overlaps with the improved placements and re-align,
+//! until no new pair is found.
+//!
+//! Key decision: each pair is registered with a *prediction* (from the navigation, later from the current
+//! alignment) that gates the matching, and every accepted homography is polished by direct alignment of the
+//! prepared images before it enters the global alignment, as virtual correspondences (the inlier feature
+//! points of A and where the refined homography puts them in B). The features decide *which* pixels belong
+//! together; all the pixels decide *where*.
+
+use crate::align::{AlignConfig, NavPrior, PairConstraint, align};
+use crate::direct::{DirectConfig, refine_direct};
+use crate::features::{
+    FeatureDetector, FeatureSet, GrayImage, NormaliseConfig, Surf, SurfConfig, Undistorter, load_gray,
+    normalise_illumination, read_cache, write_cache,
+};
+use crate::homography::{
+    Correspondence, HomographyEstimator, apply, convex_hull_area, dlt, refine_lm, symmetric_transfer_sq,
+};
+use crate::matching::{Gate, MatchConfig, match_features};
+use crate::pairs::{candidate_pairs, footprint};
+use crate::ransac::{Msac, RansacConfig, UniformSampler, ransac};
+use crate::{ImagePlacement, MosaicError};
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+/// One image and the navigation at its time, as the CLI builds it from nav.csv and the log's altitude.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseInput {
+    /// The image file.
+    pub file: PathBuf,
+    /// Dive-clock time, s.
+    pub time: f64,
+    /// Vehicle north in {W}, m.
+    pub north: f64,
+    /// Vehicle east in {W}, m.
+    pub east: f64,
+    /// Vehicle yaw, radians, clockwise from north.
+    pub yaw_rad: f64,
+    /// Distance from the camera to the bottom along the optical axis, m.
+    pub altitude_m: f64,
+    /// Standard deviation of north, m.
+    pub sigma_north: f64,
+    /// Standard deviation of east, m.
+    pub sigma_east: f64,
+    /// Standard deviation of yaw, radians.
+    pub sigma_yaw: f64,
+}
+
+/// Parameters of the whole registration (one TOML section `[register]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RegisterConfig {
+    /// Illumination normalisation.
+    pub normalise: NormaliseConfig,
+    /// SURF.
+    pub surf: SurfConfig,
+    /// Descriptor matching.
+    pub matching: MatchConfig,
+    /// RANSAC inlier threshold on the transfer error in each image, pixels.
+    pub ransac_threshold_px: f64,
+    /// RANSAC iterations, at most.
+    pub ransac_max_iterations: usize,
+    /// RANSAC confidence for the adaptive stop.
+    pub ransac_confidence: f64,
+    /// A pair needs at least this many inliers.
+    pub min_inliers: usize,
+    /// … whose convex hull covers at least this fraction of the image …
+    pub min_hull_fraction: f64,
+    /// … and at least this many cells of an 8×6 grid over the image.
+    pub min_grid_cells: usize,
+    /// Refine accepted homographies by direct alignment.
+    pub direct_refinement: bool,
+    /// Direct alignment parameters.
+    pub direct: DirectConfig,
+    /// The matching gate's radius is this many σ of the predicted relative position …
+    pub gate_sigma: f64,
+    /// … but at least this, pixels.
+    pub gate_min_px: f64,
+    /// Retry a failed gated pair without the gate.
+    pub ungated_fallback: bool,
+    /// Non-consecutive candidates need at least this predicted overlap (fraction of the smaller footprint).
+    pub min_overlap: f64,
+    /// Loop-detection / optimisation rounds, at most (§5.4).
+    pub max_loop_iterations: usize,
+    /// At most this many correspondences of a pair enter the global alignment (evenly chosen).
+    pub max_points_per_pair: usize,
+    /// Global alignment.
+    pub align: AlignConfig,
+    /// Where features are cached (e.g. `DIVE/mosaic-cache`); `None` keeps them in memory only.
+    pub cache_dir: Option<PathBuf>,
+    /// Seed of RANSAC's sampler.
+    pub seed: u64,
+}
+
+impl Default for RegisterConfig {
+    fn default() -> Self {
+        Self {
+            normalise: NormaliseConfig::default(),
+            surf: SurfConfig::default(),
+            matching: MatchConfig::default(),
+            ransac_threshold_px: 2.0,
+            ransac_max_iterations: 2000,
+            ransac_confidence: 0.999,
+            min_inliers: 15,
+            min_hull_fraction: 0.02,
+            min_grid_cells: 4,
+            direct_refinement: true,
+            direct: DirectConfig::default(),
+            gate_sigma: 3.0,
+            gate_min_px: 40.0,
+            ungated_fallback: true,
+            min_overlap: 0.2,
+            max_loop_iterations: 5,
+            max_points_per_pair: 150,
+            align: AlignConfig::default(),
+            cache_dir: None,
+            seed: 0x5eed,
+        }
+    }
+}
+
+/// Which step found a pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PairKind {
+    /// Images i and i + 1.
+    Consecutive,
+    /// A non-consecutive overlap (trajectory crossing, neighbouring leg).
+    Loop,
+}
+
+/// One accepted pair, for `mosaic.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairReport {
+    /// Index of the first image in [`Registration::placements`].
+    pub i: usize,
+    /// Index of the second image.
+    pub j: usize,
+    /// How it was found.
+    pub kind: PairKind,
+    /// Putative descriptor matches.
+    pub matches: usize,
+    /// RANSAC inliers.
+    pub inliers: usize,
+    /// RMS transfer error of the inliers under the final pair homography, pixels.
+    pub rms_px: f64,
+    /// Whether direct alignment refined the homography.
+    pub direct_refined: bool,
+    /// Undistorted pixels of i → undistorted pixels of j, row-major.
+    pub homography: [f64; 9],
+    /// RMS transfer error of its correspondences after global alignment, pixels.
+    pub aligned_rms_px: f64,
+}
+
+/// An image that could not be used at all.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SkippedImage {
+    /// The file.
+    pub file: PathBuf,
+    /// Why.
+    pub reason: String,
+}
+
+/// Residual statistics of the registration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegistrationStats {
+    /// Loop-detection rounds run (§5.4).
+    pub loop_iterations: usize,
+    /// Pairs tried.
+    pub pairs_tried: usize,
+    /// RMS transfer error over all correspondences after global alignment, pixels.
+    pub rms_px: f64,
+    /// Largest transfer error, pixels.
+    pub max_px: f64,
+    /// RMS of the whitened navigation-prior residuals.
+    pub prior_rms: f64,
+    /// Images placed by the navigation alone (no accepted pair), indices into the placements.
+    pub unconstrained: Vec<usize>,
+}
+
+/// The result: placements for the blender, the pair graph and statistics for `mosaic.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Registration {
+    /// One per image that could be read, in input order.
+    pub placements: Vec<ImagePlacement>,
+    /// Accepted pairs.
+    pub pairs: Vec<PairReport>,
+    /// Images left out, with the reason.
+    pub skipped: Vec<SkippedImage>,
+    /// Statistics.
+    pub stats: RegistrationStats,
+}
+
+/// A progress report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress {
+    /// The step.
+    pub stage: Stage,
+    /// Items done.
+    pub done: usize,
+    /// Items in the step.
+    pub total: usize,
+}
+
+/// Steps of the registration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Loading, preparing and describing images.
+    Features,
+    /// Registering consecutive pairs.
+    Consecutive,
+    /// Registering non-consecutive candidates in round `n`.
+    Loops(usize),
+    /// Global alignment.
+    Alignment,
+}
+
+/// A prepared image: illumination-normalised on the undistorted grid (8-bit to keep a long dive in memory),
+/// with its features.
+#[derive(Debug, Clone)]
+pub struct PreparedImage {
+    width: usize,
+    height: usize,
+    pixels: Vec<u8>,
+    /// Its features.
+    pub features: FeatureSet,
+}
+
+impl PreparedImage {
+    /// Prepares a raw grey image: undistort (when `undistorter` is given), normalise, detect.
+    pub fn new(
+        raw: &GrayImage,
+        undistorter: Option<&Undistorter>,
+        detector: &dyn FeatureDetector,
+        cfg: &RegisterConfig,
+    ) -> Result<Self, MosaicError> {
+        let img = prepare_pixels(raw, undistorter, cfg)?;
+        let features = detector.detect(&img);
+        Ok(Self::from_parts(&img, features))
+    }
+
+    fn from_parts(img: &GrayImage, features: FeatureSet) -> Self {
+        let mut pixels = Vec::with_capacity(img.width() * img.height());
+        for y in 0..img.height() {
+            pixels.extend(
+                img.row(y)
+                    .iter()
+                    .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8),
+            );
+        }
+        Self {
+            width: img.width(),
+            height: img.height(),
+            pixels,
+            features,
+        }
+    }
+
+    /// The prepared pixels as f32 in [0, 1].
+    pub fn image(&self) -> GrayImage {
+        GrayImage::from_vec(
+            self.width,
+            self.height,
+            self.width,
+            self.pixels.iter().map(|&p| p as f32 / 255.0).collect(),
+        )
+        .expect("w·h pixels")
+    }
+
+    /// Width, pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height, pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+}
+
+fn prepare_pixels(
+    raw: &GrayImage,
+    undistorter: Option<&Undistorter>,
+    cfg: &RegisterConfig,
+) -> Result<GrayImage, MosaicError> {
+    let und = match undistorter {
+        Some(u) => u.apply(raw)?,
+        None => raw.clone(),
+    };
+    Ok(normalise_illumination(&und, &cfg.normalise))
+}
+
+/// A registered pair.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairRegistration {
+    /// A pixels → B pixels (prepared, i.e. undistorted when a camera was given).
+    pub homography: Matrix3<f64>,
+    /// Putative matches.
+    pub matches: usize,
+    /// RANSAC inliers.
+    pub inliers: usize,
+    /// RMS transfer error of the inliers under `homography`, pixels.
+    pub rms_px: f64,
+    /// Whether direct alignment refined the homography.
+    pub direct_refined: bool,
+    /// Inlier points of A and their images under `homography` in B.
+    pub points: Vec<Correspondence>,
+}
+
+/// Why a pair was not accepted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PairFailure {
+    /// Too few descriptor matches.
+    #[error("{0} matches, too few")]
+    FewMatches(usize),
+    /// Too few RANSAC inliers.
+    #[error("{0} inliers, too few")]
+    FewInliers(usize),
+    /// The inliers cluster in a small part of the image.
+    #[error("inliers poorly spread (hull {hull:.3} of the image, {cells} grid cells)")]
+    PoorSpread {
+        /// Hull area / image area.
+        hull: f64,
+        /// Grid cells covered.
+        cells: usize,
+    },
+    /// The homography folds, flips or changes scale implausibly.
+    #[error("implausible homography")]
+    Implausible,
+}
+
+/// True when `h` maps A's frame to a convex quadrilateral of the same orientation and comparable area.
+fn plausible(h: &Matrix3<f64>, w: usize, hh: usize) -> bool {
+    let c = crate::pairs::footprint(h, w, hh);
+    if c.iter().flatten().any(|v| !v.is_finite()) {
+        return false;
+    }
+    let mut sign = 0.0;
+    for k in 0..4 {
+        let (p, q, r) = (c[k], c[(k + 1) % 4], c[(k + 2) % 4]);
+        let z = (q[0] - p[0]) * (r[1] - q[1]) - (q[1] - p[1]) * (r[0] - q[0]);
+        if k == 0 {
+            sign = z.signum();
+        } else if z.signum() != sign {
+            return false;
+        }
+    }
+    let area = crate::pairs::overlap_area(&c, &c);
+    let a0 = ((w - 1) * (hh - 1)) as f64;
+    sign > 0.0 && area > 0.4 * a0 && area < 2.5 * a0
+}
+
+/// Registers prepared image `a` to `b`, optionally gated by a prediction.
+pub fn register_pair(
+    a: &PreparedImage,
+    b: &PreparedImage,
+    gate: Option<&Gate>,
+    cfg: &RegisterConfig,
+    seed: u64,
+) -> Result<PairRegistration, PairFailure> {
+    let matches = match_features(&a.features, &b.features, gate, &cfg.matching);
+    if matches.len() < cfg.min_inliers.max(4) {
+        return Err(PairFailure::FewMatches(matches.len()));
+    }
+    let corr: Vec<Correspondence> = matches
+        .iter()
+        .map(|m| {
+            let (ka, kb) = (&a.features.keypoints[m.a], &b.features.keypoints[m.b]);
+            Correspondence {
+                a: [ka.x, ka.y],
+                b: [kb.x, kb.y],
+            }
+        })
+        .collect();
+    let t2 = 2.0 * cfg.ransac_threshold_px * cfg.ransac_threshold_px;
+    let rc = RansacConfig {
+        max_iterations: cfg.ransac_max_iterations,
+        min_iterations: 50,
+        confidence: cfg.ransac_confidence,
+    };
+    let Some(best) = ransac(
+        &HomographyEstimator,
+        &Msac { threshold_sq: t2 },
+        &mut UniformSampler::new(seed),
+        &corr,
+        &rc,
+    ) else {
+        return Err(PairFailure::FewInliers(0));
+    };
+    let mut inl: Vec<Correspondence> = corr
+        .iter()
+        .zip(&best.inliers)
+        .filter(|(_, k)| **k)
+        .map(|(c, _)| *c)
+        .collect();
+    if inl.len() < cfg.min_inliers {
+        return Err(PairFailure::FewInliers(inl.len()));
+    }
+    // Refit on all inliers (DLT, then LM on the symmetric transfer error), re-collect inliers once.
+    let mut h = dlt(&inl).unwrap_or(best.model.0);
+    h = refine_lm(&h, &inl, 20);
+    if let Some(hi) = h.try_inverse() {
+        inl = corr
+            .iter()
+            .filter(|c| symmetric_transfer_sq(&h, &hi, c) < t2)
+            .copied()
+            .collect();
+        if inl.len() >= cfg.min_inliers {
+            h = refine_lm(&h, &inl, 20);
+        }
+    }
+    if inl.len() < cfg.min_inliers {
+        return Err(PairFailure::FewInliers(inl.len()));
+    }
+    if !plausible(&h, a.width, a.height) {
+        return Err(PairFailure::Implausible);
+    }
+    let pts: Vec<[f64; 2]> = inl.iter().map(|c| c.a).collect();
+    let hull = convex_hull_area(&pts) / (a.width * a.height) as f64;
+    let mut cells = [false; 48];
+    for p in &pts {
+        let cx = ((p[0] / a.width as f64 * 8.0) as usize).min(7);
+        let cy = ((p[1] / a.height as f64 * 6.0) as usize).min(5);
+        cells[cy * 8 + cx] = true;
+    }
+    let ncells = cells.iter().filter(|c| **c).count();
+    if hull < cfg.min_hull_fraction || ncells < cfg.min_grid_cells {
+        return Err(PairFailure::PoorSpread { hull, cells: ncells });
+    }
+    let mut direct_refined = false;
+    if cfg.direct_refinement {
+        let r = refine_direct(&a.image(), &b.image(), &h, &cfg.direct);
+        if r.accepted {
+            h = r.homography;
+            direct_refined = true;
+        }
+    }
+    let hi = h.try_inverse().ok_or(PairFailure::Implausible)?;
+    let rms_px =
+        (inl.iter().map(|c| symmetric_transfer_sq(&h, &hi, c)).sum::<f64>() / (2 * inl.len()) as f64).sqrt();
+    let points = inl
+        .iter()
+        .map(|c| Correspondence {
+            a: c.a,
+            b: apply(&h, c.a),
+        })
+        .collect();
+    Ok(PairRegistration {
+        homography: h,
+        matches: matches.len(),
+        inliers: inl.len(),
+        rms_px,
+        direct_refined,
+        points,
+    })
+}
+
+/// Normalised camera coordinates → undistorted pixels.
+pub fn camera_matrix(camera: &types::CameraModel) -> Matrix3<f64> {
+    Matrix3::new(
+        camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0,
+    )
+}
+
+/// The navigation's similarity for one image: normalised camera coordinates (x_n, y_n) → {W} (north, east).
+///
+/// The ray through (x_n, y_n) meets the bottom at altitude·(x_n, y_n) in the camera frame; camera x is {V}'s
+/// +y (starboard), camera y is {V}'s −x (aft); then the camera offset in {V}, the yaw, and the position.
+pub fn nav_similarity(pose: &PoseInput, camera: &types::CameraModel) -> Matrix3<f64> {
+    let (s, c) = pose.yaw_rad.sin_cos();
+    let a = pose.altitude_m;
+    let (ox, oy) = (camera.offset_m[0], camera.offset_m[1]);
+    let tn = pose.north + c * ox - s * oy;
+    let te = pose.east + s * ox + c * oy;
+    Matrix3::new(-a * s, -a * c, tn, a * c, -a * s, te, 0.0, 0.0, 1.0)
+}
+
+fn cache_key(
+    detector: &dyn FeatureDetector,
+    cfg: &RegisterConfig,
+    camera: &types::CameraModel,
+    file: &Path,
+) -> String {
+    let meta = std::fs::metadata(file).ok();
+    let len = meta.as_ref().map_or(0, |m| m.len());
+    let mtime = meta
+        .and_then(|m| m.modified().ok())
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    format!(
+        "{}|{:?}|{}x{} {} {} {} {} {} {}|{len}|{mtime}",
+        detector.name(),
+        cfg.normalise,
+        camera.width,
+        camera.height,
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy,
+        camera.k1,
+        camera.k2
+    )
+}
+
+fn cache_path(dir: &Path, file: &Path) -> PathBuf {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    file.hash(&mut h);
+    let stem = file
+        .file_stem()
+        .map_or_else(|| "image".into(), |s| s.to_string_lossy().into_owned());
+    dir.join(format!("{stem}-{:016x}.surf", h.finish()))
+}
+
+fn prepare_one(
+    pose: &PoseInput,
+    camera: &types::CameraModel,
+    und: Option<&Undistorter>,
+    detector: &Surf,
+    cfg: &RegisterConfig,
+) -> Result<PreparedImage, MosaicError> {
+    let raw = load_gray(&pose.file)?;
+    if raw.width() != camera.width as usize || raw.height() != camera.height as usize {
+        return Err(MosaicError::Image {
+            file: pose.file.clone(),
+            reason: format!(
+                "{}×{} but the camera is {}×{}",
+                raw.width(),
+                raw.height(),
+                camera.width,
+                camera.height
+            ),
+        });
+    }
+    let img = prepare_pixels(&raw, und, cfg).map_err(|e| MosaicError::Image {
+        file: pose.file.clone(),
+        reason: e.to_string(),
+    })?;
+    let (_, std) = raw.mean_std();
+    if std < 1e-3 {
+        return Err(MosaicError::Image {
+            file: pose.file.clone(),
+            reason: "no texture (uniform image)".into(),
+        });
+    }
+    let features = match &cfg.cache_dir {
+        Some(dir) => {
+            let key = cache_key(detector, cfg, camera, &pose.file);
+            let path = cache_path(dir, &pose.file);
+            match read_cache(&path, &key)? {
+                Some(f) => f,
+                None => {
+                    let f = detector.detect(&img);
+                    write_cache(&path, &key, &f)?;
+                    f
+                }
+            }
+        }
+        None => detector.detect(&img),
+    };
+    Ok(PreparedImage::from_parts(&img, features))
+}
+
+fn validate(images: &[PoseInput], camera: &types::CameraModel) -> Result<(), MosaicError> {
+    if images.is_empty() {
+        return Err(MosaicError::BadInput("no images".into()));
+    }
+    if !(camera.fx > 0.0 && camera.fy > 0.0 && camera.width >= 16 && camera.height >= 16) {
+        return Err(MosaicError::BadInput(format!(
+            "camera model unusable: {camera:?}"
+        )));
+    }
+    for p in images {
+        let fields = [
+            ("time", p.time),
+            ("north", p.north),
+            ("east", p.east),
+            ("yaw_rad", p.yaw_rad),
+            ("altitude_m", p.altitude_m),
+            ("sigma_north", p.sigma_north),
+            ("sigma_east", p.sigma_east),
+            ("sigma_yaw", p.sigma_yaw),
+        ];
+        if let Some((name, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(MosaicError::BadInput(format!(
+                "{}: {name} is {v}",
+                p.file.display()
+            )));
+        }
+        if p.altitude_m <= 0.0 {
+            return Err(MosaicError::BadInput(format!(
+                "{}: altitude_m is {} (must be > 0)",
+                p.file.display(),
+                p.altitude_m
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Everything known about the images while registering.
+struct State<'a> {
+    poses: Vec<&'a PoseInput>,
+    images: Vec<PreparedImage>,
+    priors: Vec<NavPrior>,
+    k: Matrix3<f64>,
+    k_inv: Matrix3<f64>,
+    current: Vec<Matrix3<f64>>,
+    gsd: Vec<f64>,
+}
+
+impl State<'_> {
+    /// Predicted homography i → j (pixels) from world_from_normalised placements, and a gate radius.
+    fn gate(&self, i: usize, j: usize, placements: &[Matrix3<f64>], cfg: &RegisterConfig) -> Option<Gate> {
+        let h = self.k * placements[j].try_inverse()? * placements[i] * self.k_inv;
+        let (pi, pj) = (self.poses[i], self.poses[j]);
+        let sig_m =
+            (pi.sigma_north.max(pi.sigma_east).powi(2) + pj.sigma_north.max(pj.sigma_east).powi(2)).sqrt();
+        let half_diag = 0.5 * ((self.images[i].width.pow(2) + self.images[i].height.pow(2)) as f64).sqrt();
+        let sig_px =
+            (sig_m / self.gsd[i].min(self.gsd[j])).hypot((pi.sigma_yaw.hypot(pj.sigma_yaw)) * half_diag);
+        Some(Gate {
+            homography: h,
+            radius_px: (cfg.gate_sigma * sig_px).max(cfg.gate_min_px),
+        })
+    }
+
+    fn try_pair(
+        &self,
+        i: usize,
+        j: usize,
+        gates: &[Option<Gate>],
+        cfg: &RegisterConfig,
+    ) -> Option<PairRegistration> {
+        let seed = cfg.seed ^ ((i as u64) << 32 | j as u64);
+        let mut last = None;
+        for g in gates {
+            match register_pair(&self.images[i], &self.images[j], g.as_ref(), cfg, seed) {
+                Ok(r) => return Some(r),
+                Err(e) => last = Some(e),
+            }
+        }
+        let _ = last;
+        None
+    }
+}
+
+struct Accepted {
+    i: usize,
+    j: usize,
+    kind: PairKind,
+    reg: PairRegistration,
+}
+
+fn constraints(acc: &[Accepted], k_inv: &Matrix3<f64>, max_points: usize) -> Vec<PairConstraint> {
+    acc.iter()
+        .map(|a| {
+            let n = a.reg.points.len();
+            let stride = n.div_ceil(max_points.max(1)).max(1);
+            let points = a
+                .reg
+                .points
+                .iter()
+                .step_by(stride)
+                .map(|c| Correspondence {
+                    a: apply(k_inv, c.a),
+                    b: apply(k_inv, c.b),
+                })
+                .collect();
+            PairConstraint {
+                i: a.i,
+                j: a.j,
+                points,
+            }
+        })
+        .collect()
+}
+
+/// Registers a dive's images: consecutive pairs, global alignment, loop detection until no new pair.
+pub fn register(
+    images: &[PoseInput],
+    camera: &types::CameraModel,
+    cfg: &RegisterConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Registration, MosaicError> {
+    validate(images, camera)?;
+    let und = Undistorter::new(camera);
+    let und = (!und.is_identity()).then_some(und);
+    let detector = Surf::new(cfg.surf.clone());
+    let total = images.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    progress(Progress {
+        stage: Stage::Features,
+        done: 0,
+        total,
+    });
+    let prepared: Vec<Result<PreparedImage, MosaicError>> = images
+        .par_iter()
+        .map(|p| {
+            let r = prepare_one(p, camera, und.as_ref(), &detector, cfg);
+            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(Progress {
+                stage: Stage::Features,
+                done: d,
+                total,
+            });
+            r
+        })
+        .collect();
+    let mut skipped = Vec::new();
+    let mut poses = Vec::new();
+    let mut imgs = Vec::new();
+    for (p, r) in images.iter().zip(prepared) {
+        match r {
+            Ok(img) => {
+                poses.push(p);
+                imgs.push(img);
+            }
+            Err(MosaicError::Cache { file, reason }) => return Err(MosaicError::Cache { file, reason }),
+            Err(e) => skipped.push(SkippedImage {
+                file: p.file.clone(),
+                reason: e.to_string(),
+            }),
+        }
+    }
+    let n = imgs.len();
+    if n == 0 {
+        return Err(MosaicError::BadInput(format!(
+            "none of the {total} images could be used; first: {}",
+            skipped[0].reason
+        )));
+    }
+    let k = camera_matrix(camera);
+    let k_inv = k
+        .try_inverse()
+        .ok_or_else(|| MosaicError::BadInput("singular camera matrix".into()))?;
+    let priors: Vec<NavPrior> = poses
+        .iter()
+        .map(|p| NavPrior {
+            similarity: nav_similarity(p, camera),
+            sigma_north_m: p.sigma_north,
+            sigma_east_m: p.sigma_east,
+            sigma_yaw_rad: p.sigma_yaw,
+        })
+        .collect();
+    let focal = 0.5 * (camera.fx + camera.fy);
+    let gsd: Vec<f64> = poses.iter().map(|p| p.altitude_m / focal).collect();
+    let nav: Vec<Matrix3<f64>> = priors.iter().map(|p| p.similarity).collect();
+    let mut st = State {
+        poses,
+        images: imgs,
+        priors,
+        k,
+        k_inv,
+        current: nav.clone(),
+        gsd,
+    };
+
+    // §5.1: consecutive pairs.
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let cons: Vec<(usize, Option<PairRegistration>)> = (0..n.saturating_sub(1))
+        .into_par_iter()
+        .map(|i| {
+            let mut gates = vec![st.gate(i, i + 1, &nav, cfg)];
+            if cfg.ungated_fallback {
+                gates.push(None);
+            }
+            let r = st.try_pair(i, i + 1, &gates, cfg);
+            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(Progress {
+                stage: Stage::Consecutive,
+                done: d,
+                total: n - 1,
+            });
+            (i, r)
+        })
+        .collect();
+    let mut accepted: Vec<Accepted> = cons
+        .into_iter()
+        .filter_map(|(i, r)| {
+            r.map(|reg| Accepted {
+                i,
+                j: i + 1,
+                kind: PairKind::Consecutive,
+                reg,
+            })
+        })
+        .collect();
+    let mut tried: HashSet<(usize, usize)> = (0..n.saturating_sub(1)).map(|i| (i, i + 1)).collect();
+
+    let mut result = run_alignment(&st, &accepted, cfg, progress)?;
+    st.current = result.world_from_normalised.clone();
+
+    // §5.2–5.4: non-consecutive pairs from the navigation and the current alignment, until none is new.
+    let mut loop_iterations = 0;
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    while loop_iterations < cfg.max_loop_iterations {
+        loop_iterations += 1;
+        let fp_nav: Vec<_> = nav.iter().map(|s| footprint(&(s * k_inv), w, h)).collect();
+        let fp_cur: Vec<_> = st.current.iter().map(|s| footprint(&(s * k_inv), w, h)).collect();
+        let mut cands: Vec<(usize, usize)> =
+            candidate_pairs(&fp_cur, cfg.min_overlap, |i, j| !tried.contains(&(i, j)))
+                .into_iter()
+                .chain(candidate_pairs(&fp_nav, cfg.min_overlap, |i, j| {
+                    !tried.contains(&(i, j))
+                }))
+                .map(|c| (c.i, c.j))
+                .collect();
+        cands.sort_unstable();
+        cands.dedup();
+        if cands.is_empty() {
+            break;
+        }
+        tried.extend(cands.iter().copied());
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let stage = Stage::Loops(loop_iterations);
+        let found: Vec<Accepted> = cands
+            .par_iter()
+            .filter_map(|&(i, j)| {
+                let mut gates = vec![st.gate(i, j, &st.current, cfg)];
+                if cfg.ungated_fallback {
+                    gates.push(st.gate(i, j, &nav, cfg));
+                }
+                let r = st.try_pair(i, j, &gates, cfg);
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                progress(Progress {
+                    stage,
+                    done: d,
+                    total: cands.len(),
+                });
+                r.map(|reg| Accepted {
+                    i,
+                    j,
+                    kind: PairKind::Loop,
+                    reg,
+                })
+            })
+            .collect();
+        if found.is_empty() {
+            break;
+        }
+        accepted.extend(found);
+        result = run_alignment(&st, &accepted, cfg, progress)?;
+        st.current = result.world_from_normalised.clone();
+    }
+
+    let mut constrained = vec![false; n];
+    for a in &accepted {
+        constrained[a.i] = true;
+        constrained[a.j] = true;
+    }
+    let placements = (0..n)
+        .map(|i| ImagePlacement {
+            file: st.poses[i].file.clone(),
+            time: st.poses[i].time,
+            image_to_world: st.current[i] * k_inv,
+        })
+        .collect();
+    let pairs = accepted
+        .iter()
+        .zip(&result.pair_rms_px)
+        .map(|(a, &rms)| {
+            let hm = a.reg.homography;
+            PairReport {
+                i: a.i,
+                j: a.j,
+                kind: a.kind,
+                matches: a.reg.matches,
+                inliers: a.reg.inliers,
+                rms_px: a.reg.rms_px,
+                direct_refined: a.reg.direct_refined,
+                homography: std::array::from_fn(|k| hm[(k / 3, k % 3)]),
+                aligned_rms_px: rms,
+            }
+        })
+        .collect();
+    Ok(Registration {
+        placements,
+        pairs,
+        skipped,
+        stats: RegistrationStats {
+            loop_iterations,
+            pairs_tried: tried.len(),
+            rms_px: result.rms_px,
+            max_px: result.max_px,
+            prior_rms: result.prior_rms,
+            unconstrained: (0..n).filter(|&i| !constrained[i]).collect(),
+        },
+    })
+}
+
+fn run_alignment(
+    st: &State<'_>,
+    accepted: &[Accepted],
+    cfg: &RegisterConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<crate::align::AlignResult, MosaicError> {
+    progress(Progress {
+        stage: Stage::Alignment,
+        done: 0,
+        total: 1,
+    });
+    let cons = constraints(accepted, &st.k_inv, cfg.max_points_per_pair);
+    let focal = 0.5 * (st.k[(0, 0)] + st.k[(1, 1)]);
+    let r = align(&st.priors, &cons, focal, &cfg.align)?;
+    progress(Progress {
+        stage: Stage::Alignment,
+        done: 1,
+        total: 1,
+    });
+    Ok(r)
+}
