@@ -43,14 +43,23 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     if let Some(d) = args.duration {
         cfg.duration_s = d;
     }
-    let source = args.world.as_ref().map_or_else(|| format!("preset `{}`", cfg.name), |p| p.display().to_string());
+    let source = args
+        .world
+        .as_ref()
+        .map_or_else(|| format!("preset `{}`", cfg.name), |p| p.display().to_string());
     cfg.validate(&source)?;
 
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(1000) };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(1000)
+    };
     bar.set_style(
-        ProgressStyle::with_template("{spinner} {msg:<16} [{bar:40}] {percent:>3}% {elapsed_precise} eta {eta}")
-            .expect("static template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{spinner} {msg:<16} [{bar:40}] {percent:>3}% {elapsed_precise} eta {eta}",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
     );
     let started = Instant::now();
     let summary = sim::run_scenario(&cfg, &args.out, &mut |p| {

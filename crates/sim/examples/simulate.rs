@@ -14,10 +14,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let start = Instant::now();
     let mut marks = Vec::new();
-    let s = sim::run_scenario(&cfg, &out, &mut |p| marks.push((p.stage, start.elapsed().as_secs_f64())))?;
+    let s = sim::run_scenario(&cfg, &out, &mut |p| {
+        marks.push((p.stage, start.elapsed().as_secs_f64()))
+    })?;
     let wall = start.elapsed().as_secs_f64();
-    let world = marks.iter().find(|m| m.0 == sim::Stage::Dive).map_or(0.0, |m| m.1);
-    let truth = marks.iter().find(|m| m.0 == sim::Stage::Truth).map_or(wall, |m| m.1);
+    let world = marks
+        .iter()
+        .find(|m| m.0 == sim::Stage::Dive)
+        .map_or(0.0, |m| m.1);
+    let truth = marks
+        .iter()
+        .find(|m| m.0 == sim::Stage::Truth)
+        .map_or(wall, |m| m.1);
     println!(
         "{preset}: {:.0} s dive, {} messages, {} images in {wall:.1} s ({:.0}× real time): seabed {world:.1} s, dive {:.1} s, truth {:.1} s",
         cfg.duration_s,

@@ -34,14 +34,27 @@ pub struct SeaStateConfig {
 
 impl Default for SeaStateConfig {
     fn default() -> Self {
-        Self { roll_deg: 2.0, pitch_deg: 1.0, yaw_deg: 1.0, heave_m: 0.05, peak_period_s: 3.0, components: 24 }
+        Self {
+            roll_deg: 2.0,
+            pitch_deg: 1.0,
+            yaw_deg: 1.0,
+            heave_m: 0.05,
+            peak_period_s: 3.0,
+            components: 24,
+        }
     }
 }
 
 impl SeaStateConfig {
     /// Flat calm: the boat does not rotate.
     pub fn calm() -> Self {
-        Self { roll_deg: 0.0, pitch_deg: 0.0, yaw_deg: 0.0, heave_m: 0.0, ..Self::default() }
+        Self {
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            yaw_deg: 0.0,
+            heave_m: 0.0,
+            ..Self::default()
+        }
     }
 }
 
@@ -150,10 +163,22 @@ impl Boat {
         let n = s.components;
         let roll = WaveSum::pierson_moskowitz(s.roll_deg.to_radians() / 2.0, s.peak_period_s, n, &mut rng);
         let pitch = WaveSum::pierson_moskowitz(s.pitch_deg.to_radians() / 2.0, s.peak_period_s, n, &mut rng);
-        let yaw = WaveSum::pierson_moskowitz(s.yaw_deg.to_radians() / 2.0, 2.0 * s.peak_period_s, n, &mut rng);
+        let yaw =
+            WaveSum::pierson_moskowitz(s.yaw_deg.to_radians() / 2.0, 2.0 * s.peak_period_s, n, &mut rng);
         let heave = WaveSum::pierson_moskowitz(s.heave_m / 2.0, s.peak_period_s, n, &mut rng);
-        let phases = [rng.random::<f64>() * TAU, rng.random::<f64>() * TAU, rng.random::<f64>() * TAU];
-        Self { cfg, roll, pitch, yaw, heave, phases }
+        let phases = [
+            rng.random::<f64>() * TAU,
+            rng.random::<f64>() * TAU,
+            rng.random::<f64>() * TAU,
+        ];
+        Self {
+            cfg,
+            roll,
+            pitch,
+            yaw,
+            heave,
+            phases,
+        }
     }
 
     /// Pose of the boat's centre of rotation at the waterline: position and (roll, pitch, yaw).
@@ -161,20 +186,35 @@ impl Boat {
         let c = &self.cfg;
         let p = c.drift_period_s.max(1.0);
         let wander = c.wind_wander_deg.to_radians()
-            * (0.7 * (TAU * t / p + self.phases[0]).sin() + 0.3 * (TAU * t / (2.7 * p) + self.phases[1]).sin());
+            * (0.7 * (TAU * t / p + self.phases[0]).sin()
+                + 0.3 * (TAU * t / (2.7 * p) + self.phases[1]).sin());
         let wind_from = c.wind_from_deg.to_radians() + wander;
         // The boat lies downwind of the anchor, at a radius that breathes with the gusts.
         let radius = c.watch_circle_m * (0.75 + 0.25 * (TAU * t / (0.63 * p) + self.phases[2]).sin());
         let to = wind_from + PI;
-        let pos = Vector3::new(c.anchor_ne_m[0] + radius * to.cos(), c.anchor_ne_m[1] + radius * to.sin(), self.heave.at(t));
-        (pos, [self.roll.at(t), self.pitch.at(t), types::wrap_angle(wind_from + self.yaw.at(t))])
+        let pos = Vector3::new(
+            c.anchor_ne_m[0] + radius * to.cos(),
+            c.anchor_ne_m[1] + radius * to.sin(),
+            self.heave.at(t),
+        );
+        (
+            pos,
+            [
+                self.roll.at(t),
+                self.pitch.at(t),
+                types::wrap_angle(wind_from + self.yaw.at(t)),
+            ],
+        )
     }
 
     /// Pose of the surface-unit frame at time `t`.
     pub fn frame(&self, t: f64) -> FramePose {
         let (p, e) = self.hull(t);
         let r = Rotation3::from_euler_angles(e[0], e[1], e[2]);
-        FramePose { position: p + r * Vector3::from(self.cfg.surface_unit_mount_m), euler: e }
+        FramePose {
+            position: p + r * Vector3::from(self.cfg.surface_unit_mount_m),
+            euler: e,
+        }
     }
 
     /// Ground truth of the surface-unit frame, with body velocities by central differences of the closed form.
@@ -215,7 +255,11 @@ mod tests {
         let n = 20000;
         let rolls: Vec<f64> = (0..n).map(|i| boat.frame(i as f64 * 0.1).euler[0]).collect();
         let sd = (rolls.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
-        assert!((2.0 * sd - 2f64.to_radians()).abs() < 0.15 * 2f64.to_radians(), "roll 2σ = {}°", 2.0 * sd.to_degrees());
+        assert!(
+            (2.0 * sd - 2f64.to_radians()).abs() < 0.15 * 2f64.to_radians(),
+            "roll 2σ = {}°",
+            2.0 * sd.to_degrees()
+        );
         for i in 0..2000 {
             let (p, _) = boat.hull(i as f64);
             assert!(p[0].hypot(p[1]) <= 1.0 + 1e-9);

@@ -6,7 +6,9 @@
 
 use crate::boat::BoatConfig;
 use crate::camera::RenderConfig;
-use crate::sensors::{CompassConfig, DepthConfig, DvlConfig, EchosounderConfig, FaultConfig, HousingConfig, SILENCEABLE};
+use crate::sensors::{
+    CompassConfig, DepthConfig, DvlConfig, EchosounderConfig, FaultConfig, HousingConfig, SILENCEABLE,
+};
 use crate::surface::{GpsConfig, MruConfig, UsblConfig};
 use crate::survey::SurveyConfig;
 use crate::vehicle::VehicleConfig;
@@ -31,13 +33,21 @@ impl Default for OriginConfig {
     fn default() -> Self {
         // Mequinenza reservoir ("mar de Aragón"), the paper's §6 site; the surface at ~121 m above sea level
         // plus a ~50 m geoid undulation.
-        Self { latitude_deg: 41.37, longitude_deg: 0.30, height_m: 171.0 }
+        Self {
+            latitude_deg: 41.37,
+            longitude_deg: 0.30,
+            height_m: 171.0,
+        }
     }
 }
 
 impl From<OriginConfig> for Geodetic {
     fn from(o: OriginConfig) -> Self {
-        Geodetic { latitude_deg: o.latitude_deg, longitude_deg: o.longitude_deg, height_m: o.height_m }
+        Geodetic {
+            latitude_deg: o.latitude_deg,
+            longitude_deg: o.longitude_deg,
+            height_m: o.height_m,
+        }
     }
 }
 
@@ -53,7 +63,10 @@ pub struct WaterConfig {
 
 impl Default for WaterConfig {
     fn default() -> Self {
-        Self { sound_speed_m_s: 1482.0, current_ned_m_s: [0.02, 0.01, 0.0] }
+        Self {
+            sound_speed_m_s: 1482.0,
+            current_ned_m_s: [0.02, 0.01, 0.0],
+        }
     }
 }
 
@@ -97,7 +110,13 @@ pub struct CameraConfig {
 
 impl Default for CameraConfig {
     fn default() -> Self {
-        Self { enabled: true, rate_hz: 2.0, model: CameraModel::ictineu_downward(), render: RenderConfig::default(), batch: 0 }
+        Self {
+            enabled: true,
+            rate_hz: 2.0,
+            model: CameraModel::ictineu_downward(),
+            render: RenderConfig::default(),
+            batch: 0,
+        }
     }
 }
 
@@ -110,13 +129,18 @@ pub struct TruthConfig {
     /// Margin around the survey rectangle (and its turns) covered by the orthophoto, m. Default 0.5, about
     /// half a camera footprint.
     pub margin_m: f64,
-    /// Write the orthophoto at all (it is the slowest truth file).
+    /// Write the UTM GeoTIFF orthophoto at all (it is the slowest truth file); the {W} preview and the
+    /// targets are always written.
     pub orthophoto: bool,
 }
 
 impl Default for TruthConfig {
     fn default() -> Self {
-        Self { orthophoto_m_per_px: 0.001, margin_m: 0.5, orthophoto: true }
+        Self {
+            orthophoto_m_per_px: 0.001,
+            margin_m: 0.5,
+            orthophoto: true,
+        }
     }
 }
 
@@ -229,14 +253,21 @@ pub const PRESETS: &[(&str, &str)] = &[
 impl ScenarioConfig {
     /// A shipped preset, validated.
     pub fn preset(name: &str) -> Result<Self, ConfigError> {
-        let text = PRESETS.iter().find(|p| p.0 == name).ok_or_else(|| ConfigError::UnknownPreset(name.to_string()))?.1;
+        let text = PRESETS
+            .iter()
+            .find(|p| p.0 == name)
+            .ok_or_else(|| ConfigError::UnknownPreset(name.to_string()))?
+            .1;
         Self::from_toml_str(text, &format!("preset `{name}`"))
     }
 
     /// Reads and validates a scenario file. Relative paths inside it (an orthophoto) are taken relative to
     /// the file's folder.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let mut cfg = Self::from_toml_str(&text, &path.display().to_string())?;
         if let (Some(spec), Some(dir)) = (cfg.orthophoto.as_mut(), path.parent()) {
             for p in std::iter::once(&mut spec.albedo_path).chain(spec.height_path.as_mut()) {
@@ -250,8 +281,10 @@ impl ScenarioConfig {
 
     /// Parses and validates a scenario from TOML text; `source_name` names it in errors.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ConfigError> {
-        let cfg: Self =
-            toml::from_str(text).map_err(|e| ConfigError::Parse { source_name: source_name.to_string(), message: e.to_string() })?;
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            source_name: source_name.to_string(),
+            message: e.to_string(),
+        })?;
         cfg.validate(source_name)?;
         Ok(cfg)
     }
@@ -268,11 +301,27 @@ impl ScenarioConfig {
             field: field.to_string(),
             reason: reason.to_string(),
         };
-        let positive = |field: &str, v: f64| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(err(field, "must be a positive number")) };
-        let non_negative =
-            |field: &str, v: f64| if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(err(field, "must be a non-negative number")) };
-        let probability =
-            |field: &str, v: f64| if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(err(field, "must be a probability in [0, 1]")) };
+        let positive = |field: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(err(field, "must be a positive number"))
+            }
+        };
+        let non_negative = |field: &str, v: f64| {
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(err(field, "must be a non-negative number"))
+            }
+        };
+        let probability = |field: &str, v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(err(field, "must be a probability in [0, 1]"))
+            }
+        };
         positive("duration_s", self.duration_s)?;
         positive("tick_s", self.tick_s)?;
         if self.tick_s > 0.1 {
@@ -281,8 +330,14 @@ impl ScenarioConfig {
         if !self.start_unix_s.is_finite() {
             return Err(err("start_unix_s", "must be finite"));
         }
-        if !(self.origin.latitude_deg.abs() <= 84.0) || !(self.origin.longitude_deg.abs() <= 180.0) || !self.origin.height_m.is_finite() {
-            return Err(err("origin", "latitude must be within ±84° (UTM), longitude within ±180°, height finite"));
+        if !(-84.0..=84.0).contains(&self.origin.latitude_deg)
+            || !(-180.0..=180.0).contains(&self.origin.longitude_deg)
+            || !self.origin.height_m.is_finite()
+        {
+            return Err(err(
+                "origin",
+                "latitude must be within ±84° (UTM), longitude within ±180°, height finite",
+            ));
         }
         positive("water.sound_speed_m_s", self.water.sound_speed_m_s)?;
         if self.water.current_ned_m_s.iter().any(|c| !c.is_finite()) {
@@ -308,8 +363,12 @@ impl ScenarioConfig {
         if b.sea.components == 0 {
             return Err(err("boat.sea.components", "must be at least 1"));
         }
-        self.vehicle.validate().map_err(|(f, r)| err(&format!("vehicle.{f}"), &r))?;
-        self.survey.validate().map_err(|(f, r)| err(&format!("survey.{f}"), &r))?;
+        self.vehicle
+            .validate()
+            .map_err(|(f, r)| err(&format!("vehicle.{f}"), &r))?;
+        self.survey
+            .validate()
+            .map_err(|(f, r)| err(&format!("survey.{f}"), &r))?;
         // Sensors.
         let s = &self.sensors;
         for (f, v) in [
@@ -325,14 +384,23 @@ impl ScenarioConfig {
             ("sensors.echosounder.max_range_m", s.echosounder.max_range_m),
             ("sensors.echosounder.beam_width_deg", s.echosounder.beam_width_deg),
             ("sensors.usbl.max_range_m", s.usbl.max_range_m),
-            ("sensors.usbl.nominal_sound_speed_m_s", s.usbl.nominal_sound_speed_m_s),
+            (
+                "sensors.usbl.nominal_sound_speed_m_s",
+                s.usbl.nominal_sound_speed_m_s,
+            ),
             ("sensors.dvl.no_lock_variance", s.dvl.no_lock_variance),
-            ("sensors.housing.warmup_time_constant_s", s.housing.warmup_time_constant_s),
+            (
+                "sensors.housing.warmup_time_constant_s",
+                s.housing.warmup_time_constant_s,
+            ),
         ] {
             positive(f, v)?;
         }
         if !(s.dvl.beam_angle_deg > 0.0 && s.dvl.beam_angle_deg < 60.0) {
-            return Err(err("sensors.dvl.beam_angle_deg", "must be within (0, 60) degrees"));
+            return Err(err(
+                "sensors.dvl.beam_angle_deg",
+                "must be within (0, 60) degrees",
+            ));
         }
         for (f, v) in [
             ("sensors.dvl.beam_sigma_m_s", s.dvl.beam_sigma_m_s),
@@ -340,11 +408,17 @@ impl ScenarioConfig {
             ("sensors.dvl.min_range_m", s.dvl.min_range_m),
             ("sensors.depth.sigma_m", s.depth.sigma_m),
             ("sensors.compass.sigma_deg", s.compass.sigma_deg),
-            ("sensors.compass.random_walk_deg_per_sqrt_h", s.compass.random_walk_deg_per_sqrt_h),
+            (
+                "sensors.compass.random_walk_deg_per_sqrt_h",
+                s.compass.random_walk_deg_per_sqrt_h,
+            ),
             ("sensors.echosounder.sigma_m", s.echosounder.sigma_m),
             ("sensors.echosounder.sigma_fraction", s.echosounder.sigma_fraction),
             ("sensors.echosounder.min_range_m", s.echosounder.min_range_m),
-            ("sensors.housing.temperature_sigma_c", s.housing.temperature_sigma_c),
+            (
+                "sensors.housing.temperature_sigma_c",
+                s.housing.temperature_sigma_c,
+            ),
             ("sensors.housing.pressure_sigma_pa", s.housing.pressure_sigma_pa),
             ("sensors.gps.sigma_horizontal_m", s.gps.sigma_horizontal_m),
             ("sensors.gps.sigma_vertical_m", s.gps.sigma_vertical_m),
@@ -357,12 +431,18 @@ impl ScenarioConfig {
             ("sensors.usbl.range_sigma_m", s.usbl.range_sigma_m),
             ("sensors.usbl.range_sigma_per_m", s.usbl.range_sigma_per_m),
             ("sensors.usbl.angle_sigma_deg", s.usbl.angle_sigma_deg),
-            ("sensors.usbl.angle_sigma_per_100m_deg", s.usbl.angle_sigma_per_100m_deg),
+            (
+                "sensors.usbl.angle_sigma_per_100m_deg",
+                s.usbl.angle_sigma_per_100m_deg,
+            ),
         ] {
             non_negative(f, v)?;
         }
         if s.usbl.ping_jitter_s >= s.usbl.ping_interval_s {
-            return Err(err("sensors.usbl.ping_jitter_s", "must be smaller than ping_interval_s"));
+            return Err(err(
+                "sensors.usbl.ping_jitter_s",
+                "must be smaller than ping_interval_s",
+            ));
         }
         if s.usbl.lever_arm_m.iter().any(|v| !v.is_finite()) {
             return Err(err("sensors.usbl.lever_arm_m", "must be finite"));
@@ -378,29 +458,50 @@ impl ScenarioConfig {
         // Camera.
         positive("camera.rate_hz", self.camera.rate_hz)?;
         let m = &self.camera.model;
-        if m.width == 0 || m.height == 0 || !(m.fx > 0.0) || !(m.fy > 0.0) {
+        if m.width == 0 || m.height == 0 || !crate::positive(m.fx) || !crate::positive(m.fy) {
             return Err(err("camera.model", "width, height, fx and fy must be positive"));
         }
-        self.camera.render.validate().map_err(|e| err("camera.render", &e.to_string()))?;
+        self.camera
+            .render
+            .validate()
+            .map_err(|e| err("camera.render", &e.to_string()))?;
         positive("truth.orthophoto_m_per_px", self.truth.orthophoto_m_per_px)?;
         non_negative("truth.margin_m", self.truth.margin_m)?;
         // Faults.
         for (i, f) in self.faults.iter().enumerate() {
             non_negative(&format!("faults[{i}].time_s"), f.time_s())?;
             match f {
-                FaultConfig::Leak { housing, pressure_rise_pa_per_s, .. } => {
-                    self.known_housing(housing).map_err(|r| err(&format!("faults[{i}].housing"), &r))?;
-                    non_negative(&format!("faults[{i}].pressure_rise_pa_per_s"), *pressure_rise_pa_per_s)?;
+                FaultConfig::Leak {
+                    housing,
+                    pressure_rise_pa_per_s,
+                    ..
+                } => {
+                    self.known_housing(housing)
+                        .map_err(|r| err(&format!("faults[{i}].housing"), &r))?;
+                    non_negative(
+                        &format!("faults[{i}].pressure_rise_pa_per_s"),
+                        *pressure_rise_pa_per_s,
+                    )?;
                 }
-                FaultConfig::Overheat { housing, rate_c_per_s, .. } => {
-                    self.known_housing(housing).map_err(|r| err(&format!("faults[{i}].housing"), &r))?;
+                FaultConfig::Overheat {
+                    housing,
+                    rate_c_per_s,
+                    ..
+                } => {
+                    self.known_housing(housing)
+                        .map_err(|r| err(&format!("faults[{i}].housing"), &r))?;
                     if !rate_c_per_s.is_finite() {
                         return Err(err(&format!("faults[{i}].rate_c_per_s"), "must be finite"));
                     }
                 }
-                FaultConfig::Silent { channel, duration_s, .. } => {
+                FaultConfig::Silent {
+                    channel, duration_s, ..
+                } => {
                     if !SILENCEABLE.contains(&channel.as_str()) {
-                        return Err(err(&format!("faults[{i}].channel"), &format!("unknown channel `{channel}` (one of {})", SILENCEABLE.join(", "))));
+                        return Err(err(
+                            &format!("faults[{i}].channel"),
+                            &format!("unknown channel `{channel}` (one of {})", SILENCEABLE.join(", ")),
+                        ));
                     }
                     positive(&format!("faults[{i}].duration_s"), *duration_s)?;
                 }
@@ -413,7 +514,10 @@ impl ScenarioConfig {
         if self.sensors.housing.housings.iter().any(|h| h == name) {
             Ok(())
         } else {
-            Err(format!("unknown housing `{name}` (one of {})", self.sensors.housing.housings.join(", ")))
+            Err(format!(
+                "unknown housing `{name}` (one of {})",
+                self.sensors.housing.housings.join(", ")
+            ))
         }
     }
 }

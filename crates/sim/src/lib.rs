@@ -29,6 +29,7 @@ pub mod sensors;
 pub mod suite;
 pub mod surface;
 pub mod survey;
+pub mod truth_geotiff;
 pub mod vehicle;
 pub mod world;
 
@@ -38,3 +39,13 @@ pub use scenario::{Progress, RunSummary, SimError, Stage, build_seabed, dive_inf
 pub use sensors::VehicleTruth;
 pub use suite::SensorSuite;
 pub use vehicle::{Vehicle, VehicleConfig, VehicleState};
+
+/// `v > 0`, false for NaN: the check every configuration value goes through.
+pub(crate) fn positive(v: f64) -> bool {
+    v > 0.0
+}
+
+/// `v ≥ 0`, false for NaN.
+pub(crate) fn non_negative(v: f64) -> bool {
+    v >= 0.0
+}

@@ -40,7 +40,12 @@ pub fn ray_cast(relief: &dyn Relief, origin: Vector3<f64>, dir: Vector3<f64>, ma
 
 /// Marching with steps bounded by the vertical gap over the steepest slope the relief can have (a
 /// conservative "sphere tracing" for height fields), then bisection to 0.1 mm.
-fn march(bottom: &dyn Fn(f64, f64) -> f64, origin: Vector3<f64>, dir: Vector3<f64>, max_range: f64) -> Option<f64> {
+fn march(
+    bottom: &dyn Fn(f64, f64) -> f64,
+    origin: Vector3<f64>,
+    dir: Vector3<f64>,
+    max_range: f64,
+) -> Option<f64> {
     let horiz = dir[0].hypot(dir[1]);
     let gap = |s: f64| {
         let p = origin + dir * s;
@@ -79,7 +84,11 @@ mod tests {
     impl Relief for Boulder {
         fn bottom_z(&self, x: f64, y: f64) -> f64 {
             let r2 = x * x + y * y;
-            if r2 < 0.25 { 10.0 - (0.25 - r2).sqrt() } else { 10.0 }
+            if r2 < 0.25 {
+                10.0 - (0.25 - r2).sqrt()
+            } else {
+                10.0
+            }
         }
     }
 

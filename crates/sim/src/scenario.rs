@@ -11,6 +11,7 @@ use crate::relief::Relief;
 use crate::sensors::VehicleTruth;
 use crate::suite::{ImageRequest, SensorSuite};
 use crate::survey::SurveyFlyer;
+use crate::truth_geotiff::{TruthError, write_utm_orthophoto};
 use crate::world::{Area, OrthoView, Seabed, WorldError};
 use dive_io::{DiveError, DiveSummary, DiveWriter};
 use nalgebra::Vector3;
@@ -44,6 +45,9 @@ pub enum SimError {
     /// The dive log could not be written.
     #[error(transparent)]
     Dive(#[from] DiveError),
+    /// The truth GeoTIFF could not be written.
+    #[error(transparent)]
+    Truth(#[from] TruthError),
     /// A file could not be written.
     #[error("{path}: {source}")]
     Io {
@@ -117,37 +121,68 @@ pub fn dive_info(cfg: &ScenarioConfig) -> DiveInfo {
         description: if cfg.description.is_empty() {
             format!("simulated dive, scenario `{}`, seed {}", cfg.name, cfg.seed)
         } else {
-            format!("{} (simulated, scenario `{}`, seed {})", cfg.description, cfg.name, cfg.seed)
+            format!(
+                "{} (simulated, scenario `{}`, seed {})",
+                cfg.description, cfg.name, cfg.seed
+            )
         },
         simulated: true,
     }
 }
 
 /// Simulates the scenario into the dive folder `out` (created if needed): `log.mcap`, `dive.toml`,
-/// `images/NNNNNN.png`, `camera.toml`, `scenario.toml` and `truth/` (orthophoto, targets, trajectory).
+/// `images/NNNNNN.png`, `camera.toml`, `scenario.toml` and `truth/`: `orthophoto_utm.tif` (the bottom at
+/// `truth.orthophoto_m_per_px` in the UTM zone, + `.json`), a {W}-aligned `orthophoto.png` preview,
+/// `targets.csv` (mussels) and `trajectory.csv` (true pose at 10 Hz).
 /// `progress` is called a few hundred times over the run.
-pub fn run_scenario(cfg: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&Progress)) -> Result<RunSummary, SimError> {
+pub fn run_scenario(
+    cfg: &ScenarioConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<RunSummary, SimError> {
     cfg.validate(&format!("scenario `{}`", cfg.name))?;
     let mut report = |sim_time_s: f64, images: u64, stage: Stage| {
-        progress(&Progress { sim_time_s, duration_s: cfg.duration_s, images, stage })
+        progress(&Progress {
+            sim_time_s,
+            duration_s: cfg.duration_s,
+            images,
+            stage,
+        })
     };
     report(0.0, 0, Stage::World);
     let seabed = build_seabed(cfg)?;
-    let renderer = if cfg.camera.enabled { Some(Renderer::new(&cfg.camera.model, &cfg.camera.render)?) } else { None };
+    let renderer = if cfg.camera.enabled {
+        Some(Renderer::new(&cfg.camera.model, &cfg.camera.render)?)
+    } else {
+        None
+    };
 
     let mut writer = DiveWriter::create(out, &dive_info(cfg))?;
-    write_file(&out.join("camera.toml"), toml::to_string(&cfg.camera.model).unwrap_or_default().as_bytes())?;
+    write_file(
+        &out.join("camera.toml"),
+        toml::to_string(&cfg.camera.model).unwrap_or_default().as_bytes(),
+    )?;
     write_file(&out.join("scenario.toml"), cfg.to_toml().as_bytes())?;
     let truth_dir = out.join("truth");
-    std::fs::create_dir_all(&truth_dir).map_err(|source| SimError::Io { path: truth_dir.clone(), source })?;
+    std::fs::create_dir_all(&truth_dir).map_err(|source| SimError::Io {
+        path: truth_dir.clone(),
+        source,
+    })?;
     let traj_path = truth_dir.join("trajectory.csv");
-    let io_traj = |source| SimError::Io { path: traj_path.clone(), source };
+    let io_traj = |source| SimError::Io {
+        path: traj_path.clone(),
+        source,
+    };
     let mut traj = std::io::BufWriter::new(std::fs::File::create(&traj_path).map_err(io_traj)?);
     writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r").map_err(io_traj)?;
 
     let mut flyer = SurveyFlyer::new(cfg.survey.clone(), &seabed, cfg.seed);
     let mut suite = SensorSuite::new(cfg, &seabed);
-    let batch = if cfg.camera.batch > 0 { cfg.camera.batch } else { 4 * rayon::current_num_threads() };
+    let batch = if cfg.camera.batch > 0 {
+        cfg.camera.batch
+    } else {
+        4 * rayon::current_num_threads()
+    };
     let dt = cfg.tick_s;
     let ticks = (cfg.duration_s / dt).round() as u64;
     let traj_every = ((0.1 / dt).round() as u64).max(1);
@@ -156,12 +191,20 @@ pub fn run_scenario(cfg: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     for i in 0..=ticks {
         let t = i as f64 * dt;
         let s = flyer.advance(t, if i == 0 { 0.0 } else { dt }, &seabed);
-        let truth = VehicleTruth { time: t, eta: s.eta, nu: s.nu };
+        let truth = VehicleTruth {
+            time: t,
+            eta: s.eta,
+            nu: s.nu,
+        };
         suite.advance(truth);
         if i % traj_every == 0 {
             let [x, y, z, roll, pitch, yaw] = s.eta;
             let [u, v, w, _, _, r] = s.nu;
-            writeln!(traj, "{t:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}").map_err(io_traj)?;
+            writeln!(
+                traj,
+                "{t:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}"
+            )
+            .map_err(io_traj)?;
         }
         // Nothing produced later can be more than a couple of seconds older than the tick.
         for m in suite.drain(t - 2.0) {
@@ -189,7 +232,10 @@ pub fn run_scenario(cfg: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     let pings = suite.pings();
     let ping_counts = (
         pings.len() as u64,
-        pings.iter().filter(|p| p.outlier && p.reply_time.is_some()).count() as u64,
+        pings
+            .iter()
+            .filter(|p| p.outlier && p.reply_time.is_some())
+            .count() as u64,
         pings.iter().filter(|p| p.reply_time.is_none()).count() as u64,
     );
     let fix_errors = suite.fix_errors();
@@ -200,40 +246,81 @@ pub fn run_scenario(cfg: &ScenarioConfig, out: &Path, progress: &mut dyn FnMut(&
     // The surveyed rectangle (turns included) plus the margin, as its north/east bounding box.
     let sv = &cfg.survey;
     let (sh, ch) = sv.heading_deg.to_radians().sin_cos();
-    let (along, across) = (sv.length_m + sv.lane_spacing_m + 2.0 * cfg.truth.margin_m, sv.width_m + 2.0 * cfg.truth.margin_m);
+    let (along, across) = (
+        sv.length_m + sv.lane_spacing_m + 2.0 * cfg.truth.margin_m,
+        sv.width_m + 2.0 * cfg.truth.margin_m,
+    );
     let area = Area::centred(
         sv.center_ne_m[0],
         sv.center_ne_m[1],
         ch.abs() * along + sh.abs() * across,
         sh.abs() * along + ch.abs() * across,
     );
-    let view = OrthoView { area, metres_per_pixel: if cfg.truth.orthophoto { cfg.truth.orthophoto_m_per_px } else { 0.05 } };
+    // A {W}-aligned preview (and the targets) beside the full-resolution UTM GeoTIFF.
+    let view = OrthoView {
+        area,
+        metres_per_pixel: cfg.truth.orthophoto_m_per_px.max(0.005),
+    };
     seabed.write_truth(out, &view)?;
+    if cfg.truth.orthophoto {
+        let local = geo::LocalFrame::new(cfg.origin.into());
+        write_utm_orthophoto(&seabed, &local, &area, cfg.truth.orthophoto_m_per_px, out)?;
+    }
     report(cfg.duration_s, images, Stage::Done);
-    Ok(RunSummary { log, images, pings: ping_counts, fix_errors })
+    Ok(RunSummary {
+        log,
+        images,
+        pings: ping_counts,
+        fix_errors,
+    })
 }
 
 /// Renders a batch of pictures in parallel and writes them, in order.
-fn render_batch(r: &Renderer, seabed: &Seabed, batch: &[ImageRequest], out: &Path, seed: u64) -> Result<u64, SimError> {
+fn render_batch(
+    r: &Renderer,
+    seabed: &Seabed,
+    batch: &[ImageRequest],
+    out: &Path,
+    seed: u64,
+) -> Result<u64, SimError> {
     let encoded: Vec<(PathBuf, Result<Vec<u8>, image::ImageError>)> = batch
         .par_iter()
         .map(|req| {
             let [x, y, z, roll, pitch, yaw] = req.truth.eta;
-            let pose = CameraPose { x, y, z, roll, pitch, yaw };
+            let pose = CameraPose {
+                x,
+                y,
+                z,
+                roll,
+                pitch,
+                yaw,
+            };
             // One noise seed per image, so the bytes do not depend on batching or threads.
-            let img = r.render(seabed, &pose, seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index);
+            let img = r.render(
+                seabed,
+                &pose,
+                seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index,
+            );
             let mut png = Vec::new();
-            let res = img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map(|_| png);
+            let res = img
+                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                .map(|_| png);
             (out.join(crate::suite::image_file(req.index)), res)
         })
         .collect();
     for (path, res) in encoded {
-        let bytes = res.map_err(|source| SimError::Image { path: path.clone(), source })?;
+        let bytes = res.map_err(|source| SimError::Image {
+            path: path.clone(),
+            source,
+        })?;
         write_file(&path, &bytes)?;
     }
     Ok(batch.len() as u64)
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
-    std::fs::write(path, bytes).map_err(|source| SimError::Io { path: path.to_path_buf(), source })
+    std::fs::write(path, bytes).map_err(|source| SimError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }

@@ -55,17 +55,37 @@ impl VehicleTruth {
     /// Linear interpolation between two samples (yaw across the ±π cut).
     pub fn lerp(a: &Self, b: &Self, time: Time) -> Self {
         let span = b.time - a.time;
-        let f = if span > 0.0 { ((time - a.time) / span).clamp(0.0, 1.0) } else { 1.0 };
+        let f = if span > 0.0 {
+            ((time - a.time) / span).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
         let mut eta: [f64; 6] = std::array::from_fn(|i| a.eta[i] + f * (b.eta[i] - a.eta[i]));
         eta[5] = types::wrap_angle(a.eta[5] + f * types::wrap_angle(b.eta[5] - a.eta[5]));
-        Self { time, eta, nu: std::array::from_fn(|i| a.nu[i] + f * (b.nu[i] - a.nu[i])) }
+        Self {
+            time,
+            eta,
+            nu: std::array::from_fn(|i| a.nu[i] + f * (b.nu[i] - a.nu[i])),
+        }
     }
 
     /// The ground-truth message.
     pub fn message(&self) -> types::TruthPose {
         let [x, y, z, roll, pitch, yaw] = self.eta;
         let [u, v, w, _, _, r] = self.nu;
-        types::TruthPose { time: self.time, x, y, z, roll, pitch, yaw, u, v, w, r }
+        types::TruthPose {
+            time: self.time,
+            x,
+            y,
+            z,
+            roll,
+            pitch,
+            yaw,
+            u,
+            v,
+            w,
+            r,
+        }
     }
 }
 
@@ -122,7 +142,11 @@ pub struct DepthConfig {
 
 impl Default for DepthConfig {
     fn default() -> Self {
-        Self { rate_hz: 10.0, sigma_m: 0.02, bias_m: 0.0 }
+        Self {
+            rate_hz: 10.0,
+            sigma_m: 0.02,
+            bias_m: 0.0,
+        }
     }
 }
 
@@ -143,7 +167,12 @@ pub struct CompassConfig {
 
 impl Default for CompassConfig {
     fn default() -> Self {
-        Self { rate_hz: 10.0, sigma_deg: 0.1, drift_deg_per_h: 1.0, random_walk_deg_per_sqrt_h: 0.1 }
+        Self {
+            rate_hz: 10.0,
+            sigma_deg: 0.1,
+            drift_deg_per_h: 1.0,
+            random_walk_deg_per_sqrt_h: 0.1,
+        }
     }
 }
 
@@ -167,7 +196,14 @@ pub struct EchosounderConfig {
 
 impl Default for EchosounderConfig {
     fn default() -> Self {
-        Self { rate_hz: 5.0, beam_width_deg: 10.0, sigma_m: 0.01, sigma_fraction: 0.002, min_range_m: 0.3, max_range_m: 60.0 }
+        Self {
+            rate_hz: 5.0,
+            beam_width_deg: 10.0,
+            sigma_m: 0.01,
+            sigma_fraction: 0.002,
+            min_range_m: 0.3,
+            max_range_m: 60.0,
+        }
     }
 }
 
@@ -252,15 +288,25 @@ fn default_overheat_rate() -> f64 {
 }
 
 /// Channels a [`FaultConfig::Silent`] may name.
-pub const SILENCEABLE: &[&str] = &["dvl", "depth", "heading", "altitude", "usbl", "gps", "surface_attitude", "housing", "image"];
+pub const SILENCEABLE: &[&str] = &[
+    "dvl",
+    "depth",
+    "heading",
+    "altitude",
+    "usbl",
+    "gps",
+    "surface_attitude",
+    "housing",
+    "image",
+];
 
 impl FaultConfig {
     /// When the fault starts, s.
     pub fn time_s(&self) -> f64 {
         match self {
-            FaultConfig::Leak { time_s, .. } | FaultConfig::Overheat { time_s, .. } | FaultConfig::Silent { time_s, .. } => {
-                *time_s
-            }
+            FaultConfig::Leak { time_s, .. }
+            | FaultConfig::Overheat { time_s, .. }
+            | FaultConfig::Silent { time_s, .. } => *time_s,
         }
     }
 }
@@ -268,7 +314,11 @@ impl FaultConfig {
 /// True when `channel` is silenced at `t` by one of `faults`.
 pub fn silenced(faults: &[FaultConfig], channel: &str, t: Time) -> bool {
     faults.iter().any(|f| match f {
-        FaultConfig::Silent { time_s, channel: c, duration_s } => c == channel && t >= *time_s && t < time_s + duration_s,
+        FaultConfig::Silent {
+            time_s,
+            channel: c,
+            duration_s,
+        } => c == channel && t >= *time_s && t < time_s + duration_s,
         _ => false,
     })
 }
@@ -289,7 +339,11 @@ impl Dvl {
             let az = cfg.beam_azimuth_deg.to_radians() + i as f64 * 120f64.to_radians();
             Vector3::new(a.sin() * az.cos(), a.sin() * az.sin(), a.cos())
         });
-        Self { cfg, beams, rng: stream(seed, "dvl") }
+        Self {
+            cfg,
+            beams,
+            rng: stream(seed, "dvl"),
+        }
     }
 
     /// Unit beam directions in {V}.
@@ -318,7 +372,11 @@ impl Dvl {
             };
         }
         let vel = Vector3::new(truth.nu[0], truth.nu[1], truth.nu[2]);
-        let b = Matrix3::from_rows(&[self.beams[0].transpose(), self.beams[1].transpose(), self.beams[2].transpose()]);
+        let b = Matrix3::from_rows(&[
+            self.beams[0].transpose(),
+            self.beams[1].transpose(),
+            self.beams[2].transpose(),
+        ]);
         let radial = b * vel;
         let mut measured = Vector3::zeros();
         let mut var = Vector3::zeros();
@@ -331,11 +389,20 @@ impl Dvl {
         let binv = b.try_inverse().unwrap_or_else(Matrix3::identity);
         let v = binv * measured;
         let cov = binv * Matrix3::from_diagonal(&var) * binv.transpose();
-        DvlVelocity { time: truth.time, u: v[0], v: v[1], w: v[2], covariance: types::matrix_to_cov3(&cov), bottom_lock: true }
+        DvlVelocity {
+            time: truth.time,
+            u: v[0],
+            v: v[1],
+            w: v[2],
+            covariance: types::matrix_to_cov3(&cov),
+            bottom_lock: true,
+        }
     }
 
     fn beam_sigma(&self, radial: f64) -> f64 {
-        self.cfg.beam_sigma_m_s.hypot(self.cfg.beam_sigma_fraction * radial)
+        self.cfg
+            .beam_sigma_m_s
+            .hypot(self.cfg.beam_sigma_fraction * radial)
     }
 }
 
@@ -349,13 +416,20 @@ pub struct DepthSensor {
 impl DepthSensor {
     /// A depth sensor with its own random stream.
     pub fn new(cfg: DepthConfig, seed: u64) -> Self {
-        Self { cfg, rng: stream(seed, "depth") }
+        Self {
+            cfg,
+            rng: stream(seed, "depth"),
+        }
     }
 
     /// One measurement.
     pub fn measure(&mut self, truth: &VehicleTruth) -> Depth {
         let depth_m = truth.eta[2] + self.cfg.bias_m + self.cfg.sigma_m * gauss(&mut self.rng);
-        Depth { time: truth.time, depth_m, variance_m2: self.cfg.sigma_m.powi(2) }
+        Depth {
+            time: truth.time,
+            depth_m,
+            variance_m2: self.cfg.sigma_m.powi(2),
+        }
     }
 }
 
@@ -371,7 +445,12 @@ pub struct Compass {
 impl Compass {
     /// A compass with its own random stream.
     pub fn new(cfg: CompassConfig, seed: u64) -> Self {
-        Self { cfg, rng: stream(seed, "heading"), walk_rad: 0.0, last_time: None }
+        Self {
+            cfg,
+            rng: stream(seed, "heading"),
+            walk_rad: 0.0,
+            last_time: None,
+        }
     }
 
     /// The drift (everything but the white noise) at the last measurement, rad.
@@ -387,7 +466,11 @@ impl Compass {
         self.walk_rad += q * dt.sqrt() * gauss(&mut self.rng);
         let sigma = self.cfg.sigma_deg.to_radians();
         let yaw = truth.eta[5] + self.drift_rad(truth.time) + sigma * gauss(&mut self.rng);
-        Heading { time: truth.time, yaw_rad: types::wrap_angle(yaw), variance_rad2: sigma * sigma }
+        Heading {
+            time: truth.time,
+            yaw_rad: types::wrap_angle(yaw),
+            variance_rad2: sigma * sigma,
+        }
     }
 }
 
@@ -413,7 +496,11 @@ impl Echosounder {
                 rays.push(Vector3::new(a.sin() * az.cos(), a.sin() * az.sin(), a.cos()));
             }
         }
-        Self { cfg, rays, rng: stream(seed, "altitude") }
+        Self {
+            cfg,
+            rays,
+            rng: stream(seed, "altitude"),
+        }
     }
 
     /// The true first-return range, if the bottom is within range.
@@ -433,7 +520,11 @@ impl Echosounder {
             return None;
         }
         let sigma = self.cfg.sigma_m.hypot(self.cfg.sigma_fraction * r);
-        Some(Altitude { time: truth.time, altitude_m: r + sigma * n, variance_m2: sigma * sigma })
+        Some(Altitude {
+            time: truth.time,
+            altitude_m: r + sigma * n,
+            variance_m2: sigma * sigma,
+        })
     }
 }
 
@@ -447,7 +538,10 @@ pub struct Housings {
 impl Housings {
     /// The housing sensors with their own random stream.
     pub fn new(cfg: HousingConfig, seed: u64) -> Self {
-        Self { cfg, rng: stream(seed, "housing") }
+        Self {
+            cfg,
+            rng: stream(seed, "housing"),
+        }
     }
 
     /// One reading of every housing at time `t`.
@@ -456,23 +550,33 @@ impl Housings {
         let mut out = Vec::with_capacity(c.housings.len());
         for name in &c.housings {
             let warm = 1.0 - (-t / c.warmup_time_constant_s.max(1e-9)).exp();
-            let mut temp = c.initial_temperature_c + (c.working_temperature_c - c.initial_temperature_c) * warm;
+            let mut temp =
+                c.initial_temperature_c + (c.working_temperature_c - c.initial_temperature_c) * warm;
             let mut leak = false;
             let mut extra_pa = 0.0;
             for f in faults {
                 match f {
-                    FaultConfig::Leak { time_s, housing, pressure_rise_pa_per_s } if housing == name && t >= *time_s => {
+                    FaultConfig::Leak {
+                        time_s,
+                        housing,
+                        pressure_rise_pa_per_s,
+                    } if housing == name && t >= *time_s => {
                         leak = true;
                         extra_pa += pressure_rise_pa_per_s * (t - time_s);
                     }
-                    FaultConfig::Overheat { time_s, housing, rate_c_per_s } if housing == name && t >= *time_s => {
+                    FaultConfig::Overheat {
+                        time_s,
+                        housing,
+                        rate_c_per_s,
+                    } if housing == name && t >= *time_s => {
                         temp += rate_c_per_s * (t - time_s);
                     }
                     _ => {}
                 }
             }
             // A sealed volume of air: p ∝ T (kelvin).
-            let pressure = c.sealed_pressure_pa * (temp + 273.15) / (c.initial_temperature_c + 273.15) + extra_pa;
+            let pressure =
+                c.sealed_pressure_pa * (temp + 273.15) / (c.initial_temperature_c + 273.15) + extra_pa;
             out.push(HousingStatus {
                 time: t,
                 housing: name.clone(),
@@ -491,7 +595,11 @@ mod tests {
     use crate::relief::FlatBottom;
 
     fn truth(u: f64, v: f64, w: f64) -> VehicleTruth {
-        VehicleTruth { time: 1.0, eta: [0.0, 0.0, 20.0, 0.0, 0.0, 0.3], nu: [u, v, w, 0.0, 0.0, 0.0] }
+        VehicleTruth {
+            time: 1.0,
+            eta: [0.0, 0.0, 20.0, 0.0, 0.0, 0.3],
+            nu: [u, v, w, 0.0, 0.0, 0.0],
+        }
     }
 
     #[test]
@@ -508,6 +616,9 @@ mod tests {
         let m = dvl.measure(&truth(0.3, 0.1, 0.0), &FlatBottom(21.0));
         let c = types::cov3_to_matrix(&m.covariance);
         assert!(c[(0, 1)].abs() > 1e-3 * c[(0, 0)], "{c}");
-        assert!(c[(0, 0)] > c[(2, 2)], "horizontal is worse than vertical with 25° beams");
+        assert!(
+            c[(0, 0)] > c[(2, 2)],
+            "horizontal is worse than vertical with 25° beams"
+        );
     }
 }

@@ -79,7 +79,10 @@ struct Schedule {
 
 impl Schedule {
     fn new(rate_hz: f64) -> Self {
-        Self { period: 1.0 / rate_hz, k: 0 }
+        Self {
+            period: 1.0 / rate_hz,
+            k: 0,
+        }
     }
     fn next(&self) -> f64 {
         self.k as f64 * self.period
@@ -139,13 +142,30 @@ impl<'a> SensorSuite<'a> {
             boat: Boat::new(cfg.boat.clone(), seed ^ 0xb0a7),
             faults: cfg.faults.clone(),
             dvl: (Dvl::new(s.dvl.clone(), seed), Schedule::new(s.dvl.rate_hz)),
-            depth: (DepthSensor::new(s.depth.clone(), seed), Schedule::new(s.depth.rate_hz)),
-            compass: (Compass::new(s.compass.clone(), seed), Schedule::new(s.compass.rate_hz)),
-            echo: (Echosounder::new(s.echosounder.clone(), seed), Schedule::new(s.echosounder.rate_hz)),
-            housing: (Housings::new(s.housing.clone(), seed), Schedule::new(s.housing.rate_hz)),
+            depth: (
+                DepthSensor::new(s.depth.clone(), seed),
+                Schedule::new(s.depth.rate_hz),
+            ),
+            compass: (
+                Compass::new(s.compass.clone(), seed),
+                Schedule::new(s.compass.rate_hz),
+            ),
+            echo: (
+                Echosounder::new(s.echosounder.clone(), seed),
+                Schedule::new(s.echosounder.rate_hz),
+            ),
+            housing: (
+                Housings::new(s.housing.clone(), seed),
+                Schedule::new(s.housing.rate_hz),
+            ),
             gps: (Gps::new(s.gps.clone(), seed), Schedule::new(s.gps.rate_hz)),
             mru: (Mru::new(s.mru.clone(), seed), Schedule::new(s.mru.rate_hz)),
-            camera: cfg.camera.enabled.then(|| (Schedule::new(cfg.camera.rate_hz), cfg.camera.render.sensor.exposure_s)),
+            camera: cfg.camera.enabled.then(|| {
+                (
+                    Schedule::new(cfg.camera.rate_hz),
+                    cfg.camera.render.sensor.exposure_s,
+                )
+            }),
             usbl,
             next_ping: first_ping,
             pending_pings: VecDeque::new(),
@@ -175,7 +195,11 @@ impl<'a> SensorSuite<'a> {
 
     fn push(&mut self, msg: Message) {
         let time = msg.time();
-        self.queue.push(Pending { time, seq: self.seq, msg });
+        self.queue.push(Pending {
+            time,
+            seq: self.seq,
+            msg,
+        });
         self.seq += 1;
     }
 
@@ -201,7 +225,10 @@ impl<'a> SensorSuite<'a> {
             (Some(a), Some(b)) => VehicleTruth::lerp(a, b, t),
             (Some(a), None) => VehicleTruth { time: t, ..*a },
             (None, Some(b)) => VehicleTruth { time: t, ..*b },
-            (None, None) => VehicleTruth { time: t, ..Default::default() },
+            (None, None) => VehicleTruth {
+                time: t,
+                ..Default::default()
+            },
         }
     }
 
@@ -280,7 +307,11 @@ impl<'a> SensorSuite<'a> {
                     exposure_s: exposure,
                     camera: "down".into(),
                 }));
-                self.images.push(ImageRequest { index, time: ts, truth: vt });
+                self.images.push(ImageRequest {
+                    index,
+                    time: ts,
+                    truth: vt,
+                });
             }
         }
 
@@ -317,7 +348,11 @@ impl<'a> SensorSuite<'a> {
             // Wait until the history covers the reply (three one-way trips is a safe margin) and the MRU
             // sample after it has come.
             let d = (self.truth_at(tp).position() - self.boat.frame(tp).position).norm();
-            let needed = tp + 3.0 * d / self.usbl_sound_speed() + self.usbl.config().turnaround_s + self.mru.1.period + 0.02;
+            let needed = tp
+                + 3.0 * d / self.usbl_sound_speed()
+                + self.usbl.config().turnaround_s
+                + self.mru.1.period
+                + 0.02;
             if t < needed {
                 break;
             }
@@ -368,7 +403,10 @@ impl<'a> SensorSuite<'a> {
             };
             if let (Some(gps), Some(att)) = (gps, att) {
                 let skew = 1.5 * self.gps.1.period + 0.1;
-                match self.usbl.vehicle_fix(&raw, &gps, &att, self.mru.0.sigma_rad(), skew, &self.local) {
+                match self
+                    .usbl
+                    .vehicle_fix(&raw, &gps, &att, self.mru.0.sigma_rad(), skew, &self.local)
+                {
                     Ok(fix) => {
                         record.fix = Some(fix.clone());
                         self.push(Message::VehicleFix(fix));

@@ -40,7 +40,12 @@ pub struct GpsConfig {
 
 impl Default for GpsConfig {
     fn default() -> Self {
-        Self { rate_hz: 1.0, sigma_horizontal_m: 0.5, sigma_vertical_m: 1.0, correlation_time_s: 30.0 }
+        Self {
+            rate_hz: 1.0,
+            sigma_horizontal_m: 0.5,
+            sigma_vertical_m: 1.0,
+            correlation_time_s: 30.0,
+        }
     }
 }
 
@@ -56,7 +61,10 @@ pub struct MruConfig {
 
 impl Default for MruConfig {
     fn default() -> Self {
-        Self { rate_hz: 20.0, sigma_deg: [0.5, 0.5, 1.0] }
+        Self {
+            rate_hz: 20.0,
+            sigma_deg: [0.5, 0.5, 1.0],
+        }
     }
 }
 
@@ -146,18 +154,31 @@ pub struct Gps {
 impl Gps {
     /// A DGPS with its own random stream.
     pub fn new(cfg: GpsConfig, seed: u64) -> Self {
-        Self { cfg, rng: stream(seed, "gps"), error: None, last: 0.0 }
+        Self {
+            cfg,
+            rng: stream(seed, "gps"),
+            error: None,
+            last: 0.0,
+        }
     }
 
     /// The σ of (north, east, down), m.
     pub fn sigma(&self) -> [f64; 3] {
-        [self.cfg.sigma_horizontal_m, self.cfg.sigma_horizontal_m, self.cfg.sigma_vertical_m]
+        [
+            self.cfg.sigma_horizontal_m,
+            self.cfg.sigma_horizontal_m,
+            self.cfg.sigma_vertical_m,
+        ]
     }
 
     /// One fix of the antenna at `frame` (the surface-unit frame origin is the antenna).
     pub fn measure(&mut self, t: Time, frame: &FramePose, local: &LocalFrame) -> GpsFix {
         let s = self.sigma();
-        let white = Vector3::new(s[0] * gauss(&mut self.rng), s[1] * gauss(&mut self.rng), s[2] * gauss(&mut self.rng));
+        let white = Vector3::new(
+            s[0] * gauss(&mut self.rng),
+            s[1] * gauss(&mut self.rng),
+            s[2] * gauss(&mut self.rng),
+        );
         let e = match self.error {
             Some(prev) if self.cfg.correlation_time_s > 0.0 => {
                 let phi = (-(t - self.last).max(0.0) / self.cfg.correlation_time_s).exp();
@@ -188,7 +209,10 @@ pub struct Mru {
 impl Mru {
     /// An MRU with its own random stream.
     pub fn new(cfg: MruConfig, seed: u64) -> Self {
-        Self { cfg, rng: stream(seed, "surface_attitude"), }
+        Self {
+            cfg,
+            rng: stream(seed, "surface_attitude"),
+        }
     }
 
     /// σ of roll, pitch, yaw, rad.
@@ -230,7 +254,11 @@ pub struct Usbl {
 impl Usbl {
     /// A USBL in water of true sound speed `sound_speed_m_s`.
     pub fn new(cfg: UsblConfig, sound_speed_m_s: f64, seed: u64) -> Self {
-        Self { cfg, sound_speed: sound_speed_m_s, rng: stream(seed, "usbl") }
+        Self {
+            cfg,
+            sound_speed: sound_speed_m_s,
+            rng: stream(seed, "usbl"),
+        }
     }
 
     /// The configuration.
@@ -250,7 +278,12 @@ impl Usbl {
     }
 
     /// Simulates one ping sent at `t_ping`; `vehicle_at(t)` is the transponder position in {W}.
-    pub fn ping(&mut self, t_ping: Time, boat: &Boat, vehicle_at: &dyn Fn(Time) -> Vector3<f64>) -> PingOutcome {
+    pub fn ping(
+        &mut self,
+        t_ping: Time,
+        boat: &Boat,
+        vehicle_at: &dyn Fn(Time) -> Vector3<f64>,
+    ) -> PingOutcome {
         let c = self.sound_speed;
         let arm = Vector3::from(self.cfg.lever_arm_m);
         let transceiver = |t: Time| {
@@ -278,7 +311,11 @@ impl Usbl {
         let u_out = self.rng.random::<f64>();
         let n: [f64; 6] = std::array::from_fn(|_| gauss(&mut self.rng));
         let extra = 2.0 + 18.0 * self.rng.random::<f64>();
-        let outcome = |raw, outlier| PingOutcome { raw, outlier, transponder_time: t_arrive + 0.5 * self.cfg.turnaround_s };
+        let outcome = |raw, outlier| PingOutcome {
+            raw,
+            outlier,
+            transponder_time: t_arrive + 0.5 * self.cfg.turnaround_s,
+        };
         if u_drop < self.cfg.dropout_probability || d_out > self.cfg.max_range_m {
             return outcome(None, false);
         }
@@ -307,7 +344,12 @@ impl Usbl {
 
     /// The surface-unit configuration matching this device for a reply at `range_m`, for
     /// [`SurfaceUnit::vehicle_fix`]; `attitude_sigma_rad` is the MRU's.
-    pub fn unit_config(&self, range_m: f64, attitude_sigma_rad: [f64; 3], max_sample_skew_s: f64) -> SurfaceUnitConfig {
+    pub fn unit_config(
+        &self,
+        range_m: f64,
+        attitude_sigma_rad: [f64; 3],
+        max_sample_skew_s: f64,
+    ) -> SurfaceUnitConfig {
         SurfaceUnitConfig {
             lever_arm_m: self.cfg.lever_arm_m,
             nominal_sound_speed_mps: self.cfg.nominal_sound_speed_m_s,

@@ -80,20 +80,26 @@ impl Default for SurveyConfig {
 impl SurveyConfig {
     /// Checks the parameters, naming the first bad field.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let pos = |name: &str, v: f64| if v > 0.0 && v.is_finite() { Ok(()) } else { Err((name.to_string(), "must be positive".to_string())) };
+        let pos = |name: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err((name.to_string(), "must be positive".to_string()))
+            }
+        };
         pos("length_m", self.length_m)?;
         pos("lane_spacing_m", self.lane_spacing_m)?;
         pos("speed_m_s", self.speed_m_s)?;
         pos("acceleration_m_s2", self.acceleration_m_s2)?;
         pos("depth_time_constant_s", self.depth_time_constant_s)?;
         pos("max_vertical_speed_m_s", self.max_vertical_speed_m_s)?;
-        if !(self.width_m >= 0.0) {
+        if !crate::non_negative(self.width_m) {
             return Err(("width_m".into(), "must be non-negative".into()));
         }
         if self.depth_m.is_none() {
             pos("altitude_m", self.altitude_m)?;
         }
-        if !(self.bottom_smoothing_m >= 0.0) || !(self.wobble_deg >= 0.0) {
+        if !crate::non_negative(self.bottom_smoothing_m) || !crate::non_negative(self.wobble_deg) {
             return Err(("bottom_smoothing_m".into(), "must be non-negative".into()));
         }
         Ok(())
@@ -102,8 +108,16 @@ impl SurveyConfig {
 
 #[derive(Debug, Clone, Copy)]
 enum Segment {
-    Line { a: [f64; 2], b: [f64; 2] },
-    Arc { c: [f64; 2], r: f64, start: f64, sweep: f64 },
+    Line {
+        a: [f64; 2],
+        b: [f64; 2],
+    },
+    Arc {
+        c: [f64; 2],
+        r: f64,
+        start: f64,
+        sweep: f64,
+    },
 }
 
 impl Segment {
@@ -120,7 +134,10 @@ impl Segment {
             Segment::Line { a, b } => {
                 let l = self.length().max(1e-12);
                 let f = s / l;
-                ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+                (
+                    [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])],
+                    (b[1] - a[1]).atan2(b[0] - a[0]),
+                )
             }
             Segment::Arc { c, r, start, sweep } => {
                 let ang = start + sweep.signum() * s / r;
@@ -147,7 +164,10 @@ impl Path {
         let lanes = ((c.width_m / c.lane_spacing_m).floor() as usize + 1).max(1);
         let w = (lanes - 1) as f64 * c.lane_spacing_m;
         let pt = |a: f64, x: f64| {
-            [c.center_ne_m[0] + a * along[0] + x * across[0], c.center_ne_m[1] + a * along[1] + x * across[1]]
+            [
+                c.center_ne_m[0] + a * along[0] + x * across[0],
+                c.center_ne_m[1] + a * along[1] + x * across[1],
+            ]
         };
         let half = c.length_m / 2.0;
         let r = c.lane_spacing_m / 2.0;
@@ -155,13 +175,21 @@ impl Path {
         for i in 0..lanes {
             let x = -w / 2.0 + i as f64 * c.lane_spacing_m;
             let dir = if i % 2 == 0 { 1.0 } else { -1.0 };
-            segments.push(Segment::Line { a: pt(-dir * half, x), b: pt(dir * half, x) });
+            segments.push(Segment::Line {
+                a: pt(-dir * half, x),
+                b: pt(dir * half, x),
+            });
             if i + 1 < lanes {
                 // Semicircle beyond the lane end, from lane x to lane x + spacing, turning towards +across.
                 let centre = pt(dir * half, x + r);
                 let start = (-across[1]).atan2(-across[0]);
                 // Turning from heading `dir·along` towards +across is clockwise (positive) in NED when dir > 0.
-                segments.push(Segment::Arc { c: centre, r, start, sweep: dir * PI });
+                segments.push(Segment::Arc {
+                    c: centre,
+                    r,
+                    start,
+                    sweep: dir * PI,
+                });
             }
         }
         let mut starts = Vec::with_capacity(segments.len());
@@ -170,7 +198,11 @@ impl Path {
             starts.push(length);
             length += s.length();
         }
-        Self { segments, starts, length }
+        Self {
+            segments,
+            starts,
+            length,
+        }
     }
 
     fn at(&self, s: f64) -> ([f64; 2], f64) {
@@ -183,7 +215,11 @@ impl Path {
 /// Distance along a leg of length `l` after time `t` with a trapezoidal speed profile; also its duration.
 fn trapezoid(l: f64, v: f64, a: f64, t: f64) -> (f64, f64) {
     let ta = v / a;
-    let (ta, v) = if a * ta * ta > l { ((l / a).sqrt(), (l * a).sqrt()) } else { (ta, v) };
+    let (ta, v) = if a * ta * ta > l {
+        ((l / a).sqrt(), (l * a).sqrt())
+    } else {
+        (ta, v)
+    };
     let cruise = (l - a * ta * ta) / v;
     let total = 2.0 * ta + cruise;
     let t = t.clamp(0.0, total);
@@ -225,9 +261,23 @@ impl SurveyFlyer {
     pub fn new(cfg: SurveyConfig, relief: &dyn Relief, seed: u64) -> Self {
         let path = Path::lawnmower(&cfg);
         let (_, leg_time) = trapezoid(path.length, cfg.speed_m_s, cfg.acceleration_m_s2, 0.0);
-        let spin_time = if cfg.yaw_mode == YawMode::AlongTrack { PI / SPIN_RATE } else { 0.0 };
-        let phases = [(seed % 1000) as f64 * 0.001 * TAU, (seed % 777) as f64 / 777.0 * TAU];
-        let mut f = Self { cfg, path, leg_time, spin_time, z: 0.0, phases };
+        let spin_time = if cfg.yaw_mode == YawMode::AlongTrack {
+            PI / SPIN_RATE
+        } else {
+            0.0
+        };
+        let phases = [
+            (seed % 1000) as f64 * 0.001 * TAU,
+            (seed % 777) as f64 / 777.0 * TAU,
+        ];
+        let mut f = Self {
+            cfg,
+            path,
+            leg_time,
+            spin_time,
+            z: 0.0,
+            phases,
+        };
         let (p, _) = f.horizontal(0.0);
         f.z = f.target_z(p, relief);
         f
@@ -239,7 +289,12 @@ impl SurveyFlyer {
         let k = (t / cycle).floor().max(0.0);
         let tl = t - k * cycle;
         let forward = (k as u64).is_multiple_of(2);
-        let (s, _) = trapezoid(self.path.length, self.cfg.speed_m_s, self.cfg.acceleration_m_s2, tl);
+        let (s, _) = trapezoid(
+            self.path.length,
+            self.cfg.speed_m_s,
+            self.cfg.acceleration_m_s2,
+            tl,
+        );
         let s_path = if forward { s } else { self.path.length - s };
         let (p, tangent) = self.path.at(s_path);
         let yaw = match self.cfg.yaw_mode {
@@ -276,7 +331,11 @@ impl SurveyFlyer {
         let (p, _) = self.horizontal(t);
         let target = self.target_z(p, relief);
         let vmax = self.cfg.max_vertical_speed_m_s;
-        let zdot = if dt > 0.0 { ((target - self.z) / self.cfg.depth_time_constant_s).clamp(-vmax, vmax) } else { 0.0 };
+        let zdot = if dt > 0.0 {
+            ((target - self.z) / self.cfg.depth_time_constant_s).clamp(-vmax, vmax)
+        } else {
+            0.0
+        };
         self.z += zdot * dt;
         self.state(t, zdot)
     }
@@ -304,7 +363,10 @@ impl SurveyFlyer {
         let pr = droll - sth * yaw_rate;
         let qr = cphi * dpitch + sphi * cth * yaw_rate;
         let rr = -sphi * dpitch + cphi * cth * yaw_rate;
-        FlyerState { eta: [p[0], p[1], self.z, roll, pitch, yaw], nu: [body[0], body[1], body[2], pr, qr, rr] }
+        FlyerState {
+            eta: [p[0], p[1], self.z, roll, pitch, yaw],
+            nu: [body[0], body[1], body[2], pr, qr, rr],
+        }
     }
 
     /// Duration of one pass over the whole pattern, s.
@@ -340,7 +402,7 @@ mod tests {
             max_e = max_e.max(p[1].abs());
         }
         assert!((max_e - 1.5).abs() < 1e-6, "{max_e}");
-        assert!(max_n >= 3.0 && max_n <= 3.0 + 0.25 + 1e-6, "{max_n}");
+        assert!((3.0..=3.0 + 0.25 + 1e-6).contains(&max_n), "{max_n}");
     }
 
     #[test]

@@ -75,8 +75,14 @@ impl Default for VehicleConfig {
         let c45 = std::f64::consts::FRAC_1_SQRT_2;
         // Rhombus: the bow pair points forward and inward, the stern pair forward and outward, so equal
         // setpoints give pure surge and the yaw, sway and surge columns are independent.
-        let h = |x: f64, y: f64, dy: f64| ThrusterConfig { position_m: [x, y, 0.02], direction: [c45, dy * c45, 0.0] };
-        let vert = |y: f64| ThrusterConfig { position_m: [0.0, y, 0.0], direction: [0.0, 0.0, 1.0] };
+        let h = |x: f64, y: f64, dy: f64| ThrusterConfig {
+            position_m: [x, y, 0.02],
+            direction: [c45, dy * c45, 0.0],
+        };
+        let vert = |y: f64| ThrusterConfig {
+            position_m: [0.0, y, 0.0],
+            direction: [0.0, 0.0, 1.0],
+        };
         Self {
             mass_kg: 52.0,
             // Uniform box 0.8 (x) × 0.5 (y) × 0.5 (z) m: I = m (a² + b²) / 12.
@@ -93,7 +99,14 @@ impl Default for VehicleConfig {
             max_thrust_n: 22.0,
             reverse_thrust_ratio: 1.0,
             thruster_time_constant_s: 0.2,
-            thrusters: [h(0.25, -0.2, 1.0), h(0.25, 0.2, -1.0), h(-0.25, -0.2, -1.0), h(-0.25, 0.2, 1.0), vert(-0.2), vert(0.2)],
+            thrusters: [
+                h(0.25, -0.2, 1.0),
+                h(0.25, 0.2, -1.0),
+                h(-0.25, -0.2, -1.0),
+                h(-0.25, 0.2, 1.0),
+                vert(-0.2),
+                vert(0.2),
+            ],
             current_ned_m_s: [0.0, 0.0, 0.0],
             max_step_s: 0.01,
         }
@@ -119,35 +132,41 @@ impl VehicleConfig {
     /// Checks the parameters, naming the first bad field.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let bad = |f: &str, m: &str| Err((f.to_string(), m.to_string()));
-        if !(self.mass_kg > 0.0) {
+        if !crate::positive(self.mass_kg) {
             return bad("mass_kg", "must be positive");
         }
-        if self.inertia_kg_m2.iter().any(|v| !(*v > 0.0)) {
+        if self.inertia_kg_m2.iter().any(|v| !crate::positive(*v)) {
             return bad("inertia_kg_m2", "must be positive");
         }
-        for (name, arr) in
-            [("added_mass", &self.added_mass), ("linear_damping", &self.linear_damping), ("quadratic_damping", &self.quadratic_damping)]
-        {
-            if arr.iter().any(|v| !(*v >= 0.0)) {
+        for (name, arr) in [
+            ("added_mass", &self.added_mass),
+            ("linear_damping", &self.linear_damping),
+            ("quadratic_damping", &self.quadratic_damping),
+        ] {
+            if arr.iter().any(|v| !crate::non_negative(*v)) {
                 return bad(name, "must be non-negative");
             }
         }
-        if !(self.max_thrust_n > 0.0) {
+        if !crate::positive(self.max_thrust_n) {
             return bad("max_thrust_n", "must be positive");
         }
         if !(0.0..=1.0).contains(&self.reverse_thrust_ratio) {
             return bad("reverse_thrust_ratio", "must be within [0, 1]");
         }
-        if !(self.thruster_time_constant_s > 0.0) {
+        if !crate::positive(self.thruster_time_constant_s) {
             return bad("thruster_time_constant_s", "must be positive");
         }
-        if !(self.max_step_s > 0.0) {
+        if !crate::positive(self.max_step_s) {
             return bad("max_step_s", "must be positive");
         }
         if !self.net_buoyancy_n.is_finite() || !self.metacentric_height_m.is_finite() {
             return bad("net_buoyancy_n", "must be finite");
         }
-        if self.thrusters.iter().any(|t| Vector3::from(t.direction).norm() < 1e-9) {
+        if self
+            .thrusters
+            .iter()
+            .any(|t| Vector3::from(t.direction).norm() < 1e-9)
+        {
             return bad("thrusters.direction", "must not be zero");
         }
         Ok(())
@@ -168,14 +187,29 @@ pub struct VehicleState {
 impl VehicleState {
     /// A state at rest at `position` with heading `yaw`.
     pub fn at_rest(position: [f64; 3], yaw: f64) -> Self {
-        Self { eta: [position[0], position[1], position[2], 0.0, 0.0, yaw], ..Default::default() }
+        Self {
+            eta: [position[0], position[1], position[2], 0.0, 0.0, yaw],
+            ..Default::default()
+        }
     }
 
     /// The ground-truth message of this state.
     pub fn truth(&self, time: Time) -> TruthPose {
         let [x, y, z, roll, pitch, yaw] = self.eta;
         let [u, v, w, _, _, r] = self.nu;
-        TruthPose { time, x, y, z, roll, pitch, yaw: types::wrap_angle(yaw), u, v, w, r }
+        TruthPose {
+            time,
+            x,
+            y,
+            z,
+            roll,
+            pitch,
+            yaw: types::wrap_angle(yaw),
+            u,
+            v,
+            w,
+            r,
+        }
     }
 
     /// Rotation {V} → {W}.
@@ -185,7 +219,11 @@ impl VehicleState {
 
     /// This state as the sample a [`crate::SensorSuite`] is fed at `time`.
     pub fn sample(&self, time: Time) -> crate::VehicleTruth {
-        crate::VehicleTruth { time, eta: self.eta, nu: self.nu }
+        crate::VehicleTruth {
+            time,
+            eta: self.eta,
+            nu: self.nu,
+        }
     }
 }
 
@@ -205,9 +243,21 @@ impl Vehicle {
         let m = cfg.mass_kg;
         let i = cfg.inertia_kg_m2;
         let a = cfg.added_mass;
-        let mass = [m + a[0], m + a[1], m + a[2], i[0] + a[3], i[1] + a[4], i[2] + a[5]];
+        let mass = [
+            m + a[0],
+            m + a[1],
+            m + a[2],
+            i[0] + a[3],
+            i[1] + a[4],
+            i[2] + a[5],
+        ];
         let thrust_matrix = cfg.thrust_matrix();
-        Self { cfg, state, mass, thrust_matrix }
+        Self {
+            cfg,
+            state,
+            mass,
+            thrust_matrix,
+        }
     }
 
     /// The present state.
@@ -228,14 +278,22 @@ impl Vehicle {
     /// Advances the vehicle by `dt` seconds with the thruster `setpoints` (normalised to [−1, 1] of full
     /// thrust; values beyond are saturated, NaN counts as 0) held constant over the step.
     pub fn step(&mut self, setpoints: &[f64; 6], dt: f64) {
-        if !(dt > 0.0) {
+        if !crate::positive(dt) {
             return;
         }
         let n = (dt / self.cfg.max_step_s).ceil().max(1.0) as usize;
         let h = dt / n as f64;
         let cmd: [f64; 6] = std::array::from_fn(|i| {
-            let s = if setpoints[i].is_finite() { setpoints[i].clamp(-1.0, 1.0) } else { 0.0 };
-            let full = if s >= 0.0 { self.cfg.max_thrust_n } else { self.cfg.max_thrust_n * self.cfg.reverse_thrust_ratio };
+            let s = if setpoints[i].is_finite() {
+                setpoints[i].clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
+            let full = if s >= 0.0 {
+                self.cfg.max_thrust_n
+            } else {
+                self.cfg.max_thrust_n * self.cfg.reverse_thrust_ratio
+            };
             s * full
         });
         let alpha = 1.0 - (-h / self.cfg.thruster_time_constant_s).exp();
@@ -286,7 +344,11 @@ impl Vehicle {
         let vr = v - vc;
         let m = &self.mass;
         let mr = |a: &Vector3<f64>| Vector3::new(m[3] * a[0], m[4] * a[1], m[5] * a[2]);
-        let added = Vector3::new(self.cfg.added_mass[0], self.cfg.added_mass[1], self.cfg.added_mass[2]);
+        let added = Vector3::new(
+            self.cfg.added_mass[0],
+            self.cfg.added_mass[1],
+            self.cfg.added_mass[2],
+        );
         // Coriolis–centripetal, Fossen eq. 6.43 for diagonal inertia: [ω × M₁₁v ; v × M₁₁v + ω × M₂₂ω],
         // rigid body on ν and added mass on ν_r.
         let mrb_v = self.cfg.mass_kg * v;
@@ -312,7 +374,10 @@ impl Vehicle {
 type Pair = ([f64; 6], [f64; 6]);
 
 fn add(s: &Pair, k: &Pair, h: f64) -> Pair {
-    (std::array::from_fn(|i| s.0[i] + h * k.0[i]), std::array::from_fn(|i| s.1[i] + h * k.1[i]))
+    (
+        std::array::from_fn(|i| s.0[i] + h * k.0[i]),
+        std::array::from_fn(|i| s.1[i] + h * k.1[i]),
+    )
 }
 
 #[cfg(test)]

@@ -58,11 +58,41 @@ fn the_test_preset_writes_a_dive_with_every_channel_at_its_rate() {
     for m in &by["image"] {
         let Message::Image(e) = m else { unreachable!() };
         let img = image::open(dir.join(&e.file)).unwrap();
-        assert_eq!((img.width(), img.height()), (cfg.camera.model.width, cfg.camera.model.height));
+        assert_eq!(
+            (img.width(), img.height()),
+            (cfg.camera.model.width, cfg.camera.model.height)
+        );
     }
     assert!(dir.join("camera.toml").exists() && dir.join("truth/trajectory.csv").exists());
     assert!(dir.join("truth/targets.csv").exists());
-    let cam: types::CameraModel = toml::from_str(&std::fs::read_to_string(dir.join("camera.toml")).unwrap()).unwrap();
+    // The truth GeoTIFF is in the UTM zone of the site (31N at 0.30° E), at its pixel size.
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth/orthophoto_utm.json")).unwrap())
+            .unwrap();
+    assert_eq!(info["epsg"], 32631);
+    let tif = image::open(dir.join("truth/orthophoto_utm.tif")).unwrap();
+    assert_eq!(tif.width() as u64, info["width"].as_u64().unwrap());
+    let px = cfg.truth.orthophoto_m_per_px;
+    let covered = tif.width() as f64 * px * tif.height() as f64 * px;
+    assert!(
+        covered >= cfg.survey.length_m * cfg.survey.width_m,
+        "covers {covered} m²"
+    );
+    // The truth GeoTIFF is in the UTM zone of the site (31N at 0.30° E), at its pixel size.
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth/orthophoto_utm.json")).unwrap())
+            .unwrap();
+    assert_eq!(info["epsg"], 32631);
+    let tif = image::open(dir.join("truth/orthophoto_utm.tif")).unwrap();
+    assert_eq!(tif.width() as u64, info["width"].as_u64().unwrap());
+    let px = cfg.truth.orthophoto_m_per_px;
+    let covered = tif.width() as f64 * px * tif.height() as f64 * px;
+    assert!(
+        covered >= cfg.survey.length_m * cfg.survey.width_m,
+        "covers {covered} m²"
+    );
+    let cam: types::CameraModel =
+        toml::from_str(&std::fs::read_to_string(dir.join("camera.toml")).unwrap()).unwrap();
     assert_eq!(cam, cfg.camera.model);
     // The leak injected at 5 s trips the batteries' detector then and not before.
     for m in &by["housing"] {
@@ -81,7 +111,10 @@ fn dir_bytes(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                out.insert(p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap());
+                out.insert(
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                );
             }
         }
     }

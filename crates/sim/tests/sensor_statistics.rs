@@ -17,7 +17,14 @@ fn circling(t: f64) -> VehicleTruth {
     let a = w * t;
     VehicleTruth {
         time: t,
-        eta: [r * a.cos(), r * a.sin(), 20.0, 0.0, 0.0, types::wrap_angle(a + std::f64::consts::FRAC_PI_2)],
+        eta: [
+            r * a.cos(),
+            r * a.sin(),
+            20.0,
+            0.0,
+            0.0,
+            types::wrap_angle(a + std::f64::consts::FRAC_PI_2),
+        ],
         nu: [speed, 0.0, 0.0, 0.0, 0.0, w],
     }
 }
@@ -34,7 +41,11 @@ fn base() -> ScenarioConfig {
 }
 
 /// Runs the suite over a flat bottom at 21 m for `duration` s and returns every message.
-fn fly(cfg: &ScenarioConfig, duration: f64, truth: &dyn Fn(f64) -> VehicleTruth) -> (Vec<Message>, Vec<sim::suite::PingRecord>, sim::boat::Boat) {
+fn fly(
+    cfg: &ScenarioConfig,
+    duration: f64,
+    truth: &dyn Fn(f64) -> VehicleTruth,
+) -> (Vec<Message>, Vec<sim::suite::PingRecord>, sim::boat::Boat) {
     let bottom = FlatBottom(21.0);
     let mut suite = SensorSuite::new(cfg, &bottom);
     let mut out = Vec::new();
@@ -51,14 +62,23 @@ fn fly(cfg: &ScenarioConfig, duration: f64, truth: &dyn Fn(f64) -> VehicleTruth)
 fn mean_sd(x: &[f64]) -> (f64, f64) {
     let n = x.len() as f64;
     let m = x.iter().sum::<f64>() / n;
-    (m, (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
+    (
+        m,
+        (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt(),
+    )
 }
 
 fn assert_sigma(name: &str, errors: &[f64], mean: f64, sigma: f64) {
     assert!(errors.len() > 500, "{name}: only {} samples", errors.len());
     let (m, s) = mean_sd(errors);
-    assert!((s - sigma).abs() < 0.1 * sigma, "{name}: σ {s} vs configured {sigma}");
-    assert!((m - mean).abs() < 0.1 * sigma.max(mean.abs()), "{name}: mean {m} vs configured {mean}");
+    assert!(
+        (s - sigma).abs() < 0.1 * sigma,
+        "{name}: σ {s} vs configured {sigma}"
+    );
+    assert!(
+        (m - mean).abs() < 0.1 * sigma.max(mean.abs()),
+        "{name}: mean {m} vs configured {mean}"
+    );
 }
 
 /// The two-sided 95 % band of the mean of `n` χ²(k) variables (normal approximation, fine for n k > 100).
@@ -99,7 +119,10 @@ fn vehicle_sensor_errors_have_their_configured_mean_and_sigma() {
     assert_sigma("altitude", &altitude, 0.0, alt_sigma);
     // DVL: the sample covariance of the errors matches the reported one, and the NEES is χ²(3).
     let n = dvl_err.len();
-    let sample = dvl_err.iter().fold(Matrix3::zeros(), |a, (e, _)| a + e * e.transpose()) / n as f64;
+    let sample = dvl_err
+        .iter()
+        .fold(Matrix3::zeros(), |a, (e, _)| a + e * e.transpose())
+        / n as f64;
     let reported = dvl_err.iter().fold(Matrix3::zeros(), |a, (_, c)| a + c) / n as f64;
     for i in 0..3 {
         let (a, b) = (sample[(i, i)].sqrt(), reported[(i, i)].sqrt());
@@ -107,7 +130,10 @@ fn vehicle_sensor_errors_have_their_configured_mean_and_sigma() {
     }
     let nees = dvl_nees.iter().sum::<f64>() / n as f64;
     let (lo, hi) = chi2_band(n, 3);
-    assert!(nees > lo && nees < hi, "DVL mean NEES {nees} outside [{lo}, {hi}]");
+    assert!(
+        nees > lo && nees < hi,
+        "DVL mean NEES {nees} outside [{lo}, {hi}]"
+    );
 }
 
 #[test]
@@ -118,13 +144,26 @@ fn compass_drift_grows_at_its_configured_rate() {
     // Least-squares slope of the heading error against time.
     let pts: Vec<(f64, f64)> = msgs
         .iter()
-        .filter_map(|m| if let Message::Heading(h) = m { Some((h.time, types::wrap_angle(h.yaw_rad - circling(h.time).eta[5]))) } else { None })
+        .filter_map(|m| {
+            if let Message::Heading(h) = m {
+                Some((h.time, types::wrap_angle(h.yaw_rad - circling(h.time).eta[5])))
+            } else {
+                None
+            }
+        })
         .collect();
     let n = pts.len() as f64;
-    let (mt, me) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
-    let slope = pts.iter().map(|p| (p.0 - mt) * (p.1 - me)).sum::<f64>() / pts.iter().map(|p| (p.0 - mt).powi(2)).sum::<f64>();
+    let (mt, me) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let slope = pts.iter().map(|p| (p.0 - mt) * (p.1 - me)).sum::<f64>()
+        / pts.iter().map(|p| (p.0 - mt).powi(2)).sum::<f64>();
     let want = 36f64.to_radians() / 3600.0;
-    assert!((slope - want).abs() < 0.05 * want, "drift {slope} rad/s, want {want}");
+    assert!(
+        (slope - want).abs() < 0.05 * want,
+        "drift {slope} rad/s, want {want}"
+    );
 }
 
 #[test]
@@ -139,7 +178,11 @@ fn surface_unit_errors_match_their_sigma_and_the_fix_covariance() {
     for m in &msgs {
         match m {
             Message::Gps(g) => {
-                let ned = local.to_ned(&types::Geodetic { latitude_deg: g.latitude_deg, longitude_deg: g.longitude_deg, height_m: g.height_m });
+                let ned = local.to_ned(&types::Geodetic {
+                    latitude_deg: g.latitude_deg,
+                    longitude_deg: g.longitude_deg,
+                    height_m: g.height_m,
+                });
                 let p = boat.frame(g.time).position;
                 gn.push(ned[0] - p[0]);
                 ge.push(ned[1] - p[1]);
@@ -163,20 +206,33 @@ fn surface_unit_errors_match_their_sigma_and_the_fix_covariance() {
     let n = pings.len() as f64;
     let p_drop = s.usbl.dropout_probability;
     let drops = pings.iter().filter(|p| p.reply_time.is_none()).count() as f64;
-    assert!((drops - n * p_drop).abs() < 3.0 * (n * p_drop * (1.0 - p_drop)).sqrt(), "{drops} dropouts of {n}");
+    assert!(
+        (drops - n * p_drop).abs() < 3.0 * (n * p_drop * (1.0 - p_drop)).sqrt(),
+        "{drops} dropouts of {n}"
+    );
     let replies: Vec<_> = pings.iter().filter(|p| p.reply_time.is_some()).collect();
     let nr = replies.len() as f64;
     let p_out = s.usbl.outlier_probability;
     let outs = replies.iter().filter(|p| p.outlier).count() as f64;
-    assert!((outs - nr * p_out).abs() < 3.0 * (nr * p_out * (1.0 - p_out)).sqrt(), "{outs} outliers of {nr}");
-    let raws: Vec<&types::UsblRaw> = msgs.iter().filter_map(|m| if let Message::Usbl(u) = m { Some(u) } else { None }).collect();
+    assert!(
+        (outs - nr * p_out).abs() < 3.0 * (nr * p_out * (1.0 - p_out)).sqrt(),
+        "{outs} outliers of {nr}"
+    );
+    let raws: Vec<&types::UsblRaw> = msgs
+        .iter()
+        .filter_map(|m| if let Message::Usbl(u) = m { Some(u) } else { None })
+        .collect();
     assert_eq!(raws.len(), replies.len());
     let usbl = sim::surface::Usbl::new(s.usbl.clone(), cfg.water.sound_speed_m_s, 0);
     let mut range_z = Vec::new();
     let mut nees = Vec::new();
     for (p, raw) in replies.iter().zip(&raws) {
         assert_eq!(p.reply_time, Some(raw.time));
-        assert!(raw.time > raw.ping_time && raw.time - raw.ping_time < 0.1, "acoustic delay {}", raw.time - raw.ping_time);
+        assert!(
+            raw.time > raw.ping_time && raw.time - raw.ping_time < 0.1,
+            "acoustic delay {}",
+            raw.time - raw.ping_time
+        );
         if p.outlier {
             continue;
         }
@@ -186,7 +242,9 @@ fn surface_unit_errors_match_their_sigma_and_the_fix_covariance() {
             let f = boat.frame(t);
             f.position + f.rotation() * arm
         };
-        let true_range = 0.5 * ((v - tx(raw.ping_time)).norm() + (v - tx(raw.time)).norm()) * s.usbl.nominal_sound_speed_m_s
+        let true_range = 0.5
+            * ((v - tx(raw.ping_time)).norm() + (v - tx(raw.time)).norm())
+            * s.usbl.nominal_sound_speed_m_s
             / cfg.water.sound_speed_m_s;
         range_z.push((raw.slant_range_m - true_range) / usbl.config().range_sigma(true_range));
         let fix = p.fix.as_ref().expect("every reply gets a fix");
@@ -199,14 +257,24 @@ fn surface_unit_errors_match_their_sigma_and_the_fix_covariance() {
     // The fix covariance includes a 3 m/s sound-speed σ the simulated water does not have: allow the
     // lower side a little slack for it.
     let (lo, hi) = chi2_band(nees.len(), 3);
-    assert!(m > lo - 0.15 && m < hi, "vehicle_fix mean NEES {m} outside [{lo}, {hi}]");
+    assert!(
+        m > lo - 0.15 && m < hi,
+        "vehicle_fix mean NEES {m} outside [{lo}, {hi}]"
+    );
 }
 
 /// Horizontal error of the non-outlier fixes, and the error predicted by the boat's rotation between ping
 /// and reply (the rotation angle times the slant range).
 fn fix_errors(attitude: AttitudeSample, roll_deg: f64) -> (f64, f64) {
     let mut cfg = base();
-    cfg.boat.sea = sim::boat::SeaStateConfig { roll_deg, pitch_deg: roll_deg / 2.0, yaw_deg: 0.0, heave_m: 0.0, peak_period_s: 2.5, components: 24 };
+    cfg.boat.sea = sim::boat::SeaStateConfig {
+        roll_deg,
+        pitch_deg: roll_deg / 2.0,
+        yaw_deg: 0.0,
+        heave_m: 0.0,
+        peak_period_s: 2.5,
+        components: 24,
+    };
     cfg.sensors.usbl.attitude_sample = attitude;
     // Quiet sensors, so the geometry error stands out.
     cfg.sensors.mru.sigma_deg = [0.01, 0.01, 0.01];
@@ -223,7 +291,9 @@ fn fix_errors(attitude: AttitudeSample, roll_deg: f64) -> (f64, f64) {
     let (mut err, mut pred) = (0.0, 0.0);
     let mut n = 0.0;
     for p in &pings {
-        let (Some(fix), Some(tr)) = (&p.fix, p.reply_time) else { continue };
+        let (Some(fix), Some(tr)) = (&p.fix, p.reply_time) else {
+            continue;
+        };
         let e = (fix.x - p.vehicle[0]).hypot(fix.y - p.vehicle[1]);
         let (a, b) = (boat.frame(p.ping_time).rotation(), boat.frame(tr).rotation());
         let angle = (a.inverse() * b).angle();
@@ -240,13 +310,24 @@ fn the_fix_goes_wrong_when_the_boat_rolls_between_ping_and_reply() {
     let (ping_rough, predicted) = fix_errors(AttitudeSample::Ping, 12.0);
     let (reply_rough, _) = fix_errors(AttitudeSample::Reply, 12.0);
     let (ping_calm, _) = fix_errors(AttitudeSample::Ping, 0.0);
-    eprintln!("mean horizontal fix error: ping-time attitude {ping_rough:.3} m (predicted {predicted:.3} m), reply-time {reply_rough:.3} m, calm {ping_calm:.3} m");
+    eprintln!(
+        "mean horizontal fix error: ping-time attitude {ping_rough:.3} m (predicted {predicted:.3} m), reply-time {reply_rough:.3} m, calm {ping_calm:.3} m"
+    );
     // The paper's unit is wrong in a rolling sea by about the rotation during the acoustic round trip…
     assert!(ping_rough > 0.05, "rough-sea error {ping_rough} m");
-    assert!((ping_rough - predicted).abs() < 0.35 * predicted, "error {ping_rough} m vs predicted {predicted} m");
+    assert!(
+        (ping_rough - predicted).abs() < 0.35 * predicted,
+        "error {ping_rough} m vs predicted {predicted} m"
+    );
     // …and right in a calm one; the unit that uses the reply-time attitude is right in both.
-    assert!(ping_calm < 0.2 * ping_rough, "calm {ping_calm} vs rough {ping_rough}");
-    assert!(reply_rough < 0.2 * ping_rough, "reply-time attitude {reply_rough} vs ping-time {ping_rough}");
+    assert!(
+        ping_calm < 0.2 * ping_rough,
+        "calm {ping_calm} vs rough {ping_rough}"
+    );
+    assert!(
+        reply_rough < 0.2 * ping_rough,
+        "reply-time attitude {reply_rough} vs ping-time {ping_rough}"
+    );
 }
 
 #[test]
@@ -268,12 +349,23 @@ fn over_a_boulder_the_echosounder_reads_the_boulder() {
             }
         }
     }
-    assert!(lo.2 - hi.2 > 0.15, "the test bottom has relief: {} m", lo.2 - hi.2);
+    assert!(
+        lo.2 - hi.2 > 0.15,
+        "the test bottom has relief: {} m",
+        lo.2 - hi.2
+    );
     let echo = sim::sensors::Echosounder::new(cfg.sensors.echosounder.clone(), 1);
-    let at = |x: f64, y: f64| VehicleTruth { time: 0.0, eta: [x, y, lo.2 - 2.0, 0.0, 0.0, 0.0], nu: [0.0; 6] };
+    let at = |x: f64, y: f64| VehicleTruth {
+        time: 0.0,
+        eta: [x, y, lo.2 - 2.0, 0.0, 0.0, 0.0],
+        nu: [0.0; 6],
+    };
     let over_rock = echo.true_range(&at(hi.0, hi.1), &seabed).unwrap();
     let over_low = echo.true_range(&at(lo.0, lo.1), &seabed).unwrap();
     // The first echo inside the cone is at most the range straight down, and the top of the boulder is seen.
     assert!(over_rock <= hi.2 - (lo.2 - 2.0) + 1e-4, "{over_rock}");
-    assert!((over_low - over_rock) > 0.8 * (lo.2 - hi.2), "over the rock {over_rock} m, over the low {over_low} m");
+    assert!(
+        (over_low - over_rock) > 0.8 * (lo.2 - hi.2),
+        "over the rock {over_rock} m, over the low {over_low} m"
+    );
 }
