@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod import_cmd;
 mod log;
 mod mosaic_cmd;
 mod simulate;
