@@ -221,7 +221,7 @@ impl Default for SensorConfig {
         // read noise ~1.5 DN (typical of 2010-era CCD surveillance cameras).
         Self {
             exposure_s: 0.02,
-            responsivity_e: 4.0e6,
+            responsivity_e: 2.4e6,
             electrons_per_dn: 20.0,
             read_noise_e: 30.0,
             black_level_dn: 4.0,

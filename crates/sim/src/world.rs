@@ -98,13 +98,13 @@ pub struct ReliefConfig {
     pub ripple_wavelength_m: f64,
     /// Direction of ripple crests, degrees clockwise from north. Default 30.
     pub ripple_crest_deg: f64,
-    /// Boulders per square metre. Default 0.25.
+    /// Boulders per square metre. Default 0.8.
     pub boulders_per_m2: f64,
-    /// Boulder radius range, m; sizes follow a power law (many small, few large). Default [0.06, 0.6].
+    /// Boulder radius range, m; sizes follow a power law p(r) ∝ r⁻² (many small, few large). Default [0.06, 0.6].
     pub boulder_radius_m: [f64; 2],
     /// Tallest boulder or ledge, m. Default 0.5 (paper §6: rocks large relative to the robot).
     pub max_height_m: f64,
-    /// Tabular rock ledges per 100 m². Default 1.5.
+    /// Tabular rock ledges per 100 m². Default 6.
     pub ledges_per_100m2: f64,
     /// Roughness of rock surfaces, m (standard amplitude). Default 0.006.
     pub rock_roughness_m: f64,
@@ -120,9 +120,9 @@ pub struct TextureConfig {
     pub rock_albedo: f64,
     /// Relative strength of the sediment grain (mm scale). Default 0.25.
     pub grain_contrast: f64,
-    /// Fraction of the bottom covered by algae / biofilm patches. Default 0.15.
+    /// Fraction of the bottom covered by algae / biofilm patches. Default 0.12.
     pub algae_cover: f64,
-    /// Albedo multiplier under algae. Default 0.6.
+    /// Albedo multiplier under algae. Default 0.7.
     pub algae_darkening: f64,
 }
 
@@ -166,10 +166,10 @@ impl Default for ReliefConfig {
             ripple_m: 0.008,
             ripple_wavelength_m: 0.12,
             ripple_crest_deg: 30.0,
-            boulders_per_m2: 0.25,
+            boulders_per_m2: 0.8,
             boulder_radius_m: [0.06, 0.6],
             max_height_m: 0.5,
-            ledges_per_100m2: 1.5,
+            ledges_per_100m2: 6.0,
             rock_roughness_m: 0.006,
         }
     }
@@ -181,8 +181,8 @@ impl Default for TextureConfig {
             sediment_albedo: 0.30,
             rock_albedo: 0.48,
             grain_contrast: 0.25,
-            algae_cover: 0.15,
-            algae_darkening: 0.6,
+            algae_cover: 0.12,
+            algae_darkening: 0.7,
         }
     }
 }
@@ -412,7 +412,7 @@ impl Seabed {
         let grid = procedural::relief(cfg, seed);
         let mussels = procedural::place_mussels(cfg, &grid, seed);
         let index = procedural::MusselIndex::new(&mussels, &cfg.area);
-        let texture = Texture::Procedural(procedural::ProceduralTexture::new(&cfg.texture, seed));
+        let texture = Texture::Procedural(procedural::ProceduralTexture::new(&cfg.texture, seed, &grid));
         Ok(Self {
             grid,
             texture,

@@ -1,16 +1,19 @@
-//! The bottom as a regular grid of depths, bilinear between nodes, with a two-level min/max hierarchy
+//! The bottom as a regular grid of depths, bilinear between nodes, with a three-level min/max hierarchy
 //! for ray casting.
 //!
 //! Rays are cast exactly against the bilinear patches: along a ray the patch height is a quadratic in the
 //! ray parameter, so the first crossing inside a cell is found in closed form and no step size can skip a
-//! thin ledge at a grazing angle. The walk visits blocks of `BLOCK`×`BLOCK` cells first (2D DDA) and enters
-//! a block only where the ray's depth range overlaps the block's [shallowest, deepest] interval, so a ray
-//! through the empty water column costs a handful of block steps.
+//! thin ledge at a grazing angle. The walk visits super-blocks (64×64 cells), then blocks (8×8 cells),
+//! then cells (2D DDA at each level), and descends only where the ray gets deeper than the shallowest
+//! point below it, so a ray through the empty water column, or a shadow ray climbing away from the bottom,
+//! costs a handful of coarse steps.
 
 use nalgebra::Vector3;
 
-/// Cells per block side of the coarse level.
-pub const BLOCK: usize = 16;
+/// Cells per block side of the middle level.
+pub const BLOCK: usize = 8;
+/// Blocks per super-block side of the top level.
+pub const SUPER: usize = 8;
 
 /// Where a ray meets the bottom.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,6 +45,9 @@ pub struct HeightGrid {
     bnj: usize,
     block_min: Vec<f32>,
     block_max: Vec<f32>,
+    sni: usize,
+    snj: usize,
+    super_min: Vec<f32>,
     min_depth: f64,
     max_depth: f64,
 }
@@ -64,6 +70,9 @@ impl HeightGrid {
             bnj: 0,
             block_min: Vec::new(),
             block_max: Vec::new(),
+            sni: 0,
+            snj: 0,
+            super_min: Vec::new(),
             min_depth: 0.0,
             max_depth: 0.0,
         };
@@ -91,6 +100,15 @@ impl HeightGrid {
                 }
                 self.block_min[bi * self.bnj + bj] = lo;
                 self.block_max[bi * self.bnj + bj] = hi;
+            }
+        }
+        self.sni = self.bni.div_ceil(SUPER);
+        self.snj = self.bnj.div_ceil(SUPER);
+        self.super_min = vec![f32::INFINITY; self.sni * self.snj];
+        for bi in 0..self.bni {
+            for bj in 0..self.bnj {
+                let k = (bi / SUPER) * self.snj + bj / SUPER;
+                self.super_min[k] = self.super_min[k].min(self.block_min[bi * self.bnj + bj]);
             }
         }
         let lo = self.block_min.iter().copied().fold(f32::INFINITY, f32::min);
@@ -140,6 +158,14 @@ impl HeightGrid {
         let a = h00 + s * (h10 - h00);
         let b = h01 + s * (h11 - h01);
         a + r * (b - a)
+    }
+
+    /// Index of the south-west node of the cell holding (x, y) and the offsets (north, east) inside it
+    /// in [0, 1]: the bilinear weights for any per-node layer of the same shape.
+    #[inline]
+    pub fn cell_of(&self, x: f64, y: f64) -> (usize, f32, f32) {
+        let (i, j, s, r) = self.locate(x, y);
+        (i * self.nj + j, s as f32, r as f32)
     }
 
     /// Bilinear rock cover at (x, y) in [0, 1] (0 without a material map).
@@ -197,8 +223,9 @@ impl HeightGrid {
                 return None;
             }
         } else {
-            let ta = (self.min_depth - oz) / dz;
-            let tb = (self.max_depth - oz) / dz;
+            // Padded by a micrometre so a flat bottom (min = max) still leaves an interval to search.
+            let ta = (self.min_depth - 1e-6 - oz) / dz;
+            let tb = (self.max_depth + 1e-6 - oz) / dz;
             t0 = t0.max(ta.min(tb));
             t1 = t1.min(ta.max(tb));
         }
@@ -227,28 +254,45 @@ impl HeightGrid {
             dy,
             dz,
         };
-        // Coarse DDA over blocks.
-        let hit = dda(&ray, t0, t1, bsize, self.bni, self.bnj, |bi, bj, ta, tb| {
-            let k = bi * self.bnj + bj;
-            let (za, zb) = (oz + dz * ta, oz + dz * tb);
-            let zhi = za.max(zb);
-            if zhi < self.block_min[k] as f64 {
-                // The ray stays above the block's highest point.
-                return None;
-            }
-            // Fine DDA over this block's cells.
-            let (i0, j0) = (bi * BLOCK, bj * BLOCK);
-            let ni = BLOCK.min(self.ni - 1 - i0);
-            let nj = BLOCK.min(self.nj - 1 - j0);
-            let sub = Ray {
-                ox: ray.ox - i0 as f64,
-                oy: ray.oy - j0 as f64,
-                ..ray
-            };
-            dda(&sub, ta, tb, 1.0, ni, nj, |li, lj, ca, cb| {
-                self.cell_hit(&ray, i0 + li, j0 + lj, ca, cb)
-            })
-        });
+        let zmax = |ta: f64, tb: f64| (oz + dz * ta).max(oz + dz * tb);
+        let hit = dda(
+            &ray,
+            t0,
+            t1,
+            (BLOCK * SUPER) as f64,
+            self.sni,
+            self.snj,
+            |si, sj, sa, sb| {
+                if zmax(sa, sb) < self.super_min[si * self.snj + sj] as f64 {
+                    return None;
+                }
+                let (b0i, b0j) = (si * SUPER, sj * SUPER);
+                let sub = Ray {
+                    ox: ray.ox - (b0i * BLOCK) as f64,
+                    oy: ray.oy - (b0j * BLOCK) as f64,
+                    ..ray
+                };
+                let (nbi, nbj) = (SUPER.min(self.bni - b0i), SUPER.min(self.bnj - b0j));
+                dda(&sub, sa, sb, bsize, nbi, nbj, |lbi, lbj, ta, tb| {
+                    let (bi, bj) = (b0i + lbi, b0j + lbj);
+                    if zmax(ta, tb) < self.block_min[bi * self.bnj + bj] as f64 {
+                        // The ray stays above the block's highest point.
+                        return None;
+                    }
+                    let (i0, j0) = (bi * BLOCK, bj * BLOCK);
+                    let ni = BLOCK.min(self.ni - 1 - i0);
+                    let nj = BLOCK.min(self.nj - 1 - j0);
+                    let cells = Ray {
+                        ox: ray.ox - i0 as f64,
+                        oy: ray.oy - j0 as f64,
+                        ..ray
+                    };
+                    dda(&cells, ta, tb, 1.0, ni, nj, |li, lj, ca, cb| {
+                        self.cell_hit(&ray, i0 + li, j0 + lj, ca, cb)
+                    })
+                })
+            },
+        );
         hit.map(|t| RayHit {
             t,
             point: origin + dir * t,

@@ -19,12 +19,14 @@ fn hash(ix: i32, iy: i32, seed: u32) -> u32 {
 
 /// Sixteen unit gradients, evenly spread over the circle.
 const GRADIENTS: [(f32, f32); 16] = {
-    let mut g = [(0.0f32, 0.0f32); 16];
-    // cos/sin of k·22.5° written out, because const fn trigonometry is not available.
+    use std::f32::consts::FRAC_1_SQRT_2 as H;
+    // cos/sin of k·22.5°, written out because const fn trigonometry is not available.
+    const C8: f32 = 0.923_879_5; // cos 22.5°
+    const S8: f32 = 0.382_683_43; // sin 22.5°
     let c = [
-        1.0, 0.923_88, 0.707_107, 0.382_683, 0.0, -0.382_683, -0.707_107, -0.923_88, -1.0, -0.923_88,
-        -0.707_107, -0.382_683, 0.0, 0.382_683, 0.707_107, 0.923_88,
+        1.0, C8, H, S8, 0.0, -S8, -H, -C8, -1.0, -C8, -H, -S8, 0.0, S8, H, C8,
     ];
+    let mut g = [(0.0f32, 0.0f32); 16];
     let mut k = 0;
     while k < 16 {
         g[k] = (c[k], c[(k + 12) % 16]);
@@ -41,9 +43,11 @@ fn fade(t: f32) -> f32 {
 /// Gradient (Perlin-style) noise at (x, y) in lattice units; zero mean, roughly within [-1, 1].
 #[inline]
 pub fn gradient(x: f32, y: f32, seed: u32) -> f32 {
-    let xf = x.floor();
-    let yf = y.floor();
-    let (ix, iy) = (xf as i32, yf as i32);
+    // Truncation plus a correction instead of `floor`, which is a libm call on baseline x86-64.
+    let (mut ix, mut iy) = (x as i32, y as i32);
+    ix -= (x < ix as f32) as i32;
+    iy -= (y < iy as f32) as i32;
+    let (xf, yf) = (ix as f32, iy as f32);
     let (fx, fy) = (x - xf, y - yf);
     let dot = |cx: i32, cy: i32, dx: f32, dy: f32| {
         let (gx, gy) = GRADIENTS[(hash(cx, cy, seed) >> 28) as usize];

@@ -111,11 +111,11 @@ pub fn relief(cfg: &SeabedConfig, seed: u64) -> HeightGrid {
         }
     }
 
-    // Boulders: power law of radii (exponent −2.5), lobed elliptical outline, rounded top, 10 % buried.
+    // Boulders: power law of radii (exponent −2), lobed elliptical outline, rounded top, 10 % buried.
     let mut rng = stream(seed, LAYER_BOULDERS);
     let n_boulders = count(&mut rng, r.boulders_per_m2 * a.north_len_m * a.east_len_m);
     let (rmin, rmax) = (r.boulder_radius_m[0], r.boulder_radius_m[1]);
-    let alpha = 2.5f64;
+    let alpha = 2.0f64;
     let (p0, p1) = (rmin.powf(1.0 - alpha), rmax.powf(1.0 - alpha));
     for _ in 0..n_boulders {
         let cx = x0 + rng.random::<f64>() * a.north_len_m;
@@ -125,7 +125,8 @@ pub fn relief(cfg: &SeabedConfig, seed: u64) -> HeightGrid {
         let h = (rad * rng.random_range(0.45..0.85)).min(r.max_height_m);
         let rb = rad * rng.random_range(0.65..1.0);
         let th = rng.random::<f64>() * std::f64::consts::PI;
-        let (ph3, ph5) = (rng.random::<f64>() * 6.283, rng.random::<f64>() * 6.283);
+        let tau = std::f64::consts::TAU;
+        let (ph3, ph5) = (rng.random::<f64>() * tau, rng.random::<f64>() * tau);
         let (c, s) = (th.cos(), th.sin());
         let ground = {
             let ci = (((cx - x0) / cell).round() as usize).min(ni - 1);
@@ -377,36 +378,73 @@ fn shell(m: &Mussel, x: f64, y: f64, fp: f32, under: f32, shell_albedo: f32) -> 
 }
 
 /// The procedural albedo: sediment with grain and patchiness, mottled and cracked rock, algae patches.
+///
+/// Layers whose wavelengths are 3 cm or longer (sediment patchiness, rock mottling, the algae mask) are
+/// evaluated once per relief node and read back bilinearly: at a 1 cm node spacing that is exact to well
+/// under a grey level, and it halves the cost of a texture query. The millimetre layers (grain, specks,
+/// fine rock texture, cracks, algae fibres, the rock outline) are evaluated per query, band-limited by the
+/// footprint.
 #[derive(Debug, Clone)]
 pub struct ProceduralTexture {
     cfg: TextureConfig,
     seeds: [u32; 8],
-    algae_threshold: f32,
+    /// Per node: sediment albedo before the mm grain, ×65535.
+    sed_base: Vec<u16>,
+    /// Per node: rock albedo before the fine texture, ×65535.
+    rock_base: Vec<u16>,
+    /// Per node: algae cover in 0..=255.
+    algae: Vec<u8>,
 }
 
 impl ProceduralTexture {
-    /// Seeds the layers and finds the algae threshold that covers the configured fraction.
-    pub fn new(cfg: &TextureConfig, seed: u64) -> Self {
-        let seeds = std::array::from_fn(|k| noise_seed(seed, 100 + k as u64));
+    /// Seeds the layers, finds the algae threshold that covers the configured fraction, and evaluates
+    /// the broad layers on the nodes of `grid`.
+    pub fn new(cfg: &TextureConfig, seed: u64, grid: &HeightGrid) -> Self {
+        let seeds: [u32; 8] = std::array::from_fn(|k| noise_seed(seed, 100 + k as u64));
         // The threshold is the (1 − cover) quantile of the algae field, measured on a sample of it, so the
         // configured cover holds whatever the noise's distribution.
         let mut sample: Vec<f32> = (0..4096)
             .map(|k| {
-                let (x, y) = ((k % 64) as f64 * 0.77, (k / 64) as f64 * 0.81);
-                fbm(x, y, 1.2, 3, 0.5, 0.0, seeds[6])
+                let (x, y) = ((k % 64) as f64 * 0.37, (k / 64) as f64 * 0.41);
+                fbm(x, y, ALGAE_WAVELENGTH_M, 3, 0.5, 0.0, seeds[6])
             })
             .collect();
         sample.sort_by(f32::total_cmp);
         let q = ((1.0 - cfg.algae_cover) * (sample.len() - 1) as f64).round() as usize;
-        let algae_threshold = if cfg.algae_cover <= 0.0 {
+        let thr = if cfg.algae_cover <= 0.0 {
             f32::INFINITY
         } else {
             sample[q]
         };
+        let (ni, nj) = (grid.ni, grid.nj);
+        let n = ni * nj;
+        let (mut sed_base, mut rock_base, mut algae) = (vec![0u16; n], vec![0u16; n], vec![0u8; n]);
+        let to16 = |a: f32| (a.clamp(0.0, 1.0) * 65535.0).round() as u16;
+        sed_base
+            .par_chunks_mut(nj)
+            .zip(rock_base.par_chunks_mut(nj))
+            .zip(algae.par_chunks_mut(nj))
+            .enumerate()
+            .for_each(|(i, ((sr, rr), ar))| {
+                let x = grid.x0 + i as f64 * grid.cell;
+                for j in 0..nj {
+                    let y = grid.y0 + j as f64 * grid.cell;
+                    let patch = fbm(x, y, 0.7, 2, 0.5, 0.0, seeds[1]);
+                    sr[j] = to16(cfg.sediment_albedo as f32 * (1.0 + 0.25 * patch));
+                    let mottle = fbm(x, y, 0.25, 3, 0.55, 0.0, seeds[4]);
+                    rr[j] = to16(cfg.rock_albedo as f32 * (1.0 + 0.3 * mottle));
+                    if thr.is_finite() {
+                        let al = fbm(x, y, ALGAE_WAVELENGTH_M, 3, 0.5, 0.0, seeds[6]);
+                        ar[j] = (255.0 * smoothstep(thr - 0.05, thr + 0.05, al)).round() as u8;
+                    }
+                }
+            });
         Self {
             cfg: cfg.clone(),
             seeds,
-            algae_threshold,
+            sed_base,
+            rock_base,
+            algae,
         }
     }
 
@@ -415,6 +453,12 @@ impl ProceduralTexture {
     pub fn albedo(&self, grid: &HeightGrid, x: f64, y: f64, fp: f32) -> f32 {
         let s = &self.seeds;
         let t = &self.cfg;
+        let (k, fs, fr) = grid.cell_of(x, y);
+        let nj = grid.nj;
+        let w = [(1.0 - fs) * (1.0 - fr), fs * (1.0 - fr), (1.0 - fs) * fr, fs * fr];
+        let idx = [k, k + nj, k + 1, k + nj + 1];
+        let lerp16 =
+            |v: &[u16]| -> f32 { (0..4).map(|q| w[q] * v[idx[q]] as f32).sum::<f32>() * (1.0 / 65535.0) };
         let rock0 = grid.rock_at(x, y);
         let rock = if rock0 > 0.0 {
             smoothstep(0.3, 0.7, rock0 + 0.25 * fbm(x, y, 0.04, 3, 0.5, fp, s[0]))
@@ -423,33 +467,30 @@ impl ProceduralTexture {
         };
         let mut a = 0.0;
         if rock < 1.0 {
-            let patch = fbm(x, y, 0.7, 2, 0.5, fp, s[1]);
             let grain = fbm(x, y, 0.006, 3, 0.7, fp, s[2]);
             // Sparse bright specks: shell fragments and quartz grains of ~2 mm.
             let speck = smoothstep(0.55, 0.8, gradient((x / 0.004) as f32, (y / 0.004) as f32, s[3]))
                 * band_weight(0.004, fp);
-            let sed = t.sediment_albedo as f32 * (1.0 + 0.25 * patch + 1.6 * t.grain_contrast as f32 * grain)
-                + 0.25 * speck;
-            a = sed;
+            a = lerp16(&self.sed_base) * (1.0 + 1.6 * t.grain_contrast as f32 * grain) + 0.25 * speck;
         }
         if rock > 0.0 {
-            let mottle = fbm(x, y, 0.25, 4, 0.55, fp, s[4]);
-            let fine = fbm(x, y, 0.01, 3, 0.6, fp, s[5]);
-            let ridge = 1.0 - gradient((x / 0.18) as f32, (y / 0.18) as f32, s[7]).abs();
-            let crack = smoothstep(0.93, 0.99, ridge) * band_weight(0.006, fp);
-            let rk = t.rock_albedo as f32 * (1.0 + 0.3 * mottle + 0.25 * fine) * (1.0 - 0.55 * crack);
+            let fine = fbm(x, y, 0.012, 3, 0.6, fp, s[5]);
+            // Thin cracks along the zero lines of a noise field, only where a second field allows.
+            let ridge = gradient((x / 0.3) as f32, (y / 0.3) as f32, s[7]).abs();
+            let crack = (1.0 - smoothstep(0.0, 0.03, ridge)) * band_weight(0.006, fp);
+            let rk = lerp16(&self.rock_base) * (1.0 + 0.25 * fine) * (1.0 - 0.45 * crack);
             a += rock * (rk - a);
         }
-        if self.algae_threshold.is_finite() {
-            let al = fbm(x, y, 1.2, 3, 0.5, fp, s[6]);
-            let m = smoothstep(self.algae_threshold - 0.03, self.algae_threshold + 0.03, al);
-            if m > 0.0 {
-                let fib =
-                    gradient((x / 0.012) as f32, (y / 0.004) as f32, s[3] ^ 0x5bd1) * band_weight(0.004, fp);
-                let tex = t.algae_darkening as f32 * (1.0 + 0.3 * fib);
-                a += 0.9 * m * (a * tex - a);
-            }
+        let m = (0..4).map(|q| w[q] * self.algae[idx[q]] as f32).sum::<f32>() * (1.0 / 255.0);
+        if m > 0.0 {
+            let fib =
+                gradient((x / 0.012) as f32, (y / 0.004) as f32, s[3] ^ 0x5bd1) * band_weight(0.008, fp);
+            let tex = t.algae_darkening as f32 * (1.0 + 0.3 * fib);
+            a += 0.9 * m * (a * tex - a);
         }
         a.clamp(0.01, 0.95)
     }
 }
+
+/// Wavelength of the algae patch field, m.
+const ALGAE_WAVELENGTH_M: f32 = 0.6;
