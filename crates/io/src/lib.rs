@@ -16,6 +16,6 @@ pub mod import;
 pub mod log;
 
 pub use log::{
-    DiveError, DiveReader, DiveSummary, DiveWriter, LogStats, RecoveryReport, WriteConfig,
-    export_csv, read_dive_messages,
+    DiveError, DiveReader, DiveSummary, DiveWriter, LogStats, RecoveryReport, WriteConfig, export_csv,
+    read_dive_messages,
 };

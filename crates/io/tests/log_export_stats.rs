@@ -27,21 +27,31 @@ fn export_writes_one_csv_per_channel_with_named_columns() {
     let read = |channel: &str| {
         let mut r = csv::Reader::from_path(out.join(format!("{channel}.csv"))).unwrap();
         let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
-        let rows: Vec<Vec<String>> =
-            r.records().map(|r| r.unwrap().iter().map(String::from).collect()).collect();
+        let rows: Vec<Vec<String>> = r
+            .records()
+            .map(|r| r.unwrap().iter().map(String::from).collect())
+            .collect();
         (header, rows)
     };
     let (header, rows) = read("truth_pose");
-    assert_eq!(header, ["time", "x", "y", "z", "roll", "pitch", "yaw", "u", "v", "w", "r"]);
+    assert_eq!(
+        header,
+        ["time", "x", "y", "z", "roll", "pitch", "yaw", "u", "v", "w", "r"]
+    );
     assert_eq!(rows.len(), 25);
     let (header, rows) = read("image");
     assert_eq!(header, ["time", "file", "exposure_s", "camera"]);
     assert_eq!(rows[3][1], "images/000003.png");
     let (header, _) = read("housing");
-    assert_eq!(header, ["time", "housing", "leak", "temperature_c", "pressure_pa"]);
+    assert_eq!(
+        header,
+        ["time", "housing", "leak", "temperature_c", "pressure_pa"]
+    );
     let (header, rows) = read("dvl");
     let mut expected = vec!["time", "u", "v", "w"];
-    let cov: Vec<String> = (0..3).flat_map(|i| (0..3).map(move |j| format!("covariance_{i}_{j}"))).collect();
+    let cov: Vec<String> = (0..3)
+        .flat_map(|i| (0..3).map(move |j| format!("covariance_{i}_{j}")))
+        .collect();
     expected.extend(cov.iter().map(String::as_str));
     expected.push("bottom_lock");
     assert_eq!(header, expected);
@@ -55,7 +65,12 @@ fn export_writes_one_csv_per_channel_with_named_columns() {
         assert_eq!(f(2), d.v.to_bits());
         for i in 0..3 {
             for j in 0..3 {
-                assert_eq!(f(4 + 3 * i + j), d.covariance[i][j].to_bits(), "{}", row[4 + 3 * i + j]);
+                assert_eq!(
+                    f(4 + 3 * i + j),
+                    d.covariance[i][j].to_bits(),
+                    "{}",
+                    row[4 + 3 * i + j]
+                );
             }
         }
         assert_eq!(row[13], d.bottom_lock.to_string());
@@ -100,6 +115,10 @@ fn log_info_finds_rates_gaps_and_clocks_going_backwards() {
 
     let h = stats.channel("heading").unwrap();
     assert!(h.gaps.is_empty() && h.backwards.is_empty());
-    assert!((h.mean_rate_hz.unwrap() - 20.0).abs() < 0.01, "{:?}", h.mean_rate_hz);
+    assert!(
+        (h.mean_rate_hz.unwrap() - 20.0).abs() < 0.01,
+        "{:?}",
+        h.mean_rate_hz
+    );
     assert!((h.span_s() - 8.05).abs() < 1e-9);
 }

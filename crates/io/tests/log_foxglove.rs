@@ -38,19 +38,32 @@ print(json.dumps({
 "#;
 
 fn python_has_mcap() -> bool {
-    Command::new("python3").args(["-c", "import mcap"]).output().is_ok_and(|o| o.status.success())
+    Command::new("python3")
+        .args(["-c", "import mcap"])
+        .output()
+        .is_ok_and(|o| o.status.success())
 }
 
 #[test]
 fn foxglove_python_reader_opens_the_log() {
     if !python_has_mcap() {
         let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "0" && v != "false");
-        assert!(!ci, "CI is set but python3 cannot `import mcap` (pip install mcap==1.6.0)");
+        assert!(
+            !ci,
+            "CI is set but python3 cannot `import mcap` (pip install mcap==1.6.0)"
+        );
         eprintln!("SKIPPED foxglove_python_reader_opens_the_log: python3 cannot `import mcap`");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let mut w = DiveWriter::create_with(dir.path(), &info(), &WriteConfig { chunk_size_bytes: 8192 }).unwrap();
+    let mut w = DiveWriter::create_with(
+        dir.path(),
+        &info(),
+        &WriteConfig {
+            chunk_size_bytes: 8192,
+        },
+    )
+    .unwrap();
     let mut written = Vec::new();
     // Written slightly out of time order, as real sensors deliver.
     for k in (0..50).rev().step_by(2).chain((0..50).step_by(2)) {
@@ -61,8 +74,17 @@ fn foxglove_python_reader_opens_the_log() {
     }
     let log = w.finish().unwrap().log;
 
-    let out = Command::new("python3").arg("-c").arg(SCRIPT).arg(&log).output().unwrap();
-    assert!(out.status.success(), "python reader failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(SCRIPT)
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python reader failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
 
     assert_eq!(got["profile"], "inspecsub");
@@ -80,7 +102,12 @@ fn foxglove_python_reader_opens_the_log() {
         let body: serde_json::Value = serde_json::from_slice(&first.to_json().unwrap()).unwrap();
         let mut fields: Vec<&String> = body.as_object().unwrap().keys().collect();
         fields.sort();
-        let listed: Vec<&str> = schema[2].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let listed: Vec<&str> = schema[2]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
         assert_eq!(listed, fields, "{channel}");
     }
     // Log-time order: the first depth Python sees is the earliest one, decoded to our values.

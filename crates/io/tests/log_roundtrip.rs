@@ -4,8 +4,8 @@
 mod common;
 
 use common::*;
-use inspecsub_io::log::{DiveReader, DiveWriter, WriteConfig, read_dive_messages};
 use inspecsub_io::DiveError;
+use inspecsub_io::log::{DiveReader, DiveWriter, WriteConfig, read_dive_messages};
 use types::{Depth, DvlVelocity, Message};
 
 #[test]
@@ -35,10 +35,14 @@ fn every_message_type_round_trips_bit_for_bit() {
         assert_eq!(a, b);
     }
     // And the awkward values really are in there, bit for bit.
-    let Message::Dvl(DvlVelocity { covariance, .. }) = &read[0] else { panic!() };
+    let Message::Dvl(DvlVelocity { covariance, .. }) = &read[0] else {
+        panic!()
+    };
     assert_eq!(covariance[0][1].to_bits(), (-0.0f64).to_bits());
     assert_eq!(covariance[0][2].to_bits(), 5e-324f64.to_bits());
-    let Message::Depth(Depth { depth_m, .. }) = &read[1] else { panic!() };
+    let Message::Depth(Depth { depth_m, .. }) = &read[1] else {
+        panic!()
+    };
     assert_eq!(depth_m.to_bits(), AWKWARD[3].to_bits());
 }
 
@@ -46,7 +50,9 @@ fn every_message_type_round_trips_bit_for_bit() {
 fn messages_come_out_in_time_order_across_channels_and_chunks() {
     let dir = tempfile::tempdir().unwrap();
     // Tiny chunks, so that the merge crosses many overlapping chunks.
-    let config = WriteConfig { chunk_size_bytes: 2048 };
+    let config = WriteConfig {
+        chunk_size_bytes: 2048,
+    };
     let mut w = DiveWriter::create_with(dir.path(), &info(), &config).unwrap();
     let mut written = Vec::new();
     for i in 0..2000u32 {
@@ -79,12 +85,23 @@ fn messages_come_out_in_time_order_across_channels_and_chunks() {
     expected.sort_by(|a, b| a.time().total_cmp(&b.time()));
     assert_eq!(read, expected);
 
-    let in_file_order: Vec<Message> = reader.messages_in_file_order().unwrap().map(Result::unwrap).collect();
+    let in_file_order: Vec<Message> = reader
+        .messages_in_file_order()
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
     assert_eq!(in_file_order, written);
 
-    let fixes: Vec<Message> = reader.messages_on(&["vehicle_fix", "heading"]).unwrap().map(Result::unwrap).collect();
-    let expected_fixes: Vec<Message> =
-        expected.iter().filter(|m| matches!(m.channel(), "vehicle_fix" | "heading")).cloned().collect();
+    let fixes: Vec<Message> = reader
+        .messages_on(&["vehicle_fix", "heading"])
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    let expected_fixes: Vec<Message> = expected
+        .iter()
+        .filter(|m| matches!(m.channel(), "vehicle_fix" | "heading"))
+        .cloned()
+        .collect();
     assert_eq!(fixes, expected_fixes);
 
     let channels = reader.channels();
@@ -100,7 +117,9 @@ fn nan_and_infinity_are_rejected_with_the_field_named() {
     let mut w = DiveWriter::create(dir.path(), &info()).unwrap();
     w.write(&depth(0.0, 1.0)).unwrap();
     let err = w.write(&depth(0.1, f64::NAN)).unwrap_err();
-    let DiveError::NonFinite { source, index, .. } = &err else { panic!("{err}") };
+    let DiveError::NonFinite { source, index, .. } = &err else {
+        panic!("{err}")
+    };
     assert_eq!((source.channel, source.field, *index), ("depth", "depth_m", 1));
     assert!(err.to_string().contains("depth_m"), "{err}");
     let inf = Message::Dvl(DvlVelocity {
@@ -112,7 +131,10 @@ fn nan_and_infinity_are_rejected_with_the_field_named() {
         bottom_lock: true,
     });
     let err = w.write(&inf).unwrap_err();
-    assert!(err.to_string().contains("`dvl`") && err.to_string().contains("covariance"), "{err}");
+    assert!(
+        err.to_string().contains("`dvl`") && err.to_string().contains("covariance"),
+        "{err}"
+    );
     let err = w.write(&depth(f64::INFINITY, 1.0)).unwrap_err();
     assert!(err.to_string().contains("`time`"), "{err}");
     // The writer carries on; the log holds only the good messages.
@@ -136,7 +158,10 @@ fn bad_dive_info_and_times_before_the_epoch_are_rejected() {
     at_epoch.start_unix_s = 0.0;
     let mut w = DiveWriter::create(dir.path(), &at_epoch).unwrap();
     let err = w.write(&depth(-1.0, 1.0)).unwrap_err();
-    assert!(matches!(err, DiveError::TimeOutOfRange { channel: "depth", .. }), "{err}");
+    assert!(
+        matches!(err, DiveError::TimeOutOfRange { channel: "depth", .. }),
+        "{err}"
+    );
 }
 
 #[test]
@@ -186,6 +211,7 @@ fn the_log_file_itself_can_be_opened() {
     let reader = DiveReader::open(&log).unwrap();
     assert_eq!(reader.message_count(), 1);
     assert!(dir.path().join("images").is_dir());
-    let toml: types::DiveInfo = toml::from_str(&std::fs::read_to_string(dir.path().join("dive.toml")).unwrap()).unwrap();
+    let toml: types::DiveInfo =
+        toml::from_str(&std::fs::read_to_string(dir.path().join("dive.toml")).unwrap()).unwrap();
     assert_eq!(toml, info());
 }

@@ -25,9 +25,12 @@ pub fn flatten_message(msg: &Message) -> Result<Vec<(String, String)>, String> {
     let json = msg.to_json().map_err(|e| e.to_string())?;
     let mut out = vec![("time".to_string(), format_f64(msg.time()))];
     let mut de = serde_json::Deserializer::from_slice(&json);
-    Flatten { prefix: String::new(), out: &mut out }
-        .deserialize(&mut de)
-        .map_err(|e| e.to_string())?;
+    Flatten {
+        prefix: String::new(),
+        out: &mut out,
+    }
+    .deserialize(&mut de)
+    .map_err(|e| e.to_string())?;
     // The message's own `time` field is the first column already.
     if let Some(i) = out.iter().skip(1).position(|(k, _)| k == "time") {
         out.remove(i + 1);
@@ -44,7 +47,10 @@ pub fn export_csv(reader: &DiveReader, dir: &Path) -> Result<ExportSummary, Dive
         writer: csv::Writer<BufWriter<File>>,
         rows: u64,
     }
-    let csv_err = |path: &Path, e: csv::Error| DiveError::Csv { path: path.to_path_buf(), reason: e.to_string() };
+    let csv_err = |path: &Path, e: csv::Error| DiveError::Csv {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
     let mut sheets: BTreeMap<&'static str, Sheet> = BTreeMap::new();
     for msg in reader.messages()? {
         let msg = msg?;
@@ -59,7 +65,15 @@ pub fn export_csv(reader: &DiveReader, dir: &Path) -> Result<ExportSummary, Dive
             let mut writer = csv::Writer::from_writer(BufWriter::new(file));
             let columns: Vec<String> = cells.iter().map(|(k, _)| k.clone()).collect();
             writer.write_record(&columns).map_err(|e| csv_err(&path, e))?;
-            sheets.insert(channel, Sheet { path, columns, writer, rows: 0 });
+            sheets.insert(
+                channel,
+                Sheet {
+                    path,
+                    columns,
+                    writer,
+                    rows: 0,
+                },
+            );
         }
         let sheet = sheets.get_mut(channel).expect("inserted above");
         if cells.len() != sheet.columns.len() || cells.iter().zip(&sheet.columns).any(|((k, _), c)| k != c) {
@@ -73,7 +87,10 @@ pub fn export_csv(reader: &DiveReader, dir: &Path) -> Result<ExportSummary, Dive
                 ),
             });
         }
-        sheet.writer.write_record(cells.iter().map(|(_, v)| v)).map_err(|e| csv_err(&sheet.path, e))?;
+        sheet
+            .writer
+            .write_record(cells.iter().map(|(_, v)| v))
+            .map_err(|e| csv_err(&sheet.path, e))?;
         sheet.rows += 1;
     }
     let mut files = BTreeMap::new();
@@ -132,7 +149,11 @@ struct Flatten<'a> {
 
 impl Flatten<'_> {
     fn child(prefix: &str, key: &str) -> String {
-        if prefix.is_empty() { key.to_string() } else { format!("{prefix}_{key}") }
+        if prefix.is_empty() {
+            key.to_string()
+        } else {
+            format!("{prefix}_{key}")
+        }
     }
 }
 
@@ -196,7 +217,10 @@ impl<'de> Visitor<'de> for Flatten<'_> {
     fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
         while let Some(key) = map.next_key::<String>()? {
             let prefix = Self::child(&self.prefix, &key);
-            map.next_value_seed(Flatten { prefix, out: &mut *self.out })?;
+            map.next_value_seed(Flatten {
+                prefix,
+                out: &mut *self.out,
+            })?;
         }
         Ok(())
     }

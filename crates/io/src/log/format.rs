@@ -79,7 +79,10 @@ pub(crate) fn message_head(body: &[u8]) -> Option<MessageHead> {
     if body.len() < MESSAGE_HEAD {
         return None;
     }
-    Some(MessageHead { channel_id: u16_at(body, 0)?, log_time: u64_at(body, 6)? })
+    Some(MessageHead {
+        channel_id: u16_at(body, 0)?,
+        log_time: u64_at(body, 6)?,
+    })
 }
 
 /// One complete record found by [`walk`].
@@ -107,7 +110,9 @@ pub(crate) fn walk(
         let Some(end) = usize::try_from(len).ok().and_then(|l| body_at.checked_add(l)) else {
             return at;
         };
-        let Some(body) = buf.get(body_at..end) else { return at };
+        let Some(body) = buf.get(body_at..end) else {
+            return at;
+        };
         if !visit(RawRecord { op, body }) {
             return at;
         }

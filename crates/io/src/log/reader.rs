@@ -73,7 +73,8 @@ pub struct RecoveryReport {
 impl RecoveryReport {
     /// Messages lost in all, when the summary survived to say how many there were.
     pub fn messages_lost(&self) -> Option<u64> {
-        self.messages_expected.map(|n| n.saturating_sub(self.messages_recovered))
+        self.messages_expected
+            .map(|n| n.saturating_sub(self.messages_recovered))
     }
 }
 
@@ -103,7 +104,9 @@ impl fmt::Display for RecoveryReport {
                 DamageKind::ChunkCrc => write!(f, "CRC mismatch, chunk dropped")?,
                 DamageKind::Unsupported(what) => write!(f, "{what} not supported")?,
                 DamageKind::Summary => write!(f, "summary missing or corrupt (index rebuilt by scanning)")?,
-                DamageKind::ChunkHeader => write!(f, "chunk header disagrees with its records (records kept)")?,
+                DamageKind::ChunkHeader => {
+                    write!(f, "chunk header disagrees with its records (records kept)")?
+                }
                 DamageKind::Info => write!(f, "dive info lost, taken from {INFO_FILE}")?,
                 DamageKind::UndefinedChannel(id) => write!(f, "messages on undefined channel id {id}")?,
             }
@@ -173,7 +176,10 @@ impl DiveReader {
     /// Opens a dive folder (or a `log.mcap` file directly).
     pub fn open(dir: &Path) -> Result<DiveReader, DiveError> {
         let (dir, log) = if dir.is_file() {
-            (dir.parent().unwrap_or(Path::new(".")).to_path_buf(), dir.to_path_buf())
+            (
+                dir.parent().unwrap_or(Path::new(".")).to_path_buf(),
+                dir.to_path_buf(),
+            )
         } else {
             (dir.to_path_buf(), dir.join(LOG_FILE))
         };
@@ -224,15 +230,22 @@ impl DiveReader {
         for (id, topic) in &scan.fallback_ids {
             if scan.counts.contains_key(id) && !channels.contains_key(id) {
                 let schema_id = u16::MAX - id;
-                let def = ChannelDef { topic: topic.clone(), schema_id, encoding: MESSAGE_ENCODING.into() };
+                let def = ChannelDef {
+                    topic: topic.clone(),
+                    schema_id,
+                    encoding: MESSAGE_ENCODING.into(),
+                };
                 channels.insert(*id, def);
                 let name = Message::schema_name(topic).unwrap_or_default();
                 schema_names.insert(schema_id, name.to_string());
             }
         }
         let mut counts = scan.counts;
-        let undefined: Vec<u16> =
-            counts.keys().copied().filter(|id| !channels.contains_key(id)).collect();
+        let undefined: Vec<u16> = counts
+            .keys()
+            .copied()
+            .filter(|id| !channels.contains_key(id))
+            .collect();
         for id in undefined {
             let n = counts.remove(&id).unwrap_or(0);
             damage.push(Damage {
@@ -324,9 +337,8 @@ impl DiveReader {
     }
 
     fn iter(&self, only: Option<&[&str]>, order: ReadOrder) -> Result<Messages, DiveError> {
-        let wanted = |def: &ChannelDef| {
-            is_known(def) && only.is_none_or(|only| only.contains(&def.topic.as_str()))
-        };
+        let wanted =
+            |def: &ChannelDef| is_known(def) && only.is_none_or(|only| only.contains(&def.topic.as_str()));
         let topics: HashMap<u16, String> = self
             .channels
             .iter()
@@ -373,8 +385,10 @@ impl DiveReader {
         };
         let mut options = IndexedReaderOptions::new().with_order(order);
         options = options.include_topics(topics.values().cloned());
-        let merge = IndexedReader::new_with_options(&summary, options)
-            .map_err(|source| DiveError::Mcap { path: self.log.clone(), source })?;
+        let merge = IndexedReader::new_with_options(&summary, options).map_err(|source| DiveError::Mcap {
+            path: self.log.clone(),
+            source,
+        })?;
         let file = File::open(&self.log).map_err(DiveError::io(&self.log))?;
         Ok(Messages {
             log: self.log.clone(),
@@ -424,9 +438,16 @@ impl Messages {
     fn step(&mut self) -> Option<Result<Message, DiveError>> {
         loop {
             let (offset, length) = match self.merge.next_event()? {
-                Err(source) => return Some(Err(DiveError::Mcap { path: self.log.clone(), source })),
+                Err(source) => {
+                    return Some(Err(DiveError::Mcap {
+                        path: self.log.clone(),
+                        source,
+                    }));
+                }
                 Ok(IndexedReadEvent::Message { header, data }) => {
-                    let Some(topic) = self.topics.get(&header.channel_id) else { continue };
+                    let Some(topic) = self.topics.get(&header.channel_id) else {
+                        continue;
+                    };
                     return Some(Message::from_json(topic, data).map_err(|e| DiveError::Decode {
                         path: self.log.clone(),
                         chunk_offset: self.current_chunk,
@@ -445,8 +466,12 @@ impl Messages {
 
     fn load_chunk(&mut self, offset: u64, length: usize) -> Result<(), DiveError> {
         self.buf.resize(length, 0);
-        self.file.seek(SeekFrom::Start(offset)).map_err(DiveError::io(&self.log))?;
-        self.file.read_exact(&mut self.buf).map_err(DiveError::io(&self.log))?;
+        self.file
+            .seek(SeekFrom::Start(offset))
+            .map_err(DiveError::io(&self.log))?;
+        self.file
+            .read_exact(&mut self.buf)
+            .map_err(DiveError::io(&self.log))?;
         if let Some(Some(crc)) = self.crcs.get(&offset) {
             let got = crc32fast::hash(&self.buf);
             if got != *crc {
@@ -460,15 +485,16 @@ impl Messages {
         self.current_chunk = offset;
         self.merge
             .insert_chunk_record_data(offset, &self.buf)
-            .map_err(|source| DiveError::Mcap { path: self.log.clone(), source })
+            .map_err(|source| DiveError::Mcap {
+                path: self.log.clone(),
+                source,
+            })
     }
 }
 
 /// Opens a dive and reads all of it: its info, every message in time order, and the recovery report
 /// of a damaged log.
-pub fn read_dive_messages(
-    dir: &Path,
-) -> Result<(DiveInfo, Vec<Message>, Option<RecoveryReport>), DiveError> {
+pub fn read_dive_messages(dir: &Path) -> Result<(DiveInfo, Vec<Message>, Option<RecoveryReport>), DiveError> {
     let reader = DiveReader::open(dir)?;
     let messages = reader.messages()?.collect::<Result<Vec<_>, _>>()?;
     Ok((reader.info.clone(), messages, reader.recovery))
@@ -544,14 +570,17 @@ impl<'a> Scanner<'a> {
 
     /// Reads `len` bytes at `offset`, through a window of the file (most records are small).
     fn read_at(&mut self, offset: u64, len: usize) -> Result<Vec<u8>, DiveError> {
-        let in_window = |w: &Self| {
-            offset >= w.window_at && offset + len as u64 <= w.window_at + w.window.len() as u64
-        };
+        let in_window =
+            |w: &Self| offset >= w.window_at && offset + len as u64 <= w.window_at + w.window.len() as u64;
         if !in_window(self) && len < SCAN_WINDOW / 2 {
             let n = (self.file_len.saturating_sub(offset) as usize).min(SCAN_WINDOW);
             self.window.resize(n, 0);
-            self.file.seek(SeekFrom::Start(offset)).map_err(DiveError::io(self.log))?;
-            self.file.read_exact(&mut self.window).map_err(DiveError::io(self.log))?;
+            self.file
+                .seek(SeekFrom::Start(offset))
+                .map_err(DiveError::io(self.log))?;
+            self.file
+                .read_exact(&mut self.window)
+                .map_err(DiveError::io(self.log))?;
             self.window_at = offset;
         }
         if in_window(self) {
@@ -559,7 +588,9 @@ impl<'a> Scanner<'a> {
             return Ok(self.window[at..at + len].to_vec());
         }
         let mut buf = vec![0; len];
-        self.file.seek(SeekFrom::Start(offset)).map_err(DiveError::io(self.log))?;
+        self.file
+            .seek(SeekFrom::Start(offset))
+            .map_err(DiveError::io(self.log))?;
         self.file.read_exact(&mut buf).map_err(DiveError::io(self.log))?;
         Ok(buf)
     }
@@ -647,8 +678,11 @@ impl<'a> Scanner<'a> {
         if crc != 0 && crc32fast::hash(&bytes) != crc {
             return Ok(None);
         }
-        let mut found =
-            SummaryFound { start, targets: Vec::new(), message_count: None };
+        let mut found = SummaryFound {
+            start,
+            targets: Vec::new(),
+            message_count: None,
+        };
         // The summary repeats the schemas and channels: they survive damage to the chunks that
         // first defined them.
         let mut schemas = Vec::new();
@@ -661,13 +695,9 @@ impl<'a> Scanner<'a> {
                 return true;
             }
             match mcap::read::parse_record(r.op, r.body) {
-                Ok(mcap::records::Record::ChunkIndex(ci)) => {
-                    found.targets.push(ci.chunk_start_offset)
-                }
+                Ok(mcap::records::Record::ChunkIndex(ci)) => found.targets.push(ci.chunk_start_offset),
                 Ok(mcap::records::Record::MetadataIndex(mi)) => found.targets.push(mi.offset),
-                Ok(mcap::records::Record::Statistics(s)) => {
-                    found.message_count = Some(s.message_count)
-                }
+                Ok(mcap::records::Record::Statistics(s)) => found.message_count = Some(s.message_count),
                 Ok(mcap::records::Record::Schema { header, .. }) => schemas.push(header),
                 Ok(mcap::records::Record::Channel(c)) => channels.push(c),
                 _ => {}
@@ -732,7 +762,9 @@ impl<'a> Scanner<'a> {
             op::MESSAGE_INDEX => {
                 // channel id, then an array of 16-byte (log_time, offset) entries.
                 let body = self.read_at(body_at, len as usize)?;
-                let Some(bytes) = format::u32_at(&body, 2) else { return Ok(Step::Bad) };
+                let Some(bytes) = format::u32_at(&body, 2) else {
+                    return Ok(Step::Bad);
+                };
                 if u64::from(bytes) + 6 != len || bytes % 16 != 0 {
                     return Ok(Step::Bad);
                 }
@@ -774,7 +806,11 @@ impl<'a> Scanner<'a> {
     }
 
     fn channel(&mut self, c: mcap::records::Channel) {
-        let def = ChannelDef { topic: c.topic, schema_id: c.schema_id, encoding: c.message_encoding };
+        let def = ChannelDef {
+            topic: c.topic,
+            schema_id: c.schema_id,
+            encoding: c.message_encoding,
+        };
         self.scan.channels.insert(c.id, def);
     }
 
@@ -792,7 +828,10 @@ impl<'a> Scanner<'a> {
             self.scan.info = Some(info);
         }
         // Only trusted with the CRC of the dive info beside it, the record being intact.
-        let ids = m.metadata.get("channel_ids").and_then(|j| serde_json::from_str::<BTreeMap<String, u16>>(j).ok());
+        let ids = m
+            .metadata
+            .get("channel_ids")
+            .and_then(|j| serde_json::from_str::<BTreeMap<String, u16>>(j).ok());
         if let Some(ids) = ids {
             self.scan.fallback_ids = ids.into_iter().map(|(topic, id)| (id, topic)).collect();
         }
@@ -837,9 +876,7 @@ impl<'a> Scanner<'a> {
                     let at = records_at + walked.covered as u64;
                     let d = self.damage(at, Some(records_end), place, DamageKind::Unreadable);
                     self.scan.damage[d].messages_salvaged = walked.messages;
-                } else if !consistent
-                    || walked.bounds.is_some_and(|b| b != (head.start_ns, head.end_ns))
-                {
+                } else if !consistent || walked.bounds.is_some_and(|b| b != (head.start_ns, head.end_ns)) {
                     let d = self.damage(pos, Some(records_at), place, DamageKind::ChunkHeader);
                     self.scan.damage[d].messages_lost = Some(0);
                 }
@@ -866,7 +903,11 @@ impl<'a> Scanner<'a> {
         let salvaged_end = records_at + walked.covered as u64;
         // A damaged length rather than a cut: intact chunks may follow.
         let next = self.resync(salvaged_end.max(pos + 1))?;
-        let kind = if next.is_some() { DamageKind::Unreadable } else { DamageKind::Truncated };
+        let kind = if next.is_some() {
+            DamageKind::Unreadable
+        } else {
+            DamageKind::Truncated
+        };
         let end = next.unwrap_or(self.data_end);
         let d = self.damage(salvaged_end, Some(end), place, kind);
         self.scan.damage[d].messages_salvaged = walked.messages;
@@ -882,7 +923,9 @@ impl<'a> Scanner<'a> {
         let chunk_ops = |o: u8| matches!(o, op::SCHEMA | op::CHANNEL | op::MESSAGE);
         let covered = format::walk(records, chunk_ops, |r| match r.op {
             op::MESSAGE => {
-                let Some(m) = format::message_head(r.body) else { return false };
+                let Some(m) = format::message_head(r.body) else {
+                    return false;
+                };
                 bounds = Some(match bounds {
                     None => (m.log_time, m.log_time),
                     Some((a, b)) => (a.min(m.log_time), b.max(m.log_time)),
@@ -926,7 +969,11 @@ impl<'a> Scanner<'a> {
                 channel_ids: ids,
             });
         }
-        Walked { covered, messages, bounds }
+        Walked {
+            covered,
+            messages,
+            bounds,
+        }
     }
 
     /// Finds the next intact chunk at or after `from`: from the summary's chunk index when it
@@ -958,7 +1005,9 @@ impl<'a> Scanner<'a> {
         }
         let head = self.read_at(at, fixed as usize)?;
         let len = format::u64_at(&head, 1).unwrap_or(u64::MAX);
-        let Some(ch) = format::chunk_head(&head[RECORD_HEAD..]) else { return Ok(false) };
+        let Some(ch) = format::chunk_head(&head[RECORD_HEAD..]) else {
+            return Ok(false);
+        };
         let plausible = ch.compression.is_empty()
             && ch.crc != 0
             && ch.records_len == ch.uncompressed_size

@@ -62,7 +62,11 @@ impl ChannelStats {
     /// Computes the statistics of one channel from its message times in arrival order.
     pub fn from_times(channel: &str, times: &[f64]) -> Option<ChannelStats> {
         let (&first, rest) = times.split_first()?;
-        let mut steps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+        let mut steps: Vec<f64> = times
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .filter(|d| *d > 0.0)
+            .collect();
         let median_period_s = median(&mut steps);
         let (mut lo, mut hi) = (first, first);
         let mut backwards = Vec::new();
@@ -71,7 +75,11 @@ impl ChannelStats {
         let mut previous = first;
         for (i, &t) in rest.iter().enumerate() {
             if t < previous {
-                backwards.push(TimeStep { index: i as u64 + 1, from_s: previous, to_s: t });
+                backwards.push(TimeStep {
+                    index: i as u64 + 1,
+                    from_s: previous,
+                    to_s: t,
+                });
             } else if t == previous {
                 repeated += 1;
             }
@@ -130,7 +138,10 @@ impl LogStats {
 
     fn from_times(times: &BTreeMap<&'static str, Vec<f64>>) -> LogStats {
         LogStats {
-            channels: times.iter().filter_map(|(c, t)| ChannelStats::from_times(c, t)).collect(),
+            channels: times
+                .iter()
+                .filter_map(|(c, t)| ChannelStats::from_times(c, t))
+                .collect(),
         }
     }
 

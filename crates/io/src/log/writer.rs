@@ -1,6 +1,5 @@
 use super::{
-    DiveError, IMAGES_DIR, INFO_FILE, INFO_METADATA, LOG_FILE, MESSAGE_ENCODING, PROFILE,
-    SCHEMA_ENCODING,
+    DiveError, IMAGES_DIR, INFO_FILE, INFO_METADATA, LOG_FILE, MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING,
 };
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -19,7 +18,9 @@ pub struct WriteConfig {
 
 impl Default for WriteConfig {
     fn default() -> Self {
-        WriteConfig { chunk_size_bytes: 256 * 1024 }
+        WriteConfig {
+            chunk_size_bytes: 256 * 1024,
+        }
     }
 }
 
@@ -69,11 +70,7 @@ impl DiveWriter {
     }
 
     /// [`DiveWriter::create`] with explicit settings.
-    pub fn create_with(
-        dir: &Path,
-        info: &DiveInfo,
-        config: &WriteConfig,
-    ) -> Result<DiveWriter, DiveError> {
+    pub fn create_with(dir: &Path, info: &DiveInfo, config: &WriteConfig) -> Result<DiveWriter, DiveError> {
         check_info(dir, info)?;
         std::fs::create_dir_all(dir.join(IMAGES_DIR)).map_err(DiveError::io(dir))?;
         let info_toml = toml::to_string(info).map_err(|e| DiveError::InvalidInfo {
@@ -86,7 +83,10 @@ impl DiveWriter {
 
         let log = dir.join(LOG_FILE);
         let file = File::create(&log).map_err(DiveError::io(&log))?;
-        let mcap_err = |source| DiveError::Mcap { path: log.clone(), source };
+        let mcap_err = |source| DiveError::Mcap {
+            path: log.clone(),
+            source,
+        };
         let mut mcap = mcap::WriteOptions::new()
             .profile(PROFILE)
             .compression(None)
@@ -102,7 +102,10 @@ impl DiveWriter {
         let metadata = mcap::records::Metadata {
             name: INFO_METADATA.to_string(),
             metadata: BTreeMap::from([
-                ("crc32".to_string(), format!("{:08x}", crc32fast::hash(info_json.as_bytes()))),
+                (
+                    "crc32".to_string(),
+                    format!("{:08x}", crc32fast::hash(info_json.as_bytes())),
+                ),
                 ("dive_info".to_string(), info_json),
                 ("format".to_string(), "inspecsub-dive 1".to_string()),
                 // Fixed channel ids, stated up front: messages stay decodable even when damage
@@ -163,7 +166,10 @@ impl DiveWriter {
         };
         let mcap = self.mcap.as_mut().expect("writer is open until finish");
         mcap.write_to_known_channel(&header, &data)
-            .map_err(|source| DiveError::Mcap { path: self.log.clone(), source })?;
+            .map_err(|source| DiveError::Mcap {
+                path: self.log.clone(),
+                source,
+            })?;
         let index = channel_index(channel);
         let slot = self.channels[index].as_mut().expect("slot was just filled");
         slot.sequence = slot.sequence.wrapping_add(1);
@@ -180,17 +186,23 @@ impl DiveWriter {
     /// nothing written before. A live logger calls this every few seconds.
     pub fn flush(&mut self) -> Result<(), DiveError> {
         let mcap = self.mcap.as_mut().expect("writer is open until finish");
-        mcap.flush().map_err(|source| DiveError::Mcap { path: self.log.clone(), source })
+        mcap.flush().map_err(|source| DiveError::Mcap {
+            path: self.log.clone(),
+            source,
+        })
     }
 
     /// Writes the summary (chunk index, statistics) and the footer, and syncs the file to disk.
     pub fn finish(mut self) -> Result<DiveSummary, DiveError> {
         let mut mcap = self.mcap.take().expect("writer is open until finish");
-        mcap.finish().map_err(|source| DiveError::Mcap { path: self.log.clone(), source })?;
-        let file = mcap
-            .into_inner()
-            .into_inner()
-            .map_err(|e| DiveError::Io { path: self.log.clone(), source: e.into_error() })?;
+        mcap.finish().map_err(|source| DiveError::Mcap {
+            path: self.log.clone(),
+            source,
+        })?;
+        let file = mcap.into_inner().into_inner().map_err(|e| DiveError::Io {
+            path: self.log.clone(),
+            source: e.into_error(),
+        })?;
         file.sync_all().map_err(DiveError::io(&self.log))?;
         let bytes = file.metadata().map_err(DiveError::io(&self.log))?.len();
         let channel_counts = Message::CHANNELS
@@ -214,7 +226,10 @@ impl DiveWriter {
             return Ok(slot);
         }
         let log = &self.log;
-        let mcap_err = |source| DiveError::Mcap { path: log.clone(), source };
+        let mcap_err = |source| DiveError::Mcap {
+            path: log.clone(),
+            source,
+        };
         let mcap = self.mcap.as_mut().expect("writer is open until finish");
         let schema = Message::json_schema(channel).expect("every channel has a schema");
         let schema = serde_json::to_vec(&schema).map_err(|e| DiveError::Encode {
@@ -227,7 +242,9 @@ impl DiveWriter {
         // the definitions of later messages with it (the summary repeats them, but a cut file has
         // no summary).
         mcap.flush().map_err(mcap_err)?;
-        let schema_id = mcap.add_schema(name, SCHEMA_ENCODING, &schema).map_err(mcap_err)?;
+        let schema_id = mcap
+            .add_schema(name, SCHEMA_ENCODING, &schema)
+            .map_err(mcap_err)?;
         let id = mcap
             .add_channel_with_id(
                 channel_id(index),
@@ -238,7 +255,11 @@ impl DiveWriter {
             )
             .map_err(mcap_err)?;
         mcap.flush().map_err(mcap_err)?;
-        let slot = ChannelSlot { id, sequence: 0, count: 0 };
+        let slot = ChannelSlot {
+            id,
+            sequence: 0,
+            count: 0,
+        };
         self.channels[index] = Some(slot);
         Ok(slot)
     }
@@ -261,8 +282,11 @@ fn channel_id(index: usize) -> u16 {
 
 /// `{"dvl": 1, "depth": 2, …}`: the channel ids this writer uses.
 fn channel_ids_json() -> String {
-    let ids: BTreeMap<&str, u16> =
-        Message::CHANNELS.iter().enumerate().map(|(i, c)| (*c, channel_id(i))).collect();
+    let ids: BTreeMap<&str, u16> = Message::CHANNELS
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (*c, channel_id(i)))
+        .collect();
     serde_json::to_string(&ids).expect("a map of strings to numbers serialises")
 }
 
@@ -275,7 +299,11 @@ fn channel_index(channel: &str) -> usize {
 
 fn check_info(dir: &Path, info: &DiveInfo) -> Result<(), DiveError> {
     let bad = |field, reason: String| {
-        Err(DiveError::InvalidInfo { path: dir.to_path_buf(), field, reason })
+        Err(DiveError::InvalidInfo {
+            path: dir.to_path_buf(),
+            field,
+            reason,
+        })
     };
     let o = &info.origin;
     for (field, v) in [
@@ -289,15 +317,24 @@ fn check_info(dir: &Path, info: &DiveInfo) -> Result<(), DiveError> {
         }
     }
     if !(-90.0..=90.0).contains(&o.latitude_deg) {
-        return bad("origin.latitude_deg", format!("{} is outside [-90, 90]", o.latitude_deg));
+        return bad(
+            "origin.latitude_deg",
+            format!("{} is outside [-90, 90]", o.latitude_deg),
+        );
     }
     if !(-180.0..=360.0).contains(&o.longitude_deg) {
-        return bad("origin.longitude_deg", format!("{} is outside [-180, 360]", o.longitude_deg));
+        return bad(
+            "origin.longitude_deg",
+            format!("{} is outside [-180, 360]", o.longitude_deg),
+        );
     }
     if !(0.0..=1.8e10).contains(&info.start_unix_s) {
         return bad(
             "start_unix_s",
-            format!("{} is outside the range of MCAP times (1970 to 2540)", info.start_unix_s),
+            format!(
+                "{} is outside the range of MCAP times (1970 to 2540)",
+                info.start_unix_s
+            ),
         );
     }
     Ok(())

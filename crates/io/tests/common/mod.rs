@@ -5,7 +5,11 @@ use types::*;
 
 pub fn info() -> DiveInfo {
     DiveInfo {
-        origin: Geodetic { latitude_deg: 41.354_321_987_654_3, longitude_deg: 0.141_592_653_589_793, height_m: 95.25 },
+        origin: Geodetic {
+            latitude_deg: 41.354_321_987_654_3,
+            longitude_deg: 0.141_592_653_589_793,
+            height_m: 95.25,
+        },
         start_unix_s: 1_338_465_600.123_456_7,
         description: "Mequinenza reservoir, \"zebra mussel\" survey, line 3".into(),
         simulated: true,
@@ -35,10 +39,29 @@ fn cov(i: usize) -> Cov3 {
 /// Message `k` of every type at time `t` (one per channel, in `Message::CHANNELS` order).
 pub fn every_type(t: f64, k: usize) -> Vec<Message> {
     let all = vec![
-        Message::Dvl(DvlVelocity { time: t, u: a(k), v: a(k + 1), w: a(k + 2), covariance: cov(k), bottom_lock: k % 2 == 0 }),
-        Message::Depth(Depth { time: t, depth_m: a(k + 3), variance_m2: a(k + 4) }),
-        Message::Heading(Heading { time: t, yaw_rad: a(k + 5), variance_rad2: a(k + 6) }),
-        Message::Altitude(Altitude { time: t, altitude_m: a(k + 7), variance_m2: a(k) }),
+        Message::Dvl(DvlVelocity {
+            time: t,
+            u: a(k),
+            v: a(k + 1),
+            w: a(k + 2),
+            covariance: cov(k),
+            bottom_lock: k.is_multiple_of(2),
+        }),
+        Message::Depth(Depth {
+            time: t,
+            depth_m: a(k + 3),
+            variance_m2: a(k + 4),
+        }),
+        Message::Heading(Heading {
+            time: t,
+            yaw_rad: a(k + 5),
+            variance_rad2: a(k + 6),
+        }),
+        Message::Altitude(Altitude {
+            time: t,
+            altitude_m: a(k + 7),
+            variance_m2: a(k),
+        }),
         Message::Usbl(UsblRaw {
             time: t,
             ping_time: t - 0.037,
@@ -46,15 +69,40 @@ pub fn every_type(t: f64, k: usize) -> Vec<Message> {
             bearing_rad: a(k + 2),
             elevation_rad: a(k + 3),
         }),
-        Message::SurfaceAttitude(SurfaceAttitude { time: t, roll_rad: a(k + 4), pitch_rad: a(k + 5), yaw_rad: a(k + 6) }),
-        Message::Gps(GpsFix { time: t, latitude_deg: 41.0 + a(k) * 1e-9, longitude_deg: a(k + 7), height_m: a(k + 1), covariance: cov(k + 2) }),
-        Message::VehicleFix(VehicleFix { time: t, x: a(k + 3), y: a(k + 4), z: a(k + 5), covariance: cov(k + 6) }),
-        Message::Image(ImageEvent { time: t, file: format!("images/{k:06}.png"), exposure_s: a(k + 7), camera: "down".into() }),
-        Message::Thrusters(ThrusterSetpoints { time: t, setpoints: std::array::from_fn(|i| a(k + i)) }),
+        Message::SurfaceAttitude(SurfaceAttitude {
+            time: t,
+            roll_rad: a(k + 4),
+            pitch_rad: a(k + 5),
+            yaw_rad: a(k + 6),
+        }),
+        Message::Gps(GpsFix {
+            time: t,
+            latitude_deg: 41.0 + a(k) * 1e-9,
+            longitude_deg: a(k + 7),
+            height_m: a(k + 1),
+            covariance: cov(k + 2),
+        }),
+        Message::VehicleFix(VehicleFix {
+            time: t,
+            x: a(k + 3),
+            y: a(k + 4),
+            z: a(k + 5),
+            covariance: cov(k + 6),
+        }),
+        Message::Image(ImageEvent {
+            time: t,
+            file: format!("images/{k:06}.png"),
+            exposure_s: a(k + 7),
+            camera: "down".into(),
+        }),
+        Message::Thrusters(ThrusterSetpoints {
+            time: t,
+            setpoints: std::array::from_fn(|i| a(k + i)),
+        }),
         Message::Housing(HousingStatus {
             time: t,
             housing: "electronics, \"main\"".into(),
-            leak: k % 3 == 0,
+            leak: k.is_multiple_of(3),
             temperature_c: a(k + 2),
             pressure_pa: a(k + 3),
         }),
@@ -65,9 +113,13 @@ pub fn every_type(t: f64, k: usize) -> Vec<Message> {
             mode: "semi-autonomous".into(),
             state: format!("line {k}"),
             active: vec!["KeepDepth".into(), "Teleoperation".into()],
-            events: if k % 4 == 0 { vec!["altitude_low".into()] } else { vec![] },
+            events: if k.is_multiple_of(4) {
+                vec!["altitude_low".into()]
+            } else {
+                vec![]
+            },
             safety_level: (k % 3) as u8,
-            abort_reason: (k % 5 == 0).then(|| "leak, \"electronics\"".to_string()),
+            abort_reason: k.is_multiple_of(5).then(|| "leak, \"electronics\"".to_string()),
         }),
         Message::Control(ControlStatus {
             time: t,
@@ -76,10 +128,14 @@ pub fn every_type(t: f64, k: usize) -> Vec<Message> {
             force_demand_n: std::array::from_fn(|i| a(k + i + 2)),
             force_achieved_n: std::array::from_fn(|i| a(k + i + 3)),
             estimate: std::array::from_fn(|i| a(k + i + 4)),
-            altitude_m: (k % 2 == 0).then(|| a(k + 5)),
+            altitude_m: k.is_multiple_of(2).then(|| a(k + 5)),
         }),
     ];
-    assert_eq!(all.len(), Message::CHANNELS.len(), "a message type is missing from tests/common");
+    assert_eq!(
+        all.len(),
+        Message::CHANNELS.len(),
+        "a message type is missing from tests/common"
+    );
     all
 }
 
@@ -100,11 +156,19 @@ fn truth(t: f64, k: usize) -> TruthPose {
 }
 
 pub fn depth(t: f64, d: f64) -> Message {
-    Message::Depth(Depth { time: t, depth_m: d, variance_m2: 0.0004 })
+    Message::Depth(Depth {
+        time: t,
+        depth_m: d,
+        variance_m2: 0.0004,
+    })
 }
 
 pub fn heading(t: f64, yaw: f64) -> Message {
-    Message::Heading(Heading { time: t, yaw_rad: yaw, variance_rad2: 1e-6 })
+    Message::Heading(Heading {
+        time: t,
+        yaw_rad: yaw,
+        variance_rad2: 1e-6,
+    })
 }
 
 /// Bitwise equality of two messages: the JSON of an f64 is its shortest round-trip text, unique
