@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod import_cmd;
 mod log;
 mod mosaic_cmd;
+mod navigate;
 mod simulate;
 
 #[derive(Parser)]
@@ -28,6 +29,9 @@ enum Command {
     /// Build the georeferenced photomosaic (mosaic.tif, mosaic.png, mosaic.json) of a dive or of your own
     /// images + navigation.
     Mosaic(mosaic_cmd::MosaicArgs),
+    /// Navigate a dive (EKF of §4, outlier gates, late USBL fixes; `--smooth` for the smoothed
+    /// trajectory) into DIVE/nav.csv, with a report of every sensor and, on simulated dives, the error.
+    Navigate(navigate::NavigateArgs),
     /// Fly a simulated dive (vehicle, surface unit, sensors, camera) into a dive folder with its truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -43,6 +47,7 @@ fn main() -> ExitCode {
         }
         Command::Log { command } => log::run(command),
         Command::Mosaic(args) => mosaic_cmd::run(args),
+        Command::Navigate(args) => navigate::run(args),
         Command::Simulate(args) => simulate::run(args),
     };
     match result {

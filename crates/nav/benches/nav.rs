@@ -20,6 +20,7 @@ fn ekf_steps(c: &mut Criterion) {
         indices: [U, V, W],
         r: Matrix3::new(1e-4, 2e-5, 0.0, 2e-5, 1e-4, 1e-5, 0.0, 1e-5, 4e-5),
         angle_row: None,
+        gate_r: None,
     };
     let mut g = c.benchmark_group("ekf");
     g.throughput(Throughput::Elements(1000));

@@ -179,6 +179,14 @@ pub struct NavConfig {
     pub max_forward_jump_s: f64,
     /// Where late fixes are fused.
     pub late_fix_policy: LateFixPolicy,
+    /// Standard deviation (north, east, down, m) of the part of the fix error that is correlated in
+    /// time: DGPS wander, surface-unit attitude error. Fixes closer together than its correlation time
+    /// carry no independent information about it, so each fix's covariance gets `(2τ/Δt − 1)·σ_c²`
+    /// added (Δt the mean interval between fixes), making one correlation time's worth of fixes count
+    /// as one. Zero for white fix errors.
+    pub fix_correlated_sigma_m: [f64; 3],
+    /// Correlation time τ of that error (first-order Gauss–Markov), s.
+    pub fix_correlation_time_s: f64,
     /// Rate of the fixed-rate output of `navigate`, Hz.
     pub output_rate_hz: f64,
     /// Smoother.
@@ -196,6 +204,8 @@ impl Default for NavConfig {
             history_s: 10.0,
             max_forward_jump_s: 600.0,
             late_fix_policy: LateFixPolicy::PingTime,
+            fix_correlated_sigma_m: [0.5, 0.5, 1.0],
+            fix_correlation_time_s: 30.0,
             output_rate_hz: 10.0,
             smoother: SmootherConfig::default(),
         }
@@ -242,12 +252,18 @@ impl NavConfig {
             ("history_s", self.history_s),
             ("max_forward_jump_s", self.max_forward_jump_s),
             ("output_rate_hz", self.output_rate_hz),
+            ("fix_correlation_time_s", self.fix_correlation_time_s),
             ("smoother.window_s", self.smoother.window_s),
             ("init.yaw_rate_std_rad_s", self.init.yaw_rate_std_rad_s),
             ("init.heading_max_age_s", self.init.heading_max_age_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return invalid(field, v, "must be finite and > 0");
+            }
+        }
+        for &s in &self.fix_correlated_sigma_m {
+            if !(s.is_finite() && s >= 0.0) {
+                return invalid("fix_correlated_sigma_m", s, "must be finite and >= 0");
             }
         }
         for &s in &self.init.velocity_std_m_s {

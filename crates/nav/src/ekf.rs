@@ -21,6 +21,8 @@ pub struct Block<const M: usize> {
     pub r: SMatrix<f64, M, M>,
     /// Row holding an angle, whose innovation is wrapped.
     pub angle_row: Option<usize>,
+    /// Covariance to gate with, when it differs from the one fused with (`None`: `r`).
+    pub gate_r: Option<SMatrix<f64, M, M>>,
 }
 
 /// What an update did.
@@ -69,7 +71,16 @@ impl<const M: usize> Block<M> {
         let Some(chol) = s.cholesky() else {
             return UpdateOutcome::Singular;
         };
-        let nis = y.dot(&chol.solve(&y));
+        let nis = match &self.gate_r {
+            None => y.dot(&chol.solve(&y)),
+            Some(gr) => {
+                let sg = SMatrix::<f64, M, M>::from_fn(|a, b| p[(self.indices[a], self.indices[b])]) + gr;
+                match sg.cholesky() {
+                    Some(c) => y.dot(&c.solve(&y)),
+                    None => return UpdateOutcome::Singular,
+                }
+            }
+        };
         if !nis.is_finite() {
             return UpdateOutcome::Singular;
         }
@@ -112,12 +123,14 @@ mod tests {
             indices: [X, Y, Z],
             r: nalgebra::Matrix3::new(0.5, 0.1, 0.05, 0.1, 0.4, 0.02, 0.05, 0.02, 0.3),
             angle_row: None,
+            gate_r: None,
         };
         let compass = Block {
             z: nalgebra::Vector1::new(0.6),
             indices: [YAW],
             r: nalgebra::Matrix1::new(0.01),
             angle_row: Some(0),
+            gate_r: None,
         };
         let (mut x, mut p) = (x0, p0);
         fix.update(&mut x, &mut p, f64::INFINITY);
@@ -149,6 +162,7 @@ mod tests {
             indices: [YAW],
             r: nalgebra::Matrix1::new(0.01),
             angle_row: Some(0),
+            gate_r: None,
         };
         assert!(matches!(
             b.update(&mut x, &mut p, 9.0),
@@ -167,6 +181,7 @@ mod tests {
             indices: [Z],
             r: nalgebra::Matrix1::new(1.0),
             angle_row: None,
+            gate_r: None,
         };
         let out = b.update(&mut x, &mut p, 9.0);
         assert!(matches!(out, UpdateOutcome::Gated { nis } if (nis - 50.0).abs() < 1e-9));

@@ -387,6 +387,8 @@ pub struct Navigator {
     last_final_fused: [Time; 4],
     report: NavReport,
     record: Option<Vec<TrackStep<STATE_DIM>>>,
+    /// Running mean of the interval between fixes, s (for the correlated-error inflation).
+    fix_interval_s: Option<f64>,
 }
 
 impl Navigator {
@@ -407,6 +409,7 @@ impl Navigator {
             last_final_fused: [f64::NEG_INFINITY; 4],
             report: NavReport::default(),
             record: None,
+            fix_interval_s: None,
         }
     }
 
@@ -483,6 +486,10 @@ impl Navigator {
             }));
         }
         let meas = match Self::measurement(msg) {
+            Ok(Measurement::Fix(mut b)) => {
+                self.inflate_fix(time, &mut b);
+                Measurement::Fix(b)
+            }
             Ok(m) => m,
             Err(r) => {
                 match r {
@@ -603,6 +610,26 @@ impl Navigator {
         (self.report, self.record)
     }
 
+    /// Adds the correlated share of the fix error that a fix does not average away (see
+    /// [`NavConfig::fix_correlated_sigma_m`]). The first fix, which initialises, keeps its covariance.
+    fn inflate_fix(&mut self, time: Time, b: &mut Block<3>) {
+        if let Some(prev) = self.last_time[Sensor::Fix.index()] {
+            let dt = (time - prev).max(0.0);
+            let mean = self.fix_interval_s.map_or(dt, |m| 0.9 * m + 0.1 * dt);
+            self.fix_interval_s = Some(mean);
+        }
+        let Some(dt) = self.fix_interval_s.filter(|&d| d > 0.0) else {
+            return;
+        };
+        let k = (2.0 * self.cfg.fix_correlation_time_s / dt - 1.0).max(0.0);
+        // The gate sees the error one fix really has (its own covariance, which holds the correlated
+        // share once); the fusion sees the discounted information.
+        b.gate_r = Some(b.r);
+        for (i, s) in self.cfg.fix_correlated_sigma_m.iter().enumerate() {
+            b.r[(i, i)] += k * s * s;
+        }
+    }
+
     fn reject(&mut self, r: Rejection) -> Rejection {
         self.report.note(r.clone());
         r
@@ -649,6 +676,7 @@ impl Navigator {
                     indices: [crate::model::U, crate::model::V, crate::model::W],
                     r,
                     angle_row: None,
+                    gate_r: None,
                 })
             }
             Message::Depth(d) => {
@@ -663,6 +691,7 @@ impl Navigator {
                     indices: [Z],
                     r: Matrix1::new(d.variance_m2),
                     angle_row: None,
+                    gate_r: None,
                 })
             }
             Message::Heading(h) => {
@@ -677,6 +706,7 @@ impl Navigator {
                     indices: [YAW],
                     r: Matrix1::new(h.variance_rad2),
                     angle_row: Some(0),
+                    gate_r: None,
                 })
             }
             Message::VehicleFix(f) => {
@@ -686,6 +716,7 @@ impl Navigator {
                     indices: [X, Y, Z],
                     r,
                     angle_row: None,
+                    gate_r: None,
                 })
             }
             other => unreachable!("channel `{}` is filtered before", other.channel()),
@@ -800,11 +831,13 @@ impl Navigator {
                 }
                 self.report.sensors[s.index()].too_late += 1;
             }
-            return Err(self.reject(Rejection::TooLate {
+            let r = Rejection::TooLate {
                 channel,
                 time,
                 oldest: bt,
-            }));
+            };
+            // An output time before the data is no rejection worth an example.
+            return Err(if sensor.is_some() { self.reject(r) } else { r });
         }
         let at = self.steps.partition_point(|s| s.time <= time);
         let late = at < self.steps.len();

@@ -6,6 +6,14 @@ use common::{SynthConfig, generate, grid};
 use inspecsub_nav as nav;
 use nav::{Evaluation, LateFixPolicy, NavConfig, Sensor, Truth, evaluate_estimates, evaluate_fixes};
 
+/// The synthetic USBL errors are white: no correlated share.
+fn white() -> NavConfig {
+    NavConfig {
+        fix_correlated_sigma_m: [0.0; 3],
+        ..NavConfig::default()
+    }
+}
+
 struct Figures {
     raw_all: Evaluation,
     raw_inliers: Evaluation,
@@ -56,7 +64,7 @@ fn filtered_halves_the_usbl_error_smoothing_cuts_it_further_and_both_are_consist
                 seed,
                 ..Default::default()
             },
-            &NavConfig::default(),
+            &white(),
         );
         eprintln!("seed {seed}");
         show("raw all", &f.raw_all);
@@ -82,7 +90,7 @@ fn filtered_halves_the_usbl_error_smoothing_cuts_it_further_and_both_are_consist
 #[test]
 fn ten_percent_gross_outliers_grow_the_rmse_by_at_most_20_percent() {
     for seed in [1, 2, 3] {
-        let cfg = NavConfig::default();
+        let cfg = white();
         let clean = navigate(
             &SynthConfig {
                 seed,
@@ -128,12 +136,7 @@ fn sixty_seconds_without_bottom_lock_grow_sigma_and_truth_stays_inside_3_sigma()
         };
         let dive = generate(&sc);
         let truth = Truth::new(dive.truth.clone());
-        let run = nav::run(
-            dive.messages,
-            &grid(sc.duration_s, 10.0),
-            &NavConfig::default(),
-            true,
-        );
+        let run = nav::run(dive.messages, &grid(sc.duration_s, 10.0), &white(), true);
         let at =
             |v: &[nav::NavEstimate], t: f64| v.iter().find(|e| (e.time - t).abs() < 1e-6).unwrap().clone();
         let sigma = |e: &nav::NavEstimate| (e.std(0).powi(2) + e.std(1).powi(2)).sqrt();
@@ -173,7 +176,7 @@ fn a_delayed_fix_fused_at_its_ping_time_beats_fusing_it_at_arrival() {
             seed,
             ..Default::default()
         };
-        let ping = navigate(&sc, &NavConfig::default());
+        let ping = navigate(&sc, &white());
         let arrival = navigate(
             &sc,
             &NavConfig {

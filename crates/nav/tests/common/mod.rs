@@ -62,7 +62,7 @@ fn dvl_covariance(sigma_beam: f64) -> Matrix3<f64> {
 pub fn generate(cfg: &SynthConfig) -> SynthDive {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     // Outliers draw from their own stream so that changing their fraction changes nothing else.
-    let mut out_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_0f_0u64);
+    let mut out_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x05ee_d0f0_u64);
     let std = Normal::new(0.0, 1.0).unwrap();
     let dt = 0.02;
     let depth0 = 25.0;
@@ -92,7 +92,7 @@ pub fn generate(cfg: &SynthConfig) -> SynthDive {
     let mut truth = Vec::new();
     let mut fixes = Vec::new();
     let steps = (cfg.duration_s / dt).round() as usize;
-    let every = |i: usize, hz: f64| i % ((1.0 / (hz * dt)).round() as usize) == 0;
+    let every = |i: usize, hz: f64| i.is_multiple_of((1.0 / (hz * dt)).round() as usize);
     for i in 0..=steps {
         let t = i as f64 * dt;
         if every(i, 10.0) {
