@@ -1,5 +1,5 @@
 //! Simulates a preset into a folder and prints the wall time: the speed measurement of issue 3
-//! (`cargo run --release -p inspecsub-sim --example simulate -- mequinenza /tmp/DIVE [duration_s]`).
+//! (`cargo run --release -p inspecsub-sim --example simulate -- mequinenza /tmp/DIVE [duration_s [nocamera]]`).
 
 use inspecsub_sim as sim;
 use std::time::Instant;
@@ -11,6 +11,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut cfg = sim::ScenarioConfig::preset(preset)?;
     if let Some(d) = args.get(3) {
         cfg.duration_s = d.parse()?;
+    }
+    // `nocamera`: time the dynamics, sensors and log alone.
+    if args.get(4).is_some_and(|a| a == "nocamera") {
+        cfg.camera.enabled = false;
+        cfg.truth.orthophoto = false;
     }
     let start = Instant::now();
     let mut marks = Vec::new();
