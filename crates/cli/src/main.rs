@@ -5,7 +5,9 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod import_cmd;
+mod dive;
 mod log;
+mod mission_cmd;
 mod mosaic_cmd;
 mod navigate;
 mod simulate;
@@ -26,6 +28,11 @@ enum Command {
         #[command(subcommand)]
         command: log::LogCommand,
     },
+    /// Check a mission (MCL): parse, type-check, compile to a Petri net, prove it safe (`--dot` prints it).
+    #[command(alias = "missions")]
+    Mission(mission_cmd::MissionArgs),
+    /// Fly a mission closed-loop in the simulator (navigator in the loop) into a dive folder.
+    Dive(dive::DiveArgs),
     /// Build the georeferenced photomosaic (mosaic.tif, mosaic.png, mosaic.json) of a dive or of your own
     /// images + navigation.
     Mosaic(mosaic_cmd::MosaicArgs),
@@ -46,6 +53,8 @@ fn main() -> ExitCode {
             Ok(())
         }
         Command::Log { command } => log::run(command),
+        Command::Mission(args) => mission_cmd::run(args),
+        Command::Dive(args) => dive::run(args),
         Command::Mosaic(args) => mosaic_cmd::run(args),
         Command::Navigate(args) => navigate::run(args),
         Command::Simulate(args) => simulate::run(args),

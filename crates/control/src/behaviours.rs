@@ -174,7 +174,7 @@ fn yaw_rate_for(world: &WorldModel, heading_rad: f64, gain: f64, max_rate: f64) 
 
 /// Gains shared by the position loops, 1/s.
 const K_XY: f64 = 0.6;
-const K_Z: f64 = 0.8;
+const K_Z: f64 = 0.5;
 const K_YAW: f64 = 1.0;
 const MAX_YAW_RATE: f64 = 0.35;
 

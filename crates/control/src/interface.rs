@@ -16,3 +16,9 @@ pub trait Actuators {
     /// Switches the downward camera on at `rate_hz`, or off.
     fn camera(&mut self, time: Time, on: bool, rate_hz: f64);
 }
+
+/// A vehicle's whole interface: its sensors and its actuators (usually one driver object, or the
+/// simulator).
+pub trait VehicleInterface: Sensors + Actuators {}
+
+impl<T: Sensors + Actuators> VehicleInterface for T {}

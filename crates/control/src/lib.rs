@@ -26,7 +26,7 @@ pub mod velocity;
 
 pub use aal::{BehaviourSet, VehicleAal};
 pub use allocation::{Allocation, AllocationConfig, ThrusterAllocator};
-pub use interface::{Actuators, Sensors};
+pub use interface::{Actuators, Sensors, VehicleInterface};
 pub use operator::{Mode, OperatorCommand, OperatorScript};
 pub use supervisor::{SafetyConfig, SafetyLevel};
 pub use system::{ControlConfig, ControlError, ControlSystem, CycleReport};

@@ -7,7 +7,7 @@ use crate::aal::VehicleAal;
 use crate::allocation::{AllocationConfig, AllocationError, ThrusterAllocator};
 use crate::behaviours::{Context, Side, Status, Surface, Teleoperation};
 use crate::coordinator::{Coordinator, CoordinatorConfig};
-use crate::interface::{Actuators, Sensors};
+use crate::interface::VehicleInterface;
 use crate::operator::{Mode, OperatorScript, OperatorState};
 use crate::perception::{EnvironmentConfig, Perception, WorldModel};
 use crate::supervisor::{SafetyConfig, SafetyLevel, Supervisor};
@@ -162,12 +162,12 @@ impl ControlSystem {
     }
 
     /// One control cycle at `now`. Every message read and produced is passed to `log`.
-    pub fn cycle(&mut self, now: Time, sensors: &mut dyn Sensors, actuators: &mut dyn Actuators, log: &mut dyn FnMut(&Message)) -> CycleReport {
+    pub fn cycle(&mut self, now: Time, vehicle: &mut dyn VehicleInterface, log: &mut dyn FnMut(&Message)) -> CycleReport {
         let dt = self.cfg.period_s;
         self.cycles += 1;
         let mut inbox = std::mem::take(&mut self.inbox);
         inbox.clear();
-        sensors.read(now, &mut inbox);
+        vehicle.read(now, &mut inbox);
         for m in &inbox {
             self.perception.feed(m, now);
             log(m);
@@ -239,7 +239,7 @@ impl ControlSystem {
         for slot in self.aal.behaviours.slots.iter_mut().filter(|s| s.enabled) {
             let out = slot.behaviour.step(&ctx);
             if let Some(Side::Camera { on, rate_hz }) = out.side {
-                actuators.camera(now, on, rate_hz);
+                vehicle.camera(now, on, rate_hz);
                 self.aal.events.push(format!("camera {}", if on { format!("on at {rate_hz} Hz") } else { "off".into() }));
             }
             match out.status {
@@ -285,7 +285,7 @@ impl ControlSystem {
         };
         self.last_setpoint = merged.setpoint;
         let sp = ThrusterSetpoints { time: now, setpoints };
-        actuators.thrusters(&sp);
+        vehicle.thrusters(&sp);
         log(&Message::Thrusters(sp));
 
         let state = if self.aborted {

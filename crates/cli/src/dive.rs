@@ -1,0 +1,289 @@
+//! `inspecsub dive MISSION.mcl --sim PRESET|WORLD.toml --out DIVE`: flies a mission closed-loop in the
+//! simulator (hardware in the loop, §3.2) — the control crate's 10 Hz cycle with the navigator in the
+//! loop, the simulator behind the control crate's interface traits — and writes a dive folder in the
+//! format of `inspecsub simulate` (log with every sensor, truth, thruster and mission message; images;
+//! camera.toml; truth/).
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::{Actuators, ControlConfig, ControlSystem, Mode, OperatorScript, Sensors};
+use rayon::prelude::*;
+use sim::camera::{CameraPose, Renderer};
+use sim::suite::ImageRequest;
+use sim::{ScenarioConfig, SensorSuite, Vehicle, VehicleState};
+use std::collections::HashSet;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use types::{Message, ThrusterSetpoints, Time};
+
+/// Arguments of `inspecsub dive`.
+#[derive(Args, Debug)]
+pub struct DiveArgs {
+    /// The mission (MCL, docs/mcl.md).
+    pub mission: PathBuf,
+    /// A shipped scenario (mequinenza, clear, test) or a scenario file WORLD.toml.
+    #[arg(long = "sim", value_name = "PRESET|WORLD.toml", default_value = "mequinenza")]
+    pub sim: String,
+    /// The dive folder to write.
+    #[arg(long, value_name = "DIVE")]
+    pub out: PathBuf,
+    /// Operator commands, timed JSON lines (`-` for stdin); implies the semi-autonomous mode.
+    #[arg(long, value_name = "FILE")]
+    pub teleop: Option<PathBuf>,
+    /// Mode: autonomous, semi-autonomous, teleoperated (default: semi-autonomous with --teleop).
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Inject a fault: `leak@T`, `leak:HOUSING@T`, `overheat@T`, `silent:CHANNEL:SECONDS@T`.
+    #[arg(long, value_name = "FAULT@T")]
+    pub inject: Vec<String>,
+    /// Start position north,east,depth (m) and heading (deg).
+    #[arg(long, value_name = "X,Y,Z,DEG", default_value = "0,0,0.5,0")]
+    pub start: String,
+    /// Longest dive, s (default: the scenario's duration).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Seed (overrides the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Do not render images (the image events are still logged).
+    #[arg(long)]
+    pub no_camera: bool,
+}
+
+/// Parses `--inject` values.
+fn parse_fault(s: &str) -> Result<sim::sensors::FaultConfig> {
+    use sim::sensors::FaultConfig;
+    let Some((what, t)) = s.rsplit_once('@') else { bail!("--inject `{s}`: expected FAULT@T, e.g. leak@40") };
+    let time_s: f64 = t.parse().ok().filter(|t: &f64| t.is_finite() && *t >= 0.0).with_context(|| format!("--inject `{s}`: bad time `{t}`"))?;
+    let parts: Vec<&str> = what.split(':').collect();
+    Ok(match parts.as_slice() {
+        ["leak"] => FaultConfig::Leak { time_s, housing: "batteries".into(), pressure_rise_pa_per_s: 50.0 },
+        ["leak", h] => FaultConfig::Leak { time_s, housing: (*h).into(), pressure_rise_pa_per_s: 50.0 },
+        ["overheat"] => FaultConfig::Overheat { time_s, housing: "electronics".into(), rate_c_per_s: 0.5 },
+        ["overheat", h] => FaultConfig::Overheat { time_s, housing: (*h).into(), rate_c_per_s: 0.5 },
+        ["silent", ch, d] => {
+            let duration_s: f64 = d.parse().with_context(|| format!("--inject `{s}`: bad duration `{d}`"))?;
+            if !sim::sensors::SILENCEABLE.contains(ch) {
+                bail!("--inject `{s}`: unknown channel `{ch}` (known: {})", sim::sensors::SILENCEABLE.join(", "));
+            }
+            FaultConfig::Silent { time_s, channel: (*ch).into(), duration_s }
+        }
+        _ => bail!("--inject `{s}`: unknown fault (leak, leak:HOUSING, overheat, overheat:HOUSING, silent:CHANNEL:SECONDS)"),
+    })
+}
+
+/// The simulator behind the control crate's interface: the vehicle's dynamics stepped from the
+/// thruster setpoints, the sensor suite fed its true state; truth goes to the log, not to the control.
+struct SimPlant<'a> {
+    vehicle: Vehicle,
+    suite: SensorSuite<'a>,
+    time: Time,
+    tick: f64,
+    setpoints: [f64; 6],
+    camera_on: bool,
+    truth: Vec<Message>,
+    kept_images: HashSet<String>,
+}
+
+impl Sensors for SimPlant<'_> {
+    fn read(&mut self, now: Time, out: &mut Vec<Message>) {
+        while self.time + 0.5 * self.tick < now {
+            self.vehicle.step(&self.setpoints, self.tick);
+            self.time += self.tick;
+            self.suite.advance(self.vehicle.state().sample(self.time));
+        }
+        for m in self.suite.drain(now) {
+            match m {
+                Message::TruthPose(_) | Message::TruthBoat(_) => self.truth.push(m),
+                Message::Image(ref e) => {
+                    if self.camera_on {
+                        self.kept_images.insert(e.file.clone());
+                        out.push(m);
+                    }
+                }
+                m => out.push(m),
+            }
+        }
+    }
+}
+
+impl Actuators for SimPlant<'_> {
+    fn thrusters(&mut self, sp: &ThrusterSetpoints) {
+        self.setpoints = sp.setpoints;
+    }
+    fn camera(&mut self, _: Time, on: bool, _: f64) {
+        self.camera_on = on;
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: DiveArgs) -> Result<()> {
+    let src = std::fs::read_to_string(&args.mission).with_context(|| format!("reading {}", args.mission.display()))?;
+    let (m, net, _) = mission::load(&src, &mission::Catalogue::ictineu())
+        .map_err(|e| anyhow::anyhow!("{}:{}:{}: {}", args.mission.display(), e.line, e.column, e.message))?;
+    let sim_path = Path::new(&args.sim);
+    let mut cfg = if args.sim.ends_with(".toml") || sim_path.is_file() {
+        ScenarioConfig::load(sim_path)?
+    } else {
+        ScenarioConfig::preset(&args.sim)?
+    };
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    if let Some(d) = args.duration {
+        cfg.duration_s = d;
+    }
+    for f in &args.inject {
+        cfg.faults.push(parse_fault(f)?);
+    }
+    if args.no_camera {
+        cfg.camera.enabled = false;
+    }
+    cfg.validate(&args.sim)?;
+    let start: Vec<f64> = args.start.split(',').map(|v| v.trim().parse::<f64>()).collect::<Result<_, _>>().context("--start: expected X,Y,Z,DEG")?;
+    let [x0, y0, z0, h0] = start[..] else { bail!("--start: expected four numbers X,Y,Z,DEG") };
+    let mode = match (args.mode.as_deref(), &args.teleop) {
+        (None, Some(_)) | (Some("semi-autonomous" | "semi_autonomous"), _) => Mode::SemiAutonomous,
+        (None, None) | (Some("autonomous"), _) => Mode::Autonomous,
+        (Some("teleoperated"), _) => Mode::Teleoperated,
+        (Some(o), _) => bail!("--mode `{o}`: expected autonomous, semi-autonomous or teleoperated"),
+    };
+    let operator = match &args.teleop {
+        None => OperatorScript::default(),
+        Some(p) if p.as_os_str() == "-" => OperatorScript::from_reader(std::io::stdin().lock(), "stdin")?,
+        Some(p) => {
+            let f = std::fs::File::open(p).with_context(|| format!("reading {}", p.display()))?;
+            OperatorScript::from_reader(std::io::BufReader::new(f), &p.display().to_string())?
+        }
+    };
+
+    let seabed = sim::build_seabed(&cfg).context("building the seabed")?;
+    let renderer = if cfg.camera.enabled { Some(Renderer::new(&cfg.camera.model, &cfg.camera.render)?) } else { None };
+    let mut ccfg = ControlConfig::default();
+    ccfg.allocation.thrust_matrix = cfg.vehicle.thrust_matrix();
+    ccfg.allocation.max_thrust_n = cfg.vehicle.max_thrust_n;
+    ccfg.allocation.reverse_thrust_ratio = cfg.vehicle.reverse_thrust_ratio;
+    ccfg.velocity.net_buoyancy_n = cfg.vehicle.net_buoyancy_n;
+    let area = seabed.area();
+    ccfg.safety.cage = Some(control::supervisor::Cage {
+        north_m: [area.north_min_m, area.north_min_m + area.north_len_m],
+        east_m: [area.east_min_m, area.east_min_m + area.east_len_m],
+    });
+    let period = ccfg.period_s;
+    let mut sys = ControlSystem::new(ccfg, (mode != Mode::Teleoperated).then_some(net), mode, operator)?;
+
+    let out = &args.out;
+    let mut writer = dive_io::DiveWriter::create(out, &sim::dive_info(&cfg))?;
+    std::fs::write(out.join("camera.toml"), toml::to_string(&cfg.camera.model)?)?;
+    std::fs::write(out.join("scenario.toml"), cfg.to_toml())?;
+    std::fs::write(out.join("mission.mcl"), &src)?;
+    std::fs::create_dir_all(out.join("truth"))?;
+    std::fs::create_dir_all(out.join("images"))?;
+    let traj_path = out.join("truth/trajectory.csv");
+    let mut traj = std::io::BufWriter::new(std::fs::File::create(&traj_path).with_context(|| traj_path.display().to_string())?);
+    writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r")?;
+
+    let start = VehicleState::at_rest([x0, y0, z0], h0.to_radians());
+    let mut vehicle = Vehicle::new(cfg.vehicle.clone(), start);
+    vehicle.set_current(cfg.water.current_ned_m_s);
+    let mut suite = SensorSuite::new(&cfg, &seabed);
+    suite.advance(vehicle.state().sample(0.0));
+    let mut plant = SimPlant { vehicle, suite, time: 0.0, tick: cfg.tick_s, setpoints: [0.0; 6], camera_on: false, truth: vec![], kept_images: HashSet::new() };
+
+    let started = std::time::Instant::now();
+    let (mut images, mut k, mut ended_at) = (0u64, 1u64, None::<f64>);
+    let (mut bounds, mut last_state) = ([f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY], String::new());
+    let mut write_err: Option<anyhow::Error> = None;
+    loop {
+        let now = k as f64 * period;
+        let report = sys.cycle(now, &mut plant, &mut |msg: &Message| {
+            if let Message::Mission(s) = msg {
+                for e in &s.events {
+                    eprintln!("{now:8.1} s  {e}");
+                }
+                last_state.clone_from(&s.state);
+            }
+            if let Err(e) = writer.write(msg)
+                && write_err.is_none()
+            {
+                write_err = Some(e.into());
+            }
+        });
+        for t in plant.truth.drain(..) {
+            writer.write(&t)?;
+        }
+        if let Some(e) = write_err.take() {
+            return Err(e);
+        }
+        let s = *plant.vehicle.state();
+        let [x, y, z, roll, pitch, yaw] = s.eta;
+        let [u, v, w, _, _, r] = s.nu;
+        writeln!(traj, "{now:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}")?;
+        bounds = [bounds[0].min(x), bounds[1].max(x), bounds[2].min(y), bounds[3].max(y)];
+        let reqs: Vec<ImageRequest> =
+            plant.suite.take_images().into_iter().filter(|q| plant.kept_images.contains(&sim::suite::image_file(q.index))).collect();
+        if let Some(r) = &renderer {
+            images += render(r, &seabed, &reqs, out, cfg.seed)?;
+        }
+        let done = matches!(report.mission, Some(mission::MissionState::Succeeded | mission::MissionState::Failed))
+            || (report.aborted && s.eta[2] < 0.3);
+        if done && ended_at.is_none() {
+            ended_at = Some(now);
+        }
+        if ended_at.is_some_and(|t| now >= t + 2.0) || now >= cfg.duration_s {
+            break;
+        }
+        k += 1;
+    }
+    traj.flush()?;
+    drop(traj);
+    let end = k as f64 * period;
+    for m in plant.suite.drain_all() {
+        if m.time() <= end && !matches!(m, Message::Image(_)) {
+            writer.write(&m)?;
+        }
+    }
+    let summary = writer.finish()?;
+    // Truth orthophoto over the flown area.
+    let margin = cfg.truth.margin_m.max(0.5);
+    let view = sim::world::OrthoView {
+        area: sim::world::Area {
+            north_min_m: bounds[0] - margin,
+            east_min_m: bounds[2] - margin,
+            north_len_m: bounds[1] - bounds[0] + 2.0 * margin,
+            east_len_m: bounds[3] - bounds[2] + 2.0 * margin,
+        },
+        metres_per_pixel: cfg.truth.orthophoto_m_per_px.max(0.005),
+    };
+    seabed.write_truth(out, &view)?;
+    let wall = started.elapsed().as_secs_f64();
+    println!(
+        "{}: mission \"{}\" {} ({}) after {end:.1} s, flown in {wall:.1} s ({:.0}× real time): {} messages, {images} images{}",
+        out.display(),
+        m.name,
+        last_state,
+        mode.name(),
+        end / wall.max(1e-9),
+        summary.message_count,
+        sys.abort_reason().map(|r| format!("; aborted: {r}")).unwrap_or_default()
+    );
+    Ok(())
+}
+
+/// Renders pictures in parallel, each from its own seed (the image number), written in order.
+fn render(r: &Renderer, seabed: &sim::world::Seabed, batch: &[ImageRequest], out: &Path, seed: u64) -> Result<u64> {
+    let encoded: Vec<(PathBuf, Result<Vec<u8>, image::ImageError>)> = batch
+        .par_iter()
+        .map(|req| {
+            let [x, y, z, roll, pitch, yaw] = req.truth.eta;
+            let img = r.render(seabed, &CameraPose { x, y, z, roll, pitch, yaw }, seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index);
+            let mut png = Vec::new();
+            let res = img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map(|_| png);
+            (out.join(sim::suite::image_file(req.index)), res)
+        })
+        .collect();
+    for (path, res) in encoded {
+        std::fs::write(&path, res.with_context(|| path.display().to_string())?).with_context(|| path.display().to_string())?;
+    }
+    Ok(batch.len() as u64)
+}
