@@ -86,6 +86,12 @@ fn polarx2_gst_error_ellipse_gives_the_full_horizontal_covariance() {
     // GST's σ height says.
     assert_eq!(f.height_m, 0.0);
     assert!(close(f.covariance[2][2].sqrt(), 100.0, 1e-9));
+    assert_eq!(imp.info.origin.height_m, 0.0);
+    assert!(
+        imp.warnings.iter().any(|w| w.contains("no GPS fix has a height")),
+        "{:?}",
+        imp.warnings
+    );
     // ZDA 22/03/2012 with empty zone fields gives the date.
     assert_eq!(imp.info.start_unix_s, unix(2012, 3, 22, 11, 22, 57.0));
 }

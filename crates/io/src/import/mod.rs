@@ -291,26 +291,41 @@ fn assemble(parsed: Vec<Parsed>, opts: &ImportOptions) -> Import {
         streams.push(msgs.into_iter());
     }
     let messages = merge_by_time(streams);
-    let origin = messages
-        .iter()
-        .filter_map(|m| match m {
-            Message::Gps(g) => Some(g),
-            _ => None,
-        })
-        .min_by(|a, b| a.time.total_cmp(&b.time))
-        .map(|g| Geodetic {
-            latitude_deg: g.latitude_deg,
-            longitude_deg: g.longitude_deg,
-            height_m: g.height_m,
-        });
-    let origin = origin.unwrap_or_else(|| {
-        warnings.push("no valid GPS fix: the origin of {W} is 0°, 0°, 0 m".to_string());
-        Geodetic {
-            latitude_deg: 0.0,
-            longitude_deg: 0.0,
-            height_m: 0.0,
+    let fixes: Vec<&types::GpsFix> = {
+        let mut f: Vec<&types::GpsFix> = messages
+            .iter()
+            .filter_map(|m| if let Message::Gps(g) = m { Some(g) } else { None })
+            .collect();
+        f.sort_by(|a, b| a.time.total_cmp(&b.time));
+        f
+    };
+    // The first fix fixes latitude and longitude; the height comes from the first fix that has one (a
+    // GGA without altitude or an RMC-only fix carries 0 m with the "unknown" σ).
+    let unknown_height = opts.nmea.unknown_height_sigma_m.powi(2);
+    let origin = match fixes.first() {
+        Some(first) => {
+            let height_m = fixes
+                .iter()
+                .find(|g| g.covariance[2][2] < unknown_height)
+                .map(|g| g.height_m);
+            if height_m.is_none() {
+                warnings.push("no GPS fix has a height: the origin of {W} is at 0 m".to_string());
+            }
+            Geodetic {
+                latitude_deg: first.latitude_deg,
+                longitude_deg: first.longitude_deg,
+                height_m: height_m.unwrap_or(0.0),
+            }
         }
-    });
+        None => {
+            warnings.push("no valid GPS fix: the origin of {W} is 0°, 0°, 0 m".to_string());
+            Geodetic {
+                latitude_deg: 0.0,
+                longitude_deg: 0.0,
+                height_m: 0.0,
+            }
+        }
+    };
     Import {
         info: DiveInfo {
             origin,
