@@ -174,6 +174,7 @@ pub struct RenderConfig {
     /// The sensor.
     pub sensor: SensorConfig,
     /// Cast shadows from the spots (rocks shadow the bottom, since the lights are off the camera axis).
+    /// Off by default: two shadow rays per pixel more than double the render time (see the bench).
     pub shadows: bool,
     /// Longest camera ray followed, m; beyond it the water is opaque.
     pub max_range_m: f64,
@@ -218,10 +219,12 @@ impl WaterConfig {
 impl Default for SensorConfig {
     fn default() -> Self {
         // A high-sensitivity analogue B/W camera digitised to 8 bits: about 5000 e⁻ full scale,
-        // read noise ~1.5 DN (typical of 2010-era CCD surveillance cameras).
+        // read noise ~1.5 DN (typical of 2010-era CCD surveillance cameras). The responsivity is set so
+        // that the bottom under both spots reads ~175 DN from 0.45 m (the camera's range at the survey's
+        // 0.7 m vehicle altitude) in Mequinenza water, and saturates when the vehicle drops to ~0.5 m.
         Self {
             exposure_s: 0.02,
-            responsivity_e: 2.4e6,
+            responsivity_e: 1.5e6,
             electrons_per_dn: 20.0,
             read_noise_e: 30.0,
             black_level_dn: 4.0,
@@ -252,7 +255,7 @@ impl RenderConfig {
             lights: vec![spot(-1.0), spot(1.0)],
             water: WaterConfig::mequinenza(),
             sensor: SensorConfig::default(),
-            shadows: true,
+            shadows: false,
             max_range_m: 6.0,
             veil_grid_px: 16,
         }

@@ -2,14 +2,15 @@
 //! and the truth orthophoto are drawn from (issue 3 item 1; the Mequinenza bottom of paper §6: "un fondo
 //! muy escarpado con muchas rocas", visibility 40–80 cm, mussel colonies to be counted in the mosaic).
 //!
-//! Key decision: the relief is cached, the texture is not. Depth lives on a regular grid (1 cm nodes by
-//! default: 36 MB for 30 × 30 m) because ray casting needs thousands of exact, cheap lookups per image and
-//! a min/max hierarchy to skip the water column; relief finer than a centimetre does not move a pixel at
-//! 1–2 m range. The albedo, which must be sharp to a millimetre (the mosaic is judged at 1 mm/px and a
-//! mussel is 1–3 cm), is a procedural function evaluated on demand, so its memory is independent of the
-//! area, and it is band-limited by construction: every query carries the pixel footprint and every layer
-//! drops the octaves finer than it, which is what makes a far or oblique view average the grain instead
-//! of aliasing it. A user's orthophoto takes the texture's place through a mip pyramid, with the same
+//! Key decision: the relief is cached, the fine texture is not. Depth lives on a regular grid (1 cm
+//! nodes by default; with the texture's broad layers 10 bytes a node, 90 MB for 30 × 30 m) because ray
+//! casting needs thousands of exact, cheap lookups per image and a min/max hierarchy to skip the water
+//! column; relief finer than a centimetre does not move a pixel at 1–2 m range. The albedo, which must be
+//! sharp to a millimetre (the mosaic is judged at 1 mm/px and a mussel is 1–3 cm), is a procedural
+//! function evaluated on demand (only its layers of 3 cm and longer are cached on the relief nodes), and
+//! it is band-limited by construction: every query carries the pixel footprint and every layer drops the
+//! octaves finer than it, which is what makes a far or oblique view average the grain instead of
+//! aliasing it. A user's orthophoto takes the texture's place through a mip pyramid, with the same
 //! footprint contract.
 
 mod grid;
@@ -72,7 +73,7 @@ pub struct SeabedConfig {
     /// The modelled rectangle; rays leaving it see open water. Default 30 × 30 m centred on the origin.
     pub area: Area,
     /// Relief grid spacing, m. Default 0.01 (a pixel at 1 m range is ~1.5 mm, so finer relief moves
-    /// nothing; memory is 5 bytes per node).
+    /// nothing; memory is 10 bytes per node).
     pub cell_m: f64,
     /// Mean depth of the bottom, m (NED z). Default 25 (inspections were at 20–30 m, paper §6).
     pub base_depth_m: f64,
