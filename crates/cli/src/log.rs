@@ -73,7 +73,10 @@ fn info(args: &InfoArgs) -> anyhow::Result<()> {
     );
     println!("clock zero:  {} Unix s", info.start_unix_s);
     for c in reader.channels().iter().filter(|c| !c.known) {
-        println!("foreign channel `{}` ({} messages) is not read", c.topic, c.message_count);
+        println!(
+            "foreign channel `{}` ({} messages) is not read",
+            c.topic, c.message_count
+        );
     }
     let stats = LogStats::from_reader(&reader)?;
     match stats.time_range() {
@@ -116,7 +119,12 @@ fn print_problems(c: &ChannelStats, max_listed: usize) {
     let period = c.median_period_s.map_or("-".into(), |p| format!("{p:.4} s"));
     println!("{}: median period {period}", c.channel);
     for g in c.gaps.iter().take(max_listed) {
-        println!("  gap       {:.3} s → {:.3} s ({:.3} s)", g.from_s, g.to_s, g.duration_s());
+        println!(
+            "  gap       {:.3} s → {:.3} s ({:.3} s)",
+            g.from_s,
+            g.to_s,
+            g.duration_s()
+        );
     }
     if c.gaps.len() > max_listed {
         println!("  … and {} more gaps", c.gaps.len() - max_listed);
