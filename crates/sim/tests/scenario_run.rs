@@ -49,10 +49,10 @@ fn the_test_preset_writes_a_dive_with_every_channel_at_its_rate() {
     expect("housing", s.housing.rate_hz, s.housing.housings.len());
     expect("image", cfg.camera.rate_hz, 1);
     let pings = by.get("usbl").map_or(0, Vec::len);
-    assert!(pings >= 3 && pings <= 9, "usbl {pings}");
+    assert!((3..=9).contains(&pings), "usbl {pings}");
     assert!(by.get("vehicle_fix").map_or(0, Vec::len) >= pings - 1);
     assert!(by.get("truth_pose").map_or(0, Vec::len) >= by["depth"].len());
-    assert!(!by.get("truth_boat").map_or(true, Vec::is_empty));
+    assert!(by.get("truth_boat").is_some_and(|v| !v.is_empty()));
     // Images exist and are of the configured size.
     assert_eq!(summary.images as usize, by["image"].len());
     for m in &by["image"] {
