@@ -118,6 +118,9 @@ th{background:#f0f0f0}td:first-child{text-align:left}.note{color:#777;font-style
 /// Zoom with the wheel, pan by dragging; keeps the scale bar true to the zoom. Also records that every
 /// image decoded, for the browser test.
 const SCRIPT: &str = r#"(function(){
+var errors=0;function err(){errors++;document.body.setAttribute('data-errors',String(errors));}
+window.addEventListener('error',err,true);var ce=console.error;console.error=function(){err();ce.apply(console,arguments);};
+document.body.setAttribute('data-errors','0');
 var v=document.getElementById('viewer');
 if(v){var img=v.querySelector('img'),bar=document.getElementById('bar'),lab=document.getElementById('barlabel');
 var s=1,x=0,y=0,drag=null,mpp=parseFloat(v.dataset.mpp);

@@ -8,6 +8,7 @@
 //! bands and bars, nothing more.
 #![deny(missing_docs)]
 
+pub mod dive;
 pub mod html;
 pub mod svg;
 pub mod targets;

@@ -350,6 +350,62 @@ pub fn score(detected: &[[f64; 2]], truth: &[[f64; 2]], radius_m: f64) -> Score 
     }
 }
 
+/// The translation that best brings `detected` onto `truth` (both [north, east], m): a vote over all
+/// pairwise offsets up to `max_offset_m` in bins of `bin_m`, refined by the mean offset of the pairs in
+/// the winning bin's neighbourhood. The mosaic is anchored by acoustic navigation, so its absolute
+/// position is off by decimetres while shells are centimetres apart: counting is scored after removing
+/// this offset, and the offset itself is reported as the mosaic's georeference error.
+pub fn best_offset(
+    detected: &[[f64; 2]],
+    truth: &[[f64; 2]],
+    max_offset_m: f64,
+    bin_m: f64,
+) -> Option<[f64; 2]> {
+    if detected.is_empty() || truth.is_empty() || bin_m <= 0.0 {
+        return None;
+    }
+    let mut votes: std::collections::HashMap<(i64, i64), usize> = std::collections::HashMap::new();
+    for d in detected {
+        for t in truth {
+            let (dn, de) = (t[0] - d[0], t[1] - d[1]);
+            if dn.abs() <= max_offset_m && de.abs() <= max_offset_m {
+                *votes
+                    .entry(((dn / bin_m).round() as i64, (de / bin_m).round() as i64))
+                    .or_default() += 1;
+            }
+        }
+    }
+    // Sum over 3×3 bins so an offset on a bin edge is not split; ties broken by the key for determinism.
+    let score_at = |k: &(i64, i64)| -> usize {
+        (-1..=1)
+            .flat_map(|a| (-1..=1).map(move |b| (a, b)))
+            .map(|(a, b)| votes.get(&(k.0 + a, k.1 + b)).copied().unwrap_or(0))
+            .sum()
+    };
+    let best = votes
+        .keys()
+        .map(|k| (score_at(k), *k))
+        .max_by(|a, b| a.0.cmp(&b.0).then(b.1.cmp(&a.1)))?
+        .1;
+    let centre = [best.0 as f64 * bin_m, best.1 as f64 * bin_m];
+    let (mut sum, mut n) = ([0.0, 0.0], 0usize);
+    for d in detected {
+        for t in truth {
+            let (dn, de) = (t[0] - d[0], t[1] - d[1]);
+            if (dn - centre[0]).abs() <= 1.5 * bin_m && (de - centre[1]).abs() <= 1.5 * bin_m {
+                sum[0] += dn;
+                sum[1] += de;
+                n += 1;
+            }
+        }
+    }
+    Some(if n > 0 {
+        [sum[0] / n as f64, sum[1] / n as f64]
+    } else {
+        centre
+    })
+}
+
 /// Shells per square metre on a regular grid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DensityMap {
@@ -442,6 +498,19 @@ mod tests {
             (1, 2, 1)
         );
         assert!((s.precision - 1.0 / 3.0).abs() < 1e-12 && (s.recall - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_offset_between_two_copies_of_a_point_set_is_found() {
+        let truth: Vec<[f64; 2]> = (0..40)
+            .map(|i| [(i as f64 * 0.37).sin() * 2.0, (i as f64 * 0.91).cos() * 3.0])
+            .collect();
+        let shifted: Vec<[f64; 2]> = truth.iter().map(|p| [p[0] - 0.234, p[1] + 0.517]).collect();
+        let o = best_offset(&shifted, &truth, 1.5, 0.01).unwrap();
+        assert!(
+            (o[0] - 0.234).abs() < 1e-9 && (o[1] + 0.517).abs() < 1e-9,
+            "{o:?}"
+        );
     }
 
     #[test]
