@@ -68,8 +68,9 @@ fn lawnmower(dir: &std::path::Path) -> Dive {
     Dive { poses, truth, nav }
 }
 
-/// Per-image 5×5 grid of undistorted pixels mapped by `est` (pixel → {W}) vs truth: all errors, metres.
-fn errors(est: &[Matrix3<f64>], truth: &[Matrix3<f64>]) -> Vec<[f64; 2]> {
+/// Per-image 5×5 grid of undistorted pixels mapped by `est` (pixel → {W}) and by the truth: (estimate, truth)
+/// pairs of points in {W}, metres.
+fn grid_points(est: &[Matrix3<f64>], truth: &[Matrix3<f64>]) -> Vec<([f64; 2], [f64; 2])> {
     let cam = camera();
     let ki = k(&cam).try_inverse().unwrap();
     let mut out = Vec::new();
@@ -77,28 +78,64 @@ fn errors(est: &[Matrix3<f64>], truth: &[Matrix3<f64>]) -> Vec<[f64; 2]> {
         for gy in 0..5 {
             for gx in 0..5 {
                 let p = [gx as f64 * 319.0 / 4.0, gy as f64 * 239.0 / 4.0];
-                let a = mosaic::homography::apply(e, p);
-                let b = mosaic::homography::apply(&(t * ki), p);
-                out.push([a[0] - b[0], a[1] - b[1]]);
+                out.push((
+                    mosaic::homography::apply(e, p),
+                    mosaic::homography::apply(&(t * ki), p),
+                ));
             }
         }
     }
     out
 }
 
-fn rms(e: &[[f64; 2]]) -> f64 {
-    (e.iter().map(|d| d[0] * d[0] + d[1] * d[1]).sum::<f64>() / e.len() as f64).sqrt()
+/// RMS distance between estimate and truth, metres.
+fn rms_abs(p: &[([f64; 2], [f64; 2])]) -> f64 {
+    (p.iter()
+        .map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2))
+        .sum::<f64>()
+        / p.len() as f64)
+        .sqrt()
 }
 
-/// RMS after removing the mean offset (what is left is the mosaic's internal distortion).
-fn rms_relative(e: &[[f64; 2]]) -> (f64, [f64; 2]) {
-    let n = e.len() as f64;
-    let m = [
-        e.iter().map(|d| d[0]).sum::<f64>() / n,
-        e.iter().map(|d| d[1]).sum::<f64>() / n,
+/// Mean offset estimate − truth, metres.
+fn mean_offset(p: &[([f64; 2], [f64; 2])]) -> [f64; 2] {
+    let n = p.len() as f64;
+    [
+        p.iter().map(|(a, b)| a[0] - b[0]).sum::<f64>() / n,
+        p.iter().map(|(a, b)| a[1] - b[1]).sum::<f64>() / n,
+    ]
+}
+
+/// RMS after removing the best 2-D similarity (closed-form least squares in complex numbers): the mosaic's
+/// internal distortion, what the issue's "after removing the best similarity" measures.
+fn rms_after_similarity(p: &[([f64; 2], [f64; 2])]) -> f64 {
+    let n = p.len() as f64;
+    let ce = [
+        p.iter().map(|(a, _)| a[0]).sum::<f64>() / n,
+        p.iter().map(|(a, _)| a[1]).sum::<f64>() / n,
     ];
-    let r: Vec<[f64; 2]> = e.iter().map(|d| [d[0] - m[0], d[1] - m[1]]).collect();
-    (rms(&r), m)
+    let ct = [
+        p.iter().map(|(_, b)| b[0]).sum::<f64>() / n,
+        p.iter().map(|(_, b)| b[1]).sum::<f64>() / n,
+    ];
+    // a = Σ conj(e) t / Σ |e|² with e, t centred, as complex numbers x + iy.
+    let (mut re, mut im, mut den) = (0.0, 0.0, 0.0);
+    for (a, b) in p {
+        let (ex, ey, tx, ty) = (a[0] - ce[0], a[1] - ce[1], b[0] - ct[0], b[1] - ct[1]);
+        re += ex * tx + ey * ty;
+        im += ex * ty - ey * tx;
+        den += ex * ex + ey * ey;
+    }
+    let (ar, ai) = (re / den, im / den);
+    let s2: f64 = p
+        .iter()
+        .map(|(a, b)| {
+            let (ex, ey) = (a[0] - ce[0], a[1] - ce[1]);
+            let (mx, my) = (ar * ex - ai * ey + ct[0], ai * ex + ar * ey + ct[1]);
+            (mx - b[0]).powi(2) + (my - b[1]).powi(2)
+        })
+        .sum();
+    (s2 / n).sqrt()
 }
 
 #[test]
@@ -112,17 +149,28 @@ fn lawnmower_is_recovered_to_millimetres_with_loop_closures() {
             ..SurfConfig::default()
         },
         cache_dir: Some(dir.join("mosaic-cache")),
+        // Keep the dev-profile test short: the strongest cross-leg overlaps are enough to close the loops.
+        min_overlap: 0.35,
         ..RegisterConfig::default()
     };
     let t0 = std::time::Instant::now();
-    let reg = register(&dive.poses, &cam, &cfg, &|_| {}).unwrap();
+    let stages = std::sync::Mutex::new(Vec::<(String, f64)>::new());
+    let reg = register(&dive.poses, &cam, &cfg, &|p| {
+        let mut s = stages.lock().unwrap();
+        let name = format!("{:?}", p.stage);
+        if s.last().is_none_or(|(n, _)| *n != name) {
+            s.push((name, t0.elapsed().as_secs_f64()));
+        }
+    })
+    .unwrap();
     let secs = t0.elapsed().as_secs_f64();
+    eprintln!("stage start times: {:?}", stages.lock().unwrap());
     let est: Vec<Matrix3<f64>> = reg.placements.iter().map(|p| p.image_to_world).collect();
     let ki = k(&cam).try_inverse().unwrap();
     let nav_px: Vec<Matrix3<f64>> = dive.nav.iter().map(|s| s * ki).collect();
-    let (e_est, e_nav) = (errors(&est, &dive.truth), errors(&nav_px, &dive.truth));
-    let (rel_est, off_est) = rms_relative(&e_est);
-    let (rel_nav, _) = rms_relative(&e_nav);
+    let (p_est, p_nav) = (grid_points(&est, &dive.truth), grid_points(&nav_px, &dive.truth));
+    let (rel_est, rel_nav) = (rms_after_similarity(&p_est), rms_after_similarity(&p_nav));
+    let off_est = mean_offset(&p_est);
     let loops = reg.pairs.iter().filter(|p| p.kind == PairKind::Loop).count();
     let cons = reg
         .pairs
@@ -138,12 +186,13 @@ fn lawnmower_is_recovered_to_millimetres_with_loop_closures() {
         reg.stats.prior_rms
     );
     eprintln!(
-        "error vs truth: aligned abs {:.2} mm, rel {:.2} mm, offset ({:.2}, {:.2}) mm; nav alone abs {:.2} mm rel {:.2} mm",
-        rms(&e_est) * 1e3,
+        "vs truth: aligned abs {:.2} mm, after best similarity {:.2} mm, offset ({:.2}, {:.2}) mm; \
+         nav alone abs {:.2} mm, after best similarity {:.2} mm",
+        rms_abs(&p_est) * 1e3,
         rel_est * 1e3,
         off_est[0] * 1e3,
         off_est[1] * 1e3,
-        rms(&e_nav) * 1e3,
+        rms_abs(&p_nav) * 1e3,
         rel_nav * 1e3
     );
     assert!(reg.skipped.is_empty());
@@ -157,7 +206,7 @@ fn lawnmower_is_recovered_to_millimetres_with_loop_closures() {
         "the navigation alone is off by {:.1} mm",
         rel_nav * 1e3
     );
-    // Absolute anchoring: within 3σ of the mean of 30 independent 3 cm fixes (≈ 5.5 mm/σ... 16 mm).
+    // The mean offset is within 3σ of the mean of 30 independent 3 cm fixes (16 mm).
     let bound = 3.0 * 0.03 / (30f64).sqrt();
     assert!(
         off_est[0].abs() < bound && off_est[1].abs() < bound,

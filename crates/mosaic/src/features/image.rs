@@ -193,6 +193,11 @@ impl IntegralImage {
         self.width
     }
 
+    /// The table, (width + 1) × (height + 1), row-major: entry (x, y) is the sum over [0, x) × [0, y).
+    pub fn data(&self) -> &[f64] {
+        &self.data
+    }
+
     /// Height of the source image.
     pub fn height(&self) -> usize {
         self.height

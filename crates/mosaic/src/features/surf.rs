@@ -75,17 +75,49 @@ impl ResponseLayer {
         let b = ((filter - 1) / 2) as i64;
         let w = filter as i64;
         let inv_area = 1.0 / (w * w) as f64;
-        for gy in 0..height {
+        let s = ii.width() as i64 + 1;
+        // Every box of the filter at offset (dx, dy, bw, bh) from the centre becomes four constant offsets into
+        // the integral image; only centres whose whole filter lies inside the image are evaluated (the others
+        // are within the non-maximum suppression's border and never used), so the inner loop has no clamps.
+        let corners = |dx: i64, dy: i64, bw: i64, bh: i64| -> [i64; 4] {
+            [
+                (dy + bh) * s + dx + bw,
+                dy * s + dx + bw,
+                (dy + bh) * s + dx,
+                dy * s + dx,
+            ]
+        };
+        let xx_all = corners(-b, -l + 1, w, 2 * l - 1);
+        let xx_mid = corners(-l / 2, -l + 1, l, 2 * l - 1);
+        let yy_all = corners(-l + 1, -b, 2 * l - 1, w);
+        let yy_mid = corners(-l + 1, -l / 2, 2 * l - 1, l);
+        let xy = [
+            corners(-l, -l, l, l),
+            corners(1, 1, l, l),
+            corners(1, -l, l, l),
+            corners(-l, 1, l, l),
+        ];
+        let data = ii.data();
+        let sum = |base: i64, c: &[i64; 4]| -> f64 {
+            data[(base + c[0]) as usize] - data[(base + c[1]) as usize] - data[(base + c[2]) as usize]
+                + data[(base + c[3]) as usize]
+        };
+        let lo = (b + 1) as usize;
+        let (x_hi, y_hi) = (ii.width() as i64 - b - 1, ii.height() as i64 - b - 1);
+        for gy in lo.div_ceil(step)..height {
             let r = (gy * step) as i64;
-            for gx in 0..width {
+            if r > y_hi {
+                break;
+            }
+            for gx in lo.div_ceil(step)..width {
                 let c = (gx * step) as i64;
-                let dxx = ii.box_sum(c - b, r - l + 1, w, 2 * l - 1)
-                    - 3.0 * ii.box_sum(c - l / 2, r - l + 1, l, 2 * l - 1);
-                let dyy = ii.box_sum(c - l + 1, r - b, 2 * l - 1, w)
-                    - 3.0 * ii.box_sum(c - l + 1, r - l / 2, 2 * l - 1, l);
-                let dxy = ii.box_sum(c - l, r - l, l, l) + ii.box_sum(c + 1, r + 1, l, l)
-                    - ii.box_sum(c + 1, r - l, l, l)
-                    - ii.box_sum(c - l, r + 1, l, l);
+                if c > x_hi {
+                    break;
+                }
+                let base = r * s + c;
+                let dxx = sum(base, &xx_all) - 3.0 * sum(base, &xx_mid);
+                let dyy = sum(base, &yy_all) - 3.0 * sum(base, &yy_mid);
+                let dxy = sum(base, &xy[0]) + sum(base, &xy[1]) - sum(base, &xy[2]) - sum(base, &xy[3]);
                 let (dxx, dyy, dxy) = (dxx * inv_area, dyy * inv_area, dxy * inv_area);
                 let k = gy * width + gx;
                 response[k] = (dxx * dyy - 0.81 * dxy * dxy) as f32;
@@ -168,7 +200,8 @@ fn detect_keypoints(ii: &IntegralImage, cfg: &SurfConfig) -> Vec<Keypoint> {
             .collect();
         for m in 1..3 {
             let (bot, mid, top) = (&layers[m - 1], &layers[m], &layers[m + 1]);
-            let border = (top.filter / 2 + 1).div_ceil(step);
+            // One grid step beyond the largest filter, so that every neighbour read below was computed.
+            let border = (top.filter / 2 + 1).div_ceil(step) + 1;
             if mid.width <= 2 * border || mid.height <= 2 * border {
                 continue;
             }
