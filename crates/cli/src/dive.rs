@@ -37,7 +37,7 @@ pub struct DiveArgs {
     #[arg(long, value_name = "FAULT@T")]
     pub inject: Vec<String>,
     /// Start position north,east,depth (m) and heading (deg).
-    #[arg(long, value_name = "X,Y,Z,DEG", default_value = "0,0,0.5,0")]
+    #[arg(long, value_name = "X,Y,Z,DEG", default_value = "0,0,0.5,0", allow_hyphen_values = true)]
     pub start: String,
     /// Longest dive, s (default: the scenario's duration).
     #[arg(long, value_name = "S")]
@@ -53,22 +53,55 @@ pub struct DiveArgs {
 /// Parses `--inject` values.
 fn parse_fault(s: &str) -> Result<sim::sensors::FaultConfig> {
     use sim::sensors::FaultConfig;
-    let Some((what, t)) = s.rsplit_once('@') else { bail!("--inject `{s}`: expected FAULT@T, e.g. leak@40") };
-    let time_s: f64 = t.parse().ok().filter(|t: &f64| t.is_finite() && *t >= 0.0).with_context(|| format!("--inject `{s}`: bad time `{t}`"))?;
+    let Some((what, t)) = s.rsplit_once('@') else {
+        bail!("--inject `{s}`: expected FAULT@T, e.g. leak@40")
+    };
+    let time_s: f64 = t
+        .parse()
+        .ok()
+        .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+        .with_context(|| format!("--inject `{s}`: bad time `{t}`"))?;
     let parts: Vec<&str> = what.split(':').collect();
     Ok(match parts.as_slice() {
-        ["leak"] => FaultConfig::Leak { time_s, housing: "batteries".into(), pressure_rise_pa_per_s: 50.0 },
-        ["leak", h] => FaultConfig::Leak { time_s, housing: (*h).into(), pressure_rise_pa_per_s: 50.0 },
-        ["overheat"] => FaultConfig::Overheat { time_s, housing: "electronics".into(), rate_c_per_s: 0.5 },
-        ["overheat", h] => FaultConfig::Overheat { time_s, housing: (*h).into(), rate_c_per_s: 0.5 },
+        ["leak"] => FaultConfig::Leak {
+            time_s,
+            housing: "batteries".into(),
+            pressure_rise_pa_per_s: 50.0,
+        },
+        ["leak", h] => FaultConfig::Leak {
+            time_s,
+            housing: (*h).into(),
+            pressure_rise_pa_per_s: 50.0,
+        },
+        ["overheat"] => FaultConfig::Overheat {
+            time_s,
+            housing: "electronics".into(),
+            rate_c_per_s: 0.5,
+        },
+        ["overheat", h] => FaultConfig::Overheat {
+            time_s,
+            housing: (*h).into(),
+            rate_c_per_s: 0.5,
+        },
         ["silent", ch, d] => {
-            let duration_s: f64 = d.parse().with_context(|| format!("--inject `{s}`: bad duration `{d}`"))?;
+            let duration_s: f64 = d
+                .parse()
+                .with_context(|| format!("--inject `{s}`: bad duration `{d}`"))?;
             if !sim::sensors::SILENCEABLE.contains(ch) {
-                bail!("--inject `{s}`: unknown channel `{ch}` (known: {})", sim::sensors::SILENCEABLE.join(", "));
+                bail!(
+                    "--inject `{s}`: unknown channel `{ch}` (known: {})",
+                    sim::sensors::SILENCEABLE.join(", ")
+                );
             }
-            FaultConfig::Silent { time_s, channel: (*ch).into(), duration_s }
+            FaultConfig::Silent {
+                time_s,
+                channel: (*ch).into(),
+                duration_s,
+            }
         }
-        _ => bail!("--inject `{s}`: unknown fault (leak, leak:HOUSING, overheat, overheat:HOUSING, silent:CHANNEL:SECONDS)"),
+        _ => bail!(
+            "--inject `{s}`: unknown fault (leak, leak:HOUSING, overheat, overheat:HOUSING, silent:CHANNEL:SECONDS)"
+        ),
     })
 }
 
@@ -118,9 +151,17 @@ impl Actuators for SimPlant<'_> {
 
 /// Runs the subcommand.
 pub fn run(args: DiveArgs) -> Result<()> {
-    let src = std::fs::read_to_string(&args.mission).with_context(|| format!("reading {}", args.mission.display()))?;
-    let (m, net, _) = mission::load(&src, &mission::Catalogue::ictineu())
-        .map_err(|e| anyhow::anyhow!("{}:{}:{}: {}", args.mission.display(), e.line, e.column, e.message))?;
+    let src = std::fs::read_to_string(&args.mission)
+        .with_context(|| format!("reading {}", args.mission.display()))?;
+    let (m, net, _) = mission::load(&src, &mission::Catalogue::ictineu()).map_err(|e| {
+        anyhow::anyhow!(
+            "{}:{}:{}: {}",
+            args.mission.display(),
+            e.line,
+            e.column,
+            e.message
+        )
+    })?;
     let sim_path = Path::new(&args.sim);
     let mut cfg = if args.sim.ends_with(".toml") || sim_path.is_file() {
         ScenarioConfig::load(sim_path)?
@@ -140,8 +181,15 @@ pub fn run(args: DiveArgs) -> Result<()> {
         cfg.camera.enabled = false;
     }
     cfg.validate(&args.sim)?;
-    let start: Vec<f64> = args.start.split(',').map(|v| v.trim().parse::<f64>()).collect::<Result<_, _>>().context("--start: expected X,Y,Z,DEG")?;
-    let [x0, y0, z0, h0] = start[..] else { bail!("--start: expected four numbers X,Y,Z,DEG") };
+    let start: Vec<f64> = args
+        .start
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .context("--start: expected X,Y,Z,DEG")?;
+    let [x0, y0, z0, h0] = start[..] else {
+        bail!("--start: expected four numbers X,Y,Z,DEG")
+    };
     let mode = match (args.mode.as_deref(), &args.teleop) {
         (None, Some(_)) | (Some("semi-autonomous" | "semi_autonomous"), _) => Mode::SemiAutonomous,
         (None, None) | (Some("autonomous"), _) => Mode::Autonomous,
@@ -158,16 +206,21 @@ pub fn run(args: DiveArgs) -> Result<()> {
     };
 
     let seabed = sim::build_seabed(&cfg).context("building the seabed")?;
-    let renderer = if cfg.camera.enabled { Some(Renderer::new(&cfg.camera.model, &cfg.camera.render)?) } else { None };
+    let renderer = if cfg.camera.enabled {
+        Some(Renderer::new(&cfg.camera.model, &cfg.camera.render)?)
+    } else {
+        None
+    };
     let mut ccfg = ControlConfig::default();
     ccfg.allocation.thrust_matrix = cfg.vehicle.thrust_matrix();
     ccfg.allocation.max_thrust_n = cfg.vehicle.max_thrust_n;
     ccfg.allocation.reverse_thrust_ratio = cfg.vehicle.reverse_thrust_ratio;
     ccfg.velocity.net_buoyancy_n = cfg.vehicle.net_buoyancy_n;
-    let area = seabed.area();
+    // The virtual cage: the modelled bottom and a margin around it (transects may leave the model).
+    let (area, cage_margin) = (seabed.area(), 15.0);
     ccfg.safety.cage = Some(control::supervisor::Cage {
-        north_m: [area.north_min_m, area.north_min_m + area.north_len_m],
-        east_m: [area.east_min_m, area.east_min_m + area.east_len_m],
+        north_m: [area.north_min_m - cage_margin, area.north_min_m + area.north_len_m + cage_margin],
+        east_m: [area.east_min_m - cage_margin, area.east_min_m + area.east_len_m + cage_margin],
     });
     let period = ccfg.period_s;
     let mut sys = ControlSystem::new(ccfg, (mode != Mode::Teleoperated).then_some(net), mode, operator)?;
@@ -180,7 +233,9 @@ pub fn run(args: DiveArgs) -> Result<()> {
     std::fs::create_dir_all(out.join("truth"))?;
     std::fs::create_dir_all(out.join("images"))?;
     let traj_path = out.join("truth/trajectory.csv");
-    let mut traj = std::io::BufWriter::new(std::fs::File::create(&traj_path).with_context(|| traj_path.display().to_string())?);
+    let mut traj = std::io::BufWriter::new(
+        std::fs::File::create(&traj_path).with_context(|| traj_path.display().to_string())?,
+    );
     writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r")?;
 
     let start = VehicleState::at_rest([x0, y0, z0], h0.to_radians());
@@ -188,11 +243,23 @@ pub fn run(args: DiveArgs) -> Result<()> {
     vehicle.set_current(cfg.water.current_ned_m_s);
     let mut suite = SensorSuite::new(&cfg, &seabed);
     suite.advance(vehicle.state().sample(0.0));
-    let mut plant = SimPlant { vehicle, suite, time: 0.0, tick: cfg.tick_s, setpoints: [0.0; 6], camera_on: false, truth: vec![], kept_images: HashSet::new() };
+    let mut plant = SimPlant {
+        vehicle,
+        suite,
+        time: 0.0,
+        tick: cfg.tick_s,
+        setpoints: [0.0; 6],
+        camera_on: false,
+        truth: vec![],
+        kept_images: HashSet::new(),
+    };
 
     let started = std::time::Instant::now();
     let (mut images, mut k, mut ended_at) = (0u64, 1u64, None::<f64>);
-    let (mut bounds, mut last_state) = ([f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY], String::new());
+    let (mut bounds, mut last_state) = (
+        [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
+        String::new(),
+    );
     let mut write_err: Option<anyhow::Error> = None;
     loop {
         let now = k as f64 * period;
@@ -218,15 +285,29 @@ pub fn run(args: DiveArgs) -> Result<()> {
         let s = *plant.vehicle.state();
         let [x, y, z, roll, pitch, yaw] = s.eta;
         let [u, v, w, _, _, r] = s.nu;
-        writeln!(traj, "{now:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}")?;
-        bounds = [bounds[0].min(x), bounds[1].max(x), bounds[2].min(y), bounds[3].max(y)];
-        let reqs: Vec<ImageRequest> =
-            plant.suite.take_images().into_iter().filter(|q| plant.kept_images.contains(&sim::suite::image_file(q.index))).collect();
+        writeln!(
+            traj,
+            "{now:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}"
+        )?;
+        bounds = [
+            bounds[0].min(x),
+            bounds[1].max(x),
+            bounds[2].min(y),
+            bounds[3].max(y),
+        ];
+        let reqs: Vec<ImageRequest> = plant
+            .suite
+            .take_images()
+            .into_iter()
+            .filter(|q| plant.kept_images.contains(&sim::suite::image_file(q.index)))
+            .collect();
         if let Some(r) = &renderer {
             images += render(r, &seabed, &reqs, out, cfg.seed)?;
         }
-        let done = matches!(report.mission, Some(mission::MissionState::Succeeded | mission::MissionState::Failed))
-            || (report.aborted && s.eta[2] < 0.3);
+        let done = matches!(
+            report.mission,
+            Some(mission::MissionState::Succeeded | mission::MissionState::Failed)
+        ) || (report.aborted && s.eta[2] < 0.3);
         if done && ended_at.is_none() {
             ended_at = Some(now);
         }
@@ -265,25 +346,47 @@ pub fn run(args: DiveArgs) -> Result<()> {
         mode.name(),
         end / wall.max(1e-9),
         summary.message_count,
-        sys.abort_reason().map(|r| format!("; aborted: {r}")).unwrap_or_default()
+        sys.abort_reason()
+            .map(|r| format!("; aborted: {r}"))
+            .unwrap_or_default()
     );
     Ok(())
 }
 
 /// Renders pictures in parallel, each from its own seed (the image number), written in order.
-fn render(r: &Renderer, seabed: &sim::world::Seabed, batch: &[ImageRequest], out: &Path, seed: u64) -> Result<u64> {
+fn render(
+    r: &Renderer,
+    seabed: &sim::world::Seabed,
+    batch: &[ImageRequest],
+    out: &Path,
+    seed: u64,
+) -> Result<u64> {
     let encoded: Vec<(PathBuf, Result<Vec<u8>, image::ImageError>)> = batch
         .par_iter()
         .map(|req| {
             let [x, y, z, roll, pitch, yaw] = req.truth.eta;
-            let img = r.render(seabed, &CameraPose { x, y, z, roll, pitch, yaw }, seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index);
+            let img = r.render(
+                seabed,
+                &CameraPose {
+                    x,
+                    y,
+                    z,
+                    roll,
+                    pitch,
+                    yaw,
+                },
+                seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index,
+            );
             let mut png = Vec::new();
-            let res = img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map(|_| png);
+            let res = img
+                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                .map(|_| png);
             (out.join(sim::suite::image_file(req.index)), res)
         })
         .collect();
     for (path, res) in encoded {
-        std::fs::write(&path, res.with_context(|| path.display().to_string())?).with_context(|| path.display().to_string())?;
+        std::fs::write(&path, res.with_context(|| path.display().to_string())?)
+            .with_context(|| path.display().to_string())?;
     }
     Ok(batch.len() as u64)
 }
