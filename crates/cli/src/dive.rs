@@ -37,7 +37,12 @@ pub struct DiveArgs {
     #[arg(long, value_name = "FAULT@T")]
     pub inject: Vec<String>,
     /// Start position north,east,depth (m) and heading (deg).
-    #[arg(long, value_name = "X,Y,Z,DEG", default_value = "0,0,0.5,0", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "X,Y,Z,DEG",
+        default_value = "0,0,0.5,0",
+        allow_hyphen_values = true
+    )]
     pub start: String,
     /// Longest dive, s (default: the scenario's duration).
     #[arg(long, value_name = "S")]
@@ -219,8 +224,14 @@ pub fn run(args: DiveArgs) -> Result<()> {
     // The virtual cage: the modelled bottom and a margin around it (transects may leave the model).
     let (area, cage_margin) = (seabed.area(), 15.0);
     ccfg.safety.cage = Some(control::supervisor::Cage {
-        north_m: [area.north_min_m - cage_margin, area.north_min_m + area.north_len_m + cage_margin],
-        east_m: [area.east_min_m - cage_margin, area.east_min_m + area.east_len_m + cage_margin],
+        north_m: [
+            area.north_min_m - cage_margin,
+            area.north_min_m + area.north_len_m + cage_margin,
+        ],
+        east_m: [
+            area.east_min_m - cage_margin,
+            area.east_min_m + area.east_len_m + cage_margin,
+        ],
     });
     let period = ccfg.period_s;
     let mut sys = ControlSystem::new(ccfg, (mode != Mode::Teleoperated).then_some(net), mode, operator)?;

@@ -59,12 +59,31 @@ fn check(file: &std::path::Path, dot: bool) -> Result<()> {
     );
     println!(
         "  ends: ok {}, fail {}",
-        if analysis.ok_reachable { "reachable" } else { "unreachable" },
-        if analysis.fail_reachable { "reachable" } else { "unreachable" }
+        if analysis.ok_reachable {
+            "reachable"
+        } else {
+            "unreachable"
+        },
+        if analysis.fail_reachable {
+            "reachable"
+        } else {
+            "unreachable"
+        }
     );
     for t in &net.tasks {
-        let params: Vec<String> = t.params.iter().map(|(n, v)| format!("{n}={}", value_text(v))).collect();
-        println!("  task {} {}:{} {}({})", t.id, t.span.line, t.span.column, t.behaviour, params.join(", "));
+        let params: Vec<String> = t
+            .params
+            .iter()
+            .map(|(n, v)| format!("{n}={}", value_text(v)))
+            .collect();
+        println!(
+            "  task {} {}:{} {}({})",
+            t.id,
+            t.span.line,
+            t.span.column,
+            t.behaviour,
+            params.join(", ")
+        );
     }
     Ok(())
 }
@@ -98,7 +117,10 @@ fn catalogue_text(cat: &mission::Catalogue) -> String {
                 mission::ParamKind::Bool => "bool".into(),
                 mission::ParamKind::Points2 => "list of [x, y] points, m".into(),
             };
-            let default = p.default.as_ref().map_or("required".into(), |v| format!("default {}", value_text(v)));
+            let default = p
+                .default
+                .as_ref()
+                .map_or("required".into(), |v| format!("default {}", value_text(v)));
             let _ = writeln!(s, "    {}: {kind}, {default} — {}", p.name, p.doc);
         }
     }

@@ -34,9 +34,18 @@ fn accepts_every_shipped_mission() {
         if p.extension().is_some_and(|x| x == "mcl") {
             let out = bin().args(["mission", "check"]).arg(&p).output().unwrap();
             let stdout = String::from_utf8_lossy(&out.stdout);
-            assert!(out.status.success(), "{}: {}", p.display(), String::from_utf8_lossy(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                p.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
             assert!(stdout.contains("no deadlock"), "{stdout}");
-            let dot = bin().args(["mission", "check", "--dot"]).arg(&p).output().unwrap();
+            let dot = bin()
+                .args(["mission", "check", "--dot"])
+                .arg(&p)
+                .output()
+                .unwrap();
             assert!(dot.status.success());
             assert!(String::from_utf8_lossy(&dot.stdout).starts_with("digraph"));
             n += 1;
@@ -54,7 +63,10 @@ fn rejects_a_syntax_error_with_line_and_column() {
 
 #[test]
 fn rejects_an_unknown_behaviour() {
-    let (code, _, err) = check_source("unknown.mcl", "mission \"x\" {\n  Surface()\n  Hover(time = 3)\n}\n");
+    let (code, _, err) = check_source(
+        "unknown.mcl",
+        "mission \"x\" {\n  Surface()\n  Hover(time = 3)\n}\n",
+    );
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("unknown.mcl:3:3:"), "{err}");
     assert!(err.contains("Hover"), "{err}");
@@ -74,7 +86,10 @@ fn rejects_a_bad_parameter() {
 #[test]
 fn rejects_a_mission_that_can_deadlock() {
     // KeepDepth never ends by itself, so the sequence can never go on to Surface.
-    let (code, _, err) = check_source("deadlock.mcl", "mission \"x\" {\n  KeepDepth(depth_m = 3)\n  Surface()\n}\n");
+    let (code, _, err) = check_source(
+        "deadlock.mcl",
+        "mission \"x\" {\n  KeepDepth(depth_m = 3)\n  Surface()\n}\n",
+    );
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("deadlock.mcl:2:3:"), "{err}");
     assert!(err.contains("deadlock"), "{err}");

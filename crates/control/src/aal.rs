@@ -29,8 +29,20 @@ pub struct BehaviourSet {
 
 impl BehaviourSet {
     /// Adds an enabled behaviour and returns its index.
-    pub fn enable(&mut self, label: String, task: Option<TaskId>, priority: u8, behaviour: Box<dyn Behaviour>) -> usize {
-        self.slots.push(Slot { label, task, priority, enabled: true, behaviour });
+    pub fn enable(
+        &mut self,
+        label: String,
+        task: Option<TaskId>,
+        priority: u8,
+        behaviour: Box<dyn Behaviour>,
+    ) -> usize {
+        self.slots.push(Slot {
+            label,
+            task,
+            priority,
+            enabled: true,
+            behaviour,
+        });
         self.slots.len() - 1
     }
 
@@ -48,13 +60,21 @@ impl BehaviourSet {
     pub fn reconfigure(&mut self, index: usize, params: &Params) -> Result<(), ParamError> {
         match self.slots.get_mut(index) {
             Some(s) => s.behaviour.reconfigure(params),
-            None => Err(ParamError { behaviour: "?", param: format!("slot {index}"), message: "no such behaviour".into() }),
+            None => Err(ParamError {
+                behaviour: "?",
+                param: format!("slot {index}"),
+                message: "no such behaviour".into(),
+            }),
         }
     }
 
     /// Labels of the enabled behaviours.
     pub fn active(&self) -> Vec<String> {
-        self.slots.iter().filter(|s| s.enabled).map(|s| s.label.clone()).collect()
+        self.slots
+            .iter()
+            .filter(|s| s.enabled)
+            .map(|s| s.label.clone())
+            .collect()
     }
 }
 

@@ -57,7 +57,11 @@ impl Default for AllocationConfig {
 pub fn configuration_matrix(thrusters: &[([f64; 3], [f64; 3]); 6]) -> [[f64; 6]; 6] {
     let mut t = [[0.0; 6]; 6];
     for (i, (p, d)) in thrusters.iter().enumerate() {
-        let m = [p[1] * d[2] - p[2] * d[1], p[2] * d[0] - p[0] * d[2], p[0] * d[1] - p[1] * d[0]];
+        let m = [
+            p[1] * d[2] - p[2] * d[1],
+            p[2] * d[0] - p[0] * d[2],
+            p[0] * d[1] - p[1] * d[0],
+        ];
         for k in 0..3 {
             t[k][i] = d[k];
             t[k + 3][i] = m[k];
@@ -121,7 +125,7 @@ impl ThrusterAllocator {
         // Conditioning check relative to the matrix scale, so metres vs. centimetres lever arms both work.
         let svd = bbt.svd(false, false);
         let (smax, smin) = (svd.singular_values.max(), svd.singular_values.min());
-        if !(smin > 1e-9 * smax.max(1e-300)) {
+        if smin.is_nan() || smin <= 1e-9 * smax.max(1e-300) {
             return Err(AllocationError::RankDeficient);
         }
         let inv = bbt.try_inverse().ok_or(AllocationError::RankDeficient)?;
@@ -182,8 +186,21 @@ impl ThrusterAllocator {
             (f, scale)
         };
         let thrust_n: [f64; 6] = std::array::from_fn(|i| f[i].clamp(self.lo, self.hi));
-        let setpoints = thrust_n.map(|t| if t >= 0.0 { t / self.hi } else if self.lo < 0.0 { -t / self.lo } else { 0.0 });
-        Allocation { thrust_n, setpoints, achieved: self.force_of(&thrust_n), scale }
+        let setpoints = thrust_n.map(|t| {
+            if t >= 0.0 {
+                t / self.hi
+            } else if self.lo < 0.0 {
+                -t / self.lo
+            } else {
+                0.0
+            }
+        });
+        Allocation {
+            thrust_n,
+            setpoints,
+            achieved: self.force_of(&thrust_n),
+            scale,
+        }
     }
 
     fn fits(&self, f: &Vector6<f64>) -> bool {
@@ -228,7 +245,11 @@ mod tests {
     fn pure_surge_uses_the_four_horizontal_thrusters_equally() {
         let a = alloc().allocate([20.0, 0.0, 0.0, 0.0]);
         for i in 0..4 {
-            assert!((a.thrust_n[i] - 20.0 / 4.0 * std::f64::consts::SQRT_2).abs() < 1e-9, "{:?}", a.thrust_n);
+            assert!(
+                (a.thrust_n[i] - 20.0 / 4.0 * std::f64::consts::SQRT_2).abs() < 1e-9,
+                "{:?}",
+                a.thrust_n
+            );
         }
         assert!(a.thrust_n[4].abs() < 1e-12 && a.thrust_n[5].abs() < 1e-12);
     }
@@ -241,7 +262,10 @@ mod tests {
             row[4] = 0.0;
             row[5] = 0.0;
         }
-        assert_eq!(ThrusterAllocator::new(&cfg).unwrap_err(), AllocationError::RankDeficient);
+        assert_eq!(
+            ThrusterAllocator::new(&cfg).unwrap_err(),
+            AllocationError::RankDeficient
+        );
     }
 
     #[test]

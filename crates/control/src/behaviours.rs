@@ -61,7 +61,11 @@ pub struct Output {
 
 impl Output {
     fn new(proposal: Proposal, status: Status) -> Self {
-        Self { proposal, status, side: None }
+        Self {
+            proposal,
+            status,
+            side: None,
+        }
     }
 }
 
@@ -114,7 +118,11 @@ impl Reader<'_> {
         self.params.iter().find(|(n, _)| n == name).map(|(_, v)| v)
     }
     fn err(&self, name: &str, message: &str) -> ParamError {
-        ParamError { behaviour: self.behaviour, param: name.into(), message: message.into() }
+        ParamError {
+            behaviour: self.behaviour,
+            param: name.into(),
+            message: message.into(),
+        }
     }
     fn number(&self, name: &str, slot: &mut f64) -> Result<(), ParamError> {
         match self.get(name) {
@@ -129,7 +137,7 @@ impl Reader<'_> {
     fn positive(&self, name: &str, slot: &mut f64) -> Result<(), ParamError> {
         let mut v = *slot;
         self.number(name, &mut v)?;
-        if !(v > 0.0) {
+        if v.is_nan() || v <= 0.0 {
             return Err(self.err(name, "must be positive"));
         }
         *slot = v;
@@ -154,7 +162,10 @@ impl Reader<'_> {
 }
 
 fn req(value: f64) -> Option<Request> {
-    Some(Request { value, activation: 1.0 })
+    Some(Request {
+        value,
+        activation: 1.0,
+    })
 }
 
 fn clampf(x: f64, lim: f64) -> f64 {
@@ -197,8 +208,18 @@ pub struct GoTo {
 impl GoTo {
     /// From MCL parameters (`x y z heading_deg tolerance_m speed_mps`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
-        let mut g = Self { target: [0.0; 3], heading_rad: 0.0, tolerance_m: 0.1, speed_mps: 0.3, stall_s: 60.0, best: None };
-        let r = Reader { behaviour: "GoTo", params: p };
+        let mut g = Self {
+            target: [0.0; 3],
+            heading_rad: 0.0,
+            tolerance_m: 0.1,
+            speed_mps: 0.3,
+            stall_s: 60.0,
+            best: None,
+        };
+        let r = Reader {
+            behaviour: "GoTo",
+            params: p,
+        };
         r.required("x", &mut g.target[0])?;
         r.required("y", &mut g.target[1])?;
         r.required("z", &mut g.target[2])?;
@@ -219,7 +240,11 @@ impl Behaviour for GoTo {
         if !w.nav_ok {
             return Output::new([None; 4], Status::Running);
         }
-        let e = [self.target[0] - w.pose[0], self.target[1] - w.pose[1], self.target[2] - w.pose[2]];
+        let e = [
+            self.target[0] - w.pose[0],
+            self.target[1] - w.pose[1],
+            self.target[2] - w.pose[2],
+        ];
         let dh = e[0].hypot(e[1]);
         let d = dh.hypot(e[2]);
         let herr = w.heading_error(self.heading_rad);
@@ -229,20 +254,33 @@ impl Behaviour for GoTo {
         match self.best {
             Some((best, _)) if d < best - 0.1 => self.best = Some((d, w.time)),
             Some((_, since)) if w.time - since > self.stall_s => {
-                return Output::new([None; 4], Status::Failed(format!("no progress for {:.0} s, {d:.2} m from the goal", self.stall_s)));
+                return Output::new(
+                    [None; 4],
+                    Status::Failed(format!(
+                        "no progress for {:.0} s, {d:.2} m from the goal",
+                        self.stall_s
+                    )),
+                );
             }
             None => self.best = Some((d, w.time)),
             _ => {}
         }
         let sp = (K_XY * dh).min(self.speed_mps);
-        let (vn, ve) = if dh > 1e-9 { (sp * e[0] / dh, sp * e[1] / dh) } else { (0.0, 0.0) };
+        let (vn, ve) = if dh > 1e-9 {
+            (sp * e[0] / dh, sp * e[1] / dh)
+        } else {
+            (0.0, 0.0)
+        };
         let (u, v) = to_body(vn, ve, w.pose[3]);
         let wz = clampf(K_Z * e[2], self.speed_mps);
         let r = yaw_rate_for(w, self.heading_rad, K_YAW, MAX_YAW_RATE);
         Output::new([req(u), req(v), req(wz), req(r)], Status::Running)
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        let r = Reader { behaviour: "GoTo", params: p };
+        let r = Reader {
+            behaviour: "GoTo",
+            params: p,
+        };
         r.number("x", &mut self.target[0])?;
         r.number("y", &mut self.target[1])?;
         r.number("z", &mut self.target[2])?;
@@ -291,7 +329,11 @@ impl BottomInspection {
         };
         b.reconfigure(p)?;
         if b.waypoints.is_empty() {
-            return Err(ParamError { behaviour: "BottomInspection", param: "waypoints".into(), message: "required".into() });
+            return Err(ParamError {
+                behaviour: "BottomInspection",
+                param: "waypoints".into(),
+                message: "required".into(),
+            });
         }
         Ok(b)
     }
@@ -299,7 +341,11 @@ impl BottomInspection {
     /// The segment being followed (from, to) and its index, `None` when finished.
     pub fn segment(&self) -> Option<([f64; 2], [f64; 2], usize)> {
         let to = *self.waypoints.get(self.index)?;
-        let from = if self.index == 0 { self.start? } else { self.waypoints[self.index - 1] };
+        let from = if self.index == 0 {
+            self.start?
+        } else {
+            self.waypoints[self.index - 1]
+        };
         Some((from, to, self.index))
     }
 }
@@ -326,7 +372,11 @@ impl Behaviour for BottomInspection {
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let len = dx.hypot(dy);
             let to_end = (b[0] - p[0]).hypot(b[1] - p[1]);
-            let along = if len > 1e-9 { ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len } else { len };
+            let along = if len > 1e-9 {
+                ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len
+            } else {
+                len
+            };
             if to_end < self.tolerance_m || along >= len {
                 self.index += 1;
                 self.segment_since = w.time;
@@ -336,10 +386,17 @@ impl Behaviour for BottomInspection {
             if w.time - self.segment_since > budget {
                 return Output::new(
                     [None; 4],
-                    Status::Failed(format!("waypoint {} not reached in {budget:.0} s", self.index + 1)),
+                    Status::Failed(format!(
+                        "waypoint {} not reached in {budget:.0} s",
+                        self.index + 1
+                    )),
                 );
             }
-            let (tn, te) = if len > 1e-9 { (dx / len, dy / len) } else { (0.0, 0.0) };
+            let (tn, te) = if len > 1e-9 {
+                (dx / len, dy / len)
+            } else {
+                (0.0, 0.0)
+            };
             // Signed cross-track error, positive to the right of the segment.
             let cross = -(p[0] - a[0]) * te + (p[1] - a[1]) * tn;
             let remaining = len - along;
@@ -352,14 +409,19 @@ impl Behaviour for BottomInspection {
         }
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        let r = Reader { behaviour: "BottomInspection", params: p };
+        let r = Reader {
+            behaviour: "BottomInspection",
+            params: p,
+        };
         if let Some(v) = r.get("waypoints") {
             let pts = match v {
                 Value::List(items) => items
                     .iter()
                     .map(|it| match it {
                         Value::List(xy) => match xy.as_slice() {
-                            [Value::Number(x), Value::Number(y)] if x.is_finite() && y.is_finite() => Some([*x, *y]),
+                            [Value::Number(x), Value::Number(y)] if x.is_finite() && y.is_finite() => {
+                                Some([*x, *y])
+                            }
                             _ => None,
                         },
                         _ => None,
@@ -404,8 +466,18 @@ pub struct AchieveAltitudeDist {
 impl AchieveAltitudeDist {
     /// From MCL parameters (`altitude_m max_vertical_speed_mps`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
-        let mut a = Self { altitude_m: 1.0, max_vertical_speed_mps: 0.15, lost_s: 10.0, last: None, lost_since: None };
-        Reader { behaviour: "AchieveAltitudeDist", params: p }.required("altitude_m", &mut a.altitude_m)?;
+        let mut a = Self {
+            altitude_m: 1.0,
+            max_vertical_speed_mps: 0.15,
+            lost_s: 10.0,
+            last: None,
+            lost_since: None,
+        };
+        Reader {
+            behaviour: "AchieveAltitudeDist",
+            params: p,
+        }
+        .required("altitude_m", &mut a.altitude_m)?;
         a.reconfigure(p)?;
         Ok(a)
     }
@@ -420,7 +492,10 @@ impl Behaviour for AchieveAltitudeDist {
         let Some(b) = w.bottom.filter(|_| w.nav_ok) else {
             let since = *self.lost_since.get_or_insert(w.time);
             if w.time - since > self.lost_s {
-                return Output::new([None; 4], Status::Failed(format!("bottom lost for {:.0} s", self.lost_s)));
+                return Output::new(
+                    [None; 4],
+                    Status::Failed(format!("bottom lost for {:.0} s", self.lost_s)),
+                );
             }
             // Hold the depth while the bottom is unseen.
             self.last = Some(0.0);
@@ -428,7 +503,10 @@ impl Behaviour for AchieveAltitudeDist {
         };
         self.lost_since = None;
         let target_z = b.depth_m - self.altitude_m;
-        let raw = clampf(b.rate_mps + K_Z * (target_z - w.pose[2]), self.max_vertical_speed_mps);
+        let raw = clampf(
+            b.rate_mps + K_Z * (target_z - w.pose[2]),
+            self.max_vertical_speed_mps,
+        );
         let step = 0.1 * ctx.dt;
         let prev = self.last.unwrap_or(w.velocity[2]);
         let wz = prev + (raw - prev).clamp(-step, step);
@@ -436,7 +514,10 @@ impl Behaviour for AchieveAltitudeDist {
         Output::new([None, None, req(wz), None], Status::Running)
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        let r = Reader { behaviour: "AchieveAltitudeDist", params: p };
+        let r = Reader {
+            behaviour: "AchieveAltitudeDist",
+            params: p,
+        };
         r.positive("altitude_m", &mut self.altitude_m)?;
         r.positive("max_vertical_speed_mps", &mut self.max_vertical_speed_mps)?;
         Ok(())
@@ -455,8 +536,15 @@ pub struct KeepDepth {
 impl KeepDepth {
     /// From MCL parameters (`depth_m`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
-        let mut k = Self { depth_m: 0.0, max_vertical_speed_mps: 0.3 };
-        Reader { behaviour: "KeepDepth", params: p }.required("depth_m", &mut k.depth_m)?;
+        let mut k = Self {
+            depth_m: 0.0,
+            max_vertical_speed_mps: 0.3,
+        };
+        Reader {
+            behaviour: "KeepDepth",
+            params: p,
+        }
+        .required("depth_m", &mut k.depth_m)?;
         Ok(k)
     }
 }
@@ -467,14 +555,30 @@ impl Behaviour for KeepDepth {
     }
     fn step(&mut self, ctx: &Context) -> Output {
         let w = ctx.world;
-        let z = if w.nav_ok { Some(w.pose[2]) } else { w.depth_measured_m };
+        let z = if w.nav_ok {
+            Some(w.pose[2])
+        } else {
+            w.depth_measured_m
+        };
         let Some(z) = z else {
             return Output::new([None; 4], Status::Running);
         };
-        Output::new([None, None, req(clampf(K_Z * (self.depth_m - z), self.max_vertical_speed_mps)), None], Status::Running)
+        Output::new(
+            [
+                None,
+                None,
+                req(clampf(K_Z * (self.depth_m - z), self.max_vertical_speed_mps)),
+                None,
+            ],
+            Status::Running,
+        )
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        Reader { behaviour: "KeepDepth", params: p }.number("depth_m", &mut self.depth_m)
+        Reader {
+            behaviour: "KeepDepth",
+            params: p,
+        }
+        .number("depth_m", &mut self.depth_m)
     }
 }
 
@@ -489,8 +593,14 @@ impl KeepHeading {
     /// From MCL parameters (`heading_deg`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
         let mut h = 0.0;
-        Reader { behaviour: "KeepHeading", params: p }.required("heading_deg", &mut h)?;
-        Ok(Self { heading_rad: h.to_radians() })
+        Reader {
+            behaviour: "KeepHeading",
+            params: p,
+        }
+        .required("heading_deg", &mut h)?;
+        Ok(Self {
+            heading_rad: h.to_radians(),
+        })
     }
 }
 
@@ -502,11 +612,23 @@ impl Behaviour for KeepHeading {
         if !ctx.world.nav_ok {
             return Output::new([None; 4], Status::Running);
         }
-        Output::new([None, None, None, req(yaw_rate_for(ctx.world, self.heading_rad, K_YAW, MAX_YAW_RATE))], Status::Running)
+        Output::new(
+            [
+                None,
+                None,
+                None,
+                req(yaw_rate_for(ctx.world, self.heading_rad, K_YAW, MAX_YAW_RATE)),
+            ],
+            Status::Running,
+        )
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
         let mut h = self.heading_rad.to_degrees();
-        Reader { behaviour: "KeepHeading", params: p }.number("heading_deg", &mut h)?;
+        Reader {
+            behaviour: "KeepHeading",
+            params: p,
+        }
+        .number("heading_deg", &mut h)?;
         self.heading_rad = h.to_radians();
         Ok(())
     }
@@ -525,7 +647,10 @@ pub struct Surface {
 impl Surface {
     /// From MCL parameters (`speed_mps`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
-        let mut s = Self { speed_mps: 0.25, surface_depth_m: 0.3 };
+        let mut s = Self {
+            speed_mps: 0.25,
+            surface_depth_m: 0.3,
+        };
         s.reconfigure(p)?;
         Ok(s)
     }
@@ -538,11 +663,19 @@ impl Behaviour for Surface {
     fn step(&mut self, ctx: &Context) -> Output {
         let w = ctx.world;
         let z = w.depth_measured_m.or(w.nav_ok.then_some(w.pose[2]));
-        let status = if z.is_some_and(|z| z < self.surface_depth_m) { Status::Done } else { Status::Running };
+        let status = if z.is_some_and(|z| z < self.surface_depth_m) {
+            Status::Done
+        } else {
+            Status::Running
+        };
         Output::new([req(0.0), req(0.0), req(-self.speed_mps), req(0.0)], status)
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        Reader { behaviour: "Surface", params: p }.positive("speed_mps", &mut self.speed_mps)
+        Reader {
+            behaviour: "Surface",
+            params: p,
+        }
+        .positive("speed_mps", &mut self.speed_mps)
     }
 }
 
@@ -557,10 +690,18 @@ impl Behaviour for Teleoperation {
     }
     fn step(&mut self, ctx: &Context) -> Output {
         if !ctx.mode.is_rov() {
-            return Output::new([None; 4], Status::Failed("teleoperation needs a ROV mode (vehicle is autonomous)".into()));
+            return Output::new(
+                [None; 4],
+                Status::Failed("teleoperation needs a ROV mode (vehicle is autonomous)".into()),
+            );
         }
         let op = ctx.operator;
-        let proposal = op.dof.map(|d| d.map(|value| Request { value, activation: 1.0 }));
+        let proposal = op.dof.map(|d| {
+            d.map(|value| Request {
+                value,
+                activation: 1.0,
+            })
+        });
         Output::new(proposal, if op.ended { Status::Done } else { Status::Running })
     }
     fn reconfigure(&mut self, _: &Params) -> Result<(), ParamError> {
@@ -580,7 +721,10 @@ pub struct StartCamera {
 impl StartCamera {
     /// From MCL parameters (`rate_hz enable`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
-        let mut s = Self { rate_hz: 2.0, enable: true };
+        let mut s = Self {
+            rate_hz: 2.0,
+            enable: true,
+        };
         s.reconfigure(p)?;
         Ok(s)
     }
@@ -591,10 +735,20 @@ impl Behaviour for StartCamera {
         "StartCamera"
     }
     fn step(&mut self, _: &Context) -> Output {
-        Output { proposal: [None; 4], status: Status::Done, side: Some(Side::Camera { on: self.enable, rate_hz: self.rate_hz }) }
+        Output {
+            proposal: [None; 4],
+            status: Status::Done,
+            side: Some(Side::Camera {
+                on: self.enable,
+                rate_hz: self.rate_hz,
+            }),
+        }
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        let r = Reader { behaviour: "StartCamera", params: p };
+        let r = Reader {
+            behaviour: "StartCamera",
+            params: p,
+        };
         r.positive("rate_hz", &mut self.rate_hz)?;
         r.flag("enable", &mut self.enable)
     }
@@ -612,7 +766,10 @@ pub struct Alarms {
 impl Alarms {
     /// From MCL parameters (`max_temperature_c max_pressure_pa`).
     pub fn from_params(p: &Params) -> Result<Self, ParamError> {
-        let mut a = Self { max_temperature_c: 60.0, max_pressure_pa: 1.3e5 };
+        let mut a = Self {
+            max_temperature_c: 60.0,
+            max_pressure_pa: 1.3e5,
+        };
         a.reconfigure(p)?;
         Ok(a)
     }
@@ -624,10 +781,16 @@ impl Alarms {
                 return Some(("leak", format!("leak in housing `{}`", h.housing)));
             }
             if h.temperature_c > self.max_temperature_c {
-                return Some(("over_temperature", format!("housing `{}` at {:.1} °C", h.housing, h.temperature_c)));
+                return Some((
+                    "over_temperature",
+                    format!("housing `{}` at {:.1} °C", h.housing, h.temperature_c),
+                ));
             }
             if h.pressure_pa > self.max_pressure_pa {
-                return Some(("over_pressure", format!("housing `{}` at {:.0} Pa", h.housing, h.pressure_pa)));
+                return Some((
+                    "over_pressure",
+                    format!("housing `{}` at {:.0} Pa", h.housing, h.pressure_pa),
+                ));
             }
         }
         None
@@ -645,7 +808,10 @@ impl Behaviour for Alarms {
         }
     }
     fn reconfigure(&mut self, p: &Params) -> Result<(), ParamError> {
-        let r = Reader { behaviour: "Alarms", params: p };
+        let r = Reader {
+            behaviour: "Alarms",
+            params: p,
+        };
         r.positive("max_temperature_c", &mut self.max_temperature_c)?;
         r.positive("max_pressure_pa", &mut self.max_pressure_pa)
     }
@@ -655,7 +821,11 @@ impl Behaviour for Alarms {
 /// safety first (Surface), then the operator, then terrain following over depth holding, then the
 /// horizontal goals.
 pub fn build(name: &str, params: &Params) -> Result<(Box<dyn Behaviour>, u8), ParamError> {
-    let unknown = || ParamError { behaviour: "?", param: name.into(), message: "unknown behaviour".into() };
+    let unknown = || ParamError {
+        behaviour: "?",
+        param: name.into(),
+        message: "unknown behaviour".into(),
+    };
     Ok(match name {
         "Surface" => (Box::new(Surface::from_params(params)?), 100),
         "Alarms" => (Box::new(Alarms::from_params(params)?), 90),

@@ -20,7 +20,9 @@ pub struct CoordinatorConfig {
 
 impl Default for CoordinatorConfig {
     fn default() -> Self {
-        Self { max_accel: [0.15, 0.15, 0.15, 0.3] }
+        Self {
+            max_accel: [0.15, 0.15, 0.15, 0.3],
+        }
     }
 }
 
@@ -57,12 +59,20 @@ impl Coordinator {
     pub fn merge(proposals: &[(u8, Proposal)]) -> Coordinated {
         let mut order: Vec<usize> = (0..proposals.len()).collect();
         order.sort_by(|&a, &b| proposals[b].0.cmp(&proposals[a].0));
-        let mut out = Coordinated { setpoint: [0.0; 4], activation: [0.0; 4], leader: [None; 4] };
+        let mut out = Coordinated {
+            setpoint: [0.0; 4],
+            activation: [0.0; 4],
+            leader: [None; 4],
+        };
         for d in 0..4 {
             let (mut sum, mut left) = (0.0, 1.0);
             for &i in &order {
                 let Some(r) = proposals[i].1[d] else { continue };
-                let a = if r.activation.is_finite() { r.activation.clamp(0.0, 1.0) } else { 0.0 };
+                let a = if r.activation.is_finite() {
+                    r.activation.clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 if a == 0.0 || !r.value.is_finite() {
                     continue;
                 }
@@ -84,9 +94,9 @@ impl Coordinator {
     pub fn coordinate(&mut self, proposals: &[(u8, Proposal)], dt: f64) -> Coordinated {
         let mut c = Self::merge(proposals);
         if let Some(last) = self.last {
-            for d in 0..4 {
-                let step = self.cfg.max_accel[d] * dt;
-                c.setpoint[d] = last[d] + (c.setpoint[d] - last[d]).clamp(-step, step);
+            for ((sp, prev), acc) in c.setpoint.iter_mut().zip(last).zip(self.cfg.max_accel) {
+                let step = acc * dt;
+                *sp = prev + (*sp - prev).clamp(-step, step);
             }
         }
         self.last = Some(c.setpoint);

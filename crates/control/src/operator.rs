@@ -101,12 +101,19 @@ impl OperatorScript {
     pub fn from_reader(reader: impl BufRead, file: &str) -> Result<Self, OperatorError> {
         let mut commands: Vec<OperatorCommand> = Vec::new();
         for (i, line) in reader.lines().enumerate() {
-            let line = line.map_err(|source| OperatorError::Io { file: file.into(), source })?;
+            let line = line.map_err(|source| OperatorError::Io {
+                file: file.into(),
+                source,
+            })?;
             let text = line.trim();
             if text.is_empty() || text.starts_with('#') {
                 continue;
             }
-            let bad = |message: String| OperatorError::Line { file: file.into(), line: i + 1, message };
+            let bad = |message: String| OperatorError::Line {
+                file: file.into(),
+                line: i + 1,
+                message,
+            };
             let c: OperatorCommand = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
             let fields = [Some(c.t), c.surge_mps, c.sway_mps, c.heave_mps, c.yaw_rate_dps];
             if fields.iter().flatten().any(|x| !x.is_finite()) {
@@ -118,7 +125,10 @@ impl OperatorScript {
             if let Some(prev) = commands.last()
                 && c.t < prev.t
             {
-                return Err(bad(format!("time {} is before the previous command's {}", c.t, prev.t)));
+                return Err(bad(format!(
+                    "time {} is before the previous command's {}",
+                    c.t, prev.t
+                )));
             }
             let speeds = [c.surge_mps, c.sway_mps, c.heave_mps].into_iter().flatten();
             if speeds.into_iter().any(|v| v.abs() > 1.0) {
@@ -129,7 +139,11 @@ impl OperatorScript {
             }
             commands.push(c);
         }
-        Ok(Self { commands, next: 0, state: OperatorState::default() })
+        Ok(Self {
+            commands,
+            next: 0,
+            state: OperatorState::default(),
+        })
     }
 
     /// The commands.
@@ -141,7 +155,15 @@ impl OperatorScript {
     pub fn advance(&mut self, now: f64) -> OperatorState {
         while let Some(c) = self.commands.get(self.next).filter(|c| c.t <= now) {
             let s = &mut self.state;
-            for (k, v) in [c.surge_mps, c.sway_mps, c.heave_mps, c.yaw_rate_dps.map(f64::to_radians)].into_iter().enumerate() {
+            for (k, v) in [
+                c.surge_mps,
+                c.sway_mps,
+                c.heave_mps,
+                c.yaw_rate_dps.map(f64::to_radians),
+            ]
+            .into_iter()
+            .enumerate()
+            {
                 if v.is_some() {
                     s.dof[k] = v;
                 }
@@ -175,9 +197,13 @@ mod tests {
     #[test]
     fn a_bad_line_is_named() {
         let src = "{\"t\": 1, \"surge_mps\": 0.2}\n{\"t\": 0.5}\n";
-        let e = OperatorScript::from_reader(src.as_bytes(), "x.jsonl").unwrap_err().to_string();
+        let e = OperatorScript::from_reader(src.as_bytes(), "x.jsonl")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("x.jsonl:2:"), "{e}");
-        let e = OperatorScript::from_reader("{\"t\": 1, \"warp\": 9}".as_bytes(), "y").unwrap_err().to_string();
+        let e = OperatorScript::from_reader("{\"t\": 1, \"warp\": 9}".as_bytes(), "y")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("y:1:") && e.contains("warp"), "{e}");
     }
 }

@@ -68,7 +68,12 @@ pub struct EnvironmentDetector {
 impl EnvironmentDetector {
     /// A detector with no reading yet.
     pub fn new(cfg: EnvironmentConfig) -> Self {
-        Self { cfg, recent: VecDeque::new(), state: None, outliers: 0 }
+        Self {
+            cfg,
+            recent: VecDeque::new(),
+            state: None,
+            outliers: 0,
+        }
     }
 
     /// Feeds one echosounder range taken at `time` when the vehicle was at depth `vehicle_depth_m`.
@@ -110,14 +115,20 @@ impl EnvironmentDetector {
         // The rate comes from a noisy difference: bound it so one bad pair cannot throw the vehicle.
         let r = r.clamp(-1.0, 1.0);
         let depth = d + r * (now - t).max(0.0);
-        Some(BottomEstimate { depth_m: depth, rate_mps: r, altitude_m: depth - vehicle_depth_m, time: t })
+        Some(BottomEstimate {
+            depth_m: depth,
+            rate_mps: r,
+            altitude_m: depth - vehicle_depth_m,
+            time: t,
+        })
     }
 
     /// Whether the bottom, extrapolated along its trend, comes within the clearance in the look-ahead.
     pub fn obstacle_ahead(&self, now: Time, vehicle_depth_m: f64, vertical_speed_mps: f64) -> bool {
         self.bottom(now, vehicle_depth_m).is_some_and(|b| {
             let h = self.cfg.lookahead_s;
-            let ahead = b.depth_m + b.rate_mps.min(0.0) * h - (vehicle_depth_m + vertical_speed_mps.max(0.0) * h);
+            let ahead =
+                b.depth_m + b.rate_mps.min(0.0) * h - (vehicle_depth_m + vertical_speed_mps.max(0.0) * h);
             ahead < self.cfg.min_clearance_m
         })
     }
@@ -156,7 +167,10 @@ pub struct WorldModel {
 impl WorldModel {
     /// Age at this cycle of the last message of `channel`, s (∞ if never seen).
     pub fn age(&self, channel: &str) -> f64 {
-        self.last_seen.iter().find(|(c, _)| *c == channel).map_or(f64::INFINITY, |(_, t)| self.time - t)
+        self.last_seen
+            .iter()
+            .find(|(c, _)| *c == channel)
+            .map_or(f64::INFINITY, |(_, t)| self.time - t)
     }
 
     /// Heading error `target − yaw` wrapped to (−π, π].
@@ -234,12 +248,27 @@ impl Perception {
             Some(e) => {
                 let m = &e.state.mean;
                 let std = (e.std(0).powi(2) + e.std(1).powi(2)).sqrt();
-                (true, [m[0], m[1], m[2], wrap_angle(m[3])], [m[4], m[5], m[6], m[7]], std, e.stale.fix, e.stale.dvl)
+                (
+                    true,
+                    [m[0], m[1], m[2], wrap_angle(m[3])],
+                    [m[4], m[5], m[6], m[7]],
+                    std,
+                    e.stale.fix,
+                    e.stale.dvl,
+                )
             }
             None => (false, [0.0; 4], [0.0; 4], f64::INFINITY, true, true),
         };
-        let z = if nav_ok { pose[2] } else { self.depth_measured.unwrap_or(0.0) };
-        let last_seen = WATCHED.iter().zip(self.last_seen).filter_map(|(c, t)| t.map(|t| (*c, t))).collect();
+        let z = if nav_ok {
+            pose[2]
+        } else {
+            self.depth_measured.unwrap_or(0.0)
+        };
+        let last_seen = WATCHED
+            .iter()
+            .zip(self.last_seen)
+            .filter_map(|(c, t)| t.map(|t| (*c, t)))
+            .collect();
         WorldModel {
             time: now,
             nav_ok,
@@ -274,7 +303,10 @@ mod tests {
         assert!((b.depth_m - (25.0 + 0.05 * 9.8)).abs() < 0.02, "{b:?}");
         assert!((b.rate_mps - 0.05).abs() < 0.02, "{b:?}");
         assert_eq!(d.outliers, 1);
-        assert!(d.bottom(20.0, 24.0).is_none(), "bottom must be lost after the timeout");
+        assert!(
+            d.bottom(20.0, 24.0).is_none(),
+            "bottom must be lost after the timeout"
+        );
     }
 
     #[test]

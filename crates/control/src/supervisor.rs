@@ -104,7 +104,15 @@ pub struct Supervisor {
 impl Supervisor {
     /// A supervisor at level Ok.
     pub fn new(cfg: SafetyConfig) -> Self {
-        Self { cfg, level: SafetyLevel::Ok, abort_reason: None, abort_time: None, start: None, nav_bad_since: None, warned: vec![] }
+        Self {
+            cfg,
+            level: SafetyLevel::Ok,
+            abort_reason: None,
+            abort_time: None,
+            start: None,
+            nav_bad_since: None,
+            warned: vec![],
+        }
     }
 
     /// Current level.
@@ -138,14 +146,20 @@ impl Supervisor {
                 raised.push(format!("warning: {s}"));
             }
         };
-        let alarms = Alarms { max_temperature_c: self.cfg.max_temperature_c, max_pressure_pa: self.cfg.max_pressure_pa };
+        let alarms = Alarms {
+            max_temperature_c: self.cfg.max_temperature_c,
+            max_pressure_pa: self.cfg.max_pressure_pa,
+        };
         if let Some((_, why)) = alarms.check(w) {
             abort.get_or_insert(why);
         }
         for ch in ["depth", "heading"] {
             let age = w.age(ch);
             if age > self.cfg.sensor_timeout_s && now - start > self.cfg.sensor_timeout_s {
-                abort.get_or_insert(format!("sensor timeout: no `{ch}` for {:.1} s", age.min(now - start)));
+                abort.get_or_insert(format!(
+                    "sensor timeout: no `{ch}` for {:.1} s",
+                    age.min(now - start)
+                ));
             }
         }
         if w.age("housing") > self.cfg.housing_timeout_s && now - start > self.cfg.housing_timeout_s {
@@ -173,13 +187,24 @@ impl Supervisor {
                 self.nav_bad_since = None;
             }
             if w.fix_stale {
-                warn("no USBL fix for longer than its timeout".into(), &mut raised, &mut self.warned);
+                warn(
+                    "no USBL fix for longer than its timeout".into(),
+                    &mut raised,
+                    &mut self.warned,
+                );
             }
             if w.dvl_stale {
-                warn("no DVL bottom lock for longer than its timeout".into(), &mut raised, &mut self.warned);
+                warn(
+                    "no DVL bottom lock for longer than its timeout".into(),
+                    &mut raised,
+                    &mut self.warned,
+                );
             }
         } else if now - start > self.cfg.nav_init_timeout_s {
-            abort.get_or_insert(format!("navigation lost: not initialised after {:.0} s", self.cfg.nav_init_timeout_s));
+            abort.get_or_insert(format!(
+                "navigation lost: not initialised after {:.0} s",
+                self.cfg.nav_init_timeout_s
+            ));
         }
         if self.level < SafetyLevel::Warning && !self.warned.is_empty() {
             self.level = SafetyLevel::Warning;
@@ -198,10 +223,18 @@ impl Supervisor {
                 self.level = SafetyLevel::Emergency;
                 raised.push(format!(
                     "emergency: {}; thrusters off",
-                    if blind { "no depth sensor while aborting" } else { "abort did not reach the surface in time" }
+                    if blind {
+                        "no depth sensor while aborting"
+                    } else {
+                        "abort did not reach the surface in time"
+                    }
                 ));
             }
         }
-        Verdict { level: self.level, raised, abort_reason: self.abort_reason.clone() }
+        Verdict {
+            level: self.level,
+            raised,
+            abort_reason: self.abort_reason.clone(),
+        }
     }
 }

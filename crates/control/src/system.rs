@@ -105,7 +105,12 @@ pub struct CycleReport {
 impl ControlSystem {
     /// Builds the architecture for a compiled mission (or none: pure teleoperation) in a mode, with the
     /// operator's script (empty when there is no operator).
-    pub fn new(cfg: ControlConfig, mission: Option<PetriNet>, mode: Mode, operator: OperatorScript) -> Result<Self, ControlError> {
+    pub fn new(
+        cfg: ControlConfig,
+        mission: Option<PetriNet>,
+        mode: Mode,
+        operator: OperatorScript,
+    ) -> Result<Self, ControlError> {
         if !(cfg.period_s > 0.0 && cfg.period_s <= 1.0) {
             return Err(ControlError::BadField("period_s"));
         }
@@ -113,9 +118,13 @@ impl ControlSystem {
         let mut aal = VehicleAal::default();
         if mission.is_none() {
             if mode != Mode::Teleoperated {
-                return Err(ControlError::Mode(format!("a {} dive needs a mission", mode.name())));
+                return Err(ControlError::Mode(format!(
+                    "a {} dive needs a mission",
+                    mode.name()
+                )));
             }
-            aal.behaviours.enable("Teleoperation".into(), None, 80, Box::new(Teleoperation));
+            aal.behaviours
+                .enable("Teleoperation".into(), None, 80, Box::new(Teleoperation));
         }
         Ok(Self {
             perception: Perception::new(cfg.nav.clone(), cfg.environment.clone()),
@@ -162,7 +171,12 @@ impl ControlSystem {
     }
 
     /// One control cycle at `now`. Every message read and produced is passed to `log`.
-    pub fn cycle(&mut self, now: Time, vehicle: &mut dyn VehicleInterface, log: &mut dyn FnMut(&Message)) -> CycleReport {
+    pub fn cycle(
+        &mut self,
+        now: Time,
+        vehicle: &mut dyn VehicleInterface,
+        log: &mut dyn FnMut(&Message),
+    ) -> CycleReport {
         let dt = self.cfg.period_s;
         self.cycles += 1;
         let mut inbox = std::mem::take(&mut self.inbox);
@@ -178,7 +192,9 @@ impl ControlSystem {
         if let Some(m) = op.mode
             && m != self.mode
         {
-            self.aal.events.push(format!("mode {} -> {}", self.mode.name(), m.name()));
+            self.aal
+                .events
+                .push(format!("mode {} -> {}", self.mode.name(), m.name()));
             self.mode = m;
         }
 
@@ -192,7 +208,10 @@ impl ControlSystem {
         // Conditions the mission may test.
         let c = &mut self.aal.conditions;
         c.clear();
-        let alarms = crate::behaviours::Alarms { max_temperature_c: self.cfg.safety.max_temperature_c, max_pressure_pa: self.cfg.safety.max_pressure_pa };
+        let alarms = crate::behaviours::Alarms {
+            max_temperature_c: self.cfg.safety.max_temperature_c,
+            max_pressure_pa: self.cfg.safety.max_pressure_pa,
+        };
         if let Some((ev, _)) = alarms.check(&world) {
             c.push(ev);
             c.push("alarm");
@@ -206,7 +225,10 @@ impl ControlSystem {
         if world.obstacle_ahead {
             c.push("obstacle_ahead");
         }
-        if world.depth_measured_m.is_some_and(|z| z < self.cfg.safety.surface_depth_m) {
+        if world
+            .depth_measured_m
+            .is_some_and(|z| z < self.cfg.safety.surface_depth_m)
+        {
             c.push("at_surface");
         }
 
@@ -218,7 +240,14 @@ impl ControlSystem {
             match ex.step(now, &events, &mut self.aal) {
                 Ok(s) => {
                     if s != MissionState::Running {
-                        self.aal.events.push(format!("mission {}", if s == MissionState::Succeeded { "succeeded" } else { "failed" }));
+                        self.aal.events.push(format!(
+                            "mission {}",
+                            if s == MissionState::Succeeded {
+                                "succeeded"
+                            } else {
+                                "failed"
+                            }
+                        ));
                     }
                     self.mission_state = Some(s);
                     if s == MissionState::Failed {
@@ -234,13 +263,25 @@ impl ControlSystem {
         }
 
         // Behaviours.
-        let ctx = Context { world: &world, operator: &op, mode: self.mode, dt };
+        let ctx = Context {
+            world: &world,
+            operator: &op,
+            mode: self.mode,
+            dt,
+        };
         let mut proposals = Vec::with_capacity(self.aal.behaviours.slots.len());
         for slot in self.aal.behaviours.slots.iter_mut().filter(|s| s.enabled) {
             let out = slot.behaviour.step(&ctx);
             if let Some(Side::Camera { on, rate_hz }) = out.side {
                 vehicle.camera(now, on, rate_hz);
-                self.aal.events.push(format!("camera {}", if on { format!("on at {rate_hz} Hz") } else { "off".into() }));
+                self.aal.events.push(format!(
+                    "camera {}",
+                    if on {
+                        format!("on at {rate_hz} Hz")
+                    } else {
+                        "off".into()
+                    }
+                ));
             }
             match out.status {
                 Status::Running => proposals.push((slot.priority, out.proposal)),
@@ -325,7 +366,17 @@ impl ControlSystem {
         self.aal.behaviours.clear();
         self.aal.pending.clear();
         let reason = self.supervisor.abort_reason().unwrap_or("abort").to_string();
-        self.aal.events.push(format!("mission aborted: {reason}; surfacing"));
-        self.aal.behaviours.enable("Surface(abort)".into(), None, u8::MAX, Box::new(Surface { speed_mps: 0.3, surface_depth_m: self.cfg.safety.surface_depth_m }));
+        self.aal
+            .events
+            .push(format!("mission aborted: {reason}; surfacing"));
+        self.aal.behaviours.enable(
+            "Surface(abort)".into(),
+            None,
+            u8::MAX,
+            Box::new(Surface {
+                speed_mps: 0.3,
+                surface_depth_m: self.cfg.safety.surface_depth_m,
+            }),
+        );
     }
 }

@@ -49,7 +49,11 @@ pub struct VelocityController {
 impl VelocityController {
     /// A controller with empty integrators.
     pub fn new(cfg: VelocityConfig) -> Self {
-        Self { cfg, integral: [0.0; 4], saturated: [0.0; 4] }
+        Self {
+            cfg,
+            integral: [0.0; 4],
+            saturated: [0.0; 4],
+        }
     }
 
     /// The integral terms, N / N·m.
@@ -65,9 +69,12 @@ impl VelocityController {
             let e = sp - velocity[d];
             // Conditional integration: stop winding in the direction the thrusters cannot follow.
             if !(self.saturated[d] != 0.0 && e.signum() == self.saturated[d]) && e.is_finite() {
-                self.integral[d] = (self.integral[d] + c.ki[d] * e * dt).clamp(-c.integral_limit[d], c.integral_limit[d]);
+                self.integral[d] =
+                    (self.integral[d] + c.ki[d] * e * dt).clamp(-c.integral_limit[d], c.integral_limit[d]);
             }
-            let ff = c.linear_damping[d] * sp + c.quadratic_damping[d] * sp * sp.abs() + if d == 2 { c.net_buoyancy_n } else { 0.0 };
+            let ff = c.linear_damping[d] * sp
+                + c.quadratic_damping[d] * sp * sp.abs()
+                + if d == 2 { c.net_buoyancy_n } else { 0.0 };
             let out = ff + c.kp[d] * e + self.integral[d];
             if out.is_finite() { out } else { 0.0 }
         })
@@ -77,7 +84,11 @@ impl VelocityController {
     pub fn saturation_feedback(&mut self, demand: [f64; 4], achieved: [f64; 4]) {
         for d in 0..4 {
             let short = demand[d] - achieved[d];
-            self.saturated[d] = if short.abs() > 1e-6 * (1.0 + demand[d].abs()) { short.signum() } else { 0.0 };
+            self.saturated[d] = if short.abs() > 1e-6 * (1.0 + demand[d].abs()) {
+                short.signum()
+            } else {
+                0.0
+            };
         }
     }
 

@@ -14,7 +14,12 @@ use support::{Sample, fly};
 /// quick; everything else (sensors, boat, USBL, current) is the preset's.
 fn rocky() -> ScenarioConfig {
     let mut cfg = ScenarioConfig::preset("mequinenza").unwrap();
-    cfg.world.area = sim::world::Area { north_min_m: -3.0, east_min_m: -3.0, north_len_m: 12.0, east_len_m: 9.0 };
+    cfg.world.area = sim::world::Area {
+        north_min_m: -3.0,
+        east_min_m: -3.0,
+        north_len_m: 12.0,
+        east_len_m: 9.0,
+    };
     cfg.world.cell_m = 0.02;
     cfg.camera.enabled = false;
     cfg.faults.clear();
@@ -26,7 +31,9 @@ fn shipped(name: &str) -> String {
 }
 
 fn active(s: &Sample, behaviour: &str) -> bool {
-    s.mission.as_ref().is_some_and(|m| m.active.iter().any(|a| a.starts_with(behaviour)))
+    s.mission
+        .as_ref()
+        .is_some_and(|m| m.active.iter().any(|a| a.starts_with(behaviour)))
 }
 
 fn rms(v: &[f64]) -> f64 {
@@ -53,13 +60,28 @@ fn autonomous_bottom_inspection_over_the_rocky_bottom() {
     let seabed = sim::build_seabed(&cfg).unwrap();
     let src = shipped("bottom-inspection.mcl");
     let (_, net, _) = mission::load(&src, &mission::Catalogue::ictineu()).unwrap();
-    let wps = net.tasks.iter().find(|t| t.behaviour == "BottomInspection").unwrap().points("waypoints").unwrap();
+    let wps = net
+        .tasks
+        .iter()
+        .find(|t| t.behaviour == "BottomInspection")
+        .unwrap()
+        .points("waypoints")
+        .unwrap();
     let start = VehicleState::at_rest([0.0, 0.0, 23.5], 0.0);
     let run = fly(&cfg, &seabed, start, &src, Mode::Autonomous, 900.0);
     let last = run.last().unwrap();
-    assert_eq!(last.report.mission, Some(mission::MissionState::Succeeded), "{:?}", last.mission);
+    assert_eq!(
+        last.report.mission,
+        Some(mission::MissionState::Succeeded),
+        "{:?}",
+        last.mission
+    );
     let inspecting: Vec<&Sample> = run.iter().filter(|s| active(s, "BottomInspection")).collect();
-    assert!(inspecting.len() > 1000, "inspection lasted only {} cycles", inspecting.len());
+    assert!(
+        inspecting.len() > 1000,
+        "inspection lasted only {} cycles",
+        inspecting.len()
+    );
     let t0 = inspecting[0].time;
     let (mut ct, mut alt, mut head) = (vec![], vec![], 0.0f64);
     for s in &inspecting {
@@ -81,7 +103,11 @@ fn autonomous_bottom_inspection_over_the_rocky_bottom() {
     );
     assert!(ct_rms <= 0.10, "cross-track RMS {ct_rms:.3} m");
     assert!(alt_rms <= 0.08, "altitude RMS {alt_rms:.3} m");
-    assert!(head.to_degrees() <= 2.0, "heading error {:.2}°", head.to_degrees());
+    assert!(
+        head.to_degrees() <= 2.0,
+        "heading error {:.2}°",
+        head.to_degrees()
+    );
 }
 
 #[test]
@@ -89,21 +115,50 @@ fn keep_depth_holds_within_5_cm() {
     let cfg = rocky();
     let seabed = sim::build_seabed(&cfg).unwrap();
     let src = "mission \"hold\" {\n  parallel any {\n    KeepDepth(depth_m = 24)\n    KeepHeading(heading_deg = 30)\n    wait 150\n  }\n}\n";
-    let run = fly(&cfg, &seabed, VehicleState::at_rest([1.0, 0.0, 23.0], 0.0), src, Mode::Autonomous, 200.0);
-    assert_eq!(run.last().unwrap().report.mission, Some(mission::MissionState::Succeeded));
-    let errs: Vec<f64> = run.iter().filter(|s| s.time > 40.0).map(|s| s.truth.eta[2] - 24.0).collect();
+    let run = fly(
+        &cfg,
+        &seabed,
+        VehicleState::at_rest([1.0, 0.0, 23.0], 0.0),
+        src,
+        Mode::Autonomous,
+        200.0,
+    );
+    assert_eq!(
+        run.last().unwrap().report.mission,
+        Some(mission::MissionState::Succeeded)
+    );
+    let errs: Vec<f64> = run
+        .iter()
+        .filter(|s| s.time > 40.0)
+        .map(|s| s.truth.eta[2] - 24.0)
+        .collect();
     let worst = errs.iter().map(|e| e.abs()).fold(0.0, f64::max);
-    eprintln!("keep depth: RMS {:.4} m, worst {worst:.4} m over {} cycles", rms(&errs), errs.len());
+    eprintln!(
+        "keep depth: RMS {:.4} m, worst {worst:.4} m over {} cycles",
+        rms(&errs),
+        errs.len()
+    );
     assert!(worst <= 0.05, "depth error up to {worst:.3} m");
 }
 
 #[test]
 fn an_injected_leak_aborts_within_one_cycle_and_surfaces() {
     let mut cfg = rocky();
-    cfg.faults = vec![sim::sensors::FaultConfig::Leak { time_s: 40.0, housing: "batteries".into(), pressure_rise_pa_per_s: 50.0 }];
+    cfg.faults = vec![sim::sensors::FaultConfig::Leak {
+        time_s: 40.0,
+        housing: "batteries".into(),
+        pressure_rise_pa_per_s: 50.0,
+    }];
     let seabed = sim::build_seabed(&cfg).unwrap();
     let src = shipped("leak-handling.mcl");
-    let run = fly(&cfg, &seabed, VehicleState::at_rest([0.0, 0.0, 10.0], 0.0), &src, Mode::Autonomous, 200.0);
+    let run = fly(
+        &cfg,
+        &seabed,
+        VehicleState::at_rest([0.0, 0.0, 10.0], 0.0),
+        &src,
+        Mode::Autonomous,
+        200.0,
+    );
     let first_leak = run
         .iter()
         .position(|s| s.report.world.housings.iter().any(|h| h.leak))
@@ -116,10 +171,21 @@ fn an_injected_leak_aborts_within_one_cycle_and_surfaces() {
     assert_eq!(m.state, "aborted");
     assert!(m.abort_reason.as_deref().unwrap().contains("leak"), "{m:?}");
     assert!(m.active.iter().any(|a| a.starts_with("Surface")), "{m:?}");
-    assert!(s.report.setpoint[2] < run[first_leak - 1].report.setpoint[2] && s.report.setpoint[2] < 0.0, "heave setpoint {:?}", s.report.setpoint);
+    assert!(
+        s.report.setpoint[2] < run[first_leak - 1].report.setpoint[2] && s.report.setpoint[2] < 0.0,
+        "heave setpoint {:?}",
+        s.report.setpoint
+    );
     let surfaced = run.iter().find(|s| s.truth.eta[2] < 0.3).map(|s| s.time);
-    eprintln!("leak seen at {:.1} s, aborted in the same cycle, at the surface at {surfaced:?} s", s.time);
-    assert!(surfaced.is_some_and(|t| t < s.time + 80.0), "did not reach the surface: {:?}", run.last().unwrap().truth.eta);
+    eprintln!(
+        "leak seen at {:.1} s, aborted in the same cycle, at the surface at {surfaced:?} s",
+        s.time
+    );
+    assert!(
+        surfaced.is_some_and(|t| t < s.time + 80.0),
+        "did not reach the surface: {:?}",
+        run.last().unwrap().truth.eta
+    );
 }
 
 #[test]
@@ -128,9 +194,30 @@ fn debug_trace() {
     let cfg = rocky();
     let seabed = sim::build_seabed(&cfg).unwrap();
     let src = "mission \"hold\" {\n  parallel any {\n    KeepDepth(depth_m = 24)\n    KeepHeading(heading_deg = 30)\n    wait 150\n  }\n}\n";
-    let run = fly(&cfg, &seabed, VehicleState::at_rest([1.0, 0.0, 9.0], 0.0), src, Mode::Autonomous, 100.0);
+    let run = fly(
+        &cfg,
+        &seabed,
+        VehicleState::at_rest([1.0, 0.0, 9.0], 0.0),
+        src,
+        Mode::Autonomous,
+        100.0,
+    );
     for s in run.iter().step_by(10) {
         let w = &s.report.world;
-        eprintln!("{:6.1} u {:6.3}/{:6.3} v {:6.3}/{:6.3} yaw {:6.3}/{:6.3} sp {:6.3} {:6.3} r {:6.3}/{:6.3} dvl_stale {}", s.time, s.truth.nu[0], w.velocity[0], s.truth.nu[1], w.velocity[1], s.truth.eta[5], w.pose[3], s.report.setpoint[0], s.report.setpoint[1], s.truth.nu[5], w.velocity[3], w.dvl_stale);
+        eprintln!(
+            "{:6.1} u {:6.3}/{:6.3} v {:6.3}/{:6.3} yaw {:6.3}/{:6.3} sp {:6.3} {:6.3} r {:6.3}/{:6.3} dvl_stale {}",
+            s.time,
+            s.truth.nu[0],
+            w.velocity[0],
+            s.truth.nu[1],
+            w.velocity[1],
+            s.truth.eta[5],
+            w.pose[3],
+            s.report.setpoint[0],
+            s.report.setpoint[1],
+            s.truth.nu[5],
+            w.velocity[3],
+            w.dvl_stale
+        );
     }
 }

@@ -24,7 +24,14 @@ impl<'a> SimPlant<'a> {
         vehicle.set_current(cfg.water.current_ned_m_s);
         let mut suite = SensorSuite::new(cfg, relief);
         suite.advance(vehicle.state().sample(0.0));
-        Self { vehicle, suite, time: 0.0, tick: cfg.tick_s, setpoints: [0.0; 6], camera_on: false }
+        Self {
+            vehicle,
+            suite,
+            time: 0.0,
+            tick: cfg.tick_s,
+            setpoints: [0.0; 6],
+            camera_on: false,
+        }
     }
 }
 
@@ -74,7 +81,14 @@ pub struct Sample {
 }
 
 /// Flies `mission` (MCL source) until it ends or `max_s`, one sample per cycle.
-pub fn fly(cfg: &ScenarioConfig, relief: &dyn Relief, start: VehicleState, mission: &str, mode: Mode, max_s: f64) -> Vec<Sample> {
+pub fn fly(
+    cfg: &ScenarioConfig,
+    relief: &dyn Relief,
+    start: VehicleState,
+    mission: &str,
+    mode: Mode,
+    max_s: f64,
+) -> Vec<Sample> {
     let (_, net, _) = mission::load(mission, &mission::Catalogue::ictineu()).expect("mission");
     let ccfg = control_config(cfg);
     let period = ccfg.period_s;
@@ -90,8 +104,16 @@ pub fn fly(cfg: &ScenarioConfig, relief: &dyn Relief, start: VehicleState, missi
                 status = Some(s.clone());
             }
         });
-        out.push(Sample { time: now, truth: *plant.vehicle.state(), report: report.clone(), mission: status });
-        let ended = matches!(report.mission, Some(mission::MissionState::Succeeded) | Some(mission::MissionState::Failed));
+        out.push(Sample {
+            time: now,
+            truth: *plant.vehicle.state(),
+            report: report.clone(),
+            mission: status,
+        });
+        let ended = matches!(
+            report.mission,
+            Some(mission::MissionState::Succeeded) | Some(mission::MissionState::Failed)
+        );
         if ended || now >= max_s {
             break;
         }
