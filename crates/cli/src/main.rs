@@ -4,16 +4,22 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-mod import_cmd;
+mod demo;
 mod dive;
+mod import_cmd;
 mod log;
 mod mission_cmd;
 mod mosaic_cmd;
 mod navigate;
+mod report_cmd;
 mod simulate;
 
 #[derive(Parser)]
-#[command(name = "inspecsub", version, about = "Underwater visual inspection: from a dive to a georeferenced photomosaic")]
+#[command(
+    name = "inspecsub",
+    version,
+    about = "Underwater visual inspection: from a dive to a georeferenced photomosaic"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -39,6 +45,13 @@ enum Command {
     /// Navigate a dive (EKF of §4, outlier gates, late USBL fixes; `--smooth` for the smoothed
     /// trajectory) into DIVE/nav.csv, with a report of every sensor and, on simulated dives, the error.
     Navigate(navigate::NavigateArgs),
+    /// The whole chain on a simulated dive: simulate, navigate, mosaic, count mussels, report.
+    Demo(demo::DemoArgs),
+    /// Write DIVE/report.html: mission timeline, trajectories and errors, coverage, mosaic, figures.
+    Report(report_cmd::ReportArgs),
+    /// Count zebra mussels on the dive's mosaic: DIVE/targets.csv, DIVE/density.csv, precision/recall
+    /// against the simulator's truth.
+    Targets(report_cmd::TargetsArgs),
     /// Fly a simulated dive (vehicle, surface unit, sensors, camera) into a dive folder with its truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -58,6 +71,9 @@ fn main() -> ExitCode {
         Command::Mosaic(args) => mosaic_cmd::run(args),
         Command::Navigate(args) => navigate::run(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Demo(args) => demo::run(args),
+        Command::Report(args) => report_cmd::run_report(args).map(|_| ()),
+        Command::Targets(args) => report_cmd::run_targets(args).map(|_| ()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -87,7 +87,7 @@ fn read_damaged(dir: &Path, bytes: &[u8]) -> (Vec<Message>, Option<inspecsub_io:
         .map(|m| m.unwrap_or_else(|e| panic!("read failed: {e}")))
         .collect();
     assert_eq!(reader.message_count(), messages.len() as u64);
-    if bytes.len() % 5 == 0 {
+    if bytes.len().is_multiple_of(5) {
         assert_eq!(reader.messages().unwrap().count(), messages.len());
     }
     (messages, reader.recovery().cloned())

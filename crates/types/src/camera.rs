@@ -84,7 +84,10 @@ mod tests {
         for &(u, v) in &[(0.0, 0.0), (767.0, 575.0), (383.5, 287.5), (100.0, 500.0)] {
             let (x, y) = cam.unproject_normalised(u, v);
             let (u2, v2) = cam.project_normalised(x, y);
-            assert!((u - u2).abs() < 1e-6 && (v - v2).abs() < 1e-6, "{u},{v} -> {u2},{v2}");
+            assert!(
+                (u - u2).abs() < 1e-6 && (v - v2).abs() < 1e-6,
+                "{u},{v} -> {u2},{v2}"
+            );
         }
     }
 }

@@ -389,7 +389,11 @@ mod tests {
 
     #[test]
     fn nan_is_rejected_with_its_field_named() {
-        let m = Message::Depth(Depth { time: 1.0, depth_m: f64::NAN, variance_m2: 0.01 });
+        let m = Message::Depth(Depth {
+            time: 1.0,
+            depth_m: f64::NAN,
+            variance_m2: 0.01,
+        });
         let e = m.check_finite().unwrap_err();
         assert_eq!((e.channel, e.field), ("depth", "depth_m"));
         let m = Message::Dvl(DvlVelocity {
@@ -425,6 +429,9 @@ mod tests {
         });
         let bytes = m.to_json().unwrap();
         assert_eq!(Message::from_json(m.channel(), &bytes).unwrap(), m);
-        assert!(matches!(Message::from_json("nope", &bytes), Err(FromJsonError::UnknownChannel(_))));
+        assert!(matches!(
+            Message::from_json("nope", &bytes),
+            Err(FromJsonError::UnknownChannel(_))
+        ));
     }
 }

@@ -1,0 +1,132 @@
+//! `inspecsub demo`: the whole chain on a simulated dive — fly, navigate with smoothing, mosaic, count
+//! mussels, report — with the time of each step and the key figures at the end.
+
+use crate::{mosaic_cmd, navigate, report_cmd, simulate};
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Dive folder to write.
+    #[arg(long, default_value = "demo-dive")]
+    pub out: PathBuf,
+    /// Simulator preset.
+    #[arg(long, default_value = "mequinenza")]
+    pub preset: String,
+    /// Seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Length of the simulated dive, s: the first lanes of the preset's survey (the whole 6 × 3 m
+    /// survey takes the preset's own duration; pass it to fly all of it).
+    #[arg(long, default_value_t = 150.0)]
+    pub duration: f64,
+}
+
+/// Builds a subcommand's arguments the way its command line would, so the demo keeps every default.
+fn parse_args<A: clap::Args>(argv: &[&std::ffi::OsStr]) -> Result<A> {
+    #[derive(clap::Parser)]
+    struct Wrap<A: clap::Args> {
+        #[command(flatten)]
+        inner: A,
+    }
+    let argv = std::iter::once(std::ffi::OsStr::new("inspecsub")).chain(argv.iter().copied());
+    Ok(<Wrap<A> as clap::Parser>::try_parse_from(argv)?.inner)
+}
+
+/// Runs the demo.
+pub fn run(args: DemoArgs) -> Result<()> {
+    let dive = args.out.clone();
+    let mut times: Vec<(&str, f64)> = Vec::new();
+    let mut step = |name: &'static str, f: &mut dyn FnMut() -> Result<()>| -> Result<()> {
+        eprintln!("\n== {name} ==");
+        let t = Instant::now();
+        f()?;
+        times.push((name, t.elapsed().as_secs_f64()));
+        Ok(())
+    };
+    step("simulate the dive", &mut || {
+        simulate::run(simulate::SimulateArgs {
+            preset: Some(args.preset.clone()),
+            world: None,
+            seed: args.seed,
+            duration: Some(args.duration),
+            out: dive.clone(),
+            quiet: false,
+        })
+    })?;
+    step("navigate (EKF + smoother)", &mut || {
+        navigate::run(navigate::NavigateArgs {
+            dive: dive.clone(),
+            smooth: true,
+            config: None,
+        })
+    })?;
+    step("mosaic", &mut || {
+        mosaic_cmd::run(parse_args::<mosaic_cmd::MosaicArgs>(&[dive.as_os_str()])?)
+    })?;
+    let mut outcome = None;
+    step("count mussels", &mut || {
+        outcome = Some(report_cmd::run_targets(report_cmd::TargetsArgs {
+            dive: dive.clone(),
+            min_diameter: 0.01,
+            max_diameter: 0.03,
+            min_contrast: 0.2,
+        })?);
+        Ok(())
+    })?;
+    step("report", &mut || {
+        report_cmd::run_report(report_cmd::ReportArgs { dive: dive.clone() }).map(|_| ())
+    })?;
+
+    println!("\nINSPECSUB demo — done. Files in {}:", dive.display());
+    for f in [
+        "log.mcap",
+        "images/",
+        "nav.csv",
+        "mosaic.tif",
+        "mosaic.png",
+        "mosaic.json",
+        "targets.csv",
+        "density.csv",
+        "report.html",
+    ] {
+        let p = dive.join(f.trim_end_matches('/'));
+        if p.exists() {
+            println!("  {}", p.display());
+        }
+    }
+    println!("Time per step:");
+    for (name, s) in &times {
+        println!("  {name:<28} {s:7.1} s");
+    }
+    println!(
+        "  {:<28} {:7.1} s",
+        "total",
+        times.iter().map(|t| t.1).sum::<f64>()
+    );
+    if let Ok(data) = report::dive::gather(&dive) {
+        println!("Key figures:");
+        for (k, v) in data
+            .summary
+            .iter()
+            .filter(|(k, _)| k.contains("RMSE") || k.contains("Mosaic") || k.contains("error"))
+        {
+            println!("  {k}: {v}");
+        }
+    }
+    if let Some(o) = outcome
+        && let Some(s) = o.score
+    {
+        println!(
+            "  Mussels: {} found, precision {:.3}, recall {:.3} against truth",
+            o.found.len(),
+            s.precision,
+            s.recall
+        );
+    }
+    println!("Open {} in a browser.", dive.join("report.html").display());
+    Ok(())
+}
