@@ -21,7 +21,7 @@ pub struct DemoArgs {
     pub seed: Option<u64>,
     /// Length of the simulated dive, s: the first lanes of the preset's survey (the whole 6 × 3 m
     /// survey takes the preset's own duration; pass it to fly all of it).
-    #[arg(long, default_value_t = 150.0)]
+    #[arg(long, default_value_t = 90.0)]
     pub duration: f64,
 }
 

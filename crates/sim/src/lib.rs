@@ -11,6 +11,7 @@
 //!
 //! Running a dive from code:
 //! ```no_run
+//! use inspecsub_sim as sim;
 //! let cfg = sim::ScenarioConfig::preset("mequinenza").unwrap();
 //! let summary = sim::run_scenario(&cfg, std::path::Path::new("DIVE"), &mut |p| {
 //!     eprintln!("{:.0}/{:.0} s", p.sim_time_s, p.duration_s)
