@@ -257,7 +257,13 @@ fn fmt_opt(v: Option<f64>, unit: &str, scale: f64, digits: usize) -> String {
 
 /// Gathers everything the report shows from the dive folder.
 pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
-    let (info, messages, recovery) = dive_io::read_dive_messages(dive)?;
+    // Arrival order for the navigator (a USBL fix arrives seconds after the ping time it carries), time
+    // order for everything else.
+    let reader = dive_io::DiveReader::open(dive)?;
+    let (info, recovery) = (reader.info().clone(), reader.recovery().cloned());
+    let arrival: Vec<Message> = reader.messages_in_file_order()?.collect::<Result<_, _>>()?;
+    let mut messages = arrival.clone();
+    messages.sort_by(|a, b| a.time().total_cmp(&b.time()));
     let mut d = ReportData {
         title: format!("INSPECSUB dive report — {}", dive.display()),
         ..Default::default()
@@ -399,7 +405,7 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
         .map(|k| t0 + k as f64 * 0.5)
         .take_while(|t| *t <= t1)
         .collect();
-    let run = nav::run(messages.iter().cloned(), &times, &nav_cfg, true);
+    let run = nav::run(arrival, &times, &nav_cfg, true);
     let truth = nav::evaluate::Truth::new(truth_poses.clone());
     d.tracks.push(Track {
         name: "USBL fixes".into(),
