@@ -216,12 +216,11 @@ impl Level {
         sum
     }
 
-    /// The next coarser level (2×2 aggregates).
-    fn coarsen(&self) -> Level {
-        let (w, h) = (self.w.div_ceil(2), self.h.div_ceil(2));
+    /// A level of `w`×`h` cells (plus a one-cell border) with no couplings yet.
+    fn empty(w: usize, h: usize) -> Level {
         let nx = w + 2;
         let n = nx * (h + 2);
-        let mut c = Level {
+        Level {
             w,
             h,
             nx,
@@ -234,7 +233,14 @@ impl Level {
             x: vec![0.0; n],
             b: vec![0.0; n],
             r: vec![0.0; n],
-        };
+        }
+    }
+
+    /// The next coarser level (2×2 aggregates).
+    fn coarsen(&self) -> Level {
+        let (w, h) = (self.w.div_ceil(2), self.h.div_ceil(2));
+        let mut c = Level::empty(w, h);
+        let nx = c.nx;
         let fnx = self.nx;
         for cy in 0..h {
             for cx in 0..w {
@@ -469,22 +475,8 @@ impl PoissonSolver {
     }
 
     fn finest_level(&self, w: usize, h: usize, kind: &[CellKind], rhs: &[f32], s: f32, x: &[f32]) -> Level {
-        let nx = w + 2;
-        let n = nx * (h + 2);
-        let mut l = Level {
-            w,
-            h,
-            nx,
-            wx: vec![0.0; n],
-            wy: vec![0.0; n],
-            screen: vec![-1.0; n],
-            dirichlet: vec![0.0; n],
-            inv_diag: Vec::new(),
-            diag: Vec::new(),
-            x: vec![0.0; n],
-            b: vec![0.0; n],
-            r: vec![0.0; n],
-        };
+        let mut l = Level::empty(w, h);
+        let nx = l.nx;
         let k = |xx: usize, yy: usize| kind[yy * w + xx];
         for yy in 0..h {
             for xx in 0..w {
