@@ -12,15 +12,15 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use control::{Actuators, ControlConfig, ControlSystem, Mode, OperatorScript, Sensors};
+use control::simulation::{SimPlant, control_config};
+use control::{ControlSystem, Mode, OperatorScript};
 use indicatif::{ProgressBar, ProgressStyle};
 use sim::camera::Renderer;
 use sim::suite::ImageRequest;
-use sim::{ScenarioConfig, SensorSuite, Vehicle, VehicleState};
-use std::collections::HashSet;
+use sim::{ScenarioConfig, VehicleState};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use types::{Message, ThrusterSetpoints, Time};
+use types::Message;
 
 /// Arguments of `inspecsub dive`.
 #[derive(Args, Debug)]
@@ -114,50 +114,6 @@ fn parse_fault(s: &str) -> Result<sim::sensors::FaultConfig> {
             "--inject `{s}`: unknown fault (leak, leak:HOUSING, overheat, overheat:HOUSING, silent:CHANNEL:SECONDS)"
         ),
     })
-}
-
-/// The simulator behind the control crate's interface: the vehicle's dynamics stepped from the
-/// thruster setpoints, the sensor suite fed its true state; truth goes to the log, not to the control.
-struct SimPlant<'a> {
-    vehicle: Vehicle,
-    suite: SensorSuite<'a>,
-    time: Time,
-    tick: f64,
-    setpoints: [f64; 6],
-    camera_on: bool,
-    truth: Vec<Message>,
-    kept_images: HashSet<String>,
-}
-
-impl Sensors for SimPlant<'_> {
-    fn read(&mut self, now: Time, out: &mut Vec<Message>) {
-        while self.time + 0.5 * self.tick < now {
-            self.vehicle.step(&self.setpoints, self.tick);
-            self.time += self.tick;
-            self.suite.advance(self.vehicle.state().sample(self.time));
-        }
-        for m in self.suite.drain(now) {
-            match m {
-                Message::TruthPose(_) | Message::TruthBoat(_) => self.truth.push(m),
-                Message::Image(ref e) => {
-                    if self.camera_on {
-                        self.kept_images.insert(e.file.clone());
-                        out.push(m);
-                    }
-                }
-                m => out.push(m),
-            }
-        }
-    }
-}
-
-impl Actuators for SimPlant<'_> {
-    fn thrusters(&mut self, sp: &ThrusterSetpoints) {
-        self.setpoints = sp.setpoints;
-    }
-    fn camera(&mut self, _: Time, on: bool, _: f64) {
-        self.camera_on = on;
-    }
 }
 
 /// What a dive flew, for callers that go on with the folder (the demo).
@@ -255,11 +211,7 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
     } else {
         None
     };
-    let mut ccfg = ControlConfig::default();
-    ccfg.allocation.thrust_matrix = cfg.vehicle.thrust_matrix();
-    ccfg.allocation.max_thrust_n = cfg.vehicle.max_thrust_n;
-    ccfg.allocation.reverse_thrust_ratio = cfg.vehicle.reverse_thrust_ratio;
-    ccfg.velocity.net_buoyancy_n = cfg.vehicle.net_buoyancy_n;
+    let mut ccfg = control_config(&cfg);
     // The virtual cage: the modelled bottom and a margin around it (transects may leave the model).
     let (area, cage_margin) = (seabed.area(), 15.0);
     ccfg.safety.cage = Some(control::supervisor::Cage {
@@ -292,21 +244,10 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
     );
     writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r")?;
 
+    // The simulator behind the control crate's interface; truth goes to the log, not to the control.
     let start = VehicleState::at_rest([x0, y0, z0], h0.to_radians());
-    let mut vehicle = Vehicle::new(cfg.vehicle.clone(), start);
-    vehicle.set_current(cfg.water.current_ned_m_s);
-    let mut suite = SensorSuite::new(&cfg, &seabed);
-    suite.advance(vehicle.state().sample(0.0));
-    let mut plant = SimPlant {
-        vehicle,
-        suite,
-        time: 0.0,
-        tick: cfg.tick_s,
-        setpoints: [0.0; 6],
-        camera_on: false,
-        truth: vec![],
-        kept_images: HashSet::new(),
-    };
+    let mut plant = SimPlant::new(&cfg, &seabed, start);
+    plant.record_truth = true;
 
     let bar = ProgressBar::new(1000);
     bar.set_style(

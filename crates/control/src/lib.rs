@@ -20,6 +20,8 @@ pub mod coordinator;
 pub mod interface;
 pub mod operator;
 pub mod perception;
+#[cfg(feature = "sim")]
+pub mod simulation;
 pub mod supervisor;
 pub mod system;
 pub mod velocity;

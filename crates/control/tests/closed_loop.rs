@@ -103,19 +103,44 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         "inspection lasted only {} cycles",
         inspecting.len()
     );
-    let first = inspecting[0];
-    let placement = [
-        first.truth.eta[0] - first.report.world.pose[0],
-        first.truth.eta[1] - first.report.world.pose[1],
-    ];
+    // The pattern is anchored once the navigation-quality gate lets it go: the first inspection cycle at
+    // which the averaged odometry → {W} offset has run for the settling time (or the gate's time-out).
+    let since = inspecting[0].time;
+    let settle = control::behaviours::DEFAULT_SETTLE_S;
+    let first = *inspecting
+        .iter()
+        .find(|s| {
+            settle <= 0.0
+                || s.report.world.odometry_offset.is_some_and(|o| o.age_s >= settle)
+                || s.time - since >= settle + 60.0
+        })
+        .unwrap();
+    let w = &first.report.world;
+    let instantaneous = [first.truth.eta[0] - w.pose[0], first.truth.eta[1] - w.pose[1]];
+    // Anchored on the averaged offset after a settling hold, else on the navigator's estimate.
+    let (placement, span) = match (w.odometry_m, w.odometry_offset) {
+        (Some(o), Some(f)) if settle > 0.0 => (
+            [
+                first.truth.eta[0] - (o[0] + f.mean_m[0]),
+                first.truth.eta[1] - (o[1] + f.mean_m[1]),
+            ],
+            f.span_s,
+        ),
+        _ => (instantaneous, 0.0),
+    };
     let placement_sigma = first.report.world.position_std_m;
+    let inspecting: Vec<&Sample> = inspecting.into_iter().filter(|s| s.time >= first.time).collect();
     let t0 = first.time;
-    let (mut lane, mut all, mut absolute, mut alt, mut head) = (vec![], vec![], vec![], vec![], 0.0f64);
+    let (mut lane, mut lane_abs, mut all, mut absolute, mut alt, mut head) =
+        (vec![], vec![], vec![], vec![], vec![], 0.0f64);
     for s in &inspecting {
         let [x, y, z, _, _, yaw] = s.truth.eta;
         let shape = [x - placement[0], y - placement[1]];
         if let Some(e) = lane_error(shape, &wps) {
             lane.push(e);
+        }
+        if let Some(e) = lane_error([x, y], &wps) {
+            lane_abs.push(e);
         }
         all.push(cross_track(shape, &wps));
         absolute.push(cross_track([x, y], &wps));
@@ -132,8 +157,9 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
     };
     eprintln!(
         "bottom inspection, seed {}: {:.0} s; cross-track on the lanes RMS {:.3} m (max {:.3}, {} of {} cycles), \
-         whole pattern incl. turns RMS {:.3} m; pattern placement error ({:.2}, {:.2}) m, navigator σ {placement_sigma:.2} m; \
-         absolute (placement included) RMS {:.3} m; altitude RMS {:.3} m (max {:.3}); heading max {:.2}°",
+         whole pattern incl. turns RMS {:.3} m; pattern placement error ({:.2}, {:.2}) m (anchored at {:.0} s on the offset averaged over {:.0} s, 0: on the estimate; \
+         the instantaneous navigator's error then ({:.2}, {:.2}) m, σ {placement_sigma:.2} m); \
+         absolute (placement included) on the lanes RMS {:.3} m, whole pattern RMS {:.3} m; altitude RMS {:.3} m (max {:.3}); heading max {:.2}°",
         cfg.seed,
         inspecting.len() as f64 * 0.1,
         f.lane_rms,
@@ -143,6 +169,11 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         rms(&all),
         placement[0],
         placement[1],
+        first.time,
+        span,
+        instantaneous[0],
+        instantaneous[1],
+        rms(&lane_abs),
         rms(&absolute),
         f.alt_rms,
         max(&alt),
@@ -162,9 +193,10 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
 /// - cross-track: the true position's signed distance to the lane it is on, in the steady part of the
 ///   lanes (the 6 m lanes less 0.5 m at either end; the 0.5 m cross-overs and the turns are excluded), after
 ///   removing the pattern's placement error — the navigator's error at the moment the pattern was anchored
-///   (truth − estimate at the first inspection cycle, not fitted). The pattern is flown in the DVL odometry
-///   frame, so its placement is the navigator's (USBL + DGPS, σ ≈ 0.5 m) and its shape the controller's;
-///   the placement error is checked against the navigator's own σ and printed with the absolute figure;
+///   (truth − estimate at the cycle the pattern was anchored, not fitted; with a settling hold, truth −
+///   odometry − averaged offset). The pattern is flown in the DVL odometry frame, so its placement is the
+///   navigator's (USBL + DGPS, σ ≈ 0.5 m) and its shape the controller's; the placement error is checked
+///   against the navigator's own σ and printed with the absolute figure (placement included);
 /// - altitude: true seabed height under the vehicle − true depth − 0.6 m, from 15 s into the inspection
 ///   (the AchieveAltitudeDist leaves the GoTo's 1.5 m by then);
 /// - heading: the true yaw over the whole inspection, turns included.
@@ -177,8 +209,13 @@ fn autonomous_bottom_inspection_over_the_rocky_bottom() {
 }
 
 /// The same mission over other rocky seabeds (other seeds of the preset). Cross-track and heading hold on
-/// every one; the altitude RMS is 0.077, 0.076 and 0.093 m on seeds 2, 3, 4: over the tallest ledges a
-/// down-looking echosounder sees the step only once over it, so seed 4 misses the 0.08 m target. Printed,
+/// every one; the altitude RMS is about 0.075, 0.075 and 0.095–0.10 m on seeds 2, 3, 4: seed 4 misses the
+/// 0.08 m target. Its error is the drops off its tallest ledges (0.45–0.5 m): the echosounder's 10° cone
+/// keeps seeing the ledge's edge for ~0.6 s after the vehicle has passed it, and the two vertical
+/// thrusters (2 × 22 N against 4.9 N of buoyancy) descend at 0.4 m/s at most, so each drop leaves ~0.5 m
+/// of error for ~1.5 s whatever the gains (swept: altitude gain 0.8–1.5, descent limit 0.3–0.5 m/s,
+/// acceleration limit 0.5–1 m/s², rate feed-forward 0.5–1, α 0.6–0.9: seed 4 stays at 0.096–0.104 m).
+/// Only a look-ahead (the DVL's slanted beams' ranges, 0.28 m ahead at 0.6 m) can remove it. Printed,
 /// not asserted, for that reason. Run with `--ignored`.
 #[test]
 #[ignore = "a survey of other seabeds (about 3 s); the altitude figure is printed, see the doc comment"]

@@ -1,75 +1,13 @@
-//! The simulator bound to the control traits for the closed-loop tests and benches: the vehicle's
-//! dynamics stepped from the thruster setpoints, the sensor suite fed its true state.
+//! Closed-loop runs for the tests and benches: the control system flying the simulator through
+//! [`control::simulation::SimPlant`] (the same plant `inspecsub dive` flies), one sample per cycle.
 
 #![allow(dead_code)]
 
-use control::{Actuators, ControlConfig, ControlSystem, Mode, OperatorScript, Sensors};
+use control::simulation::{SimPlant, control_config};
+use control::{ControlSystem, Mode, OperatorScript};
 use sim::relief::Relief;
-use sim::{ScenarioConfig, SensorSuite, Vehicle, VehicleState};
-use types::{Message, ThrusterSetpoints, Time};
-
-/// The simulated vehicle as sensors + actuators.
-pub struct SimPlant<'a> {
-    pub vehicle: Vehicle,
-    pub suite: SensorSuite<'a>,
-    pub time: Time,
-    pub tick: f64,
-    pub setpoints: [f64; 6],
-    pub camera_on: bool,
-}
-
-impl<'a> SimPlant<'a> {
-    pub fn new(cfg: &ScenarioConfig, relief: &'a dyn Relief, start: VehicleState) -> Self {
-        let mut vehicle = Vehicle::new(cfg.vehicle.clone(), start);
-        vehicle.set_current(cfg.water.current_ned_m_s);
-        let mut suite = SensorSuite::new(cfg, relief);
-        suite.advance(vehicle.state().sample(0.0));
-        Self {
-            vehicle,
-            suite,
-            time: 0.0,
-            tick: cfg.tick_s,
-            setpoints: [0.0; 6],
-            camera_on: false,
-        }
-    }
-}
-
-impl Sensors for SimPlant<'_> {
-    fn read(&mut self, now: Time, out: &mut Vec<Message>) {
-        while self.time + 0.5 * self.tick < now {
-            self.vehicle.step(&self.setpoints, self.tick);
-            self.time += self.tick;
-            self.suite.advance(self.vehicle.state().sample(self.time));
-        }
-        for m in self.suite.drain(now) {
-            match m {
-                Message::TruthPose(_) | Message::TruthBoat(_) => {}
-                Message::Image(_) if !self.camera_on => {}
-                m => out.push(m),
-            }
-        }
-    }
-}
-
-impl Actuators for SimPlant<'_> {
-    fn thrusters(&mut self, sp: &ThrusterSetpoints) {
-        self.setpoints = sp.setpoints;
-    }
-    fn camera(&mut self, _: Time, on: bool, _: f64) {
-        self.camera_on = on;
-    }
-}
-
-/// The control configuration matching a scenario's vehicle.
-pub fn control_config(cfg: &ScenarioConfig) -> ControlConfig {
-    let mut c = ControlConfig::default();
-    c.allocation.thrust_matrix = cfg.vehicle.thrust_matrix();
-    c.allocation.max_thrust_n = cfg.vehicle.max_thrust_n;
-    c.allocation.reverse_thrust_ratio = cfg.vehicle.reverse_thrust_ratio;
-    c.velocity.net_buoyancy_n = cfg.vehicle.net_buoyancy_n;
-    c
-}
+use sim::{ScenarioConfig, VehicleState};
+use types::{Message, Time};
 
 /// One sample of a closed-loop run.
 #[derive(Debug, Clone)]
