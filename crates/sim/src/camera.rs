@@ -519,6 +519,12 @@ impl Renderer {
     /// The picture the camera takes at `pose`: 8-bit grey, noise drawn from `rng_seed` (ChaCha8, one
     /// stream per row, so the bytes do not depend on the thread count).
     pub fn render(&self, seabed: &Seabed, pose: &CameraPose, rng_seed: u64) -> GrayImage {
+        self.render_exposed(seabed, pose, rng_seed).0
+    }
+
+    /// [`Self::render`], with the exposure time the picture was taken with, s: the configured
+    /// `sensor.exposure_s`, or the shorter one automatic exposure chose for this frame.
+    pub fn render_exposed(&self, seabed: &Seabed, pose: &CameraPose, rng_seed: u64) -> (GrayImage, f64) {
         let lin = self.render_linear(seabed, pose);
         sensor::expose(&lin, &self.vignette, &self.cfg.sensor, rng_seed)
     }

@@ -18,7 +18,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use types::DiveInfo;
+use types::{DiveInfo, Message};
 
 impl Relief for Seabed {
     fn bottom_z(&self, x: f64, y: f64) -> f64 {
@@ -217,45 +217,77 @@ pub fn run_scenario(
     let traj_every = ((0.1 / dt).round() as u64).max(1);
     let report_every = (ticks / 200).max(1);
     let mut images = 0u64;
-    for i in 0..=ticks {
-        let t = i as f64 * dt;
-        let s = flyer.advance(t, if i == 0 { 0.0 } else { dt }, &seabed);
-        let truth = VehicleTruth {
-            time: t,
-            eta: s.eta,
-            nu: s.nu,
-        };
-        suite.advance(truth);
-        if i % traj_every == 0 {
-            let [x, y, z, roll, pitch, yaw] = s.eta;
-            let [u, v, w, _, _, r] = s.nu;
-            writeln!(
-                traj,
-                "{t:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}"
-            )
-            .map_err(io_traj)?;
+    // Messages drained from the suite wait here until every picture among them has been rendered, so each
+    // image event carries the exposure its frame was actually taken with (automatic exposure).
+    let mut log = ExposureLog::default();
+    let mut i = 0u64;
+    let mut rendering: Vec<ImageRequest> = Vec::new();
+    loop {
+        // The previous batch renders on the pool while this thread flies the dive on to the next one.
+        let mut rendered: Option<Result<Vec<(u64, f64)>, SimError>> = None;
+        let stepped: Result<(), SimError> = rayon::in_place_scope(|sc| {
+            if let Some(r) = &renderer
+                && !rendering.is_empty()
+            {
+                let (reqs, seabed, slot) = (&rendering, &seabed, &mut rendered);
+                sc.spawn(move |_| *slot = Some(render_batch_exposed(r, seabed, reqs, out, cfg.seed)));
+            }
+            while i <= ticks {
+                let t = i as f64 * dt;
+                let s = flyer.advance(t, if i == 0 { 0.0 } else { dt }, &seabed);
+                let truth = VehicleTruth {
+                    time: t,
+                    eta: s.eta,
+                    nu: s.nu,
+                };
+                suite.advance(truth);
+                if i % traj_every == 0 {
+                    let [x, y, z, roll, pitch, yaw] = s.eta;
+                    let [u, v, w, _, _, r] = s.nu;
+                    writeln!(
+                        traj,
+                        "{t:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}"
+                    )
+                    .map_err(io_traj)?;
+                }
+                // Nothing produced later can be more than a couple of seconds older than the tick.
+                log.hold(suite.drain(t - 2.0));
+                log.flush(&mut writer)?;
+                if i % report_every == 0 {
+                    report(t, images, Stage::Dive);
+                }
+                i += 1;
+                if renderer.is_some() && suite.images_waiting() >= batch {
+                    break;
+                }
+            }
+            Ok(())
+        });
+        if let Some(done) = rendered {
+            for (index, exposure_s) in done? {
+                log.exposed(index, exposure_s);
+            }
+            images += rendering.len() as u64;
         }
-        // Nothing produced later can be more than a couple of seconds older than the tick.
-        for m in suite.drain(t - 2.0) {
-            writer.write(&m)?;
+        stepped?;
+        log.flush(&mut writer)?;
+        rendering = suite.take_images();
+        if renderer.is_none() {
+            rendering.clear();
         }
-        if suite.images_waiting() >= batch
-            && let Some(r) = &renderer
-        {
-            images += render_batch(r, &seabed, &suite.take_images(), out, cfg.seed)?;
-        }
-        if i % report_every == 0 {
-            report(t, images, Stage::Dive);
+        if rendering.is_empty() && i > ticks {
+            break;
         }
     }
-    for m in suite.drain_all() {
-        if m.time() <= cfg.duration_s {
-            writer.write(&m)?;
-        }
-    }
-    if let Some(r) = &renderer {
-        images += render_batch(r, &seabed, &suite.take_images(), out, cfg.seed)?;
-    }
+    log.hold(
+        suite
+            .drain_all()
+            .into_iter()
+            .filter(|m| m.time() <= cfg.duration_s)
+            .collect(),
+    );
+    log.flush(&mut writer)?;
+    log.finish(&mut writer)?;
     traj.flush().map_err(io_traj)?;
     drop(traj);
     let pings = suite.pings();
@@ -314,7 +346,19 @@ pub fn render_batch(
     out: &Path,
     seed: u64,
 ) -> Result<u64, SimError> {
-    let encoded: Vec<(PathBuf, Result<Vec<u8>, image::ImageError>)> = batch
+    render_batch_exposed(r, seabed, batch, out, seed).map(|v| v.len() as u64)
+}
+
+/// [`render_batch`], returning (image number, exposure time the frame was taken with, s) per picture,
+/// in the batch's order: the configured exposure, or the shorter one automatic exposure chose.
+pub fn render_batch_exposed(
+    r: &Renderer,
+    seabed: &Seabed,
+    batch: &[ImageRequest],
+    out: &Path,
+    seed: u64,
+) -> Result<Vec<(u64, f64)>, SimError> {
+    batch
         .par_iter()
         .map(|req| {
             let [x, y, z, roll, pitch, yaw] = req.truth.eta;
@@ -327,26 +371,80 @@ pub fn render_batch(
                 yaw,
             };
             // One noise seed per image, so the bytes do not depend on batching or threads.
-            let img = r.render(
+            let (img, exposure_s) = r.render_exposed(
                 seabed,
                 &pose,
                 seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ req.index,
             );
-            let mut png = Vec::new();
-            let res = img
-                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-                .map(|_| png);
-            (out.join(crate::suite::image_file(req.index)), res)
+            let path = out.join(crate::suite::image_file(req.index));
+            let png = encode_png(&img).map_err(|source| SimError::Image {
+                path: path.clone(),
+                source,
+            })?;
+            write_file(&path, &png)?;
+            Ok((req.index, exposure_s))
         })
-        .collect();
-    for (path, res) in encoded {
-        let bytes = res.map_err(|source| SimError::Image {
-            path: path.clone(),
-            source,
-        })?;
-        write_file(&path, &bytes)?;
+        .collect()
+}
+
+/// PNG bytes of a picture (lossless; the fast deflate setting: a noisy 8-bit frame hardly compresses
+/// further at the slower ones, and the encoder is a large share of a frame's cost otherwise).
+pub fn encode_png(img: &image::GrayImage) -> Result<Vec<u8>, image::ImageError> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut png,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Adaptive,
+    )
+    .write_image(
+        img.as_raw(),
+        img.width(),
+        img.height(),
+        image::ExtendedColorType::L8,
+    )?;
+    Ok(png)
+}
+
+/// The dive log's messages held back until the pictures among them are rendered (see `run_scenario`).
+#[derive(Default)]
+struct ExposureLog {
+    held: std::collections::VecDeque<Message>,
+    /// Exposure of rendered pictures whose event is still held, by image file.
+    known: std::collections::HashMap<String, f64>,
+}
+
+impl ExposureLog {
+    fn hold(&mut self, msgs: Vec<Message>) {
+        self.held.extend(msgs);
     }
-    Ok(batch.len() as u64)
+
+    fn exposed(&mut self, index: u64, exposure_s: f64) {
+        self.known.insert(crate::suite::image_file(index), exposure_s);
+    }
+
+    /// Writes the held messages up to the first picture not rendered yet.
+    fn flush(&mut self, writer: &mut DiveWriter) -> Result<(), SimError> {
+        while let Some(m) = self.held.front_mut() {
+            if let Message::Image(ev) = m {
+                match self.known.remove(&ev.file) {
+                    Some(e) => ev.exposure_s = e,
+                    None => return Ok(()),
+                }
+            }
+            let m = self.held.pop_front().expect("front exists");
+            writer.write(&m)?;
+        }
+        Ok(())
+    }
+
+    /// Writes whatever is left (pictures never rendered keep their configured exposure).
+    fn finish(&mut self, writer: &mut DiveWriter) -> Result<(), SimError> {
+        for m in self.held.drain(..) {
+            writer.write(&m)?;
+        }
+        Ok(())
+    }
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SimError> {

@@ -141,3 +141,48 @@ fn one_seed_gives_the_same_bytes_and_two_seeds_differ() {
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+#[test]
+fn image_events_log_the_exposure_automatic_exposure_chose() {
+    let mut cfg = ScenarioConfig::preset("test").unwrap();
+    // Low enough (the camera ~0.25 m from the bottom) that the configured exposure clips the lit bottom.
+    cfg.survey.altitude_m = 0.5;
+    cfg.duration_s = 5.0;
+    cfg.truth.orthophoto = false;
+    cfg.camera.render.sensor.auto_exposure = true;
+    let configured = cfg.camera.render.sensor.exposure_s;
+    let target = cfg.camera.render.sensor.auto_exposure_target_dn;
+    let dir = tmp("auto-exposure");
+    run(&cfg, &dir);
+    let (mut shortened, mut frames) = (0, 0);
+    for m in DiveReader::open(&dir).unwrap().messages().unwrap() {
+        let Message::Image(e) = m.unwrap() else { continue };
+        frames += 1;
+        assert!(e.exposure_s > 0.0 && e.exposure_s <= configured, "{e:?}");
+        let img = image::open(dir.join(&e.file)).unwrap().to_luma8();
+        let mut v = img.as_raw().clone();
+        v.sort_unstable();
+        let p99 = v[(v.len() - 1) * 99 / 100] as f64;
+        if e.exposure_s < configured * 0.999 {
+            shortened += 1;
+            // A shortened frame holds its highlights at the target (metered before noise).
+            assert!(
+                (p99 - target).abs() < 12.0,
+                "{}: p99 {p99} DN at {} s",
+                e.file,
+                e.exposure_s
+            );
+        } else {
+            assert!(
+                p99 < target + 12.0,
+                "{}: p99 {p99} DN at the full exposure",
+                e.file
+            );
+        }
+    }
+    assert!(
+        frames >= 8 && shortened * 2 >= frames,
+        "{shortened} of {frames} frames shortened"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -28,13 +28,23 @@ fn auto_exposure_gain(lin: &LinearImage, vignette: &[f32], s: &SensorConfig) -> 
     if *p99 > 0.0 { full_e / *p99 } else { f32::INFINITY }
 }
 
-/// Converts radiances to grey levels. Each row draws its noise from its own ChaCha8 stream of `seed`, so
-/// the bytes are the same whatever the number of threads.
-pub fn expose(lin: &LinearImage, vignette: &[f32], s: &SensorConfig, seed: u64) -> GrayImage {
+/// Converts radiances to grey levels; returns the picture and the exposure time it was taken with, s
+/// (the configured one, or shorter under automatic exposure). Each row draws its noise from its own
+/// ChaCha8 stream of `seed`, so the bytes are the same whatever the number of threads.
+pub fn expose(lin: &LinearImage, vignette: &[f32], s: &SensorConfig, seed: u64) -> (GrayImage, f64) {
     let (w, h) = (lin.width, lin.height);
     let mut k = (s.exposure_s * s.responsivity_e) as f32;
+    let mut exposure_s = s.exposure_s;
     if s.auto_exposure {
-        k = k.min(auto_exposure_gain(lin, vignette, s));
+        let cap = auto_exposure_gain(lin, vignette, s);
+        if cap < k {
+            k = cap;
+            exposure_s = if s.responsivity_e > 0.0 {
+                k as f64 / s.responsivity_e
+            } else {
+                s.exposure_s
+            };
+        }
     }
     let inv_gain = (1.0 / s.electrons_per_dn) as f32;
     let read2 = (s.read_noise_e * s.read_noise_e) as f32;
@@ -53,5 +63,8 @@ pub fn expose(lin: &LinearImage, vignette: &[f32], s: &SensorConfig, seed: u64) 
             *px = (black + e * inv_gain).round().clamp(0.0, 255.0) as u8;
         }
     });
-    GrayImage::from_raw(w as u32, h as u32, buf).expect("buffer sized to the image")
+    (
+        GrayImage::from_raw(w as u32, h as u32, buf).expect("buffer sized to the image"),
+        exposure_s,
+    )
 }

@@ -26,6 +26,8 @@ const COARSEST_M: f64 = 0.07;
 
 struct Level {
     texel_m: f64,
+    /// 1 / texel_m.
+    inv_texel: f64,
     /// Texels along north and east (nodes, from the area's south-west corner).
     ni: usize,
     nj: usize,
@@ -89,6 +91,7 @@ impl AlbedoCache {
             let (ti, tj) = ((ni - 1).div_ceil(TILE), (nj - 1).div_ceil(TILE));
             levels.push(Level {
                 texel_m: h,
+                inv_texel: 1.0 / h,
                 ni,
                 nj,
                 tiles_j: tj,
@@ -119,7 +122,7 @@ impl AlbedoCache {
     /// for).
     #[inline]
     pub fn sample(&self, seabed: &Seabed, x: f64, y: f64, fp: f64) -> f32 {
-        let ratio = fp / self.levels[0].texel_m;
+        let ratio = fp * self.levels[0].inv_texel;
         if ratio <= 1.0 {
             return self.bilinear(seabed, 0, x, y);
         }
@@ -139,7 +142,7 @@ impl AlbedoCache {
     #[inline]
     fn bilinear(&self, seabed: &Seabed, l: usize, x: f64, y: f64) -> f32 {
         let lv = &self.levels[l];
-        let inv = 1.0 / lv.texel_m;
+        let inv = lv.inv_texel;
         let gi = ((x - self.x0) * inv).clamp(0.0, (lv.ni - 1) as f64);
         let gj = ((y - self.y0) * inv).clamp(0.0, (lv.nj - 1) as f64);
         let i = (gi as usize).min(lv.ni - 2);

@@ -50,6 +50,8 @@ pub struct HeightGrid {
     super_min: Vec<f32>,
     min_depth: f64,
     max_depth: f64,
+    /// 1 / cell.
+    inv_cell: f64,
 }
 
 impl HeightGrid {
@@ -75,6 +77,7 @@ impl HeightGrid {
             super_min: Vec::new(),
             min_depth: 0.0,
             max_depth: 0.0,
+            inv_cell: 1.0 / cell,
         };
         g.rebuild_hierarchy();
         g
@@ -140,8 +143,8 @@ impl HeightGrid {
     /// Cell index and fraction of a coordinate, clamped to the grid.
     #[inline]
     fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
-        let gi = ((x - self.x0) / self.cell).clamp(0.0, (self.ni - 1) as f64);
-        let gj = ((y - self.y0) / self.cell).clamp(0.0, (self.nj - 1) as f64);
+        let gi = ((x - self.x0) * self.inv_cell).clamp(0.0, (self.ni - 1) as f64);
+        let gj = ((y - self.y0) * self.inv_cell).clamp(0.0, (self.nj - 1) as f64);
         let i = (gi as usize).min(self.ni - 2);
         let j = (gj as usize).min(self.nj - 2);
         (i, j, gi - i as f64, gj - j as f64)
@@ -261,14 +264,8 @@ impl HeightGrid {
         }
 
         let bsize = BLOCK as f64;
-        let ray = Ray {
-            ox,
-            oy,
-            oz,
-            dx,
-            dy,
-            dz,
-        };
+        let ray = Ray::new(ox, oy, oz, dx, dy, dz);
+        let idz = 1.0 / dz;
         let zmax = |ta: f64, tb: f64| (oz + dz * ta).max(oz + dz * tb);
         let hit = dda(
             &ray,
@@ -283,7 +280,7 @@ impl HeightGrid {
                     return None;
                 }
                 // Nothing is met before the ray gets as deep as the shallowest point below it.
-                let sa = if dz > 0.0 { sa.max((top - oz) / dz) } else { sa };
+                let sa = if dz > 0.0 { sa.max((top - oz) * idz) } else { sa };
                 let (b0i, b0j) = (si * SUPER, sj * SUPER);
                 let sub = Ray {
                     ox: ray.ox - (b0i * BLOCK) as f64,
@@ -298,7 +295,7 @@ impl HeightGrid {
                         // The ray stays above the block's highest point.
                         return None;
                     }
-                    let ta = if dz > 0.0 { ta.max((top - oz) / dz) } else { ta };
+                    let ta = if dz > 0.0 { ta.max((top - oz) * idz) } else { ta };
                     let (i0, j0) = (bi * BLOCK, bj * BLOCK);
                     let ni = BLOCK.min(self.ni - 1 - i0);
                     let nj = BLOCK.min(self.nj - 1 - j0);
@@ -360,7 +357,8 @@ impl HeightGrid {
     }
 }
 
-/// A ray in grid units (x, y in cells, z in metres).
+/// A ray in grid units (x, y in cells, z in metres), with the reciprocals of its horizontal direction
+/// (the DDA's steps, multiplied instead of divided on every level).
 #[derive(Clone, Copy)]
 struct Ray {
     ox: f64,
@@ -369,6 +367,24 @@ struct Ray {
     dx: f64,
     dy: f64,
     dz: f64,
+    idx: f64,
+    idy: f64,
+}
+
+impl Ray {
+    fn new(ox: f64, oy: f64, oz: f64, dx: f64, dy: f64, dz: f64) -> Self {
+        let inv = |d: f64| if d != 0.0 { 1.0 / d } else { 0.0 };
+        Self {
+            ox,
+            oy,
+            oz,
+            dx,
+            dy,
+            dz,
+            idx: inv(dx),
+            idy: inv(dy),
+        }
+    }
 }
 
 /// The crossing of f from negative at `ta` to non-negative at `tb`: the quadratic's root in the interval,
@@ -412,19 +428,19 @@ where
     // Truncation equals `floor` once clamped at 0, and is not a libm call.
     let mut i = (px as i64).clamp(0, ni as i64 - 1);
     let mut j = (py as i64).clamp(0, nj as i64 - 1);
-    let axis = |d: f64, cell: i64, o: f64| -> (i64, f64, f64) {
+    let axis = |d: f64, id: f64, cell: i64, o: f64| -> (i64, f64, f64) {
         if d > 0.0 {
-            let next = ((cell + 1) as f64 * size - o) / d;
-            (1, next, size / d)
+            let next = ((cell + 1) as f64 * size - o) * id;
+            (1, next, size * id)
         } else if d < 0.0 {
-            let next = (cell as f64 * size - o) / d;
-            (-1, next, -size / d)
+            let next = (cell as f64 * size - o) * id;
+            (-1, next, -size * id)
         } else {
             (0, f64::INFINITY, f64::INFINITY)
         }
     };
-    let (si, mut ti, dti) = axis(ray.dx, i, ray.ox);
-    let (sj, mut tj, dtj) = axis(ray.dy, j, ray.oy);
+    let (si, mut ti, dti) = axis(ray.dx, ray.idx, i, ray.ox);
+    let (sj, mut tj, dtj) = axis(ray.dy, ray.idy, j, ray.oy);
     let mut t = t0;
     loop {
         let t_exit = ti.min(tj).min(t1);
@@ -502,14 +518,14 @@ mod tests {
     /// The first hit by brute force: every cell's exact patch over the ray's stay in that cell.
     fn brute_force(g: &HeightGrid, o: &Vector3<f64>, d: &Vector3<f64>, t_max: f64) -> Option<f64> {
         let inv = 1.0 / g.cell;
-        let ray = Ray {
-            ox: (o.x - g.x0) * inv,
-            oy: (o.y - g.y0) * inv,
-            oz: o.z,
-            dx: d.x * inv,
-            dy: d.y * inv,
-            dz: d.z,
-        };
+        let ray = Ray::new(
+            (o.x - g.x0) * inv,
+            (o.y - g.y0) * inv,
+            o.z,
+            d.x * inv,
+            d.y * inv,
+            d.z,
+        );
         let mut best: Option<f64> = None;
         for i in 0..g.ni - 1 {
             for j in 0..g.nj - 1 {

@@ -129,7 +129,8 @@ pub struct Fbm {
     octaves: [Lattice; MAX_OCTAVES],
     weights: [f32; MAX_OCTAVES],
     kept: usize,
-    norm: f32,
+    /// 1 / (sum of every octave's amplitude), 0 without octaves.
+    inv_norm: f32,
 }
 
 /// Most octaves an [`Fbm`] holds.
@@ -152,7 +153,7 @@ impl Fbm {
             octaves: [Lattice::with_inverse(0.0, 0.0, 0); MAX_OCTAVES],
             weights: [0.0; MAX_OCTAVES],
             kept: 0,
-            norm,
+            inv_norm: if norm > 0.0 { 1.0 / norm } else { 0.0 },
         };
         let mut amp = 1.0;
         let mut lambda = wavelength_m;
@@ -179,7 +180,7 @@ impl Fbm {
         for o in 0..self.kept {
             sum += self.weights[o] * self.octaves[o].at(x, y);
         }
-        if self.norm > 0.0 { sum / self.norm } else { 0.0 }
+        sum * self.inv_norm
     }
 }
 

@@ -494,7 +494,12 @@ impl TextureScan<'_> {
         let idx = [k, k + nj, k + 1, k + nj + 1];
         let lerp16 =
             |v: &[u16]| -> f32 { (0..4).map(|q| w[q] * v[idx[q]] as f32).sum::<f32>() * (1.0 / 65535.0) };
-        let rock0 = grid.rock_at(x, y);
+        // The rock cover through the same cell and weights (one lookup of the cell, not two).
+        let rock0 = if grid.rock.is_empty() {
+            0.0
+        } else {
+            (0..4).map(|q| w[q] * grid.rock[idx[q]] as f32).sum::<f32>() * (1.0 / 255.0)
+        };
         let rock = if rock0 > 0.0 {
             smoothstep(0.3, 0.7, rock0 + 0.25 * self.rock_edge.at(x, y))
         } else {
