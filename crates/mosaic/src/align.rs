@@ -27,6 +27,7 @@ use crate::homography::{Correspondence, project_with_jacobian, unit};
 use faer::Side;
 use faer::sparse::{SparseColMat, Triplet};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Weights and limits of the global alignment.
@@ -205,6 +206,17 @@ fn huber_cost(norm: f64, delta: f64) -> f64 {
     }
 }
 
+/// One pair's contribution to the normal equations: its diagonal blocks, the off-diagonal block and the
+/// gradients.
+#[derive(Default)]
+struct PairBlocks {
+    hii: SMatrix<f64, 8, 8>,
+    hij: SMatrix<f64, 8, 8>,
+    hjj: SMatrix<f64, 8, 8>,
+    gi: SVector<f64, 8>,
+    gj: SVector<f64, 8>,
+}
+
 struct Problem<'a> {
     priors: &'a [NavPrior],
     pairs: &'a [PairConstraint],
@@ -222,25 +234,32 @@ impl Problem<'_> {
             return f64::INFINITY;
         };
         let delta = self.cfg.huber_px / self.cfg.sigma_px;
-        let mut c = 0.0;
-        for (k, pc) in self.pairs.iter().enumerate() {
-            let (t, ti) = &self.t[k];
-            for corr in &pc.points {
-                let r = eval_corr(
-                    &d[pc.i],
-                    &d[pc.j],
-                    &dinv[pc.i],
-                    &dinv[pc.j],
-                    t,
-                    ti,
-                    corr,
-                    self.f,
-                    None,
-                ) / self.cfg.sigma_px;
-                c += huber_cost(r.fixed_rows::<2>(0).norm(), delta)
-                    + huber_cost(r.fixed_rows::<2>(2).norm(), delta);
-            }
-        }
+        // Per pair in parallel, summed in pair order so that the result does not depend on the threads.
+        let per_pair: Vec<f64> = self
+            .pairs
+            .par_iter()
+            .zip(&self.t)
+            .map(|(pc, (t, ti))| {
+                let mut c = 0.0;
+                for corr in &pc.points {
+                    let r = eval_corr(
+                        &d[pc.i],
+                        &d[pc.j],
+                        &dinv[pc.i],
+                        &dinv[pc.j],
+                        t,
+                        ti,
+                        corr,
+                        self.f,
+                        None,
+                    ) / self.cfg.sigma_px;
+                    c += huber_cost(r.fixed_rows::<2>(0).norm(), delta)
+                        + huber_cost(r.fixed_rows::<2>(2).norm(), delta);
+                }
+                c
+            })
+            .collect();
+        let mut c: f64 = per_pair.iter().sum();
         for i in 0..n {
             let r = self.prior_m[i] * SVector::<f64, 8>::from_column_slice(&p[P * i..P * i + P]);
             c += 0.5 * r.norm_squared();
@@ -299,7 +318,6 @@ pub fn align(
     let mut off = vec![SMatrix::<f64, 8, 8>::zeros(); pairs.len()];
     let mut g = vec![0.0; dim];
     let mut triplets: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(36 * n + 64 * pairs.len());
-    let (mut ji, mut jj) = (SMatrix::<f64, 4, 8>::zeros(), SMatrix::<f64, 4, 8>::zeros());
     while iterations < cfg.max_iterations {
         iterations += 1;
         let d: Vec<Matrix3<f64>> = (0..n).map(|i| delta_matrix(&p[P * i..P * i + P])).collect();
@@ -310,45 +328,48 @@ pub fn align(
         diag.iter_mut().for_each(|b| b.fill(0.0));
         off.iter_mut().for_each(|b| b.fill(0.0));
         g.iter_mut().for_each(|v| *v = 0.0);
-        for (k, pc) in pairs.iter().enumerate() {
-            let (tm, ti) = &prob.t[k];
-            let (mut hii, mut hij, mut hjj) = (
-                SMatrix::<f64, 8, 8>::zeros(),
-                SMatrix::<f64, 8, 8>::zeros(),
-                SMatrix::<f64, 8, 8>::zeros(),
-            );
-            let (mut gi, mut gj) = (SVector::<f64, 8>::zeros(), SVector::<f64, 8>::zeros());
-            for corr in &pc.points {
-                let r = eval_corr(
-                    &d[pc.i],
-                    &d[pc.j],
-                    &dinv[pc.i],
-                    &dinv[pc.j],
-                    tm,
-                    ti,
-                    corr,
-                    prob.f,
-                    Some((&mut ji, &mut jj)),
-                ) / cfg.sigma_px;
-                let w1 = huber_weight(r.fixed_rows::<2>(0).norm(), delta);
-                let w2 = huber_weight(r.fixed_rows::<2>(2).norm(), delta);
-                let w = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::<f64, 4>::from([w1, w1, w2, w2]))
-                    / (cfg.sigma_px * cfg.sigma_px);
-                let wji = w * ji;
-                let wjj = w * jj;
-                hii += ji.transpose() * wji;
-                hij += ji.transpose() * wjj;
-                hjj += jj.transpose() * wjj;
-                let rr = r * cfg.sigma_px;
-                gi += wji.transpose() * rr;
-                gj += wjj.transpose() * rr;
-            }
-            diag[pc.i] += hii;
-            diag[pc.j] += hjj;
-            off[k] = hij;
+        // The blocks of every pair in parallel (the bulk of a step), then added up in pair order.
+        let blocks: Vec<PairBlocks> = pairs
+            .par_iter()
+            .zip(&prob.t)
+            .map(|(pc, (tm, ti))| {
+                let (mut ji, mut jj) = (SMatrix::<f64, 4, 8>::zeros(), SMatrix::<f64, 4, 8>::zeros());
+                let mut b = PairBlocks::default();
+                for corr in &pc.points {
+                    let r = eval_corr(
+                        &d[pc.i],
+                        &d[pc.j],
+                        &dinv[pc.i],
+                        &dinv[pc.j],
+                        tm,
+                        ti,
+                        corr,
+                        prob.f,
+                        Some((&mut ji, &mut jj)),
+                    ) / cfg.sigma_px;
+                    let w1 = huber_weight(r.fixed_rows::<2>(0).norm(), delta);
+                    let w2 = huber_weight(r.fixed_rows::<2>(2).norm(), delta);
+                    let w = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::<f64, 4>::from([w1, w1, w2, w2]))
+                        / (cfg.sigma_px * cfg.sigma_px);
+                    let wji = w * ji;
+                    let wjj = w * jj;
+                    b.hii += ji.transpose() * wji;
+                    b.hij += ji.transpose() * wjj;
+                    b.hjj += jj.transpose() * wjj;
+                    let rr = r * cfg.sigma_px;
+                    b.gi += wji.transpose() * rr;
+                    b.gj += wjj.transpose() * rr;
+                }
+                b
+            })
+            .collect();
+        for (k, (pc, b)) in pairs.iter().zip(&blocks).enumerate() {
+            diag[pc.i] += b.hii;
+            diag[pc.j] += b.hjj;
+            off[k] = b.hij;
             for q in 0..P {
-                g[P * pc.i + q] += gi[q];
-                g[P * pc.j + q] += gj[q];
+                g[P * pc.i + q] += b.gi[q];
+                g[P * pc.j + q] += b.gj[q];
             }
         }
         for i in 0..n {

@@ -140,18 +140,58 @@ impl ResponseLayer {
     }
 }
 
-/// Haar wavelet response along x (right half minus left half) of side `s` centred at (x, y).
+/// Haar wavelet responses along x (right half minus left half) and y (bottom half minus top half) of side
+/// `s` centred at (x, y). Inside the image the two share the window's corners: 8 reads instead of 16.
 #[inline]
-fn haar_x(ii: &IntegralImage, x: i64, y: i64, s: i64) -> f64 {
+fn haar_xy(ii: &IntegralImage, x: i64, y: i64, s: i64) -> (f64, f64) {
     let h = s / 2;
-    ii.box_sum(x, y - h, h, s) - ii.box_sum(x - h, y - h, h, s)
+    let (x0, y0) = (x - h, y - h);
+    let inside = x0 >= 0 && y0 >= 0 && x0 + s <= ii.width() as i64 && y0 + s <= ii.height() as i64;
+    if !inside || s != 2 * h || h < 1 {
+        return (
+            ii.box_sum(x, y - h, h, s) - ii.box_sum(x - h, y - h, h, s),
+            ii.box_sum(x - h, y, s, h) - ii.box_sum(x - h, y - h, s, h),
+        );
+    }
+    // s = 2h (the callers' sides are even): the window is the 3 × 3 corner grid of step h, centre unused.
+    let st = ii.width() + 1;
+    let d = ii.data();
+    let at = |cx: i64, cy: i64| d[cy as usize * st + cx as usize];
+    let (x1, x2, y1, y2) = (x0 + h, x0 + 2 * h, y0 + h, y0 + 2 * h);
+    let (a00, a10, a20) = (at(x0, y0), at(x1, y0), at(x2, y0));
+    let (a01, a21) = (at(x0, y1), at(x2, y1));
+    let (a02, a12, a22) = (at(x0, y2), at(x1, y2), at(x2, y2));
+    let right = a22 - a20 - a12 + a10;
+    let left = a12 - a10 - a02 + a00;
+    let bottom = a22 - a21 - a02 + a01;
+    let top = a21 - a20 - a01 + a00;
+    (right - left, bottom - top)
 }
 
-/// Haar wavelet response along y (bottom half minus top half).
-#[inline]
-fn haar_y(ii: &IntegralImage, x: i64, y: i64, s: i64) -> f64 {
-    let h = s / 2;
-    ii.box_sum(x - h, y, s, h) - ii.box_sum(x - h, y - h, s, h)
+/// Gaussian weights of the orientation's sample grid, (i, j) in −6..=6 (σ = 2.5 grid steps).
+fn orientation_weights() -> &'static [[f64; 13]; 13] {
+    static W: std::sync::OnceLock<[[f64; 13]; 13]> = std::sync::OnceLock::new();
+    W.get_or_init(|| {
+        std::array::from_fn(|j| {
+            std::array::from_fn(|i| {
+                let (i, j) = (i as f64 - 6.0, j as f64 - 6.0);
+                (-(i * i + j * j) / (2.0 * 2.5 * 2.5)).exp()
+            })
+        })
+    })
+}
+
+/// Gaussian weights of the descriptor's 20 × 20 samples (σ = 3.3 s: independent of the scale s).
+fn descriptor_weights() -> &'static [[f64; 20]; 20] {
+    static W: std::sync::OnceLock<[[f64; 20]; 20]> = std::sync::OnceLock::new();
+    W.get_or_init(|| {
+        std::array::from_fn(|l| {
+            std::array::from_fn(|k| {
+                let (u, v) = (k as f64 - 9.5, l as f64 - 9.5);
+                (-(u * u + v * v) / (2.0 * 3.3 * 3.3)).exp()
+            })
+        })
+    })
 }
 
 impl FeatureDetector for Surf {
@@ -323,6 +363,8 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
     const N: usize = 109;
     let s = kp.scale.round().max(1.0) as i64;
     let (xc, yc) = (kp.x.round() as i64, kp.y.round() as i64);
+    let two_pi = std::f64::consts::TAU;
+    let weights = orientation_weights();
     let mut resp = [(0.0f64, 0.0f64, 0.0f64); N];
     let mut n = 0;
     for j in -6i64..=6 {
@@ -330,20 +372,22 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
             if i * i + j * j >= 36 {
                 continue;
             }
-            let g = (-((i * i + j * j) as f64) / (2.0 * 2.5 * 2.5)).exp();
-            let rx = g * haar_x(ii, xc + i * s, yc + j * s, 4 * s);
-            let ry = g * haar_y(ii, xc + i * s, yc + j * s, 4 * s);
-            resp[n] = (rx, ry, ry.atan2(rx));
+            let g = weights[(j + 6) as usize][(i + 6) as usize];
+            let (hx, hy) = haar_xy(ii, xc + i * s, yc + j * s, 4 * s);
+            let (rx, ry) = (g * hx, g * hy);
+            // The angle in [0, 2π), so that the window test below needs no remainder.
+            let a = ry.atan2(rx);
+            resp[n] = (rx, ry, if a < 0.0 { a + two_pi } else { a });
             n += 1;
         }
     }
-    let two_pi = std::f64::consts::TAU;
     let (mut best, mut best_ang) = (0.0, 0.0);
     let mut start = 0.0;
     while start < two_pi {
         let (mut sx, mut sy) = (0.0, 0.0);
         for &(rx, ry, a) in &resp[..n] {
-            let d = (a - start).rem_euclid(two_pi);
+            // (a − start) mod 2π, with both in [0, 2π).
+            let d = if a >= start { a - start } else { a - start + two_pi };
             if d < std::f64::consts::FRAC_PI_3 {
                 sx += rx;
                 sy += ry;
@@ -365,16 +409,14 @@ fn descriptor(ii: &IntegralImage, kp: &Keypoint) -> Descriptor {
     let s = kp.scale;
     let (c, sn) = (kp.orientation_rad.cos(), kp.orientation_rad.sin());
     let haar = (2.0 * s.round()).max(2.0) as i64;
-    let inv2sig2 = 1.0 / (2.0 * (3.3 * s) * (3.3 * s));
-    for l in 0..20 {
+    let weights = descriptor_weights();
+    for (l, row) in weights.iter().enumerate() {
         let v = (l as f64 - 9.5) * s;
-        for k in 0..20 {
+        for (k, &g) in row.iter().enumerate() {
             let u = (k as f64 - 9.5) * s;
             let x = (kp.x + u * c - v * sn).round() as i64;
             let y = (kp.y + u * sn + v * c).round() as i64;
-            let rx = haar_x(ii, x, y, haar);
-            let ry = haar_y(ii, x, y, haar);
-            let g = (-(u * u + v * v) * inv2sig2).exp();
+            let (rx, ry) = haar_xy(ii, x, y, haar);
             let du = (g * (rx * c + ry * sn)) as f32;
             let dv = (g * (-rx * sn + ry * c)) as f32;
             let bin = ((l / 5) * 4 + k / 5) * 4;
@@ -389,4 +431,34 @@ fn descriptor(ii: &IntegralImage, kp: &Keypoint) -> Descriptor {
         d.iter_mut().for_each(|v| *v /= norm);
     }
     d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shared_corner_haar_equals_the_two_box_sums_inside_and_at_the_border() {
+        let img = GrayImage::from_fn(37, 29, |x, y| {
+            ((x * 7 + y * 13) % 11) as f32 / 11.0 + (x * y) as f32 * 1e-3
+        });
+        let ii = IntegralImage::new(&img);
+        let mut fast = 0;
+        for s in [2i64, 4, 6, 8, 12] {
+            for y in -3..32 {
+                for x in -3..40 {
+                    let h = s / 2;
+                    let rx = ii.box_sum(x, y - h, h, s) - ii.box_sum(x - h, y - h, h, s);
+                    let ry = ii.box_sum(x - h, y, s, h) - ii.box_sum(x - h, y - h, s, h);
+                    let (hx, hy) = haar_xy(&ii, x, y, s);
+                    assert!(
+                        (hx - rx).abs() < 1e-9 && (hy - ry).abs() < 1e-9,
+                        "({x}, {y}) s {s}"
+                    );
+                    fast += usize::from(x - h >= 0 && y - h >= 0 && x + h <= 37 && y + h <= 29);
+                }
+            }
+        }
+        assert!(fast > 1000, "the shared-corner path was exercised {fast} times");
+    }
 }
