@@ -68,13 +68,14 @@ fn one_cycle(c: &mut Criterion) {
     let seabed = sim::build_seabed(&cfg).unwrap();
     let (_, net, _) = mission::load(HOLD, &mission::Catalogue::ictineu()).unwrap();
     let mut sys = ControlSystem::new(
-        support::control_config(&cfg),
+        control::simulation::control_config(&cfg),
         Some(net),
         control::Mode::Autonomous,
         OperatorScript::default(),
     )
     .unwrap();
-    let mut plant = support::SimPlant::new(&cfg, &seabed, VehicleState::at_rest([1.0, 0.0, 23.0], 0.0));
+    let mut plant =
+        control::simulation::SimPlant::new(&cfg, &seabed, VehicleState::at_rest([1.0, 0.0, 23.0], 0.0));
     let mut k = 1u64;
     let mut last = Vec::new();
     while k < 300 {
