@@ -241,7 +241,7 @@ pub fn run_scenario(
                     nu: s.nu,
                 };
                 suite.advance(truth);
-                if i % traj_every == 0 {
+                if i.is_multiple_of(traj_every) {
                     let [x, y, z, roll, pitch, yaw] = s.eta;
                     let [u, v, w, _, _, r] = s.nu;
                     writeln!(
@@ -253,7 +253,7 @@ pub fn run_scenario(
                 // Nothing produced later can be more than a couple of seconds older than the tick.
                 log.hold(suite.drain(t - 2.0));
                 log.flush(&mut writer)?;
-                if i % report_every == 0 {
+                if i.is_multiple_of(report_every) {
                     report(t, images, Stage::Dive);
                 }
                 i += 1;
