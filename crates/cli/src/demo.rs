@@ -4,7 +4,7 @@
 //! with the time of each step and the key figures at the end.
 
 use crate::{dive, mosaic_cmd, navigate, report_cmd};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -21,6 +21,11 @@ pub struct DemoArgs {
     /// Seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Fixed exposure (the simulator's default) instead of the camera's automatic exposure. At the
+    /// survey's 0.45 m camera height the fixed exposure clips a third of most frames (more over rocks
+    /// and during the descent), and clipped frames neither register nor show shells.
+    #[arg(long)]
+    pub fixed_exposure: bool,
     /// Length of the dive, s: the descent and the first four lanes of the operator's script (the whole
     /// 6 × 2.9 m survey ends at 612 s; pass 620 to fly all of it).
     #[arg(long, default_value_t = 270.0)]
@@ -32,6 +37,25 @@ const MISSION: &str = include_str!("../../../missions/mequinenza-semiautonomous.
 const TELEOP: &str = include_str!("../../../missions/mequinenza-teleop.jsonl");
 /// Where the operator's script starts the survey (its header says so).
 const START: &str = "-2,-1.4,0.5,0";
+
+/// The simulator's world for the demo: the preset (or world file) with the camera's automatic exposure
+/// on unless `--fixed-exposure`, written as `DIVE/demo-world.toml` so the dive records what it flew.
+fn world_file(args: &DemoArgs) -> Result<String> {
+    if args.fixed_exposure {
+        return Ok(args.preset.clone());
+    }
+    let path = std::path::Path::new(&args.preset);
+    let mut cfg = if args.preset.ends_with(".toml") || path.is_file() {
+        sim::ScenarioConfig::load(path)?
+    } else {
+        sim::ScenarioConfig::preset(&args.preset)?
+    };
+    cfg.camera.render.sensor.auto_exposure = true;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let file = args.out.join("demo-world.toml");
+    std::fs::write(&file, cfg.to_toml()).with_context(|| format!("writing {}", file.display()))?;
+    Ok(file.display().to_string())
+}
 
 /// Builds a subcommand's arguments the way its command line would, so the demo keeps every default.
 fn parse_args<A: clap::Args>(argv: &[&std::ffi::OsStr]) -> Result<A> {
@@ -47,6 +71,7 @@ fn parse_args<A: clap::Args>(argv: &[&std::ffi::OsStr]) -> Result<A> {
 /// Runs the demo.
 pub fn run(args: DemoArgs) -> Result<()> {
     let dive = args.out.clone();
+    let sim = world_file(&args)?;
     let mut times: Vec<(&str, f64)> = Vec::new();
     let mut step = |name: &'static str, f: &mut dyn FnMut() -> Result<()>| -> Result<()> {
         eprintln!("\n== {name} ==");
@@ -59,7 +84,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     step("dive (semi-autonomous)", &mut || {
         let a = dive::DiveArgs {
             mission: "missions/mequinenza-semiautonomous.mcl".into(),
-            sim: args.preset.clone(),
+            sim: sim.clone(),
             out: dive.clone(),
             teleop: Some("missions/mequinenza-teleop.jsonl".into()),
             mode: None,
@@ -101,7 +126,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
             dive: dive.clone(),
             min_diameter: 0.01,
             max_diameter: 0.03,
-            min_contrast: 0.2,
+            // 0.3, not the CLI's 0.16: on the demo dive it keeps every true shell 0.2 found and drops 70% of
+            // the false ones (the mosaic's mottled veil texture on bare bottom).
+            min_contrast: 0.3,
         })?);
         Ok(())
     })?;

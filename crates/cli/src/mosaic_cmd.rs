@@ -47,14 +47,36 @@ pub struct MosaicArgs {
     /// Largest mosaic accepted, megapixels (a guard against a typo in `--resolution`).
     #[arg(long, default_value_t = 4000)]
     pub max_megapixels: u64,
+    /// Also blend images that registration did not link to the main part of the mosaic (they are placed
+    /// by the navigation alone, decimetres off their neighbours). By default a group of linked images
+    /// is kept only when it has at least a fifth of the largest group's images.
+    #[arg(long)]
+    pub keep_unlinked: bool,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 struct PipelineConfig {
     register: mosaic::RegisterConfig,
     blend: BlendConfig,
     output: OutputConfig,
+}
+
+/// σ of the illumination levelling of a dive's mosaic, m: five times the longest mussel shell, a
+/// third of a frame's footprint at the survey altitude.
+const LEVEL_SCALE_M: f64 = 0.15;
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            register: mosaic::RegisterConfig::default(),
+            blend: BlendConfig {
+                level_scale_m: Some(LEVEL_SCALE_M),
+                ..BlendConfig::default()
+            },
+            output: OutputConfig::default(),
+        }
+    }
 }
 
 /// Runs the command.
@@ -112,8 +134,29 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         registration.stats.rms_px,
         registration.stats.loop_iterations
     );
+    let mut placements = registration.placements.clone();
+    if !args.keep_unlinked {
+        let part =
+            report::targets::linked_parts(placements.len(), registration.pairs.iter().map(|p| (p.i, p.j)));
+        let mut size: HashMap<usize, usize> = HashMap::new();
+        for &k in &part {
+            *size.entry(k).or_default() += 1;
+        }
+        let largest = size.values().copied().max().unwrap_or(0);
+        let keep: Vec<bool> = part.iter().map(|k| 5 * size[k] >= largest).collect();
+        let dropped = keep.iter().filter(|&&k| !k).count();
+        if dropped > 0 {
+            eprintln!(
+                "left out of the mosaic: {dropped} images not linked by registration to a group of at \
+                 least {} images (placed by the navigation alone; --keep-unlinked blends them)",
+                largest.div_ceil(5)
+            );
+            let mut k = keep.iter();
+            placements.retain(|_| *k.next().expect("one flag per placement"));
+        }
+    }
     let grid = plan_grid(
-        &registration.placements,
+        &placements,
         &inputs.camera,
         &inputs.frame,
         args.resolution,
@@ -133,7 +176,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     }
     let report = write_products(
         ProductInputs {
-            placements: &registration.placements,
+            placements: &placements,
             registration: Some(&registration),
             camera: &inputs.camera,
             source: &FileImages,
@@ -730,6 +773,7 @@ mod tests {
             config: None,
             threads: None,
             max_megapixels: 100,
+            keep_unlinked: false,
         })
         .unwrap();
         assert!(out.with_extension("png").is_file() && out.with_extension("json").is_file());

@@ -23,7 +23,7 @@
 //! When the whole mosaic fits in the coarse cap, the coarse solve *is* the full-resolution solve.
 
 use crate::ImagePlacement;
-use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator};
+use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator, SATURATED_DN};
 use crate::poisson::{CellKind, PoissonConfig, PoissonError, PoissonSolver};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
@@ -67,6 +67,13 @@ pub struct BlendConfig {
     pub stretch_percentiles: Option<(f64, f64)>,
     /// Estimate and divide out a flat field (the spots' lighting).
     pub compensate_lighting: bool,
+    /// Scale of the illumination levelling, m: the blended log intensity minus its mean over a Gaussian
+    /// window of this σ (plus the mosaic's median), so that what the flat field cannot model — the
+    /// bottom's brightness changing with its range to the spots over relief, and the slow drift that
+    /// integrating gradients over hundreds of seams accumulates — is removed and one tone map fits the
+    /// whole mosaic. Choose it several times the largest object to be seen (mussels: 1–3 cm); `None`
+    /// keeps the gradient solution's own low frequencies.
+    pub level_scale_m: Option<f64>,
     /// The flat-field estimate.
     pub flat_field: FlatFieldConfig,
     /// The multigrid solver.
@@ -83,6 +90,7 @@ impl Default for BlendConfig {
             seam_gradients: SeamGradients::Average,
             stretch_percentiles: Some((0.5, 99.5)),
             compensate_lighting: true,
+            level_scale_m: None,
             flat_field: FlatFieldConfig::default(),
             poisson: PoissonConfig::default(),
         }
@@ -339,6 +347,9 @@ impl Cam {
 struct SourceImage {
     /// Levels kept; `levels[k]` is None when level k was dropped to save memory.
     levels: Vec<Option<Plane>>,
+    /// Per kept level, the fraction of clipped sensor pixels (at or above [`SATURATED_DN`]) pooled like
+    /// the intensities; None when the image has no clipped pixel.
+    clipped: Option<Vec<Option<Plane>>>,
 }
 
 struct Plane {
@@ -380,21 +391,44 @@ impl Plane {
 impl SourceImage {
     fn build(img: &image::GrayImage, flat: &FlatField, keep_from: usize, keep_to: usize) -> Self {
         let (w, h) = (img.width() as usize, img.height() as usize);
-        let mut plane = Plane {
+        let pyramid = |mut plane: Plane| {
+            let mut levels = Vec::new();
+            for k in 0..=keep_to {
+                let next = (k < keep_to).then(|| plane.half());
+                levels.push((k >= keep_from).then_some(plane));
+                match next {
+                    Some(p) => plane = p,
+                    None => break,
+                }
+            }
+            levels
+        };
+        let levels = pyramid(Plane {
             w,
             h,
             data: flat.compensate_log(img.as_raw(), w, h),
-        };
-        let mut levels = Vec::new();
-        for k in 0..=keep_to {
-            let next = (k < keep_to).then(|| plane.half());
-            levels.push((k >= keep_from).then_some(plane));
-            match next {
-                Some(p) => plane = p,
-                None => break,
-            }
-        }
-        Self { levels }
+        });
+        let clipped = img.as_raw().iter().any(|&p| p >= SATURATED_DN).then(|| {
+            pyramid(Plane {
+                w,
+                h,
+                data: img
+                    .as_raw()
+                    .iter()
+                    .map(|&p| if p >= SATURATED_DN { 1.0 } else { 0.0 })
+                    .collect(),
+            })
+        });
+        Self { levels, clipped }
+    }
+
+    /// Whether the sample at (`u`, `v`) touches a clipped sensor pixel.
+    #[inline]
+    fn clipped_at(&self, level: usize, u: f64, v: f64) -> bool {
+        let Some(c) = &self.clipped else { return false };
+        let p = c[level].as_ref().expect("level kept");
+        let s = (1u32 << level) as f64;
+        p.bilinear((u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5) > 0.0
     }
 
     #[inline]
@@ -550,7 +584,11 @@ fn composite(views: &[View], cands: &[usize], cache: &Cache, cam: &Cam, rect: [u
                         continue;
                     }
                     if let Some((u, vv)) = cam.image_point(&v.g, x as f64, y as f64) {
-                        let wt = cam.weight(u, vv);
+                        // A clipped sample says nothing of the scene: any unclipped view wins over it.
+                        let mut wt = cam.weight(u, vv);
+                        if cache[&v.index].clipped_at(v.level, u, vv) {
+                            wt *= 1e-12;
+                        }
                         if wt > best_w {
                             (best, best_w, best_uv) = (k, wt, (u, vv));
                         }
@@ -589,6 +627,7 @@ fn gradient_rhs(
     cam: &Cam,
     mode: SeamGradients,
     s: f32,
+    anchor: &[f32],
 ) -> Vec<f32> {
     let (w, h) = (r.w, r.h);
     let mut b = vec![0.0f32; w * h];
@@ -621,7 +660,7 @@ fn gradient_rhs(
             if r.label[p] == NO_LABEL {
                 continue;
             }
-            b[p] += s * r.value[p];
+            b[p] += s * anchor[p];
             if x + 1 < w && r.label[p + 1] != NO_LABEL {
                 let g = edge(p, p + 1, x, y, x + 1, y);
                 b[p] += g;
@@ -841,8 +880,23 @@ pub fn blend(
     let rect = [0, coarse_grid.width, 0, coarse_grid.height];
     progress("coarse: solving", 0, 1);
     let region = composite(&coarse_views, &all, &coarse_cache, &cam, rect);
-    let (solution, stats0) =
+    let (mut solution, stats0) =
         solve_region(&region, &coarse_views, &coarse_cache, &cam, config, &solver, None)?;
+    if let Some(scale_m) = config.level_scale_m {
+        let m = &coarse_grid.pixel_to_world;
+        let pixel_m = (m[0][0] * m[1][1] - m[0][1] * m[1][0]).abs().sqrt();
+        if !(scale_m.is_finite() && scale_m > 0.0) {
+            return Err(BlendError::BadInput(format!(
+                "blend.level_scale_m must be a positive number of metres, got {scale_m}"
+            )));
+        }
+        level(
+            &mut solution,
+            coarse_grid.width,
+            coarse_grid.height,
+            scale_m / pixel_m,
+        );
+    }
     progress("coarse: solving", 1, 1);
     let mut max_cycles = stats0.cycles;
     let mut worst = stats0.final_residual();
@@ -1049,8 +1103,7 @@ fn solve_region(
     solver: &PoissonSolver,
     coarse: Option<(&CoarseCorrection, [usize; 4])>,
 ) -> Result<(Vec<f32>, crate::poisson::SolveStats), BlendError> {
-    let s = config.screening;
-    let b = gradient_rhs(r, views, cache, cam, config.seam_gradients, s);
+    let mut s = config.screening;
     let (w, h) = (r.w, r.h);
     let mut kind: Vec<CellKind> = r
         .label
@@ -1086,7 +1139,14 @@ fn solve_region(
                 }
             }
         }
+        if config.level_scale_m.is_some() {
+            // The coarse solution was levelled: hold the tile's low frequencies to it everywhere, not
+            // only on the ring (a harmonic interpolation from the ring would lose the levelling inside).
+            let l = config.margin_px.max(2 * corr.factor).max(8) as f32;
+            s = s.max(1.0 / (l * l));
+        }
     }
+    let b = gradient_rhs(r, views, cache, cam, config.seam_gradients, s, &x);
     let stats = solver.solve(w, h, &kind, &b, s, &mut x)?;
     for (v, k) in x.iter_mut().zip(&kind) {
         if *k == CellKind::Outside {
@@ -1094,6 +1154,58 @@ fn solve_region(
         }
     }
     Ok((x, stats))
+}
+
+/// Illumination levelling: `v − G_σ * v + median(v)` over the finite values, the Gaussian normalised
+/// by the coverage it sees (so the border of the coverage is not pulled towards the nodata).
+fn level(v: &mut [f32], w: usize, h: usize, sigma_px: f64) {
+    let mut finite: Vec<f32> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if finite.is_empty() || sigma_px < 0.5 {
+        return;
+    }
+    let mid = finite.len() / 2;
+    let median = *finite.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let val: Vec<f32> = v.iter().map(|&x| if x.is_finite() { x } else { 0.0 }).collect();
+    let mask: Vec<f32> = v.iter().map(|&x| if x.is_finite() { 1.0 } else { 0.0 }).collect();
+    let (num, den) = rayon::join(|| gauss3(&val, w, h, sigma_px), || gauss3(&mask, w, h, sigma_px));
+    for ((x, n), d) in v.iter_mut().zip(&num).zip(&den) {
+        if x.is_finite() && *d > 1e-6 {
+            *x = *x - n / d + median;
+        }
+    }
+}
+
+/// Gaussian of standard deviation `sigma` as three box passes per axis (zero outside the raster).
+fn gauss3(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
+    // Three boxes of width 2r+1 have variance 3·((2r+1)² − 1)/12 = r(r+1).
+    let r = ((0.25 + sigma * sigma).sqrt() - 0.5).round().max(1.0) as usize;
+    let mut a = src.to_vec();
+    let mut b = vec![0.0f32; a.len()];
+    let pass = |src: &[f32], dst: &mut [f32], n: usize, stride: usize, lines: usize, step: usize| {
+        let norm = 1.0 / (2 * r + 1) as f64;
+        for l in 0..lines {
+            let at = |i: usize| src[l * step + i * stride] as f64;
+            let mut acc: f64 = (0..=r.min(n - 1)).map(at).sum();
+            for i in 0..n {
+                dst[l * step + i * stride] = (acc * norm) as f32;
+                if i + r + 1 < n {
+                    acc += at(i + r + 1);
+                }
+                if i >= r {
+                    acc -= at(i - r);
+                }
+            }
+        }
+    };
+    for _ in 0..3 {
+        pass(&a, &mut b, w, 1, h, w);
+        std::mem::swap(&mut a, &mut b);
+    }
+    for _ in 0..3 {
+        pass(&a, &mut b, h, w, w, 1);
+        std::mem::swap(&mut a, &mut b);
+    }
+    a
 }
 
 fn tone_map(log: &[f32], pct: Option<(f64, f64)>) -> ToneMap {
@@ -1208,4 +1320,43 @@ pub fn blend_to_memory(inputs: BlendInputs<'_>, progress: Progress<'_>) -> Resul
     };
     out.stats = stats;
     Ok(out)
+}
+
+#[cfg(test)]
+mod level_tests {
+    use super::*;
+
+    #[test]
+    fn levelling_removes_a_slow_ramp_and_keeps_a_small_dark_blob() {
+        let (w, h) = (200, 120);
+        let blob = |x: usize, y: usize| {
+            let d2 = (x as f32 - 100.0).powi(2) + (y as f32 - 60.0).powi(2);
+            -0.3 * (-d2 / 18.0).exp()
+        };
+        let mut v: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                // A drift of 1.5 in log intensity across the raster (×4.5 in brightness), nodata on
+                // the left.
+                if x < 10 {
+                    f32::NAN
+                } else {
+                    4.0 + 1.5 * x as f32 / w as f32 + blob(x, y)
+                }
+            })
+            .collect();
+        level(&mut v, w, h, 25.0);
+        let at = |x: usize, y: usize| v[y * w + x];
+        assert!(at(5, 5).is_nan(), "nodata stays nodata");
+        // The ramp is gone (the ends agree) …
+        assert!(
+            (at(60, 10) - at(150, 10)).abs() < 0.05,
+            "{} vs {}",
+            at(60, 10),
+            at(150, 10)
+        );
+        // … and the blob keeps its depth against its surroundings.
+        let depth = at(100, 60) - 0.5 * (at(80, 60) + at(120, 60));
+        assert!((depth + 0.3).abs() < 0.03, "blob depth {depth}");
+    }
 }

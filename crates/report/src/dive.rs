@@ -212,7 +212,8 @@ pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, Re
             ..EvaluationConfig::default()
         };
         // Remove the mosaic's absolute offset (acoustic navigation: decimetres) before matching shells.
-        let ev = evaluate(&pts, &strength, &truth_pts, &ecfg, covered);
+        let parts = mosaic_parts(dive, &m.report);
+        let ev = evaluate(&pts, &strength, &truth_pts, &ecfg, covered, |p| parts.at(p));
         inside = ev.truth_in_coverage;
         rms = ev.matched_rms_m;
         bias = Some([-ev.offset_m[0], -ev.offset_m[1]]);
@@ -226,6 +227,38 @@ pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, Re
         matched_bias_m: bias,
         cell_m,
     })
+}
+
+/// The connected parts of the mosaic (images linked by registration), located by the blended images'
+/// centres on the ground; one part when `mosaic.json` has no registration or `camera.toml` is missing.
+pub fn mosaic_parts(dive: &Path, report: &MosaicReport) -> crate::targets::ComponentMap {
+    #[derive(serde::Deserialize)]
+    struct Principal {
+        cx: f64,
+        cy: f64,
+    }
+    let principal = std::fs::read_to_string(dive.join("camera.toml"))
+        .ok()
+        .and_then(|t| toml::from_str::<Principal>(&t).ok());
+    let (Some(reg), Some(pp)) = (&report.registration, principal) else {
+        return crate::targets::ComponentMap::new(Vec::new(), Vec::new());
+    };
+    let part = crate::targets::linked_parts(reg.placements.len(), reg.pairs.iter().map(|p| (p.i, p.j)));
+    let blended: std::collections::HashSet<&Path> = report.images.iter().map(|i| i.file.as_path()).collect();
+    let (mut centres, mut parts) = (Vec::new(), Vec::new());
+    for (p, &k) in reg.placements.iter().zip(&part) {
+        if !blended.contains(p.file.as_path()) {
+            continue;
+        }
+        let h = &p.image_to_world;
+        let row = |r: usize| h[(r, 0)] * pp.cx + h[(r, 1)] * pp.cy + h[(r, 2)];
+        let z = row(2);
+        if z.abs() > 1e-12 {
+            centres.push([row(0) / z, row(1) / z]);
+            parts.push(k);
+        }
+    }
+    crate::targets::ComponentMap::new(centres, parts)
 }
 
 /// How far the mosaic's georeference may be off: 3σ of the navigation's horizontal uncertainty, the

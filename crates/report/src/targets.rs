@@ -29,9 +29,10 @@
 //! Scoring against the simulator's truth ([`evaluate`]) first removes the mosaic's absolute offset (it is
 //! anchored by acoustic navigation, decimetres off, while shells are centimetres apart) by a consensus of
 //! the strongest detections over a search radius bounded by the navigation's σ, then counts only the true
-//! shells that lie inside the mosaic's coverage, eroded by a margin. A mosaic made of pieces that
-//! registration did not link is scored piece by piece (each piece's offset needs ten strong detections
-//! agreeing), so the figure measures the counting, not the navigation.
+//! shells that lie inside the mosaic's coverage, eroded by a margin. The only freedom is one translation
+//! for the whole mosaic and one per connected part of it (images that registration linked move
+//! together; a part needs ten strong detections agreeing to get its own), so a mosaic whose geometry is
+//! wrong inside a part scores badly.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -1234,14 +1235,11 @@ pub struct EvaluationConfig {
     pub match_radius_m: f64,
     /// Largest georeference offset searched, m (about 3σ of the navigation).
     pub search_radius_m: f64,
-    /// How many of the strongest detections vote for the offsets.
+    /// How many of the strongest detections vote for an offset.
     pub strongest: usize,
-    /// Most parts of the mosaic with their own offset (a mosaic whose image chains are not linked by
-    /// registration is made of pieces, each placed by the navigation alone, each off by its own
-    /// decimetres). 1 scores the whole mosaic with one offset.
-    pub max_pieces: usize,
-    /// Strong detections that must agree on the offset of a further piece (the first needs 3).
-    pub min_piece_support: usize,
+    /// Strong detections of a connected part of the mosaic (images linked by registration) that must
+    /// agree on an offset of its own; a part with fewer takes the offset of the whole mosaic.
+    pub min_component_support: usize,
 }
 
 impl Default for EvaluationConfig {
@@ -1250,114 +1248,23 @@ impl Default for EvaluationConfig {
             match_radius_m: 0.015,
             search_radius_m: 1.0,
             strongest: 200,
-            max_pieces: 4,
-            min_piece_support: 10,
+            min_component_support: 10,
         }
     }
 }
 
-/// One piece of the mosaic with its own georeference error: a similarity about `centre_m` that brings
-/// the piece's detections onto truth, `p ↦ centre + offset + scale·R(rotation)·(p − centre)`.
+/// The georeference error of one connected part of the mosaic: one translation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PieceOffset {
-    /// Added to the detections of this piece (at its centre) to bring them onto truth, [north, east] m.
+pub struct ComponentOffset {
+    /// The part (as numbered by the caller's `component`).
+    pub component: usize,
+    /// Added to this part's detections to bring them onto truth, [north, east] m.
     pub offset_m: [f64; 2],
-    /// Centre of the piece's supporting detections on the mosaic, [north, east] m.
-    pub centre_m: [f64; 2],
-    /// Scale of truth over the mosaic there (the altimeter's scale error on uneven relief).
-    pub scale: f64,
-    /// Rotation of truth against the mosaic there, radians.
-    pub rotation_rad: f64,
-    /// Strong detections that agree with it (one-to-one matches).
+    /// Strong detections that agree with it (one-to-one matches); 0 when the part took the whole
+    /// mosaic's offset.
     pub support: usize,
-}
-
-impl PieceOffset {
-    fn translation(offset_m: [f64; 2], support: usize) -> Self {
-        Self {
-            offset_m,
-            centre_m: [0.0, 0.0],
-            scale: 1.0,
-            rotation_rad: 0.0,
-            support,
-        }
-    }
-
-    /// The mosaic point `p` moved onto truth.
-    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
-        let (sn, cs) = self.rotation_rad.sin_cos();
-        let (dx, dy) = (p[0] - self.centre_m[0], p[1] - self.centre_m[1]);
-        [
-            self.centre_m[0] + self.offset_m[0] + self.scale * (cs * dx - sn * dy),
-            self.centre_m[1] + self.offset_m[1] + self.scale * (sn * dx + cs * dy),
-        ]
-    }
-
-    /// The truth point `q` moved onto the mosaic (the inverse of [`Self::apply`]).
-    pub fn unapply(&self, q: [f64; 2]) -> [f64; 2] {
-        let (sn, cs) = self.rotation_rad.sin_cos();
-        let (dx, dy) = (
-            q[0] - self.centre_m[0] - self.offset_m[0],
-            q[1] - self.centre_m[1] - self.offset_m[1],
-        );
-        let k = 1.0 / self.scale;
-        [
-            self.centre_m[0] + k * (cs * dx + sn * dy),
-            self.centre_m[1] + k * (-sn * dx + cs * dy),
-        ]
-    }
-}
-
-/// Largest scale error of a piece the scoring absorbs (relief under the camera off the altimeter's
-/// plane by a sixth of the altitude).
-const MAX_PIECE_SCALE_ERROR: f64 = 0.2;
-
-/// Largest rotation of a piece the scoring absorbs (the compass is good to a few degrees).
-const MAX_PIECE_ROTATION_RAD: f64 = 0.1;
-
-/// Refines a translation into a similarity (closed form of Umeyama 1991 on the one-to-one matches,
-/// rematched a few times), bounded to the scale and rotation errors a mosaic can have.
-fn refine_piece(detected: &[[f64; 2]], truth: &[[f64; 2]], o: [f64; 2], radius: f64) -> PieceOffset {
-    let mut piece = PieceOffset::translation(o, 0);
-    for round in 0..8 {
-        let moved: Vec<[f64; 2]> = detected.iter().map(|d| piece.apply(*d)).collect();
-        let r = if round < 3 { 2.0 * radius } else { radius };
-        let pairs = match_pairs(&moved, truth, r);
-        if pairs.len() < 5 {
-            break;
-        }
-        let n = pairs.len() as f64;
-        let (mut mp, mut mq) = ([0.0; 2], [0.0; 2]);
-        for &(i, j, _) in &pairs {
-            for c in 0..2 {
-                mp[c] += detected[i][c] / n;
-                mq[c] += truth[j][c] / n;
-            }
-        }
-        let (mut a, mut b, mut pp) = (0.0, 0.0, 0.0);
-        for &(i, j, _) in &pairs {
-            let (px, py) = (detected[i][0] - mp[0], detected[i][1] - mp[1]);
-            let (qx, qy) = (truth[j][0] - mq[0], truth[j][1] - mq[1]);
-            a += px * qx + py * qy;
-            b += px * qy - py * qx;
-            pp += px * px + py * py;
-        }
-        if pp <= 0.0 {
-            break;
-        }
-        let rot = b.atan2(a).clamp(-MAX_PIECE_ROTATION_RAD, MAX_PIECE_ROTATION_RAD);
-        let scale = (a.hypot(b) / pp).clamp(1.0 - MAX_PIECE_SCALE_ERROR, 1.0 + MAX_PIECE_SCALE_ERROR);
-        piece = PieceOffset {
-            offset_m: [mq[0] - mp[0], mq[1] - mp[1]],
-            centre_m: mp,
-            scale,
-            rotation_rad: rot,
-            support: 0,
-        };
-    }
-    let moved: Vec<[f64; 2]> = detected.iter().map(|d| piece.apply(*d)).collect();
-    piece.support = match_pairs(&moved, truth, radius).len();
-    piece
+    /// Detections of this part inside the coverage.
+    pub detections: usize,
 }
 
 /// Detections against truth on the covered part of a mosaic.
@@ -1365,10 +1272,10 @@ fn refine_piece(detected: &[[f64; 2]], truth: &[[f64; 2]], o: [f64; 2], radius: 
 pub struct Evaluation {
     /// Precision and recall over the covered area.
     pub score: Score,
-    /// The offset of the best-supported piece: minus the mosaic's georeference error there.
+    /// The whole mosaic's offset: minus its georeference error.
     pub offset_m: [f64; 2],
-    /// Every piece's offset, best supported first.
-    pub pieces: Vec<PieceOffset>,
+    /// The offset of every connected part that has detections, most detections first.
+    pub components: Vec<ComponentOffset>,
     /// True shells inside the coverage.
     pub truth_in_coverage: usize,
     /// Detections inside the coverage.
@@ -1381,115 +1288,97 @@ pub struct Evaluation {
 /// Scores `detected` ([north, east] on the mosaic, m, with a strength each: higher is surer) against
 /// `truth`. `covered(p)` says whether a point of the mosaic (before the offset) is inside the area that
 /// can be counted — the mosaic's coverage eroded by a margin; only truth that falls there after the
-/// offset, and detections there, are scored.
+/// offset, and detections there, are scored. `component(p)` names the connected part of the mosaic a
+/// covered point belongs to (images linked by registration move together; unlinked parts are each
+/// placed by the navigation alone).
 ///
-/// The offsets are found by [`consensus_offset`] on the strongest detections, piece by piece: the best
-/// supported offset first, then, with its matched detections and shells set aside, the next, as long as
-/// enough strong detections agree. Every point of the mosaic belongs to the piece of the nearest
-/// detection that supported an offset; a true shell is in coverage when it falls, by its piece's
-/// offset, on covered mosaic of that same piece.
+/// Few parameters, so the score cannot be flattered: one translation for the whole mosaic
+/// ([`consensus_offset`] on the strongest detections), and one translation of its own for a connected
+/// part whose strongest detections agree on it ([`EvaluationConfig::min_component_support`]); no
+/// rotation, no scale, no piece that is not a part of the mosaic.
 pub fn evaluate(
     detected: &[[f64; 2]],
     strength: &[f64],
     truth: &[[f64; 2]],
     cfg: &EvaluationConfig,
     covered: impl Fn([f64; 2]) -> bool,
+    component: impl Fn([f64; 2]) -> usize,
 ) -> Evaluation {
     let inside: Vec<usize> = (0..detected.len()).filter(|&i| covered(detected[i])).collect();
-    let mut order = inside.clone();
-    order.sort_by(|&a, &b| {
-        let (sa, sb) = (
-            strength.get(a).copied().unwrap_or(0.0),
-            strength.get(b).copied().unwrap_or(0.0),
-        );
-        sb.total_cmp(&sa).then(a.cmp(&b))
-    });
-    let mut strong: Vec<[f64; 2]> = order
+    let strongest = |members: &[usize]| -> Vec<[f64; 2]> {
+        let mut order = members.to_vec();
+        order.sort_by(|&a, &b| {
+            let (sa, sb) = (
+                strength.get(a).copied().unwrap_or(0.0),
+                strength.get(b).copied().unwrap_or(0.0),
+            );
+            sb.total_cmp(&sa).then(a.cmp(&b))
+        });
+        order
+            .iter()
+            .take(cfg.strongest.max(1))
+            .map(|&i| detected[i])
+            .collect()
+    };
+    let global = consensus_offset(
+        &strongest(&inside),
+        truth,
+        cfg.search_radius_m,
+        cfg.match_radius_m,
+    )
+    .filter(|&(_, n)| n >= 3)
+    .map_or([0.0, 0.0], |(o, _)| o);
+    let comp_of: Vec<usize> = inside.iter().map(|&i| component(detected[i])).collect();
+    let mut members: std::collections::BTreeMap<usize, Vec<usize>> = std::collections::BTreeMap::new();
+    for (&i, &c) in inside.iter().zip(&comp_of) {
+        members.entry(c).or_default().push(i);
+    }
+    let mut components: Vec<ComponentOffset> = members
         .iter()
-        .take(cfg.strongest.max(1))
-        .map(|&i| detected[i])
+        .map(|(&c, m)| {
+            let own = (m.len() >= cfg.min_component_support.max(3))
+                .then(|| consensus_offset(&strongest(m), truth, cfg.search_radius_m, cfg.match_radius_m))
+                .flatten()
+                .filter(|&(_, n)| n >= cfg.min_component_support.max(3));
+            ComponentOffset {
+                component: c,
+                offset_m: own.map_or(global, |o| o.0),
+                support: own.map_or(0, |o| o.1),
+                detections: m.len(),
+            }
+        })
         .collect();
-    let mut spare_truth: Vec<[f64; 2]> = truth.to_vec();
-    let mut pieces: Vec<PieceOffset> = Vec::new();
-    // Supporting detections (mosaic position) and their piece: the Voronoi sites of the pieces.
-    let mut sites: Vec<([f64; 2], usize)> = Vec::new();
-    while pieces.len() < cfg.max_pieces.max(1) {
-        let Some((o, support)) =
-            consensus_offset(&strong, &spare_truth, cfg.search_radius_m, cfg.match_radius_m)
-        else {
-            break;
-        };
-        let need = if pieces.is_empty() {
-            3
-        } else {
-            cfg.min_piece_support.max(3)
-        };
-        if support < need {
-            break;
-        }
-        // The similarity is fitted on the detections near this offset's matches only (one piece).
-        let shifted: Vec<[f64; 2]> = strong.iter().map(|d| [d[0] + o[0], d[1] + o[1]]).collect();
-        let first = match_pairs(&shifted, &spare_truth, cfg.match_radius_m);
-        let reach = 4.0 * cfg.match_radius_m.max(0.05);
-        let local: Vec<usize> = (0..strong.len())
-            .filter(|&i| {
-                first.iter().any(|&(k, _, _)| {
-                    (strong[k][0] - strong[i][0]).hypot(strong[k][1] - strong[i][1]) < reach
-                })
-            })
-            .collect();
-        let local_pts: Vec<[f64; 2]> = local.iter().map(|&i| strong[i]).collect();
-        let mut piece = refine_piece(&local_pts, &spare_truth, o, cfg.match_radius_m);
-        if piece.support < first.len() {
-            piece = PieceOffset::translation(o, support);
-        }
-        let moved: Vec<[f64; 2]> = strong.iter().map(|d| piece.apply(*d)).collect();
-        let pairs = match_pairs(&moved, &spare_truth, cfg.match_radius_m);
-        if pairs.len() < need {
-            break;
-        }
-        let (mut used_d, mut used_t) = (vec![false; strong.len()], vec![false; spare_truth.len()]);
-        for &(i, j, _) in &pairs {
-            used_d[i] = true;
-            used_t[j] = true;
-            sites.push((strong[i], pieces.len()));
-        }
-        piece.support = pairs.len();
-        pieces.push(piece);
-        strong = strong
+    components.sort_by(|a, b| {
+        b.detections
+            .cmp(&a.detections)
+            .then(a.component.cmp(&b.component))
+    });
+    let offset_of = |c: usize| {
+        components
             .iter()
-            .zip(&used_d)
-            .filter(|(_, u)| !**u)
-            .map(|(d, _)| *d)
-            .collect();
-        spare_truth = spare_truth
-            .iter()
-            .zip(&used_t)
-            .filter(|(_, u)| !**u)
-            .map(|(t, _)| *t)
-            .collect();
-    }
-    if pieces.is_empty() {
-        pieces.push(PieceOffset::translation([0.0, 0.0], 0));
-    }
-    let piece_of = |p: [f64; 2]| -> usize {
-        sites
-            .iter()
-            .map(|(s, k)| ((s[0] - p[0]).hypot(s[1] - p[1]), *k))
-            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
-            .map_or(0, |(_, k)| k)
+            .find(|k| k.component == c)
+            .map_or(global, |k| k.offset_m)
     };
     let aligned: Vec<[f64; 2]> = inside
         .iter()
-        .map(|&i| pieces[piece_of(detected[i])].apply(detected[i]))
+        .zip(&comp_of)
+        .map(|(&i, &c)| {
+            let o = offset_of(c);
+            [detected[i][0] + o[0], detected[i][1] + o[1]]
+        })
         .collect();
+    // A true shell is in coverage when it falls, by some part's offset, on covered mosaic of that part
+    // (parts without detections take the whole mosaic's offset).
     let truth_in: Vec<[f64; 2]> = truth
         .iter()
         .filter(|t| {
-            pieces.iter().enumerate().any(|(k, pc)| {
-                let p = pc.unapply(**t);
-                covered(p) && piece_of(p) == k
-            })
+            let back = |o: [f64; 2]| [t[0] - o[0], t[1] - o[1]];
+            let p = back(global);
+            (covered(p) && offset_of(component(p)) == global)
+                || components.iter().any(|k| {
+                    let p = back(k.offset_m);
+                    covered(p) && component(p) == k.component
+                })
         })
         .copied()
         .collect();
@@ -1498,12 +1387,60 @@ pub fn evaluate(
         .then(|| (pairs.iter().map(|p| p.2 * p.2).sum::<f64>() / pairs.len() as f64).sqrt());
     Evaluation {
         score: score(&aligned, &truth_in, cfg.match_radius_m),
-        offset_m: pieces[0].offset_m,
-        pieces,
+        offset_m: global,
+        components,
         truth_in_coverage: truth_in.len(),
         detected_in_coverage: aligned.len(),
         matched_rms_m: rms,
     }
+}
+
+/// Which connected part of a mosaic a point belongs to: the part of the blended image whose centre is
+/// nearest (the blend takes each pixel from the image it is most central in).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ComponentMap {
+    /// Image centres on the ground, [north, east] m.
+    centres: Vec<[f64; 2]>,
+    /// Part of each image.
+    part: Vec<usize>,
+}
+
+impl ComponentMap {
+    /// From the blended images' centres on the ground and their connected part (e.g. from
+    /// [`linked_parts`]).
+    pub fn new(centres: Vec<[f64; 2]>, part: Vec<usize>) -> Self {
+        Self { centres, part }
+    }
+
+    /// The part of point `p` ([north, east] m); 0 without images.
+    pub fn at(&self, p: [f64; 2]) -> usize {
+        self.centres
+            .iter()
+            .zip(&self.part)
+            .map(|(c, &k)| ((c[0] - p[0]).powi(2) + (c[1] - p[1]).powi(2), k))
+            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+            .map_or(0, |(_, k)| k)
+    }
+}
+
+/// Connected parts of `n` images linked by `pairs` (union–find): per image the smallest index in its
+/// part.
+pub fn linked_parts(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    for (i, j) in pairs {
+        if i < n && j < n {
+            let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    (0..n).map(|i| root(&mut parent, i)).collect()
 }
 
 /// Shells per square metre on a regular grid.
@@ -1645,6 +1582,81 @@ mod tests {
         // Colonies cross colonies at some offsets, by chance: a few matches, far fewer than the true
         // offset's.
         assert!(got.is_none_or(|(_, s)| s * 6 < det.len()), "{got:?}");
+    }
+
+    /// Shells on a randomly jittered 8 cm lattice over 2 × 1 m (north 0..2, east 0..1).
+    fn lattice() -> Vec<[f64; 2]> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut v = Vec::new();
+        for i in 0..25 {
+            for j in 0..13 {
+                // Jittered so no offset but the true one lines the lattice up.
+                v.push([
+                    i as f64 * 0.08 + rng.random_range(-0.01..0.01),
+                    j as f64 * 0.08 + rng.random_range(-0.01..0.01),
+                ]);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn one_translation_per_linked_part_and_nothing_more() {
+        let truth = lattice();
+        // Two parts: north of 1 m off by (0.21, −0.13), south of it by (0.25, 0.3).
+        let off = [[0.21, -0.13], [0.25, 0.3]];
+        let det: Vec<[f64; 2]> = truth
+            .iter()
+            .map(|t| {
+                let o = off[usize::from(t[0] < 1.0)];
+                [t[0] - o[0], t[1] - o[1]]
+            })
+            .collect();
+        let strength = vec![1.0; det.len()];
+        // The parts as the mosaic sees them: by the detections' own (shifted) positions.
+        let mosaic_part = |p: [f64; 2]| usize::from(p[0] < 0.77);
+        let covered = |_: [f64; 2]| true;
+        let cfg = EvaluationConfig::default();
+        let ev = evaluate(&det, &strength, &truth, &cfg, covered, mosaic_part);
+        assert_eq!(ev.components.len(), 2);
+        for c in &ev.components {
+            let want = off[c.component];
+            assert!(
+                (c.offset_m[0] - want[0]).hypot(c.offset_m[1] - want[1]) < 1e-6,
+                "{c:?}"
+            );
+        }
+        assert!(
+            ev.score.recall > 0.95 && ev.score.precision > 0.95,
+            "{:?}",
+            ev.score
+        );
+        // Scored as one part, the same detections can only fit half the mosaic.
+        let ev1 = evaluate(&det, &strength, &truth, &cfg, covered, |_| 0);
+        assert_eq!(ev1.components.len(), 1);
+        assert!(
+            ev1.score.recall < 0.65 && ev1.score.precision < 0.65,
+            "{:?}",
+            ev1.score
+        );
+        // A rotated mosaic (a geometric error inside one part) is not absorbed: no rotation is fitted.
+        let (sn, cs) = 0.05f64.sin_cos();
+        let rotated: Vec<[f64; 2]> = truth
+            .iter()
+            .map(|t| [cs * t[0] - sn * t[1], sn * t[0] + cs * t[1]])
+            .collect();
+        let evr = evaluate(&rotated, &strength, &truth, &cfg, covered, |_| 0);
+        assert!(evr.score.recall < 0.5, "{:?}", evr.score);
+    }
+
+    #[test]
+    fn linked_parts_follow_the_pairs() {
+        let parts = linked_parts(6, [(0, 1), (1, 2), (4, 3)].into_iter());
+        assert_eq!(parts, vec![0, 0, 0, 3, 3, 5]);
+        let map = ComponentMap::new(vec![[0.0, 0.0], [1.0, 0.0]], vec![0, 3]);
+        assert_eq!(map.at([0.2, 0.1]), 0);
+        assert_eq!(map.at([0.8, -0.1]), 3);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Manual inspection aid: `T7_DIVE=/path cargo test -p inspecsub-report --test dive_debug -- --ignored --nocapture`.
 
-use inspecsub_report::dive::{read_mosaic, read_truth_targets};
+use inspecsub_report::dive::{mosaic_parts, read_mosaic, read_truth_targets};
 use inspecsub_report::targets::{EvaluationConfig, Raster, TargetConfig, detect, erode_mask, evaluate};
 
 #[test]
@@ -74,19 +74,21 @@ fn dump() {
         search_radius_m: sr,
         ..Default::default()
     };
-    let ev = evaluate(&pts, &strength, &truth, &ecfg, covered);
+    let parts = mosaic_parts(&dive, &m.report);
+    let ev = evaluate(&pts, &strength, &truth, &ecfg, covered, |p| parts.at(p));
     eprintln!("{ev:?}");
-    let pi: usize = std::env::var("T7_PIECE").map(|v| v.parse().unwrap()).unwrap_or(0);
-    let pc = ev.pieces[pi.min(ev.pieces.len() - 1)];
-    // Per-detection features with match label, for threshold study.
-    let aligned: Vec<[f64; 2]> = pts.iter().map(|p| pc.apply(*p)).collect();
+    let o = ev.offset_m;
+    let pc_apply = |p: [f64; 2]| [p[0] + o[0], p[1] + o[1]];
+    let pc_unapply = |p: [f64; 2]| [p[0] - o[0], p[1] - o[1]];
+    // Per-detection features with match label, for threshold study (whole-mosaic offset).
+    let aligned: Vec<[f64; 2]> = pts.iter().map(|p| pc_apply(*p)).collect();
     let mut csv = String::from("col,row,len_mm,wid_mm,contrast,snr,matched,covered,sharp\n");
     for (d, p) in found.iter().zip(&aligned) {
         let near = truth
             .iter()
             .map(|t| (t[0] - p[0]).hypot(t[1] - p[1]))
             .fold(f64::INFINITY, f64::min);
-        let cov = covered(pc.unapply(*p));
+        let cov = covered(pc_unapply(*p));
         csv.push_str(&format!(
             "{:.0},{:.0},{:.1},{:.1},{:.3},{:.1},{},{},{:.2}\n",
             d.col,
@@ -104,7 +106,7 @@ fn dump() {
     let mut tcsv = String::from("col,row,len_mm,found\n");
     let raw = read_truth_targets(&dive).unwrap().unwrap();
     for t in &raw {
-        let p = pc.unapply([t[0], t[1]]);
+        let p = pc_unapply([t[0], t[1]]);
         if !covered(p) {
             continue;
         }
@@ -145,7 +147,7 @@ fn dump() {
             }
         };
         for t in &raw {
-            let (c, r) = to_px(pc.unapply([t[0], t[1]]));
+            let (c, r) = to_px(pc_unapply([t[0], t[1]]));
             for k in -4..=4 {
                 put(c + k as f64, r, [0, 255, 0]);
                 put(c, r + k as f64, [0, 255, 0]);
