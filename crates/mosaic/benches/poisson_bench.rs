@@ -14,19 +14,10 @@ use inspecsub_mosaic as mosaic;
 use mosaic::poisson::{CellKind, PoissonSolver, apply_operator};
 use std::time::Instant;
 
-fn thread_cpu_seconds() -> f64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec through a valid pointer.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
-    if rc == 0 {
-        t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
-    } else {
-        f64::NAN
-    }
-}
+#[path = "common/cpu_time.rs"]
+#[allow(dead_code)]
+mod cpu_time;
+use cpu_time::thread_cpu_seconds;
 
 /// A log-intensity picture: texture, shading and exposure steps every 300 columns (the seams).
 fn picture(w: usize, h: usize, steps: bool) -> Vec<f32> {

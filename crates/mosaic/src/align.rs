@@ -142,6 +142,20 @@ fn prior_matrix(prior: &NavPrior, cfg: &AlignConfig) -> SMatrix<f64, 8, 8> {
     m
 }
 
+/// The residuals of every correspondence of one pair (no Jacobians): `eval_corr` over `pc.points`.
+fn pair_residuals<'a>(
+    d: &'a [Matrix3<f64>],
+    dinv: &'a [Matrix3<f64>],
+    pc: &'a PairConstraint,
+    t: &'a Matrix3<f64>,
+    t_inv: &'a Matrix3<f64>,
+    f: f64,
+) -> impl Iterator<Item = SVector<f64, 4>> + 'a {
+    pc.points
+        .iter()
+        .map(move |c| eval_corr(&d[pc.i], &d[pc.j], &dinv[pc.i], &dinv[pc.j], t, t_inv, c, f, None))
+}
+
 /// Per-correspondence evaluation: the two transfer residuals (pixels, 4 numbers) and optionally their
 /// Jacobians with respect to p_i and p_j.
 #[allow(clippy::too_many_arguments)]
@@ -241,18 +255,8 @@ impl Problem<'_> {
             .zip(&self.t)
             .map(|(pc, (t, ti))| {
                 let mut c = 0.0;
-                for corr in &pc.points {
-                    let r = eval_corr(
-                        &d[pc.i],
-                        &d[pc.j],
-                        &dinv[pc.i],
-                        &dinv[pc.j],
-                        t,
-                        ti,
-                        corr,
-                        self.f,
-                        None,
-                    ) / self.cfg.sigma_px;
+                for r in pair_residuals(&d, &dinv, pc, t, ti, self.f) {
+                    let r = r / self.cfg.sigma_px;
                     c += huber_cost(r.fixed_rows::<2>(0).norm(), delta)
                         + huber_cost(r.fixed_rows::<2>(2).norm(), delta);
                 }
@@ -452,18 +456,7 @@ pub fn align(
     for (k, pc) in pairs.iter().enumerate() {
         let (tm, ti) = &prob.t[k];
         let mut s2 = 0.0;
-        for corr in &pc.points {
-            let r = eval_corr(
-                &d[pc.i],
-                &d[pc.j],
-                &dinv[pc.i],
-                &dinv[pc.j],
-                tm,
-                ti,
-                corr,
-                prob.f,
-                None,
-            );
+        for r in pair_residuals(&d, &dinv, pc, tm, ti, prob.f) {
             let (e1, e2) = (
                 r.fixed_rows::<2>(0).norm_squared(),
                 r.fixed_rows::<2>(2).norm_squared(),

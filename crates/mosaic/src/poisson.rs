@@ -469,20 +469,51 @@ fn push_runs(
     row_runs[y + 1] = runs.len() as u32;
 }
 
+/// The rows of a level that the stencil of row `y` reads: `x` above, on and below, the weights, the
+/// inverse diagonal and the right-hand side.
+struct RowSlices<'a> {
+    xu: &'a [f32],
+    xc: &'a [f32],
+    xd: &'a [f32],
+    wx: &'a [f32],
+    wyu: &'a [f32],
+    wyd: &'a [f32],
+    inv: &'a [f32],
+    b: &'a [f32],
+}
+
+impl<'a> RowSlices<'a> {
+    #[inline(always)]
+    fn of(l: &'a Level, y: usize) -> Self {
+        let nx = l.nx;
+        let rs = y * nx;
+        Self {
+            xu: &l.x[rs - nx..rs],
+            xc: &l.x[rs..rs + nx],
+            xd: &l.x[rs + nx..rs + 2 * nx],
+            wx: &l.wx[rs..rs + nx],
+            wyu: &l.wy[rs - nx..rs],
+            wyd: &l.wy[rs..rs + nx],
+            inv: &l.inv[rs..rs + nx],
+            b: &l.b[rs..rs + nx],
+        }
+    }
+}
+
 /// Residual of row `y` of a level over columns `1..=w` into `out` (0 on cells that are not free; the
 /// padding entries of `out` are left as they are, i.e. 0).
 #[inline(always)]
 fn row_residual(l: &Level, extra_row: &[f32], y: usize, out: &mut [f32]) {
-    let nx = l.nx;
-    let rs = y * nx;
-    let xu = &l.x[rs - nx..rs];
-    let xc = &l.x[rs..rs + nx];
-    let xd = &l.x[rs + nx..rs + 2 * nx];
-    let wx = &l.wx[rs..rs + nx];
-    let wyu = &l.wy[rs - nx..rs];
-    let wyd = &l.wy[rs..rs + nx];
-    let inv = &l.inv[rs..rs + nx];
-    let b = &l.b[rs..rs + nx];
+    let RowSlices {
+        xu,
+        xc,
+        xd,
+        wx,
+        wyu,
+        wyd,
+        inv,
+        b,
+    } = RowSlices::of(l, y);
     let mut a = 1usize;
     for &[u0, u1] in l.runs_of(y) {
         let (u0, u1) = (u0 as usize, u1 as usize);
@@ -550,16 +581,16 @@ fn uniform(xu: &[f32], xc: &[f32], xd: &[f32], b: &[f32], s: f32, a: usize, e: u
 /// cells of `1..=w` (the padding entries stay 0). Stride-2 loads, pairs stored whole, so it vectorises.
 #[inline(always)]
 fn colour_residual(l: &Level, extra_row: &[f32], y: usize, p: usize, out: &mut [f32]) {
-    let nx = l.nx;
-    let rs = y * nx;
-    let xu = &l.x[rs - nx..rs];
-    let xc = &l.x[rs..rs + nx];
-    let xd = &l.x[rs + nx..rs + 2 * nx];
-    let wx = &l.wx[rs..rs + nx];
-    let wyu = &l.wy[rs - nx..rs];
-    let wyd = &l.wy[rs..rs + nx];
-    let inv = &l.inv[rs..rs + nx];
-    let b = &l.b[rs..rs + nx];
+    let RowSlices {
+        xu,
+        xc,
+        xd,
+        wx,
+        wyu,
+        wyd,
+        inv,
+        b,
+    } = RowSlices::of(l, y);
     let mut a = 1usize;
     for &[u0, u1] in l.runs_of(y) {
         let (u0, u1) = (u0 as usize, u1 as usize);

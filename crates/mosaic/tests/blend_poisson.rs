@@ -132,18 +132,25 @@ fn irregular(n: usize) -> (Vec<CellKind>, Vec<f32>) {
     (kind, truth)
 }
 
+/// The right-hand side that makes `truth` the discrete solution, and a start that holds the fixed cells
+/// at their truth and the free ones at 0.
+fn problem_from_truth(n: usize, kind: &[CellKind], s: f32, truth: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let rhs = apply_operator(n, n, kind, s, truth)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let x = (0..n * n)
+        .map(|i| if kind[i] == CellKind::Fixed { truth[i] } else { 0.0 })
+        .collect();
+    (rhs, x)
+}
+
 #[test]
 fn irregular_mask_with_dirichlet_and_screening_recovers_the_discrete_solution() {
     let n = 200;
     let (kind, truth) = irregular(n);
     let s = 1e-3;
-    let rhs: Vec<f32> = apply_operator(n, n, &kind, s, &truth)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    let mut x: Vec<f32> = (0..n * n)
-        .map(|i| if kind[i] == CellKind::Fixed { truth[i] } else { 0.0 })
-        .collect();
+    let (rhs, mut x) = problem_from_truth(n, &kind, s, &truth);
     let stats = strict().solve(n, n, &kind, &rhs, s, &mut x).unwrap();
     assert!(stats.final_residual() < 1e-5, "{:?}", stats.residual_history);
     let check = relative_residual(n, &kind, &rhs, s, &x);
@@ -226,13 +233,7 @@ fn isolated_dirichlet_cells_inside_the_domain_still_converge() {
     let n = 128;
     let (kind, truth) = irregular(n);
     let s = 1e-4;
-    let rhs: Vec<f32> = apply_operator(n, n, &kind, s, &truth)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    let mut x: Vec<f32> = (0..n * n)
-        .map(|i| if kind[i] == CellKind::Fixed { truth[i] } else { 0.0 })
-        .collect();
+    let (rhs, mut x) = problem_from_truth(n, &kind, s, &truth);
     let stats = PoissonSolver::default()
         .solve(n, n, &kind, &rhs, s, &mut x)
         .unwrap();

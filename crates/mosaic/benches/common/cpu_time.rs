@@ -9,12 +9,22 @@ use criterion::measurement::{Measurement, ValueFormatter};
 
 /// CPU time of the whole process, s.
 pub fn cpu_seconds() -> f64 {
+    clock_seconds(libc::CLOCK_PROCESS_CPUTIME_ID)
+}
+
+/// CPU time of the calling thread, s: the one-core figure of a single-threaded solve.
+#[allow(dead_code)] // not every bench that includes this file times one thread
+pub fn thread_cpu_seconds() -> f64 {
+    clock_seconds(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
+fn clock_seconds(clock: libc::clockid_t) -> f64 {
     let mut t = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
     // SAFETY: clock_gettime writes one timespec through a valid pointer.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) };
+    let rc = unsafe { libc::clock_gettime(clock, &mut t) };
     if rc == 0 {
         t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
     } else {
