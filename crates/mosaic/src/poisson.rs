@@ -500,28 +500,34 @@ impl<'a> RowSlices<'a> {
     }
 }
 
+/// Splits the columns `1..=w` of row `y` into its plain-stencil runs (`plain`) and the stretches between
+/// them, in order, and calls `f(a, e, plain)` on each `[a, e)`.
+#[inline(always)]
+fn for_each_run(l: &Level, y: usize, mut f: impl FnMut(usize, usize, bool)) {
+    let mut a = 1usize;
+    for &[u0, u1] in l.runs_of(y) {
+        let (u0, u1) = (u0 as usize, u1 as usize);
+        f(a, u0, false);
+        f(u0, u1, true);
+        a = u1;
+    }
+    f(a, l.w + 1, false);
+}
+
 /// Residual of row `y` of a level over columns `1..=w` into `out` (0 on cells that are not free; the
 /// padding entries of `out` are left as they are, i.e. 0).
 #[inline(always)]
 fn row_residual(l: &Level, extra_row: &[f32], y: usize, out: &mut [f32]) {
-    let RowSlices {
-        xu,
-        xc,
-        xd,
-        wx,
-        wyu,
-        wyd,
-        inv,
-        b,
-    } = RowSlices::of(l, y);
-    let mut a = 1usize;
-    for &[u0, u1] in l.runs_of(y) {
-        let (u0, u1) = (u0 as usize, u1 as usize);
-        general(xu, xc, xd, wx, wyu, wyd, extra_row, inv, b, a, u0, out);
-        uniform(xu, xc, xd, b, l.s_u, u0, u1, out);
-        a = u1;
-    }
-    general(xu, xc, xd, wx, wyu, wyd, extra_row, inv, b, a, l.w + 1, out);
+    let r = RowSlices::of(l, y);
+    for_each_run(l, y, |a, e, plain| {
+        if plain {
+            uniform(r.xu, r.xc, r.xd, r.b, l.s_u, a, e, out)
+        } else {
+            general(
+                r.xu, r.xc, r.xd, r.wx, r.wyu, r.wyd, extra_row, r.inv, r.b, a, e, out,
+            )
+        }
+    });
 }
 
 /// The residual with per-cell weights over `[a, e)`, masked to free cells.
@@ -581,24 +587,16 @@ fn uniform(xu: &[f32], xc: &[f32], xd: &[f32], b: &[f32], s: f32, a: usize, e: u
 /// cells of `1..=w` (the padding entries stay 0). Stride-2 loads, pairs stored whole, so it vectorises.
 #[inline(always)]
 fn colour_residual(l: &Level, extra_row: &[f32], y: usize, p: usize, out: &mut [f32]) {
-    let RowSlices {
-        xu,
-        xc,
-        xd,
-        wx,
-        wyu,
-        wyd,
-        inv,
-        b,
-    } = RowSlices::of(l, y);
-    let mut a = 1usize;
-    for &[u0, u1] in l.runs_of(y) {
-        let (u0, u1) = (u0 as usize, u1 as usize);
-        general_c(xu, xc, xd, wx, wyu, wyd, extra_row, inv, b, p, a, u0, out);
-        uniform_c(xu, xc, xd, b, l.s_u, p, u0, u1, out);
-        a = u1;
-    }
-    general_c(xu, xc, xd, wx, wyu, wyd, extra_row, inv, b, p, a, l.w + 1, out);
+    let r = RowSlices::of(l, y);
+    for_each_run(l, y, |a, e, plain| {
+        if plain {
+            uniform_c(r.xu, r.xc, r.xd, r.b, l.s_u, p, a, e, out)
+        } else {
+            general_c(
+                r.xu, r.xc, r.xd, r.wx, r.wyu, r.wyd, extra_row, r.inv, r.b, p, a, e, out,
+            )
+        }
+    });
 }
 
 /// First cell of parity `p` at or after `a`, and how many there are before `e`; writes 0 at `a` when it
