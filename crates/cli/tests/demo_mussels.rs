@@ -7,6 +7,9 @@
 //! `cargo test --release -p inspecsub --test demo_mussels -- --ignored --nocapture`
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
+//!
+//! It does not pass yet: the 270 s demo scores precision 0.22 and recall 0.42, because the flown mosaic's
+//! internal geometry is off by 5–10 cm between lanes (issue 6) and false detections on bare bottom remain.
 
 use std::process::Command;
 
@@ -25,7 +28,7 @@ struct TargetsScore {
 }
 
 #[test]
-#[ignore]
+#[ignore = "minutes in release; fails today (see the module doc)"]
 fn a_short_demo_dive_counts_the_true_mussels() {
     let duration = std::env::var("DEMO_MUSSELS_DURATION").unwrap_or_else(|_| "200".into());
     let dir = std::env::temp_dir().join(format!("inspecsub-demo-mussels-{}", std::process::id()));
