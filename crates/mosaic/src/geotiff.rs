@@ -18,6 +18,7 @@
 
 use flate2::Compression;
 use flate2::write::ZlibEncoder;
+use rayon::prelude::*;
 use std::fs::File;
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -96,8 +97,6 @@ pub struct CogWriter {
     scratch: BufWriter<File>,
     scratch_len: u64,
     levels: Vec<LevelState>,
-    /// Reused buffers (hot path owns nothing).
-    tile_buf: Vec<u8>,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> GeoTiffError + '_ {
@@ -162,7 +161,6 @@ impl CogWriter {
             scratch,
             scratch_len: 0,
             levels,
-            tile_buf: Vec::with_capacity(t * t * 2),
         })
     }
 
@@ -231,26 +229,33 @@ impl CogWriter {
             let l = &self.levels[level];
             (l.w, l.tiles_x, l.band_rows)
         };
-        for tx in 0..tiles_x {
-            self.tile_buf.clear();
-            self.tile_buf.resize(t * t * 2, 0);
-            let x0 = tx * t;
-            let cols = t.min(w - x0);
-            let band = &self.levels[level].band;
-            for r in 0..rows {
-                let src = &band[(r * w + x0) * 2..(r * w + x0 + cols) * 2];
-                self.tile_buf[r * t * 2..r * t * 2 + cols * 2].copy_from_slice(src);
-            }
-            // Horizontal predictor (TIFF Predictor = 2), per sample, right to left within each row.
-            for r in 0..t {
-                let row = &mut self.tile_buf[r * t * 2..(r + 1) * t * 2];
-                for i in (2..row.len()).rev() {
-                    row[i] = row[i].wrapping_sub(row[i - 2]);
+        // The tiles of a band are compressed in parallel (Deflate is most of the writer's time) and written
+        // in tile order, so the file's bytes do not depend on the threads.
+        let band = &self.levels[level].band;
+        let level_deflate = Compression::new(self.spec.deflate_level.min(9));
+        let compressed: Vec<std::io::Result<Vec<u8>>> = (0..tiles_x)
+            .into_par_iter()
+            .map(|tx| {
+                let mut tile = vec![0u8; t * t * 2];
+                let x0 = tx * t;
+                let cols = t.min(w - x0);
+                for r in 0..rows {
+                    let src = &band[(r * w + x0) * 2..(r * w + x0 + cols) * 2];
+                    tile[r * t * 2..r * t * 2 + cols * 2].copy_from_slice(src);
                 }
-            }
-            let mut enc = ZlibEncoder::new(Vec::new(), Compression::new(self.spec.deflate_level.min(9)));
-            enc.write_all(&self.tile_buf).map_err(io(&self.scratch_path))?;
-            let bytes = enc.finish().map_err(io(&self.scratch_path))?;
+                // Horizontal predictor (TIFF Predictor = 2), per sample, right to left within each row.
+                for row in tile.chunks_exact_mut(t * 2) {
+                    for i in (2..row.len()).rev() {
+                        row[i] = row[i].wrapping_sub(row[i - 2]);
+                    }
+                }
+                let mut enc = ZlibEncoder::new(Vec::new(), level_deflate);
+                enc.write_all(&tile)?;
+                enc.finish()
+            })
+            .collect();
+        for bytes in compressed {
+            let bytes = bytes.map_err(io(&self.scratch_path))?;
             self.scratch.write_all(&bytes).map_err(io(&self.scratch_path))?;
             let len =
                 u32::try_from(bytes.len()).map_err(|_| GeoTiffError::Invalid("tile over 4 GiB".into()))?;
