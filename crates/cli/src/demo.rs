@@ -44,12 +44,7 @@ fn world_file(args: &DemoArgs) -> Result<String> {
     if args.fixed_exposure {
         return Ok(args.preset.clone());
     }
-    let path = std::path::Path::new(&args.preset);
-    let mut cfg = if args.preset.ends_with(".toml") || path.is_file() {
-        sim::ScenarioConfig::load(path)?
-    } else {
-        sim::ScenarioConfig::preset(&args.preset)?
-    };
+    let mut cfg = dive::scenario(&args.preset)?;
     cfg.camera.render.sensor.auto_exposure = true;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let file = args.out.join("demo-world.toml");

@@ -116,6 +116,16 @@ fn parse_fault(s: &str) -> Result<sim::sensors::FaultConfig> {
     })
 }
 
+/// The simulator's world named by `--sim`: a world file (`.toml`, or any existing file) or a preset name.
+pub fn scenario(sim: &str) -> Result<ScenarioConfig> {
+    let path = Path::new(sim);
+    Ok(if sim.ends_with(".toml") || path.is_file() {
+        ScenarioConfig::load(path)?
+    } else {
+        ScenarioConfig::preset(sim)?
+    })
+}
+
 /// What a dive flew, for callers that go on with the folder (the demo).
 #[derive(Debug, Clone)]
 pub struct DiveOutcome {
@@ -161,12 +171,7 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
             e.message
         )
     })?;
-    let sim_path = Path::new(&args.sim);
-    let mut cfg = if args.sim.ends_with(".toml") || sim_path.is_file() {
-        ScenarioConfig::load(sim_path)?
-    } else {
-        ScenarioConfig::preset(&args.sim)?
-    };
+    let mut cfg = scenario(&args.sim)?;
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
