@@ -333,29 +333,13 @@ pub struct BottomInspection {
     pub slow_altitude_m: f64,
     /// Bottom rise rate the terrain following can match; a faster rise slows the vehicle, m/s.
     pub climb_mps: f64,
-    /// Navigation-quality gate: before anchoring the pattern in the odometry frame, hold station until
-    /// perception's averaged odometry → {W} offset has been running this long (it runs since the DVL
-    /// locked with fixes coming in, so a dive that descended and transited first hardly waits: the
-    /// navigator's start-up transient is then out of the average's window), or at most this plus a
-    /// minute; the pattern is then anchored on the average. 0: no hold, anchored on the navigator's
-    /// estimate. Only without `absolute`. s.
-    pub settle_s: f64,
     start: Option<[f64; 2]>,
-    /// Where the station is held while settling (odometry frame) and since when.
-    settling: Option<([f64; 2], f64)>,
     index: usize,
     segment_since: f64,
     odometry: Option<Odometry>,
     anchor: Option<[f64; 2]>,
     cross_integral: f64,
 }
-
-/// Default of [`BottomInspection::settle_s`], s: no hold. Measured over the rocky preset (seeds 1–4), a
-/// 120 s hold with a 60 s average placed the pattern no better than the instantaneous estimate (RMS
-/// 0.41 m against 0.22 m): the navigator's error wanders on scales of minutes (the DGPS's Gauss–Markov
-/// error through the USBL fixes, excursions of 0.5 m held for over a minute), beyond what a short hold
-/// averages. A longer transit before the pattern averages more without holding.
-pub const DEFAULT_SETTLE_S: f64 = 0.0;
 
 /// The last pattern position.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -376,9 +360,7 @@ impl BottomInspection {
             absolute: false,
             slow_altitude_m: 0.4,
             climb_mps: 0.1,
-            settle_s: DEFAULT_SETTLE_S,
             start: None,
-            settling: None,
             index: 0,
             segment_since: 0.0,
             odometry: None,
@@ -433,19 +415,8 @@ impl BottomInspection {
         let nav = [w.pose[0], w.pose[1]];
         let p = match (w.odometry_m, self.absolute) {
             (Some(o), false) => {
-                // First anchoring: on the averaged offset after the settling hold, else on the
-                // navigator's estimate; after a gap: wherever the pattern position was, so it stays
-                // continuous.
-                let settled = self.settle_s > 0.0;
-                let anchor = *self
-                    .anchor
-                    .get_or_insert_with(|| match (self.odometry, w.odometry_offset) {
-                        (None, Some(off)) if settled => off.mean_m,
-                        (last, _) => {
-                            let last = last.map_or(nav, |l| l.position);
-                            [last[0] - o[0], last[1] - o[1]]
-                        }
-                    });
+                let last = self.odometry.map_or(nav, |l| l.position);
+                let anchor = *self.anchor.get_or_insert([last[0] - o[0], last[1] - o[1]]);
                 [o[0] + anchor[0], o[1] + anchor[1]]
             }
             _ => {
@@ -468,29 +439,12 @@ impl Behaviour for BottomInspection {
         if !w.nav_ok {
             return Output::new([None; 4], Status::Running);
         }
-        let r = yaw_rate_for(w, self.heading_rad, K_YAW, MAX_YAW_RATE);
-        if self.start.is_none()
-            && !self.absolute
-            && self.settle_s > 0.0
-            && let Some(o) = w.odometry_m
-        {
-            let (hold, since) = *self.settling.get_or_insert((o, w.time));
-            let age = w.odometry_offset.map_or(0.0, |f| f.age_s);
-            if age < self.settle_s && w.time - since < self.settle_s + 60.0 {
-                // Hold station on the odometry while the offset average grows.
-                let (vn, ve) = (
-                    clampf(K_XY * (hold[0] - o[0]), self.speed_mps),
-                    clampf(K_XY * (hold[1] - o[1]), self.speed_mps),
-                );
-                let (u, v) = to_body(vn, ve, w.pose[3]);
-                return Output::new([req(u), req(v), None, req(r)], Status::Running);
-            }
-        }
         let p = self.track(w);
         if self.start.is_none() {
             self.start = Some(p);
             self.segment_since = w.time;
         }
+        let r = yaw_rate_for(w, self.heading_rad, K_YAW, MAX_YAW_RATE);
         loop {
             let Some((a, b, _)) = self.segment() else {
                 return Output::new([req(0.0), req(0.0), None, req(r)], Status::Done);

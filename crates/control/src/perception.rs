@@ -28,8 +28,6 @@ pub struct EnvironmentConfig {
     pub lookahead_s: f64,
     /// An obstacle is a bottom predicted closer than this within the look-ahead, m.
     pub min_clearance_m: f64,
-    /// Window of the averaged odometry → {W} offset ([`OdometryOffset`]), s.
-    pub offset_window_s: f64,
 }
 
 impl Default for EnvironmentConfig {
@@ -42,7 +40,6 @@ impl Default for EnvironmentConfig {
             bottom_timeout_s: 3.0,
             lookahead_s: 2.0,
             min_clearance_m: 0.25,
-            offset_window_s: 60.0,
         }
     }
 }
@@ -205,24 +202,6 @@ impl Odometry {
     }
 }
 
-/// The offset from the odometry frame to {W} (navigator − odometry, north-east), averaged over the
-/// DVL readings of the last few minutes while absolute fixes came in. The navigator's error is mostly the
-/// DGPS's slow wander reaching it through the USBL fixes (a Gauss–Markov error of tens of seconds): the
-/// instantaneous difference carries all of it, the average over a span T ≫ τ only about σ·√(2τ/T) of it,
-/// while the odometry's own drift over that span is centimetres.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OdometryOffset {
-    /// Mean offset (north, east), m, weighted by the navigator's 1/σ²: a {W} position is the odometry's
-    /// plus this.
-    pub mean_m: [f64; 2],
-    /// Time spanned by the averaged readings (at most the window), s.
-    pub span_s: f64,
-    /// Time since the averaging began (the odometry and the fixes running together since), s.
-    pub age_s: f64,
-    /// Readings averaged.
-    pub samples: usize,
-}
-
 /// What the behaviours and the supervisor see in one cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WorldModel {
@@ -244,8 +223,6 @@ pub struct WorldModel {
     pub depth_measured_m: Option<f64>,
     /// Dead-reckoned position (north, east, m) in the odometry's own origin: see [`Odometry`].
     pub odometry_m: Option<[f64; 2]>,
-    /// The averaged odometry → {W} offset, once there is one: see [`OdometryOffset`].
-    pub odometry_offset: Option<OdometryOffset>,
     /// The bottom, when seen.
     pub bottom: Option<BottomEstimate>,
     /// The bottom, extrapolated along its trend, is about to come too close.
@@ -280,14 +257,6 @@ pub struct Perception {
     nav: Navigator,
     env: EnvironmentDetector,
     odometry: Odometry,
-    /// (time, navigator − odometry, its weights 1/σ² per axis) at each DVL reading with a fresh fix, over
-    /// the last `offset_window_s`.
-    offsets: VecDeque<(Time, [f64; 2], [f64; 2])>,
-    /// Σ w·d and Σ w per axis over `offsets`.
-    offset_sum: [f64; 4],
-    offset_window_s: f64,
-    /// When the averaging began.
-    offset_since: Option<Time>,
     housings: Vec<HousingStatus>,
     last_seen: [Option<Time>; 6],
     depth_measured: Option<f64>,
@@ -300,12 +269,8 @@ impl Perception {
     pub fn new(nav: NavConfig, env: EnvironmentConfig) -> Self {
         Self {
             nav: Navigator::new(nav),
-            offset_window_s: env.offset_window_s,
-            offset_since: None,
             env: EnvironmentDetector::new(env),
             odometry: Odometry::default(),
-            offsets: VecDeque::new(),
-            offset_sum: [0.0; 4],
             housings: Vec::new(),
             last_seen: [None; 6],
             depth_measured: None,
@@ -342,7 +307,6 @@ impl Perception {
                     .ok()
                     .map(|e| [e.state.mean[4], e.state.mean[5]]);
                 self.odometry.dvl(d.time, d.u, d.v, d.bottom_lock, reference);
-                self.track_offset(d.time);
             }
             Message::Altitude(a) => {
                 let z = self
@@ -361,54 +325,6 @@ impl Perception {
             },
             _ => {}
         }
-    }
-
-    /// Adds the navigator − odometry difference at `time` to the averaged offset (only while fixes come
-    /// in; the average restarts when the odometry is lost, its origin then being another).
-    fn track_offset(&mut self, time: Time) {
-        let Some(o) = self.odometry.position(time) else {
-            self.offsets.clear();
-            self.offset_sum = [0.0; 4];
-            self.offset_since = None;
-            return;
-        };
-        let Ok(e) = self.nav.estimate_at(time) else { return };
-        if e.stale.fix {
-            return;
-        }
-        let p = e.position();
-        let d = [p[0] - o[0], p[1] - o[1]];
-        // Weighted by the navigator's own confidence: the first seconds after it starts, before the fixes
-        // have pulled it in, count little.
-        let w = [1.0 / e.std(0).powi(2), 1.0 / e.std(1).powi(2)];
-        if !(d.iter().chain(&w).all(|x| x.is_finite()) && w[0] > 0.0 && w[1] > 0.0) {
-            return;
-        }
-        self.offsets.push_back((time, d, w));
-        self.offset_since.get_or_insert(time);
-        let s = &mut self.offset_sum;
-        *s = [s[0] + w[0] * d[0], s[1] + w[1] * d[1], s[2] + w[0], s[3] + w[1]];
-        while self
-            .offsets
-            .front()
-            .is_some_and(|(t, _, _)| time - t > self.offset_window_s)
-        {
-            let (_, d, w) = self.offsets.pop_front().expect("front checked");
-            let s = &mut self.offset_sum;
-            *s = [s[0] - w[0] * d[0], s[1] - w[1] * d[1], s[2] - w[0], s[3] - w[1]];
-        }
-    }
-
-    /// The averaged odometry → {W} offset, `None` before the first reading.
-    pub fn odometry_offset(&self) -> Option<OdometryOffset> {
-        let (first, last) = (self.offsets.front()?, self.offsets.back()?);
-        let s = &self.offset_sum;
-        Some(OdometryOffset {
-            mean_m: [s[0] / s[2], s[1] / s[3]],
-            span_s: last.0 - first.0,
-            age_s: last.0 - self.offset_since.unwrap_or(first.0),
-            samples: self.offsets.len(),
-        })
     }
 
     /// The world model at `now`.
@@ -449,7 +365,6 @@ impl Perception {
             dvl_stale,
             depth_measured_m: self.depth_measured,
             odometry_m: self.odometry.position(now),
-            odometry_offset: self.odometry_offset(),
             bottom: self.env.bottom(now, z),
             obstacle_ahead: self.env.obstacle_ahead(now, z, velocity[2]),
             housings: self.housings.clone(),

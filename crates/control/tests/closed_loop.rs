@@ -103,33 +103,12 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         "inspection lasted only {} cycles",
         inspecting.len()
     );
-    // The pattern is anchored once the navigation-quality gate lets it go: the first inspection cycle at
-    // which the averaged odometry → {W} offset has run for the settling time (or the gate's time-out).
-    let since = inspecting[0].time;
-    let settle = control::behaviours::DEFAULT_SETTLE_S;
-    let first = *inspecting
-        .iter()
-        .find(|s| {
-            settle <= 0.0
-                || s.report.world.odometry_offset.is_some_and(|o| o.age_s >= settle)
-                || s.time - since >= settle + 60.0
-        })
-        .unwrap();
-    let w = &first.report.world;
-    let instantaneous = [first.truth.eta[0] - w.pose[0], first.truth.eta[1] - w.pose[1]];
-    // Anchored on the averaged offset after a settling hold, else on the navigator's estimate.
-    let (placement, span) = match (w.odometry_m, w.odometry_offset) {
-        (Some(o), Some(f)) if settle > 0.0 => (
-            [
-                first.truth.eta[0] - (o[0] + f.mean_m[0]),
-                first.truth.eta[1] - (o[1] + f.mean_m[1]),
-            ],
-            f.span_s,
-        ),
-        _ => (instantaneous, 0.0),
-    };
+    let first = inspecting[0];
+    let placement = [
+        first.truth.eta[0] - first.report.world.pose[0],
+        first.truth.eta[1] - first.report.world.pose[1],
+    ];
     let placement_sigma = first.report.world.position_std_m;
-    let inspecting: Vec<&Sample> = inspecting.into_iter().filter(|s| s.time >= first.time).collect();
     let t0 = first.time;
     let (mut lane, mut lane_abs, mut all, mut absolute, mut alt, mut head) =
         (vec![], vec![], vec![], vec![], vec![], 0.0f64);
@@ -157,8 +136,7 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
     };
     eprintln!(
         "bottom inspection, seed {}: {:.0} s; cross-track on the lanes RMS {:.3} m (max {:.3}, {} of {} cycles), \
-         whole pattern incl. turns RMS {:.3} m; pattern placement error ({:.2}, {:.2}) m (anchored at {:.0} s on the offset averaged over {:.0} s, 0: on the estimate; \
-         the instantaneous navigator's error then ({:.2}, {:.2}) m, σ {placement_sigma:.2} m); \
+         whole pattern incl. turns RMS {:.3} m; pattern placement error ({:.2}, {:.2}) m, navigator σ {placement_sigma:.2} m; \
          absolute (placement included) on the lanes RMS {:.3} m, whole pattern RMS {:.3} m; altitude RMS {:.3} m (max {:.3}); heading max {:.2}°",
         cfg.seed,
         inspecting.len() as f64 * 0.1,
@@ -169,10 +147,6 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         rms(&all),
         placement[0],
         placement[1],
-        first.time,
-        span,
-        instantaneous[0],
-        instantaneous[1],
         rms(&lane_abs),
         rms(&absolute),
         f.alt_rms,
@@ -193,10 +167,9 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
 /// - cross-track: the true position's signed distance to the lane it is on, in the steady part of the
 ///   lanes (the 6 m lanes less 0.5 m at either end; the 0.5 m cross-overs and the turns are excluded), after
 ///   removing the pattern's placement error — the navigator's error at the moment the pattern was anchored
-///   (truth − estimate at the cycle the pattern was anchored, not fitted; with a settling hold, truth −
-///   odometry − averaged offset). The pattern is flown in the DVL odometry frame, so its placement is the
-///   navigator's (USBL + DGPS, σ ≈ 0.5 m) and its shape the controller's; the placement error is checked
-///   against the navigator's own σ and printed with the absolute figure (placement included);
+///   (truth − estimate at the first inspection cycle, not fitted). The pattern is flown in the DVL odometry
+///   frame, so its placement is the navigator's (USBL + DGPS, σ ≈ 0.5 m) and its shape the controller's;
+///   the placement error is checked against the navigator's own σ and printed with the absolute figure;
 /// - altitude: true seabed height under the vehicle − true depth − 0.6 m, from 15 s into the inspection
 ///   (the AchieveAltitudeDist leaves the GoTo's 1.5 m by then);
 /// - heading: the true yaw over the whole inspection, turns included.
