@@ -136,8 +136,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     );
     let mut placements = registration.placements.clone();
     if !args.keep_unlinked {
-        let part =
-            report::targets::linked_parts(placements.len(), registration.pairs.iter().map(|p| (p.i, p.j)));
+        let part = registration.linked_parts();
         let mut size: HashMap<usize, usize> = HashMap::new();
         for &k in &part {
             *size.entry(k).or_default() += 1;

@@ -195,6 +195,35 @@ pub struct Registration {
     pub stats: RegistrationStats,
 }
 
+impl Registration {
+    /// The connected parts of the registration graph: per placement, the smallest placement index of the
+    /// images it is linked to through accepted pairs. Images in different parts share no constraint,
+    /// so their relative placement is the navigation's alone.
+    pub fn linked_parts(&self) -> Vec<usize> {
+        linked_parts(self.placements.len(), self.pairs.iter().map(|p| (p.i, p.j)))
+    }
+}
+
+/// Connected parts of `n` images linked by `pairs` (union–find): per image the smallest index in its
+/// part.
+pub fn linked_parts(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    for (i, j) in pairs {
+        if i < n && j < n {
+            let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    (0..n).map(|i| root(&mut parent, i)).collect()
+}
+
 /// A progress report.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Progress {
@@ -916,4 +945,15 @@ fn run_alignment(
         total: 1,
     });
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linked_parts_follow_the_pairs() {
+        let parts = linked_parts(6, [(0, 1), (1, 2), (4, 3)].into_iter());
+        assert_eq!(parts, vec![0, 0, 0, 3, 3, 5]);
+    }
 }

@@ -243,7 +243,7 @@ pub fn mosaic_parts(dive: &Path, report: &MosaicReport) -> crate::targets::Compo
     let (Some(reg), Some(pp)) = (&report.registration, principal) else {
         return crate::targets::ComponentMap::new(Vec::new(), Vec::new());
     };
-    let part = crate::targets::linked_parts(reg.placements.len(), reg.pairs.iter().map(|p| (p.i, p.j)));
+    let part = reg.linked_parts();
     let blended: std::collections::HashSet<&Path> = report.images.iter().map(|i| i.file.as_path()).collect();
     let (mut centres, mut parts) = (Vec::new(), Vec::new());
     for (p, &k) in reg.placements.iter().zip(&part) {

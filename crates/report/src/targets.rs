@@ -1407,7 +1407,7 @@ pub struct ComponentMap {
 
 impl ComponentMap {
     /// From the blended images' centres on the ground and their connected part (e.g. from
-    /// [`linked_parts`]).
+    /// [`mosaic::Registration::linked_parts`]).
     pub fn new(centres: Vec<[f64; 2]>, part: Vec<usize>) -> Self {
         Self { centres, part }
     }
@@ -1421,26 +1421,6 @@ impl ComponentMap {
             .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
             .map_or(0, |(_, k)| k)
     }
-}
-
-/// Connected parts of `n` images linked by `pairs` (union–find): per image the smallest index in its
-/// part.
-pub fn linked_parts(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn root(p: &mut [usize], mut x: usize) -> usize {
-        while p[x] != x {
-            p[x] = p[p[x]];
-            x = p[x];
-        }
-        x
-    }
-    for (i, j) in pairs {
-        if i < n && j < n {
-            let (a, b) = (root(&mut parent, i), root(&mut parent, j));
-            parent[a.max(b)] = a.min(b);
-        }
-    }
-    (0..n).map(|i| root(&mut parent, i)).collect()
 }
 
 /// Shells per square metre on a regular grid.
@@ -1651,9 +1631,7 @@ mod tests {
     }
 
     #[test]
-    fn linked_parts_follow_the_pairs() {
-        let parts = linked_parts(6, [(0, 1), (1, 2), (4, 3)].into_iter());
-        assert_eq!(parts, vec![0, 0, 0, 3, 3, 5]);
+    fn component_map_gives_the_part_of_the_nearest_centre() {
         let map = ComponentMap::new(vec![[0.0, 0.0], [1.0, 0.0]], vec![0, 3]);
         assert_eq!(map.at([0.2, 0.1]), 0);
         assert_eq!(map.at([0.8, -0.1]), 3);
