@@ -22,6 +22,7 @@ pub mod pairs;
 pub mod poisson;
 pub mod ransac;
 pub mod register;
+pub mod truth_check;
 
 pub use register::{PairKind, PairReport, PoseInput, RegisterConfig, Registration, register};
 

@@ -1,0 +1,168 @@
+//! The "Mosaic geometry" measure on a dive folder:
+//!
+//! `cargo bench -p inspecsub-mosaic --bench geometry_truth -- DIVE [--patch PX] [--step PX] [--search M]
+//! [--json FILE]`
+//!
+//! Reads `DIVE/mosaic.tif`, the truth orthophoto `DIVE/truth/orthophoto_utm.tif` (both GeoTIFFs in the
+//! same UTM zone) and `DIVE/nav.csv` (`std_x`, `std_y`: the navigation's σ north/east over the span of the
+//! mosaic's images, from `DIVE/mosaic.json`), runs [`mosaic::truth_check::truth_check`] and prints the
+//! residual displacement RMS after the best similarity (mosaic pixels) and the absolute offset against the
+//! navigation's σ, with the wall and process CPU time of the measurement.
+
+use inspecsub_mosaic as mosaic;
+use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn cpu_s() -> f64 {
+    // SAFETY: getrusage writes into the struct we own.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
+}
+
+/// RMS of the navigation's (std_x, std_y) over the rows of nav.csv within [t0, t1].
+fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> Result<[f64; 2], String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
+    let col = |n: &str| {
+        head.iter()
+            .position(|h| *h == n)
+            .ok_or_else(|| format!("{}: no `{n}` column", path.display()))
+    };
+    let (ct, cx, cy) = (col("time")?, col("std_x")?, col("std_y")?);
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+    for (k, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |c: usize| {
+            f.get(c)
+                .and_then(|s| s.trim().parse::<f64>().ok())
+                .ok_or_else(|| {
+                    format!(
+                        "{}: line {}: column {} is not a number",
+                        path.display(),
+                        k + 2,
+                        c + 1
+                    )
+                })
+        };
+        let t = num(ct)?;
+        if let Some((t0, t1)) = span
+            && (t < t0 || t > t1)
+        {
+            continue;
+        }
+        sx += num(cx)?.powi(2);
+        sy += num(cy)?.powi(2);
+        n += 1;
+    }
+    if n == 0 {
+        return Err(format!("{}: no row within the images' time span", path.display()));
+    }
+    Ok([(sx / n as f64).sqrt(), (sy / n as f64).sqrt()])
+}
+
+fn image_span(dive: &Path) -> Option<(f64, f64)> {
+    let text = std::fs::read_to_string(dive.join("mosaic.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let times: Vec<f64> = v
+        .get("images")?
+        .as_array()?
+        .iter()
+        .filter_map(|i| i.get("time")?.as_f64())
+        .collect();
+    let t0 = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let t1 = times.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (t0 <= t1).then_some((t0, t1))
+}
+
+fn run() -> Result<(), String> {
+    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
+    let mut dive: Option<PathBuf> = None;
+    let mut cfg = TruthCheckConfig::default();
+    let mut json_out: Option<PathBuf> = None;
+    while let Some(a) = args.next() {
+        let mut val = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
+        match a.as_str() {
+            "--patch" => cfg.patch_px = val("--patch")?.parse().map_err(|e| format!("--patch: {e}"))?,
+            "--step" => cfg.step_px = val("--step")?.parse().map_err(|e| format!("--step: {e}"))?,
+            "--search" => cfg.search_m = val("--search")?.parse().map_err(|e| format!("--search: {e}"))?,
+            "--json" => json_out = Some(PathBuf::from(val("--json")?)),
+            s if s.starts_with('-') => return Err(format!("unknown option {s}")),
+            s => dive = Some(PathBuf::from(s)),
+        }
+    }
+    let dive =
+        dive.ok_or("usage: geometry_truth DIVE [--patch PX] [--step PX] [--search M] [--json FILE]")?;
+    let (w0, c0) = (Instant::now(), cpu_s());
+    let m = read_geotiff(&dive.join("mosaic.tif")).map_err(|e| e.to_string())?;
+    let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif")).map_err(|e| e.to_string())?;
+    let (w1, c1) = (Instant::now(), cpu_s());
+    let r = truth_check(&m, &t, &cfg).map_err(|e| e.to_string())?;
+    let (w2, c2) = (Instant::now(), cpu_s());
+    let sigma = nav_sigma(&dive.join("nav.csv"), image_span(&dive));
+    println!(
+        "mosaic {}×{} px at {:.2} mm/px; truth {}×{} px at {:.2} mm/px",
+        m.width,
+        m.height,
+        m.pixel_size_m * 1e3,
+        t.width,
+        t.height,
+        t.pixel_size_m * 1e3
+    );
+    println!(
+        "patches: {} used of {} covered ({} px, step {} px)",
+        r.patches_used, r.patches_tried, cfg.patch_px, cfg.step_px
+    );
+    println!(
+        "residual after the best similarity: RMS {:.2} px ({:.2} mm), median {:.2} px, p95 {:.2} px, max {:.2} px",
+        r.residual_rms_px,
+        r.residual_rms_px * r.mosaic_pixel_m * 1e3,
+        r.residual_median_px,
+        r.residual_p95_px,
+        r.residual_max_px
+    );
+    println!(
+        "similarity: scale error {:+.4}, rotation {:+.3}°",
+        r.scale_error, r.rotation_deg
+    );
+    let [on, oe] = r.offset_north_east_m;
+    print!(
+        "absolute offset (mosaic − truth): north {on:+.4} m, east {oe:+.4} m (|{:.4}| m)",
+        on.hypot(oe)
+    );
+    match sigma {
+        Ok([sn, se]) => println!(
+            "; navigation σ north {sn:.4} m, east {se:.4} m → {:.2}σ / {:.2}σ: {}",
+            on.abs() / sn,
+            oe.abs() / se,
+            if on.abs() <= 2.0 * sn && oe.abs() <= 2.0 * se {
+                "within 2σ"
+            } else {
+                "OUTSIDE 2σ"
+            }
+        ),
+        Err(e) => println!("; navigation σ unknown ({e})"),
+    }
+    println!(
+        "time: read {:.2} s wall / {:.2} s CPU, measure {:.2} s wall / {:.2} s CPU",
+        (w1 - w0).as_secs_f64(),
+        c1 - c0,
+        (w2 - w1).as_secs_f64(),
+        c2 - c1
+    );
+    if let Some(p) = json_out {
+        let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
+        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("geometry_truth: {e}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,747 @@
+//! The mosaic's geometry measured against a truth orthophoto (issue 6, "Mosaic geometry"): the truth is
+//! resampled onto the mosaic's grid through both georeferences, the local displacement field between the two
+//! is measured by normalised cross-correlation of patches, the best similarity is removed by least squares,
+//! and what is left is the mosaic's internal geometric error; the similarity's translation is its absolute
+//! (georeference) error, to be compared with the navigation's own uncertainty.
+//!
+//! Key decision: coarse to fine over a pyramid of *both* images on the mosaic's grid. The absolute error
+//! can be as large as the navigation's σ (decimetres, hundreds of mosaic pixels) while the local error to be
+//! measured is a pixel; one exhaustive search at a ~1 cm level per coarse patch finds the first, and a small
+//! search per level refines each fine patch from there, so the cost is a few hundred multiply-adds per pixel
+//! of the mosaic whatever the error. A displacement is kept only where the mosaic patch is textured and the
+//! correlation peak is high, inside the searched window and clearly above any other local peak: a wrong
+//! match would otherwise read as geometric error.
+
+use crate::MosaicError;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A north-up raster in a projected CRS (a GeoTIFF's first image): grey levels, coverage, geotransform.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeoRaster {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Grey levels, row-major.
+    pub gray: Vec<f32>,
+    /// Covered pixels (alpha > 0; all when the raster has no alpha).
+    pub valid: Vec<bool>,
+    /// Easting of the top-left corner of pixel (0, 0), m.
+    pub origin_easting_m: f64,
+    /// Northing of the top-left corner of pixel (0, 0), m.
+    pub origin_northing_m: f64,
+    /// Pixel side, m.
+    pub pixel_size_m: f64,
+    /// The projected CRS's EPSG code, when the GeoTIFF names one.
+    pub epsg: Option<u32>,
+}
+
+impl GeoRaster {
+    /// Continuous pixel coordinates (column, row; pixel centres at integers) of a projected point.
+    pub fn pixel_of(&self, easting_m: f64, northing_m: f64) -> (f64, f64) {
+        (
+            (easting_m - self.origin_easting_m) / self.pixel_size_m - 0.5,
+            (self.origin_northing_m - northing_m) / self.pixel_size_m - 0.5,
+        )
+    }
+
+    /// The projected point (easting, northing) of continuous pixel coordinates.
+    pub fn point_of(&self, col: f64, row: f64) -> (f64, f64) {
+        (
+            self.origin_easting_m + (col + 0.5) * self.pixel_size_m,
+            self.origin_northing_m - (row + 0.5) * self.pixel_size_m,
+        )
+    }
+
+    /// Bilinear sample at continuous pixel coordinates; `None` outside the coverage.
+    pub fn sample(&self, col: f64, row: f64) -> Option<f32> {
+        if !(col >= 0.0 && row >= 0.0) {
+            return None;
+        }
+        let (c0, r0) = (col.floor() as usize, row.floor() as usize);
+        if c0 + 1 >= self.width || r0 + 1 >= self.height {
+            // The last row/column: exact hits only.
+            let (c, r) = (col.round() as usize, row.round() as usize);
+            let exact = (col - c as f64).abs() < 1e-9 && (row - r as f64).abs() < 1e-9;
+            if exact && c < self.width && r < self.height && self.valid[r * self.width + c] {
+                return Some(self.gray[r * self.width + c]);
+            }
+            return None;
+        }
+        let (fx, fy) = ((col - c0 as f64) as f32, (row - r0 as f64) as f32);
+        let k = r0 * self.width + c0;
+        let w = self.width;
+        if !(self.valid[k] && self.valid[k + 1] && self.valid[k + w] && self.valid[k + w + 1]) {
+            return None;
+        }
+        let g = &self.gray;
+        let top = g[k] + (g[k + 1] - g[k]) * fx;
+        let bot = g[k + w] + (g[k + w + 1] - g[k + w]) * fx;
+        Some(top + (bot - top) * fy)
+    }
+
+    /// The raster averaged over `k × k` blocks (same corner, pixel `k` times larger); a block is covered
+    /// only when all its pixels are.
+    pub fn box_down(&self, k: usize) -> GeoRaster {
+        let k = k.max(1);
+        let img = Plane {
+            w: self.width,
+            h: self.height,
+            v: self.gray.clone(),
+            ok: self.valid.clone(),
+        }
+        .box_down(k);
+        GeoRaster {
+            width: img.w,
+            height: img.h,
+            gray: img.v,
+            valid: img.ok,
+            origin_easting_m: self.origin_easting_m,
+            origin_northing_m: self.origin_northing_m,
+            pixel_size_m: self.pixel_size_m * k as f64,
+            epsg: self.epsg,
+        }
+    }
+}
+
+fn read_err(path: &Path, reason: impl std::fmt::Display) -> MosaicError {
+    MosaicError::Image {
+        file: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
+/// Reads the first (full-resolution) image of an 8-bit grey (optionally grey + alpha) north-up GeoTIFF
+/// with its ModelPixelScale / ModelTiepoint georeference and the ProjectedCSType geokey.
+pub fn read_geotiff(path: &Path) -> Result<GeoRaster, MosaicError> {
+    use tiff::decoder::{Decoder, DecodingResult, Limits};
+    use tiff::tags::Tag;
+    let f = std::fs::File::open(path).map_err(|e| read_err(path, e))?;
+    let mut dec = Decoder::new(std::io::BufReader::new(f))
+        .map_err(|e| read_err(path, e))?
+        .with_limits(Limits::unlimited());
+    let (w, h) = dec.dimensions().map_err(|e| read_err(path, e))?;
+    let (w, h) = (w as usize, h as usize);
+    let scale = dec
+        .get_tag_f64_vec(Tag::ModelPixelScaleTag)
+        .map_err(|e| read_err(path, format!("ModelPixelScale: {e}")))?;
+    let tie = dec
+        .get_tag_f64_vec(Tag::ModelTiepointTag)
+        .map_err(|e| read_err(path, format!("ModelTiepoint: {e}")))?;
+    if scale.len() < 2 || tie.len() < 6 {
+        return Err(read_err(path, "ModelPixelScale or ModelTiepoint too short"));
+    }
+    if (scale[0] - scale[1]).abs() > 1e-9 * scale[0].abs() || !(scale[0] > 0.0) {
+        return Err(read_err(
+            path,
+            format!("pixels must be square and positive, ModelPixelScale = {scale:?}"),
+        ));
+    }
+    let keys = dec.get_tag_u16_vec(Tag::GeoKeyDirectoryTag).unwrap_or_default();
+    let key = |id: u16| {
+        keys.get(4..)
+            .unwrap_or(&[])
+            .chunks_exact(4)
+            .find(|k| k[0] == id && k[1] == 0)
+            .map(|k| k[3])
+    };
+    let epsg = key(3072).map(u32::from);
+    // GTRasterTypeGeoKey 2 = PixelIsPoint: the tie point is a pixel centre, not a corner.
+    let half = if key(1025) == Some(2) { 0.5 } else { 0.0 };
+    let px = scale[0];
+    let origin_easting_m = tie[3] - (tie[0] + half) * px;
+    let origin_northing_m = tie[4] + (tie[1] + half) * px;
+    let colour = dec.colortype().map_err(|e| read_err(path, e))?;
+    let data = match dec.read_image().map_err(|e| read_err(path, e))? {
+        DecodingResult::U8(v) => v,
+        _ => return Err(read_err(path, "expected 8-bit samples")),
+    };
+    let n = w * h;
+    let (gray, valid): (Vec<f32>, Vec<bool>) = match colour {
+        tiff::ColorType::GrayA(8)
+        | tiff::ColorType::Multiband {
+            bit_depth: 8,
+            num_samples: 2,
+        } if data.len() == 2 * n => data.chunks_exact(2).map(|p| (p[0] as f32, p[1] > 0)).unzip(),
+        tiff::ColorType::Gray(8) if data.len() == n => data.iter().map(|&g| (g as f32, true)).unzip(),
+        other => return Err(read_err(path, format!("unsupported colour type {other:?}"))),
+    };
+    Ok(GeoRaster {
+        width: w,
+        height: h,
+        gray,
+        valid,
+        origin_easting_m,
+        origin_northing_m,
+        pixel_size_m: px,
+        epsg,
+    })
+}
+
+/// Parameters of the measurement.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TruthCheckConfig {
+    /// Side of a full-resolution patch, mosaic pixels.
+    pub patch_px: usize,
+    /// Spacing of the patch grid, mosaic pixels.
+    pub step_px: usize,
+    /// Largest absolute offset searched, m (a few navigation σ).
+    pub search_m: f64,
+    /// Pixel size of the coarse level of the exhaustive search, m (the pyramid level nearest to it).
+    pub coarse_pixel_m: f64,
+    /// Lowest accepted normalised cross-correlation at the peak.
+    pub min_ncc: f64,
+    /// Least margin of the peak over any other local maximum of the correlation.
+    pub min_margin: f64,
+    /// Lowest standard deviation of a mosaic patch, grey levels (texture).
+    pub min_std: f64,
+}
+
+impl Default for TruthCheckConfig {
+    fn default() -> Self {
+        Self {
+            patch_px: 96,
+            step_px: 96,
+            search_m: 0.6,
+            coarse_pixel_m: 0.01,
+            min_ncc: 0.6,
+            min_margin: 0.1,
+            min_std: 4.0,
+        }
+    }
+}
+
+/// One measured patch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PatchDisplacement {
+    /// Patch centre on the mosaic, pixels (column, row).
+    pub at_px: [f64; 2],
+    /// Where the mosaic's content at `at_px` lies in the truth, relative to `at_px`, mosaic pixels
+    /// (column, row): truth(at + d) ≈ mosaic(at).
+    pub d_px: [f64; 2],
+    /// What is left of `d_px` after the best similarity, mosaic pixels.
+    pub residual_px: [f64; 2],
+    /// Correlation at the peak.
+    pub ncc: f64,
+}
+
+/// The result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthCheck {
+    /// Mosaic pixel side, m.
+    pub mosaic_pixel_m: f64,
+    /// Patches tried (fully covered by both rasters).
+    pub patches_tried: usize,
+    /// Patches measured (textured, clear peak).
+    pub patches_used: usize,
+    /// The measured patches.
+    pub patches: Vec<PatchDisplacement>,
+    /// RMS of the residual displacement after the best similarity, mosaic pixels (the issue's measure).
+    pub residual_rms_px: f64,
+    /// Median residual length, mosaic pixels.
+    pub residual_median_px: f64,
+    /// 95th percentile of the residual length, mosaic pixels.
+    pub residual_p95_px: f64,
+    /// Largest residual length, mosaic pixels.
+    pub residual_max_px: f64,
+    /// The mosaic's position minus the truth's, (north, east), m, at the patches' centroid.
+    pub offset_north_east_m: [f64; 2],
+    /// The similarity's scale minus 1 (mosaic too small when positive: truth = scale · mosaic).
+    pub scale_error: f64,
+    /// The similarity's rotation, degrees, counter-clockwise seen from above (east towards north): the truth
+    /// is the mosaic turned by this much.
+    pub rotation_deg: f64,
+}
+
+/// A grey plane with its coverage.
+#[derive(Debug, Clone)]
+struct Plane {
+    w: usize,
+    h: usize,
+    v: Vec<f32>,
+    ok: Vec<bool>,
+}
+
+impl Plane {
+    fn box_down(&self, k: usize) -> Plane {
+        let (w, h) = (self.w / k, self.h / k);
+        let mut v = vec![0.0; w * h];
+        let mut ok = vec![false; w * h];
+        v.par_chunks_mut(w.max(1))
+            .zip(ok.par_chunks_mut(w.max(1)))
+            .enumerate()
+            .for_each(|(r, (vr, okr))| {
+                for c in 0..w {
+                    let (mut s, mut all) = (0.0f32, true);
+                    for y in r * k..(r + 1) * k {
+                        let row = y * self.w;
+                        for x in c * k..(c + 1) * k {
+                            all &= self.ok[row + x];
+                            s += self.v[row + x];
+                        }
+                    }
+                    okr[c] = all;
+                    vr[c] = s / (k * k) as f32;
+                }
+            });
+        Plane { w, h, v, ok }
+    }
+}
+
+/// Summed-area tables of one plane: values, squares and uncovered counts, for O(1) window statistics.
+struct Integral {
+    w1: usize,
+    s: Vec<f64>,
+    s2: Vec<f64>,
+    bad: Vec<u32>,
+}
+
+impl Integral {
+    fn new(p: &Plane) -> Self {
+        let w1 = p.w + 1;
+        let mut s = vec![0.0; w1 * (p.h + 1)];
+        let mut s2 = vec![0.0; w1 * (p.h + 1)];
+        let mut bad = vec![0u32; w1 * (p.h + 1)];
+        for r in 0..p.h {
+            let (mut a, mut a2, mut b) = (0.0, 0.0, 0u32);
+            for c in 0..p.w {
+                let x = p.v[r * p.w + c] as f64;
+                a += x;
+                a2 += x * x;
+                b += u32::from(!p.ok[r * p.w + c]);
+                let k = (r + 1) * w1 + c + 1;
+                s[k] = s[k - w1] + a;
+                s2[k] = s2[k - w1] + a2;
+                bad[k] = bad[k - w1] + b;
+            }
+        }
+        Self { w1, s, s2, bad }
+    }
+
+    /// (sum, sum of squares, uncovered count) over the window [x0, x0+n) × [y0, y0+n).
+    fn window(&self, x0: usize, y0: usize, n: usize) -> (f64, f64, u32) {
+        let w1 = self.w1;
+        let (a, b, c, d) = (
+            y0 * w1 + x0,
+            y0 * w1 + x0 + n,
+            (y0 + n) * w1 + x0,
+            (y0 + n) * w1 + x0 + n,
+        );
+        (
+            self.s[d] - self.s[b] - self.s[c] + self.s[a],
+            self.s2[d] - self.s2[b] - self.s2[c] + self.s2[a],
+            self.bad[d] - self.bad[b] - self.bad[c] + self.bad[a],
+        )
+    }
+}
+
+/// One level of the two pyramids.
+struct Level {
+    m: Plane,
+    t: Plane,
+    ti: Integral,
+}
+
+/// The correlation peak of one patch search.
+#[derive(Debug, Clone, Copy)]
+struct Peak {
+    d: [f64; 2],
+    ncc: f64,
+    margin: f64,
+    std: f64,
+}
+
+/// Exhaustive NCC search of the `n × n` mosaic patch centred at `c` (level pixels) over integer shifts
+/// `pred ± radius` in the truth; subpixel by a parabola per axis. `None` when the patch is not fully
+/// covered or flat, or the peak lies on the border of the searched window.
+fn search(lv: &Level, c: [f64; 2], n: usize, pred: [f64; 2], radius: i64) -> Option<Peak> {
+    let half = (n / 2) as i64;
+    let (x0, y0) = (c[0].round() as i64 - half, c[1].round() as i64 - half);
+    let (w, h) = (lv.m.w as i64, lv.m.h as i64);
+    if x0 < 0 || y0 < 0 || x0 + n as i64 > w || y0 + n as i64 > h {
+        return None;
+    }
+    let (x0, y0) = (x0 as usize, y0 as usize);
+    let mut patch = Vec::with_capacity(n * n);
+    for y in y0..y0 + n {
+        let row = &lv.m.v[y * lv.m.w + x0..y * lv.m.w + x0 + n];
+        if lv.m.ok[y * lv.m.w + x0..y * lv.m.w + x0 + n].iter().any(|&o| !o) {
+            return None;
+        }
+        patch.extend(row.iter().map(|&v| v as f64));
+    }
+    let nn = (n * n) as f64;
+    let mean = patch.iter().sum::<f64>() / nn;
+    patch.iter_mut().for_each(|v| *v -= mean);
+    let ss = patch.iter().map(|v| v * v).sum::<f64>();
+    let std = (ss / nn).sqrt();
+    if std < 1e-6 {
+        return None;
+    }
+    let side = (2 * radius + 1) as usize;
+    let mut score = vec![f64::NEG_INFINITY; side * side];
+    let (px, py) = (pred[0].round() as i64, pred[1].round() as i64);
+    let (tw, th) = (lv.t.w as i64, lv.t.h as i64);
+    let mut any = false;
+    for sy in -radius..=radius {
+        let ty = y0 as i64 + py + sy;
+        if ty < 0 || ty + n as i64 > th {
+            continue;
+        }
+        for sx in -radius..=radius {
+            let tx = x0 as i64 + px + sx;
+            if tx < 0 || tx + n as i64 > tw {
+                continue;
+            }
+            let (tx, ty) = (tx as usize, ty as usize);
+            let (s, s2, bad) = lv.ti.window(tx, ty, n);
+            if bad > 0 {
+                continue;
+            }
+            let var = s2 - s * s / nn;
+            if var <= 1e-9 {
+                continue;
+            }
+            let mut dot = 0.0;
+            for r in 0..n {
+                let trow = &lv.t.v[(ty + r) * lv.t.w + tx..(ty + r) * lv.t.w + tx + n];
+                let prow = &patch[r * n..r * n + n];
+                dot += prow.iter().zip(trow).map(|(a, &b)| a * b as f64).sum::<f64>();
+            }
+            score[(sy + radius) as usize * side + (sx + radius) as usize] = dot / (ss * var).sqrt();
+            any = true;
+        }
+    }
+    if !any {
+        return None;
+    }
+    let (mut bi, mut best) = (0usize, f64::NEG_INFINITY);
+    for (k, &s) in score.iter().enumerate() {
+        if s > best {
+            best = s;
+            bi = k;
+        }
+    }
+    let (bx, by) = (bi % side, bi / side);
+    let at = |x: usize, y: usize| score[y * side + x];
+    if bx == 0 || by == 0 || bx + 1 == side || by + 1 == side {
+        return None;
+    }
+    let (l, r, u, d) = (at(bx - 1, by), at(bx + 1, by), at(bx, by - 1), at(bx, by + 1));
+    if !(l.is_finite() && r.is_finite() && u.is_finite() && d.is_finite()) {
+        return None;
+    }
+    // The best other local maximum, more than two cells from the peak.
+    let mut second = f64::NEG_INFINITY;
+    for y in 0..side {
+        for x in 0..side {
+            let s = at(x, y);
+            if !s.is_finite() || (x.abs_diff(bx) <= 2 && y.abs_diff(by) <= 2) || s <= second {
+                continue;
+            }
+            let mut is_max = true;
+            'n: for yy in y.saturating_sub(1)..(y + 2).min(side) {
+                for xx in x.saturating_sub(1)..(x + 2).min(side) {
+                    if (xx, yy) != (x, y) && at(xx, yy) > s {
+                        is_max = false;
+                        break 'n;
+                    }
+                }
+            }
+            if is_max {
+                second = s;
+            }
+        }
+    }
+    let vertex = |a: f64, b: f64, c: f64| {
+        let den = a - 2.0 * b + c;
+        if den < 0.0 {
+            (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    };
+    let dx = (px + bx as i64 - radius) as f64 + vertex(l, best, r);
+    let dy = (py + by as i64 - radius) as f64 + vertex(u, best, d);
+    // The patch was taken at the rounded centre: the displacement is the same at `c`.
+    Some(Peak {
+        d: [dx, dy],
+        ncc: best,
+        margin: if second.is_finite() { best - second } else { 1.0 },
+        std,
+    })
+}
+
+/// The least-squares similarity `q ≈ [a −b; b a] p + t` (returns a, b, tx, ty).
+fn fit_similarity(p: &[[f64; 2]], q: &[[f64; 2]]) -> [f64; 4] {
+    let n = p.len() as f64;
+    let mp = p
+        .iter()
+        .fold([0.0, 0.0], |s, v| [s[0] + v[0] / n, s[1] + v[1] / n]);
+    let mq = q
+        .iter()
+        .fold([0.0, 0.0], |s, v| [s[0] + v[0] / n, s[1] + v[1] / n]);
+    let (mut sa, mut sb, mut den) = (0.0, 0.0, 0.0);
+    for (a, b) in p.iter().zip(q) {
+        let (x, y) = (a[0] - mp[0], a[1] - mp[1]);
+        let (u, v) = (b[0] - mq[0], b[1] - mq[1]);
+        sa += x * u + y * v;
+        sb += x * v - y * u;
+        den += x * x + y * y;
+    }
+    let (a, b) = if den > 0.0 {
+        (sa / den, sb / den)
+    } else {
+        (1.0, 0.0)
+    };
+    [
+        a,
+        b,
+        mq[0] - (a * mp[0] - b * mp[1]),
+        mq[1] - (b * mp[0] + a * mp[1]),
+    ]
+}
+
+/// Resamples `truth` onto `mosaic`'s grid (bilinear, after a box prefilter when the truth is much finer),
+/// through both georeferences.
+pub fn resample_onto(truth: &GeoRaster, mosaic: &GeoRaster) -> (Vec<f32>, Vec<bool>) {
+    let k = (mosaic.pixel_size_m / truth.pixel_size_m).floor() as usize;
+    let pre;
+    let src = if k >= 2 {
+        pre = truth.box_down(k);
+        &pre
+    } else {
+        truth
+    };
+    let (w, h) = (mosaic.width, mosaic.height);
+    let mut v = vec![0.0f32; w * h];
+    let mut ok = vec![false; w * h];
+    v.par_chunks_mut(w.max(1))
+        .zip(ok.par_chunks_mut(w.max(1)))
+        .enumerate()
+        .for_each(|(r, (vr, okr))| {
+            for c in 0..w {
+                let (e, nth) = mosaic.point_of(c as f64, r as f64);
+                let (tc, tr) = src.pixel_of(e, nth);
+                if let Some(g) = src.sample(tc, tr) {
+                    vr[c] = g;
+                    okr[c] = true;
+                }
+            }
+        });
+    (v, ok)
+}
+
+/// Measures the mosaic's geometry against the truth orthophoto (both in the same projected CRS).
+pub fn truth_check(
+    mosaic: &GeoRaster,
+    truth: &GeoRaster,
+    cfg: &TruthCheckConfig,
+) -> Result<TruthCheck, MosaicError> {
+    if let (Some(a), Some(b)) = (mosaic.epsg, truth.epsg)
+        && a != b
+    {
+        return Err(MosaicError::BadInput(format!(
+            "the mosaic is in EPSG:{a}, the truth in EPSG:{b}"
+        )));
+    }
+    if cfg.patch_px < 8 || cfg.step_px == 0 {
+        return Err(MosaicError::BadInput(format!(
+            "truth check: patch_px {} (≥ 8) and step_px {} (> 0)",
+            cfg.patch_px, cfg.step_px
+        )));
+    }
+    let (tv, tok) = resample_onto(truth, mosaic);
+    let base = Level {
+        m: Plane {
+            w: mosaic.width,
+            h: mosaic.height,
+            v: mosaic.gray.clone(),
+            ok: mosaic.valid.clone(),
+        },
+        ti: Integral::new(&Plane {
+            w: mosaic.width,
+            h: mosaic.height,
+            v: tv.clone(),
+            ok: tok.clone(),
+        }),
+        t: Plane {
+            w: mosaic.width,
+            h: mosaic.height,
+            v: tv,
+            ok: tok,
+        },
+    };
+    let px_m = mosaic.pixel_size_m;
+    let coarse = ((cfg.coarse_pixel_m / px_m).log2().round().max(0.0) as usize).min(8);
+    let mut levels = vec![base];
+    for _ in 0..coarse {
+        let prev = levels.last().expect("level 0 is there");
+        if prev.m.w < 64 || prev.m.h < 64 {
+            break;
+        }
+        let (m, t) = (prev.m.box_down(2), prev.t.box_down(2));
+        let ti = Integral::new(&t);
+        levels.push(Level { m, t, ti });
+    }
+    let top = levels.len() - 1;
+    let f_top = (1usize << top) as f64;
+
+    // Coarse: exhaustive search over the whole offset range on a grid of patches at the top level.
+    let cn = 32usize.min(levels[top].m.w.min(levels[top].m.h) / 2).max(8);
+    let radius_top = ((cfg.search_m / (px_m * f_top)).ceil() as i64).max(2);
+    let lt = &levels[top];
+    let mut coarse_centres = Vec::new();
+    let mut y = cn as f64 / 2.0;
+    while y + cn as f64 / 2.0 <= lt.m.h as f64 {
+        let mut x = cn as f64 / 2.0;
+        while x + cn as f64 / 2.0 <= lt.m.w as f64 {
+            coarse_centres.push([x, y]);
+            x += cn as f64 / 2.0;
+        }
+        y += cn as f64 / 2.0;
+    }
+    let coarse_found: Vec<([f64; 2], [f64; 2])> = coarse_centres
+        .par_iter()
+        .filter_map(|&c| {
+            let p = search(lt, c, cn, [0.0, 0.0], radius_top)?;
+            (p.ncc >= cfg.min_ncc && p.margin >= cfg.min_margin).then(|| {
+                let c0 = [(c[0] + 0.5) * f_top - 0.5, (c[1] + 0.5) * f_top - 0.5];
+                (c0, [p.d[0] * f_top, p.d[1] * f_top])
+            })
+        })
+        .collect();
+    if coarse_found.is_empty() {
+        return Err(MosaicError::BadInput(format!(
+            "truth check: no coarse patch of the mosaic found in the truth within {} m",
+            cfg.search_m
+        )));
+    }
+    let median = |k: usize| {
+        let mut v: Vec<f64> = coarse_found.iter().map(|(_, d)| d[k]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let fallback = [median(0), median(1)];
+
+    // Fine: every patch of the level-0 grid, seeded by its nearest coarse patch, refined level by level.
+    let mut centres = Vec::new();
+    let half = cfg.patch_px as f64 / 2.0;
+    let mut y = half;
+    while y + half <= mosaic.height as f64 {
+        let mut x = half;
+        while x + half <= mosaic.width as f64 {
+            centres.push([x, y]);
+            x += cfg.step_px as f64;
+        }
+        y += cfg.step_px as f64;
+    }
+    let near_r2 = (cn as f64 * f_top).powi(2);
+    let results: Vec<Option<(Peak, [f64; 2])>> = centres
+        .par_iter()
+        .map(|&c| {
+            let mut pred = fallback;
+            let mut bestd2 = near_r2;
+            for (cc, d) in &coarse_found {
+                let d2 = (cc[0] - c[0]).powi(2) + (cc[1] - c[1]).powi(2);
+                if d2 < bestd2 {
+                    bestd2 = d2;
+                    pred = *d;
+                }
+            }
+            for l in (1..top).rev() {
+                let f = (1usize << l) as f64;
+                let n = (cfg.patch_px >> l).max(24);
+                let cl = [(c[0] + 0.5) / f - 0.5, (c[1] + 0.5) / f - 0.5];
+                if let Some(p) = search(&levels[l], cl, n, [pred[0] / f, pred[1] / f], 4) {
+                    pred = [p.d[0] * f, p.d[1] * f];
+                }
+            }
+            let p = search(&levels[0], c, cfg.patch_px, pred, 3)?;
+            (p.ncc >= cfg.min_ncc && p.margin >= cfg.min_margin && p.std >= cfg.min_std).then_some((p, c))
+        })
+        .collect();
+    let patches_tried = centres
+        .iter()
+        .filter(|c| {
+            let (x0, y0) = ((c[0] - half) as usize, (c[1] - half) as usize);
+            (y0..y0 + cfg.patch_px).all(|y| {
+                (x0..x0 + cfg.patch_px)
+                    .all(|x| mosaic.valid[y * mosaic.width + x] && levels[0].t.ok[y * mosaic.width + x])
+            })
+        })
+        .count();
+    let found: Vec<(Peak, [f64; 2])> = results.into_iter().flatten().collect();
+    if found.len() < 3 {
+        return Err(MosaicError::BadInput(format!(
+            "truth check: only {} textured patches with a clear correlation peak",
+            found.len()
+        )));
+    }
+    let p: Vec<[f64; 2]> = found.iter().map(|(_, c)| *c).collect();
+    let q: Vec<[f64; 2]> = found
+        .iter()
+        .map(|(pk, c)| [c[0] + pk.d[0], c[1] + pk.d[1]])
+        .collect();
+    let [a, b, tx, ty] = fit_similarity(&p, &q);
+    let mut patches = Vec::with_capacity(found.len());
+    let mut lens = Vec::with_capacity(found.len());
+    let mut s2 = 0.0;
+    for ((pk, c), qq) in found.iter().zip(&q) {
+        let s = [a * c[0] - b * c[1] + tx, b * c[0] + a * c[1] + ty];
+        let r = [qq[0] - s[0], qq[1] - s[1]];
+        s2 += r[0] * r[0] + r[1] * r[1];
+        lens.push(r[0].hypot(r[1]));
+        patches.push(PatchDisplacement {
+            at_px: *c,
+            d_px: pk.d,
+            residual_px: r,
+            ncc: pk.ncc,
+        });
+    }
+    lens.sort_by(f64::total_cmp);
+    let pct = |f: f64| lens[((lens.len() - 1) as f64 * f).round() as usize];
+    let n = found.len() as f64;
+    let mean_d = found
+        .iter()
+        .fold([0.0, 0.0], |s, (pk, _)| [s[0] + pk.d[0] / n, s[1] + pk.d[1] / n]);
+    Ok(TruthCheck {
+        mosaic_pixel_m: px_m,
+        patches_tried,
+        patches_used: found.len(),
+        patches,
+        residual_rms_px: (s2 / n).sqrt(),
+        residual_median_px: pct(0.5),
+        residual_p95_px: pct(0.95),
+        residual_max_px: lens[lens.len() - 1],
+        // The mosaic shows at x what truly lies at x + d: the mosaic is displaced by −d (rows run south).
+        offset_north_east_m: [mean_d[1] * px_m, -mean_d[0] * px_m],
+        scale_error: a.hypot(b) - 1.0,
+        // Rows run south: a turn by +θ on the raster's (column, row) axes is −θ on (east, north).
+        rotation_deg: -b.atan2(a).to_degrees(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_similarity_fit_recovers_a_known_similarity() {
+        let (a, b, tx, ty) = (1.01 * 0.3f64.cos(), 1.01 * 0.3f64.sin(), 5.0, -2.0);
+        let p: Vec<[f64; 2]> = (0..20)
+            .map(|k| [(k % 5) as f64 * 10.0, (k / 5) as f64 * 7.0])
+            .collect();
+        let q: Vec<[f64; 2]> = p
+            .iter()
+            .map(|v| [a * v[0] - b * v[1] + tx, b * v[0] + a * v[1] + ty])
+            .collect();
+        let s = fit_similarity(&p, &q);
+        for (x, y) in s.iter().zip([a, b, tx, ty]) {
+            assert!((x - y).abs() < 1e-9, "{s:?}");
+        }
+    }
+}
