@@ -601,11 +601,16 @@ impl Behaviour for AchieveAltitudeDist {
             return Output::new([None, None, req(0.0), None], Status::Running);
         };
         self.lost_since = None;
-        let target_z = b.depth_m - self.altitude_m;
-        // Half the bottom's rate as feed-forward: the α-β rate is a spike over a ledge, and the full spike
-        // throws the vehicle past the new level.
+        // With the DVL's beams, the bottom the vehicle is about to be over and the slope it is crossing;
+        // without, the echosounder's bottom and half its rate as feed-forward (the α-β rate is a spike
+        // over a ledge, and the full spike throws the vehicle past the new level).
+        let (bottom, feed_forward) = match b.ahead {
+            Some(a) => (a.depth_m, 0.5 * a.rate_mps),
+            None => (b.depth_m, 0.5 * b.rate_mps),
+        };
+        let target_z = bottom - self.altitude_m;
         let raw = clampf(
-            0.5 * b.rate_mps + K_ALT * (target_z - w.pose[2]),
+            feed_forward + K_ALT * (target_z - w.pose[2]),
             self.max_vertical_speed_mps,
         );
         let step = MAX_VERTICAL_ACCEL * ctx.dt;

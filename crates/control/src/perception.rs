@@ -1,9 +1,16 @@
 //! Perception (§3.4): what the behaviours know of the vehicle and its surroundings, rebuilt every
 //! cycle — the navigator's estimate (the `nav` crate's EKF, fed online), an environment detector for the
 //! bottom (filtered echosounder: outlier gate + α-β filter on the *bottom depth*, so the vehicle's own
-//! heave is not mistaken for relief), an obstacle-ahead flag, the housings and the sensors' ages — and a
-//! dead-reckoned *odometry* position (DVL velocity over the ground rotated by the compass, never touched
-//! by a USBL fix), the smooth frame a survey pattern is flown in (REP-105's `odom` beside `map`).
+//! heave is not mistaken for relief), a terrain look-ahead from the DVL's slanted beams, an
+//! obstacle-ahead flag, the housings and the sensors' ages — and a dead-reckoned *odometry* position
+//! (DVL velocity over the ground rotated by the compass, never touched by a USBL fix), the smooth frame a
+//! survey pattern is flown in (REP-105's `odom` beside `map`).
+//!
+//! The look-ahead exists because a down-looking echosounder cannot see a ledge coming, and its cone
+//! keeps reporting a ledge's edge for a while after the vehicle has passed it; the DVL's three beams,
+//! tilted 25° from the vertical, hit the bottom ahead of and behind the vehicle. Each ping's three
+//! footprints define a local bottom plane, kept in the odometry frame (it does not jump with a USBL fix)
+//! and evaluated where the vehicle will be a moment later ([`TerrainAhead`]).
 
 use nav::{NavConfig, Navigator};
 use serde::{Deserialize, Serialize};
@@ -28,6 +35,20 @@ pub struct EnvironmentConfig {
     pub lookahead_s: f64,
     /// An obstacle is a bottom predicted closer than this within the look-ahead, m.
     pub min_clearance_m: f64,
+    /// How far ahead in time the terrain look-ahead predicts the bottom from the DVL's beams, s; 0 turns
+    /// the look-ahead off (the echosounder alone).
+    pub terrain_lookahead_s: f64,
+    /// The DVL's beam tilt from the vertical, degrees. Default 25 (SonTek Argonaut-DVL).
+    pub dvl_beam_angle_deg: f64,
+    /// Azimuth of the DVL's beam 1 from the bow, degrees; beams 2 and 3 follow at 120° steps clockwise
+    /// (seen from above). Default 0 (beam 1 forward).
+    pub dvl_beam_azimuth_deg: f64,
+    /// A beam footprint further than this from the echosounder's filtered bottom depth is an outlier (a
+    /// fish, a side lobe) and the ping is not used, m. Above the tallest ledge the vehicle is to
+    /// anticipate.
+    pub beam_gate_m: f64,
+    /// The beams' bottom plane is not used after this long without a ping that gave one, s.
+    pub beam_timeout_s: f64,
 }
 
 impl Default for EnvironmentConfig {
@@ -40,6 +61,11 @@ impl Default for EnvironmentConfig {
             bottom_timeout_s: 3.0,
             lookahead_s: 2.0,
             min_clearance_m: 0.25,
+            terrain_lookahead_s: 1.0,
+            dvl_beam_angle_deg: 25.0,
+            dvl_beam_azimuth_deg: 0.0,
+            beam_gate_m: 1.0,
+            beam_timeout_s: 1.5,
         }
     }
 }
@@ -55,6 +81,161 @@ pub struct BottomEstimate {
     pub altitude_m: f64,
     /// Time of the last valid reading, s.
     pub time: Time,
+    /// The bottom where the vehicle will be `terrain_lookahead_s` from now, from the DVL's beams; `None`
+    /// without a recent ping with all three beams on the bottom (or with the look-ahead off).
+    pub ahead: Option<BottomAhead>,
+}
+
+/// The bottom ahead of the vehicle, from the DVL's beam footprints.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BottomAhead {
+    /// Bottom depth at the point the vehicle will be over after the look-ahead time, m.
+    pub depth_m: f64,
+    /// Rate of change of the bottom depth under the vehicle at its present velocity, from the beams'
+    /// bottom slope, m/s (positive: the bottom gets deeper).
+    pub rate_mps: f64,
+}
+
+/// The bottom plane through one ping's three beam footprints, in the odometry frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BeamPlane {
+    time: Time,
+    /// Centroid of the footprints (north, east), m.
+    centre: [f64; 2],
+    /// Largest footprint distance from the centroid, m: the plane is not extrapolated further.
+    radius_m: f64,
+    /// Bottom depth at the centroid, m.
+    depth_m: f64,
+    /// ∂depth/∂north, ∂depth/∂east.
+    gradient: [f64; 2],
+}
+
+/// A plane steeper than this (about 68°) comes from a bad range, not from the bottom.
+const MAX_BEAM_GRADIENT: f64 = 2.5;
+
+/// The terrain look-ahead: the local bottom plane of the latest DVL ping whose three beams all saw the
+/// bottom, evaluated ahead of the vehicle. The three footprints of a 25° DVL at 0.6 m altitude are 0.28 m
+/// from the vehicle, one ahead and two behind either side, so on any course one of them is the bottom the
+/// vehicle is about to be over; the plane between them interpolates a ledge into a slope the vertical
+/// rate limit can follow. Roll and pitch are taken as zero (the vehicle is passively stable in both and
+/// the interface gives no attitude), which shifts a footprint by altitude × tan(tilt) horizontally.
+#[derive(Debug, Clone)]
+pub struct TerrainAhead {
+    /// Unit beam directions in {V} (x forward, y starboard, z down).
+    beams: [[f64; 3]; 3],
+    plane: Option<BeamPlane>,
+    /// Pings not used because a footprint failed the gate or the plane was implausibly steep.
+    pub rejected: u64,
+}
+
+impl TerrainAhead {
+    /// A look-ahead for a DVL with this beam geometry.
+    pub fn new(beam_angle_deg: f64, beam_azimuth_deg: f64) -> Self {
+        let a = beam_angle_deg.to_radians();
+        let beams = std::array::from_fn(|i| {
+            let az = (beam_azimuth_deg + 120.0 * i as f64).to_radians();
+            [a.sin() * az.cos(), a.sin() * az.sin(), a.cos()]
+        });
+        Self {
+            beams,
+            plane: None,
+            rejected: 0,
+        }
+    }
+
+    /// Takes one ping's slant ranges (beam order of the device) at `time`, when the vehicle was at
+    /// `at` (north, east, odometry frame), heading `yaw_rad`, depth `depth_m`. `reference` is the
+    /// echosounder's bottom depth: a footprint further than `gate_m` from it drops the ping. A ping
+    /// without all three ranges clears the plane: the look-ahead then falls back to the echosounder.
+    pub fn ping(
+        &mut self,
+        time: Time,
+        ranges: &[Option<f64>; 3],
+        at: [f64; 2],
+        yaw_rad: f64,
+        depth_m: f64,
+        reference: Option<f64>,
+        gate_m: f64,
+    ) {
+        self.plane = None;
+        if !(time.is_finite()
+            && at.iter().all(|v| v.is_finite())
+            && yaw_rad.is_finite()
+            && depth_m.is_finite())
+        {
+            return;
+        }
+        let (s, c) = yaw_rad.sin_cos();
+        let mut pts = [[0.0; 3]; 3];
+        for (i, p) in pts.iter_mut().enumerate() {
+            let Some(r) = ranges[i].filter(|r| r.is_finite() && *r > 0.0) else {
+                return;
+            };
+            let [bx, by, bz] = self.beams[i].map(|b| b * r);
+            *p = [at[0] + c * bx - s * by, at[1] + s * bx + c * by, depth_m + bz];
+            if reference.is_some_and(|d| (p[2] - d).abs() > gate_m) {
+                self.rejected += 1;
+                return;
+            }
+        }
+        let centre = [0, 1, 2].map(|k| (pts[0][k] + pts[1][k] + pts[2][k]) / 3.0);
+        let (a, b) = (
+            [
+                pts[1][0] - pts[0][0],
+                pts[1][1] - pts[0][1],
+                pts[1][2] - pts[0][2],
+            ],
+            [
+                pts[2][0] - pts[0][0],
+                pts[2][1] - pts[0][1],
+                pts[2][2] - pts[0][2],
+            ],
+        );
+        let det = a[0] * b[1] - a[1] * b[0];
+        if det.abs() < 1e-6 {
+            return;
+        }
+        let gradient = [
+            (a[2] * b[1] - b[2] * a[1]) / det,
+            (a[0] * b[2] - b[0] * a[2]) / det,
+        ];
+        if gradient[0].hypot(gradient[1]) > MAX_BEAM_GRADIENT {
+            self.rejected += 1;
+            return;
+        }
+        let radius_m = pts
+            .iter()
+            .map(|p| (p[0] - centre[0]).hypot(p[1] - centre[1]))
+            .fold(0.0, f64::max);
+        self.plane = Some(BeamPlane {
+            time,
+            centre: [centre[0], centre[1]],
+            radius_m,
+            depth_m: centre[2],
+            gradient,
+        });
+    }
+
+    /// The bottom at `point` (odometry frame) and its rate under a vehicle moving at `velocity_ne`
+    /// (m/s, north-east), from a plane no older than `timeout_s` at `now`; beyond the footprints the plane
+    /// is held at its edge, not extrapolated.
+    pub fn at(
+        &self,
+        now: Time,
+        point: [f64; 2],
+        velocity_ne: [f64; 2],
+        timeout_s: f64,
+    ) -> Option<BottomAhead> {
+        let p = self.plane.filter(|p| now - p.time <= timeout_s)?;
+        let mut d = [point[0] - p.centre[0], point[1] - p.centre[1]];
+        let l = d[0].hypot(d[1]);
+        if l > p.radius_m {
+            d = d.map(|v| v * p.radius_m / l);
+        }
+        let depth_m = p.depth_m + p.gradient[0] * d[0] + p.gradient[1] * d[1];
+        let rate_mps = p.gradient[0] * velocity_ne[0] + p.gradient[1] * velocity_ne[1];
+        (depth_m.is_finite() && rate_mps.is_finite()).then_some(BottomAhead { depth_m, rate_mps })
+    }
 }
 
 /// The filtered echosounder and the obstacle detector.
@@ -122,6 +303,7 @@ impl EnvironmentDetector {
             rate_mps: r,
             altitude_m: depth - vehicle_depth_m,
             time: t,
+            ahead: None,
         })
     }
 
@@ -256,6 +438,8 @@ const WATCHED: [&str; 6] = ["dvl", "depth", "heading", "altitude", "housing", "v
 pub struct Perception {
     nav: Navigator,
     env: EnvironmentDetector,
+    terrain: TerrainAhead,
+    env_cfg: EnvironmentConfig,
     odometry: Odometry,
     housings: Vec<HousingStatus>,
     last_seen: [Option<Time>; 6],
@@ -269,7 +453,9 @@ impl Perception {
     pub fn new(nav: NavConfig, env: EnvironmentConfig) -> Self {
         Self {
             nav: Navigator::new(nav),
-            env: EnvironmentDetector::new(env),
+            terrain: TerrainAhead::new(env.dvl_beam_angle_deg, env.dvl_beam_azimuth_deg),
+            env: EnvironmentDetector::new(env.clone()),
+            env_cfg: env,
             odometry: Odometry::default(),
             housings: Vec::new(),
             last_seen: [None; 6],
@@ -307,6 +493,7 @@ impl Perception {
                     .ok()
                     .map(|e| [e.state.mean[4], e.state.mean[5]]);
                 self.odometry.dvl(d.time, d.u, d.v, d.bottom_lock, reference);
+                self.ping(d);
             }
             Message::Altitude(a) => {
                 let z = self
@@ -325,6 +512,46 @@ impl Perception {
             },
             _ => {}
         }
+    }
+
+    /// The terrain look-ahead.
+    pub fn terrain(&self) -> &TerrainAhead {
+        &self.terrain
+    }
+
+    /// Feeds a DVL ping's beam ranges to the look-ahead, placed where the odometry and the navigator put
+    /// the vehicle at the ping's time.
+    fn ping(&mut self, d: &types::DvlVelocity) {
+        let cfg = &self.env_cfg;
+        if cfg.terrain_lookahead_s <= 0.0 {
+            return;
+        }
+        let (Some(at), Ok(est)) = (self.odometry.position(d.time), self.nav.estimate_at(d.time)) else {
+            return;
+        };
+        let z = est.position()[2];
+        let reference = self.env.bottom(d.time, z).map(|b| b.depth_m);
+        let yaw = est.state.mean[3];
+        self.terrain
+            .ping(d.time, &d.beam_range_m, at, yaw, z, reference, cfg.beam_gate_m);
+    }
+
+    /// The bottom ahead at `now`: the look-ahead plane where the vehicle will be after
+    /// `terrain_lookahead_s` at its present velocity.
+    fn ahead(&self, now: Time, yaw: f64, velocity: [f64; 4]) -> Option<BottomAhead> {
+        let cfg = &self.env_cfg;
+        if cfg.terrain_lookahead_s <= 0.0 {
+            return None;
+        }
+        let at = self.odometry.position(now)?;
+        let (s, c) = yaw.sin_cos();
+        let v = [
+            c * velocity[0] - s * velocity[1],
+            s * velocity[0] + c * velocity[1],
+        ];
+        let h = cfg.terrain_lookahead_s;
+        self.terrain
+            .at(now, [at[0] + v[0] * h, at[1] + v[1] * h], v, cfg.beam_timeout_s)
     }
 
     /// The world model at `now`.
@@ -365,7 +592,14 @@ impl Perception {
             dvl_stale,
             depth_measured_m: self.depth_measured,
             odometry_m: self.odometry.position(now),
-            bottom: self.env.bottom(now, z),
+            bottom: self.env.bottom(now, z).map(|b| BottomEstimate {
+                ahead: if nav_ok {
+                    self.ahead(now, pose[3], velocity)
+                } else {
+                    None
+                },
+                ..b
+            }),
             obstacle_ahead: self.env.obstacle_ahead(now, z, velocity[2]),
             housings: self.housings.clone(),
             last_seen,

@@ -97,9 +97,11 @@ impl Actuators for SimPlant<'_> {
 }
 
 /// The control configuration matching a scenario's vehicle: its thrusters (configuration matrix, thrust,
-/// reverse ratio) and its net buoyancy; everything else the defaults.
+/// reverse ratio), its net buoyancy and its DVL's beam geometry; everything else the defaults.
 pub fn control_config(cfg: &ScenarioConfig) -> ControlConfig {
     let mut c = ControlConfig::default();
+    c.environment.dvl_beam_angle_deg = cfg.sensors.dvl.beam_angle_deg;
+    c.environment.dvl_beam_azimuth_deg = cfg.sensors.dvl.beam_azimuth_deg;
     c.allocation.thrust_matrix = cfg.vehicle.thrust_matrix();
     c.allocation.max_thrust_n = cfg.vehicle.max_thrust_n;
     c.allocation.reverse_thrust_ratio = cfg.vehicle.reverse_thrust_ratio;

@@ -117,3 +117,54 @@ fn bad_rows_are_counted_with_their_lines() {
     assert!(r.to_string().contains("column 2 `depth_m`"), "{r}");
     assert!(imp.warnings.iter().any(|w| w.contains("no absolute time")));
 }
+
+#[test]
+fn dvl_beam_ranges_read_with_an_empty_cell_as_no_bottom_and_an_older_file_without_them() {
+    let opts = ImportOptions {
+        channel: Some("dvl".into()),
+        csv_time: CsvTime::Dive,
+        ..Default::default()
+    };
+    let cols = csv_columns("dvl").unwrap();
+    assert_eq!(
+        cols[cols.len() - 3..],
+        ["beam_range_m_0", "beam_range_m_1", "beam_range_m_2"]
+    );
+    let cell = |c: &str| match c {
+        "time" => "1.5",
+        "bottom_lock" => "true",
+        "beam_range_m_0" => "0.66",
+        "beam_range_m_1" => "",
+        "beam_range_m_2" => "0.71",
+        _ => "0",
+    };
+    let row: Vec<&str> = cols.iter().map(|c| cell(c)).collect();
+    let imp = run(
+        "x.csv",
+        &format!("{}\n{}\n", cols.join(","), row.join(",")),
+        &opts,
+    )
+    .unwrap();
+    let Message::Dvl(d) = &imp.messages[0] else {
+        panic!()
+    };
+    assert_eq!(d.beam_range_m, [Some(0.66), None, Some(0.71)]);
+    // A file written before the beam ranges existed.
+    let old = &cols[..cols.len() - 3];
+    let row: Vec<&str> = old.iter().map(|c| cell(c)).collect();
+    let imp = run("x.csv", &format!("{}\n{}\n", old.join(","), row.join(",")), &opts).unwrap();
+    let Message::Dvl(d) = &imp.messages[0] else {
+        panic!()
+    };
+    assert_eq!((d.bottom_lock, d.beam_range_m), (true, [None; 3]));
+    // A required column is still required.
+    let short: Vec<&String> = cols.iter().filter(|c| *c != "bottom_lock").collect();
+    let text = format!(
+        "{}\n",
+        short.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(",")
+    );
+    assert!(matches!(
+        run("x.csv", &text, &opts),
+        Err(ImportError::CsvHeader { .. })
+    ));
+}

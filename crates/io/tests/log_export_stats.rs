@@ -53,7 +53,12 @@ fn export_writes_one_csv_per_channel_with_named_columns() {
         .flat_map(|i| (0..3).map(move |j| format!("covariance_{i}_{j}")))
         .collect();
     expected.extend(cov.iter().map(String::as_str));
-    expected.push("bottom_lock");
+    expected.extend([
+        "bottom_lock",
+        "beam_range_m_0",
+        "beam_range_m_1",
+        "beam_range_m_2",
+    ]);
     assert_eq!(header, expected);
 
     // Values read back with the same bits as written.
@@ -74,6 +79,12 @@ fn export_writes_one_csv_per_channel_with_named_columns() {
             }
         }
         assert_eq!(row[13], d.bottom_lock.to_string());
+        for b in 0..3 {
+            match d.beam_range_m[b] {
+                Some(r) => assert_eq!(f(14 + b), r.to_bits()),
+                None => assert_eq!(row[14 + b], "", "a beam without bottom is an empty cell"),
+            }
+        }
     }
     let (header, rows) = read("thrusters");
     assert_eq!(header[6], "setpoints_5");

@@ -129,6 +129,7 @@ fn nan_and_infinity_are_rejected_with_the_field_named() {
         w: 0.0,
         covariance: [[1.0, 0.0, 0.0], [0.0, 1.0, f64::NEG_INFINITY], [0.0, 0.0, 1.0]],
         bottom_lock: true,
+        beam_range_m: [None; 3],
     });
     let err = w.write(&inf).unwrap_err();
     assert!(

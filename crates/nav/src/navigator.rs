@@ -1025,6 +1025,7 @@ mod tests {
             w: 0.0,
             covariance: [[1e-4, 2e-5, 0.0], [2e-5, 1e-4, 0.0], [0.0, 0.0, 1e-4]],
             bottom_lock: lock,
+            beam_range_m: [None; 3],
         })
     }
     fn depth(t: f64, d: f64) -> Message {

@@ -110,6 +110,14 @@ pub struct DvlConfig {
     pub max_range_m: f64,
     /// Variance reported for each axis without bottom lock, (m/s)².
     pub no_lock_variance: f64,
+    /// Constant part of the σ of each beam's reported slant range to the bottom, m. Default 0.01: the
+    /// Argonaut-DVL datasheet gives no per-beam range accuracy, so this is an assumption — the 1 cm
+    /// resolution such units report ranges in.
+    pub range_sigma_m: f64,
+    /// Part of each beam's range σ proportional to the range. Default 0.01 (assumed, the figure usually
+    /// quoted for acoustic altimeters: the echo's leading edge spreads over the beam's footprint, and a
+    /// sound-speed error alone scales ranges by 0.3–1 %).
+    pub range_sigma_fraction: f64,
 }
 
 impl Default for DvlConfig {
@@ -123,6 +131,8 @@ impl Default for DvlConfig {
             min_range_m: 0.3,
             max_range_m: 15.0,
             no_lock_variance: 1.0,
+            range_sigma_m: 0.01,
+            range_sigma_fraction: 0.01,
         }
     }
 }
@@ -329,6 +339,8 @@ pub struct Dvl {
     cfg: DvlConfig,
     beams: [Vector3<f64>; 3],
     rng: ChaCha8Rng,
+    /// The ranges' own stream, so adding them left the velocity noise of every seed as it was.
+    range_rng: ChaCha8Rng,
 }
 
 impl Dvl {
@@ -343,6 +355,7 @@ impl Dvl {
             cfg,
             beams,
             rng: stream(seed, "dvl"),
+            range_rng: stream(seed, "dvl_range"),
         }
     }
 
@@ -351,15 +364,29 @@ impl Dvl {
         &self.beams
     }
 
-    /// One measurement.
+    /// One measurement: the velocity from the three beams' radial speeds, and each beam's slant range
+    /// to the bottom (`None` for a beam whose bottom is nearer than the blanking or beyond the range).
     pub fn measure(&mut self, truth: &VehicleTruth, relief: &dyn Relief) -> DvlVelocity {
         let rot = truth.rotation();
-        let lock = self.beams.iter().all(|b| {
-            ray_cast(relief, truth.position(), rot * b, self.cfg.max_range_m + 1.0)
-                .is_some_and(|r| r >= self.cfg.min_range_m && r <= self.cfg.max_range_m)
+        let hits: [Option<f64>; 3] = std::array::from_fn(|i| {
+            ray_cast(
+                relief,
+                truth.position(),
+                rot * self.beams[i],
+                self.cfg.max_range_m + 1.0,
+            )
+            .filter(|r| *r >= self.cfg.min_range_m && *r <= self.cfg.max_range_m)
         });
+        let lock = hits.iter().all(Option::is_some);
         // Draw the noise whether or not the bottom is seen, so losing lock does not shift later samples.
         let n: [f64; 3] = std::array::from_fn(|_| gauss(&mut self.rng));
+        let nr: [f64; 3] = std::array::from_fn(|_| gauss(&mut self.range_rng));
+        let beam_range_m = std::array::from_fn(|i| {
+            hits[i].map(|r| {
+                let s = self.cfg.range_sigma_m.hypot(self.cfg.range_sigma_fraction * r);
+                (r + s * nr[i]).max(0.0)
+            })
+        });
         if !lock {
             let v = self.cfg.no_lock_variance;
             return DvlVelocity {
@@ -369,6 +396,7 @@ impl Dvl {
                 w: 0.0,
                 covariance: types::cov3_diag([v.sqrt(); 3]),
                 bottom_lock: false,
+                beam_range_m,
             };
         }
         let vel = Vector3::new(truth.nu[0], truth.nu[1], truth.nu[2]);
@@ -396,6 +424,7 @@ impl Dvl {
             w: v[2],
             covariance: types::matrix_to_cov3(&cov),
             bottom_lock: true,
+            beam_range_m,
         }
     }
 
@@ -608,6 +637,51 @@ mod tests {
         assert!(dvl.measure(&truth(0.2, 0.0, 0.0), &FlatBottom(21.0)).bottom_lock);
         assert!(!dvl.measure(&truth(0.2, 0.0, 0.0), &FlatBottom(40.0)).bottom_lock);
         assert!(!dvl.measure(&truth(0.2, 0.0, 0.0), &FlatBottom(20.1)).bottom_lock);
+    }
+
+    /// A ledge across the north axis: 21 m deep up to 0.2 m north, 21.5 m beyond.
+    struct Ledge;
+    impl Relief for Ledge {
+        fn bottom_z(&self, x: f64, _: f64) -> f64 {
+            if x < 0.2 { 21.0 } else { 21.5 }
+        }
+    }
+
+    #[test]
+    fn dvl_beam_ranges_see_a_ledge_ahead_and_carry_the_configured_noise() {
+        let cfg = DvlConfig::default();
+        let cos = cfg.beam_angle_deg.to_radians().cos();
+        let mut dvl = Dvl::new(cfg.clone(), 3);
+        let level = VehicleTruth {
+            eta: [0.0, 0.0, 20.0, 0.0, 0.0, 0.0],
+            ..truth(0.2, 0.0, 0.0)
+        };
+        // Beam 1 looks forward, past the ledge; beams 2 and 3 look back, before it.
+        let (mut e, mut e2, n) = ([0.0; 3], [0.0; 3], 2000);
+        for _ in 0..n {
+            let m = dvl.measure(&level, &Ledge);
+            for (b, want) in [1.5 / cos, 1.0 / cos, 1.0 / cos].into_iter().enumerate() {
+                let d = m.beam_range_m[b].unwrap() - want;
+                e[b] += d / n as f64;
+                e2[b] += d * d / n as f64;
+            }
+        }
+        for b in 0..3 {
+            let want = cfg
+                .range_sigma_m
+                .hypot(cfg.range_sigma_fraction * [1.5, 1.0, 1.0][b] / cos);
+            let sd = (e2[b] - e[b] * e[b]).sqrt();
+            assert!(
+                e[b].abs() < 4.0 * want / (n as f64).sqrt(),
+                "beam {b}: bias {}",
+                e[b]
+            );
+            assert!((sd / want - 1.0).abs() < 0.1, "beam {b}: σ {sd} vs {want}");
+        }
+        // No bottom within the range (or inside the blanking): no range, and no lock.
+        let m = dvl.measure(&level, &FlatBottom(40.0));
+        assert_eq!((m.bottom_lock, m.beam_range_m), (false, [None; 3]));
+        assert_eq!(dvl.measure(&level, &FlatBottom(20.1)).beam_range_m, [None; 3]);
     }
 
     #[test]

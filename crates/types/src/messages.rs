@@ -141,7 +141,7 @@ mod serde_json_value {
 
 messages! {
     /// Doppler velocity log.
-    Dvl(DvlVelocity) = "dvl" { time, u, v, w, covariance },
+    Dvl(DvlVelocity) = "dvl" { time, u, v, w, covariance, beam_range_m },
     /// Pressure depth.
     Depth(Depth) = "depth" { time, depth_m, variance_m2 },
     /// Compass heading.
@@ -187,6 +187,10 @@ pub struct DvlVelocity {
     pub covariance: Cov3,
     /// True when the beams see the bottom; velocities are meaningless otherwise.
     pub bottom_lock: bool,
+    /// Slant range along each beam to the bottom, m, in the device's beam order (beam 1 first); `None`
+    /// where that beam found no bottom. Logs written before the field existed read as all `None`.
+    #[serde(default)]
+    pub beam_range_m: [Option<f64>; 3],
 }
 
 /// Depth below the surface from the pressure sensor.
@@ -403,6 +407,7 @@ mod tests {
             w: 0.0,
             covariance: [[1.0, 0.0, 0.0], [0.0, f64::INFINITY, 0.0], [0.0, 0.0, 1.0]],
             bottom_lock: true,
+            beam_range_m: [Some(0.7), None, Some(0.7)],
         });
         assert_eq!(m.check_finite().unwrap_err().field, "covariance");
     }
@@ -433,5 +438,20 @@ mod tests {
             Message::from_json("nope", &bytes),
             Err(FromJsonError::UnknownChannel(_))
         ));
+    }
+
+    #[test]
+    fn a_dvl_message_without_beam_ranges_reads_as_no_ranges_and_a_nan_range_is_named() {
+        let old = br#"{"time":2.0,"u":0.1,"v":0.0,"w":0.0,"covariance":[[1,0,0],[0,1,0],[0,0,1]],"bottom_lock":true}"#;
+        let Message::Dvl(d) = Message::from_json("dvl", old).unwrap() else {
+            unreachable!()
+        };
+        assert_eq!(d.beam_range_m, [None; 3]);
+        let mut d = d;
+        d.beam_range_m = [Some(0.66), None, Some(0.7)];
+        let m = Message::Dvl(d.clone());
+        assert_eq!(Message::from_json("dvl", &m.to_json().unwrap()).unwrap(), m);
+        d.beam_range_m[2] = Some(f64::NAN);
+        assert_eq!(Message::Dvl(d).check_finite().unwrap_err().field, "beam_range_m");
     }
 }

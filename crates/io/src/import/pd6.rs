@@ -372,6 +372,7 @@ fn flush(ens: Ensemble, out: &mut Parsed, opts: &ImportOptions) {
             w,
             covariance: p.covariance(),
             bottom_lock,
+            beam_range_m: [None; 3],
         };
         out.push(v.line, Clock::Unix, Message::Dvl(m));
     }

@@ -55,13 +55,25 @@ enum Shape {
     Bool,
     Text,
     Array(usize, Box<Shape>),
+    /// An `Option`: an empty cell is `None`, and a file may leave the column out.
+    Nullable(Box<Shape>),
 }
 
 fn shape_of(schema: &Value) -> Option<Shape> {
     let ty = match schema.get("type")? {
         Value::String(s) => s.as_str(),
-        // `["number", "null"]` is an Option: import it as its inner type.
-        Value::Array(a) => a.iter().filter_map(Value::as_str).find(|t| *t != "null")?,
+        // `["number", "null"]` is an Option of its inner type.
+        Value::Array(a) => {
+            let inner = a.iter().filter_map(Value::as_str).find(|t| *t != "null")?;
+            let mut one = schema.clone();
+            one["type"] = Value::from(inner);
+            let shape = shape_of(&one)?;
+            return Some(if a.iter().any(|t| t == "null") {
+                Shape::Nullable(Box::new(shape))
+            } else {
+                shape
+            });
+        }
         _ => return None,
     };
     Some(match ty {
@@ -87,6 +99,16 @@ fn flatten(name: &str, shape: &Shape, out: &mut Vec<(String, Shape)>) {
                 flatten(&format!("{name}_{i}"), inner, out);
             }
         }
+        Shape::Nullable(inner) if matches!(**inner, Shape::Array(..)) => {
+            let Shape::Array(n, item) = &**inner else {
+                unreachable!()
+            };
+            flatten(
+                name,
+                &Shape::Array(*n, Box::new(Shape::Nullable(item.clone()))),
+                out,
+            );
+        }
         leaf => out.push((name.to_string(), leaf.clone())),
     }
 }
@@ -98,6 +120,7 @@ fn placeholder(shape: &Shape) -> Value {
         Shape::Bool => Value::from(false),
         Shape::Text => Value::from(""),
         Shape::Array(n, inner) => Value::Array((0..*n).map(|_| placeholder(inner)).collect()),
+        Shape::Nullable(inner) => placeholder(inner),
     }
 }
 
@@ -214,7 +237,12 @@ pub(crate) fn import(path: &Path, input: impl BufRead, opts: &ImportOptions) -> 
             }
             seen[k] = true;
         }
-        if let Some(k) = seen.iter().position(|s| !s) {
+        // An optional field may be left out (a file written before it existed): it reads as `None`.
+        if let Some(k) = seen
+            .iter()
+            .zip(&schema_fields)
+            .position(|(s, (_, shape))| !s && !matches!(shape, Shape::Nullable(_)))
+        {
             return Err(header_error(
                 n,
                 h.len() + 1,
@@ -311,7 +339,12 @@ fn row(
     flat.insert("time".into(), Value::from(time));
     for (i, (cell, shape)) in cells[1..].iter().zip(shapes).enumerate() {
         let col = || format!("column {} `{}`", i + 2, header[i + 1]);
+        let (shape, nullable) = match shape {
+            Shape::Nullable(inner) => (&**inner, true),
+            other => (*other, false),
+        };
         let v = match shape {
+            _ if cell.is_empty() && nullable => Value::Null,
             _ if cell.is_empty() => return Err((Issue::MissingField, format!("{} is empty", col()))),
             Shape::Number => {
                 let v: f64 = cell.parse().map_err(|_| {

@@ -109,12 +109,13 @@ fn format_f64(v: f64) -> String {
     }
 }
 
-/// Whether every leaf of an array is a number or a boolean: such arrays (covariances, setpoints)
-/// have a fixed size per message type and expand into one column per element.
+/// Whether every leaf of an array is a number, a boolean or `null` (an `Option` number, say a DVL beam
+/// that found no bottom): such arrays (covariances, setpoints, beam ranges) have a fixed size per message
+/// type and expand into one column per element, a `null` one an empty cell.
 fn numeric(v: &serde_json::Value) -> bool {
     match v {
         serde_json::Value::Array(a) => !a.is_empty() && a.iter().all(numeric),
-        serde_json::Value::Number(_) | serde_json::Value::Bool(_) => true,
+        serde_json::Value::Number(_) | serde_json::Value::Bool(_) | serde_json::Value::Null => true,
         _ => false,
     }
 }
@@ -137,6 +138,7 @@ fn flatten_value(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, Str
             };
             out.push((prefix.to_string(), text));
         }
+        serde_json::Value::Null => out.push((prefix.to_string(), String::new())),
         other => out.push((prefix.to_string(), other.to_string())),
     }
 }
@@ -239,6 +241,7 @@ mod tests {
             w: 0.3,
             covariance: [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]],
             bottom_lock: true,
+            beam_range_m: [Some(0.66), None, Some(0.7)],
         });
         let cells = flatten_message(&m).unwrap();
         let names: Vec<&str> = cells.iter().map(|(k, _)| k.as_str()).collect();
@@ -258,13 +261,17 @@ mod tests {
                 "covariance_2_0",
                 "covariance_2_1",
                 "covariance_2_2",
-                "bottom_lock"
+                "bottom_lock",
+                "beam_range_m_0",
+                "beam_range_m_1",
+                "beam_range_m_2"
             ]
         );
         assert_eq!(cells[0].1, "12.5");
         assert_eq!(cells[2].1, "-0.2");
         assert_eq!(cells[9].1, "6.0");
         assert_eq!(cells[13].1, "true");
+        assert_eq!((cells[14].1.as_str(), cells[15].1.as_str()), ("0.66", ""));
     }
 
     #[test]

@@ -46,6 +46,8 @@ pub fn every_type(t: f64, k: usize) -> Vec<Message> {
             w: a(k + 2),
             covariance: cov(k),
             bottom_lock: k.is_multiple_of(2),
+            // One beam without bottom in turn, so the empty cell is exercised.
+            beam_range_m: std::array::from_fn(|b| (b != k % 3).then(|| a(k + 7 + b).abs())),
         }),
         Message::Depth(Depth {
             time: t,

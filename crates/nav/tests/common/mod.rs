@@ -128,6 +128,7 @@ pub fn generate(cfg: &SynthConfig) -> SynthDive {
                     w: mw,
                     covariance: matrix_to_cov3(&dvl_cov),
                     bottom_lock: lock,
+                    beam_range_m: [None; 3],
                 }),
             ));
         }
