@@ -1,9 +1,9 @@
 //! The "Mosaic geometry" measure on a dive folder:
 //!
-//! `cargo bench -p inspecsub-mosaic --bench geometry_truth -- DIVE [--patch PX] [--step PX] [--search M]
-//! [--json FILE]`
+//! `cargo bench -p inspecsub-mosaic --bench geometry_truth -- DIVE [--mosaic FILE.tif] [--patch PX] [--step PX]
+//! [--search M] [--json FILE]`
 //!
-//! Reads `DIVE/mosaic.tif`, the truth orthophoto `DIVE/truth/orthophoto_utm.tif` (both GeoTIFFs in the
+//! Reads `DIVE/mosaic.tif` (or `--mosaic`), the truth orthophoto `DIVE/truth/orthophoto_utm.tif` (both GeoTIFFs in the
 //! same UTM zone) and `DIVE/nav.csv` (`std_x`, `std_y`: the navigation's σ north/east over the span of the
 //! mosaic's images, from `DIVE/mosaic.json`), runs [`mosaic::truth_check::truth_check`] and prints the
 //! residual displacement RMS after the best similarity (mosaic pixels) and the absolute offset against the
@@ -64,8 +64,8 @@ fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> Result<[f64; 2], String> 
     Ok([(sx / n as f64).sqrt(), (sy / n as f64).sqrt()])
 }
 
-fn image_span(dive: &Path) -> Option<(f64, f64)> {
-    let text = std::fs::read_to_string(dive.join("mosaic.json")).ok()?;
+fn image_span(mosaic_json: &Path) -> Option<(f64, f64)> {
+    let text = std::fs::read_to_string(mosaic_json).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     let times: Vec<f64> = v
         .get("images")?
@@ -83,26 +83,33 @@ fn run() -> Result<(), String> {
     let mut dive: Option<PathBuf> = None;
     let mut cfg = TruthCheckConfig::default();
     let mut json_out: Option<PathBuf> = None;
+    let mut mosaic_tif: Option<PathBuf> = None;
     while let Some(a) = args.next() {
         let mut val = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
             "--patch" => cfg.patch_px = val("--patch")?.parse().map_err(|e| format!("--patch: {e}"))?,
             "--step" => cfg.step_px = val("--step")?.parse().map_err(|e| format!("--step: {e}"))?,
             "--search" => cfg.search_m = val("--search")?.parse().map_err(|e| format!("--search: {e}"))?,
+            "--mosaic" => mosaic_tif = Some(PathBuf::from(val("--mosaic")?)),
             "--json" => json_out = Some(PathBuf::from(val("--json")?)),
             s if s.starts_with('-') => return Err(format!("unknown option {s}")),
             s => dive = Some(PathBuf::from(s)),
         }
     }
-    let dive =
-        dive.ok_or("usage: geometry_truth DIVE [--patch PX] [--step PX] [--search M] [--json FILE]")?;
+    let dive = dive.ok_or(
+        "usage: geometry_truth DIVE [--mosaic FILE.tif] [--patch PX] [--step PX] [--search M] [--json FILE]",
+    )?;
     let (w0, c0) = (Instant::now(), cpu_s());
-    let m = read_geotiff(&dive.join("mosaic.tif")).map_err(|e| e.to_string())?;
+    let mosaic_tif = mosaic_tif.unwrap_or_else(|| dive.join("mosaic.tif"));
+    let m = read_geotiff(&mosaic_tif).map_err(|e| e.to_string())?;
     let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif")).map_err(|e| e.to_string())?;
     let (w1, c1) = (Instant::now(), cpu_s());
     let r = truth_check(&m, &t, &cfg).map_err(|e| e.to_string())?;
     let (w2, c2) = (Instant::now(), cpu_s());
-    let sigma = nav_sigma(&dive.join("nav.csv"), image_span(&dive));
+    let sigma = nav_sigma(
+        &dive.join("nav.csv"),
+        image_span(&mosaic_tif.with_extension("json")),
+    );
     println!(
         "mosaic {}×{} px at {:.2} mm/px; truth {}×{} px at {:.2} mm/px",
         m.width,

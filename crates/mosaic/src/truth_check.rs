@@ -505,6 +505,54 @@ fn fit_similarity(p: &[[f64; 2]], q: &[[f64; 2]]) -> [f64; 4] {
     ]
 }
 
+fn apply_similarity(s: &[f64; 4], p: [f64; 2]) -> [f64; 2] {
+    [s[0] * p[0] - s[1] * p[1] + s[2], s[1] * p[0] + s[0] * p[1] + s[3]]
+}
+
+/// The similarity `c ↦ c + d` agreed by most matches (within `tol`), refitted on its inliers.
+fn consensus_similarity(matches: &[([f64; 2], [f64; 2])], tol: f64) -> [f64; 4] {
+    let p: Vec<[f64; 2]> = matches.iter().map(|m| m.0).collect();
+    let q: Vec<[f64; 2]> = matches.iter().map(|(c, d)| [c[0] + d[0], c[1] + d[1]]).collect();
+    let n = p.len();
+    let inliers = |s: &[f64; 4]| -> Vec<usize> {
+        (0..n)
+            .filter(|&k| {
+                let e = apply_similarity(s, p[k]);
+                (q[k][0] - e[0]).hypot(q[k][1] - e[1]) <= tol
+            })
+            .collect()
+    };
+    // A single match gives a translation hypothesis too (a small mosaic may have few coarse patches).
+    let mut best: (usize, [f64; 4]) = (0, [1.0, 0.0, 0.0, 0.0]);
+    let stride = (n * n / 60_000).max(1);
+    for i in 0..n {
+        let t = [1.0, 0.0, q[i][0] - p[i][0], q[i][1] - p[i][1]];
+        let c = inliers(&t).len();
+        if c > best.0 {
+            best = (c, t);
+        }
+        for j in (i + 1..n).step_by(stride) {
+            let s = fit_similarity(&[p[i], p[j]], &[q[i], q[j]]);
+            let scale = s[0].hypot(s[1]);
+            if !(0.5..2.0).contains(&scale) {
+                continue;
+            }
+            let c = inliers(&s).len();
+            if c > best.0 {
+                best = (c, s);
+            }
+        }
+    }
+    let inl = inliers(&best.1);
+    if inl.len() >= 2 {
+        let pi: Vec<[f64; 2]> = inl.iter().map(|&k| p[k]).collect();
+        let qi: Vec<[f64; 2]> = inl.iter().map(|&k| q[k]).collect();
+        fit_similarity(&pi, &qi)
+    } else {
+        best.1
+    }
+}
+
 /// Resamples `truth` onto `mosaic`'s grid (bilinear, after a box prefilter when the truth is much finer),
 /// through both georeferences.
 pub fn resample_onto(truth: &GeoRaster, mosaic: &GeoRaster) -> (Vec<f32>, Vec<bool>) {
@@ -620,12 +668,32 @@ pub fn truth_check(
             cfg.search_m
         )));
     }
-    let median = |k: usize| {
-        let mut v: Vec<f64> = coarse_found.iter().map(|(_, d)| d[k]).collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let fallback = [median(0), median(1)];
+    // The coarse matches' consensus similarity (two-point hypotheses, all pairs up to a few hundred
+    // matches): false coarse matches must not seed the fine search.
+    let tol = 4.0 * f_top;
+    let sim = consensus_similarity(&coarse_found, tol);
+    let seeds: Vec<([f64; 2], [f64; 2])> = coarse_found
+        .iter()
+        .copied()
+        .filter(|(c, d)| {
+            let s = apply_similarity(&sim, *c);
+            (c[0] + d[0] - s[0]).hypot(c[1] + d[1] - s[1]) <= tol
+        })
+        .collect();
+    if std::env::var_os("TRUTH_CHECK_DEBUG").is_some() {
+        eprintln!(
+            "coarse level {top}: {} of {} patches found, {} agree with the similarity {sim:?}",
+            coarse_found.len(),
+            coarse_centres.len(),
+            seeds.len()
+        );
+    }
+    if seeds.len() < 3 {
+        return Err(MosaicError::BadInput(format!(
+            "truth check: only {} coarse patches agree on where the mosaic lies in the truth",
+            seeds.len()
+        )));
+    }
 
     // Fine: every patch of the level-0 grid, seeded by its nearest coarse patch, refined level by level.
     let mut centres = Vec::new();
@@ -643,9 +711,10 @@ pub fn truth_check(
     let results: Vec<Option<(Peak, [f64; 2])>> = centres
         .par_iter()
         .map(|&c| {
-            let mut pred = fallback;
+            let s = apply_similarity(&sim, c);
+            let mut pred = [s[0] - c[0], s[1] - c[1]];
             let mut bestd2 = near_r2;
-            for (cc, d) in &coarse_found {
+            for (cc, d) in &seeds {
                 let d2 = (cc[0] - c[0]).powi(2) + (cc[1] - c[1]).powi(2);
                 if d2 < bestd2 {
                     bestd2 = d2;
