@@ -44,6 +44,18 @@ pub struct AlignConfig {
     pub sigma_affine: f64,
     /// Standard deviation of the perspective terms of `D_i` (normalised coordinates⁻¹; ≈ tan of the tilt).
     pub sigma_perspective: f64,
+    /// The scale, affine and perspective σ above hold for an image with this many correspondences; an image
+    /// with more has them shrunk by √(count / this) (0: never). The pixel data's error is not independent
+    /// per correspondence: relief parallax bends every homography of a pair the same way, so more points do
+    /// not make a bent homography more right, and without this the sheer number of points overrides the
+    /// altimeter and the level camera.
+    pub prior_reference_points: f64,
+    /// Standard deviation of the navigation's displacement between consecutive images, as a fraction of
+    /// that displacement (dead reckoning: the error between two images a second apart is far below the
+    /// absolute σ); 0 leaves consecutive images tied only by their absolute priors.
+    pub odometry_sigma_rel: f64,
+    /// … but at least this, metres.
+    pub odometry_sigma_min_m: f64,
     /// Levenberg–Marquardt iterations, at most.
     pub max_iterations: usize,
     /// Stop when the relative cost decrease falls below this.
@@ -58,6 +70,9 @@ impl Default for AlignConfig {
             sigma_scale_rel: 0.02,
             sigma_affine: 0.01,
             sigma_perspective: 0.05,
+            prior_reference_points: 0.0,
+            odometry_sigma_rel: 0.0,
+            odometry_sigma_min_m: 0.002,
             max_iterations: 50,
             tolerance: 1e-10,
         }
@@ -231,11 +246,60 @@ struct PairBlocks {
     gj: SVector<f64, 8>,
 }
 
+/// The navigation's displacement between consecutive images i, i+1, whitened: r = A_i p_i + A_j p_j − 0
+/// (linear: the camera centre of image k moves by L_k (p₂, p₅) from the navigation's).
+struct Odometry {
+    i: usize,
+    j: usize,
+    a_i: SMatrix<f64, 2, 8>,
+    a_j: SMatrix<f64, 2, 8>,
+}
+
+fn odometry_terms(priors: &[NavPrior], cfg: &AlignConfig) -> Vec<Odometry> {
+    if cfg.odometry_sigma_rel <= 0.0 {
+        return Vec::new();
+    }
+    priors
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            let (si, sj) = (&w[0].similarity, &w[1].similarity);
+            let dist = (sj[(0, 2)] / sj[(2, 2)] - si[(0, 2)] / si[(2, 2)])
+                .hypot(sj[(1, 2)] / sj[(2, 2)] - si[(1, 2)] / si[(2, 2)]);
+            let sigma = (cfg.odometry_sigma_rel * dist)
+                .max(cfg.odometry_sigma_min_m)
+                .max(1e-9);
+            let block = |s: &Matrix3<f64>, sign: f64| {
+                let mut a = SMatrix::<f64, 2, 8>::zeros();
+                for r in 0..2 {
+                    a[(r, 2)] = sign * s[(r, 0)] / sigma;
+                    a[(r, 5)] = sign * s[(r, 1)] / sigma;
+                }
+                a
+            };
+            Odometry {
+                i,
+                j: i + 1,
+                a_i: block(si, -1.0),
+                a_j: block(sj, 1.0),
+            }
+        })
+        .collect()
+}
+
+impl Odometry {
+    fn residual(&self, p: &[f64]) -> SVector<f64, 2> {
+        self.a_i * SVector::<f64, 8>::from_column_slice(&p[P * self.i..P * self.i + P])
+            + self.a_j * SVector::<f64, 8>::from_column_slice(&p[P * self.j..P * self.j + P])
+    }
+}
+
 struct Problem<'a> {
     priors: &'a [NavPrior],
     pairs: &'a [PairConstraint],
     t: Vec<(Matrix3<f64>, Matrix3<f64>)>,
     prior_m: Vec<SMatrix<f64, 8, 8>>,
+    odometry: Vec<Odometry>,
     f: f64,
     cfg: &'a AlignConfig,
 }
@@ -267,6 +331,9 @@ impl Problem<'_> {
         for i in 0..n {
             let r = self.prior_m[i] * SVector::<f64, 8>::from_column_slice(&p[P * i..P * i + P]);
             c += 0.5 * r.norm_squared();
+        }
+        for o in &self.odometry {
+            c += 0.5 * o.residual(p).norm_squared();
         }
         if c.is_finite() { c } else { f64::INFINITY }
     }
@@ -303,11 +370,35 @@ pub fn align(
             .ok_or_else(|| MosaicError::BadInput(format!("image {} has a singular prior", pc.j)))?;
         t.push((m, mi));
     }
+    let mut points_of = vec![0usize; n];
+    for pc in pairs {
+        points_of[pc.i] += pc.points.len();
+        points_of[pc.j] += pc.points.len();
+    }
+    let prior_m = priors
+        .iter()
+        .zip(&points_of)
+        .map(|(p, &count)| {
+            let mut m = prior_matrix(p, cfg);
+            if cfg.prior_reference_points > 0.0 {
+                let w = (count as f64 / cfg.prior_reference_points).max(1.0).sqrt();
+                // Rows 3.. are the scale, affine and perspective terms; position and yaw stay the
+                // navigation's.
+                for r in 3..8 {
+                    for c in 0..P {
+                        m[(r, c)] *= w;
+                    }
+                }
+            }
+            m
+        })
+        .collect();
     let prob = Problem {
         priors,
         pairs,
         t,
-        prior_m: priors.iter().map(|p| prior_matrix(p, cfg)).collect(),
+        prior_m,
+        odometry: odometry_terms(priors, cfg),
         f: focal_px,
         cfg,
     };
@@ -320,6 +411,7 @@ pub fn align(
     // Block storage: diagonal blocks per image, one off-diagonal block per pair.
     let mut diag = vec![SMatrix::<f64, 8, 8>::zeros(); n];
     let mut off = vec![SMatrix::<f64, 8, 8>::zeros(); pairs.len()];
+    let mut odo_off = vec![SMatrix::<f64, 8, 8>::zeros(); prob.odometry.len()];
     let mut g = vec![0.0; dim];
     let mut triplets: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(36 * n + 64 * pairs.len());
     while iterations < cfg.max_iterations {
@@ -384,6 +476,17 @@ pub fn align(
                 g[P * i + q] += gp[q];
             }
         }
+        for (o, blk) in prob.odometry.iter().zip(odo_off.iter_mut()) {
+            diag[o.i] += o.a_i.transpose() * o.a_i;
+            diag[o.j] += o.a_j.transpose() * o.a_j;
+            *blk = o.a_i.transpose() * o.a_j;
+            let r = o.residual(&p);
+            let (gi, gj) = (o.a_i.transpose() * r, o.a_j.transpose() * r);
+            for q in 0..P {
+                g[P * o.i + q] += gi[q];
+                g[P * o.j + q] += gj[q];
+            }
+        }
         let grad_norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
         if grad_norm < 1e-12 {
             break;
@@ -413,6 +516,16 @@ pub fn align(
                 for r in 0..P {
                     for c in 0..P {
                         triplets.push(Triplet::new(P * hi + r, P * lo + c, blk[(r, c)]));
+                    }
+                }
+            }
+            // Odometry blocks (i < j = i + 1): row block j, column block i; duplicates with a pair's block
+            // are summed by the triplet assembly.
+            for (o, blk) in prob.odometry.iter().zip(&odo_off) {
+                let t = blk.transpose();
+                for r in 0..P {
+                    for c in 0..P {
+                        triplets.push(Triplet::new(P * o.j + r, P * o.i + c, t[(r, c)]));
                     }
                 }
             }
@@ -547,5 +660,60 @@ mod tests {
         // Absolute: the 2 cm offset is shared out, the mean east is the prior mean 0.02/3.
         let mean_e = (c[0][1] + c[1][1] + c[2][1]) / 3.0;
         assert!((mean_e - 0.02 / 3.0).abs() < 1e-3, "mean east {mean_e}");
+    }
+
+    #[test]
+    fn an_image_no_pair_reaches_follows_its_neighbour_through_the_odometry() {
+        // The images say image 1 lies 2 cm east of where the navigation puts it relative to image 0 (held by
+        // a tight prior); image 2 is registered to nothing. Its absolute prior is loose, so without the
+        // odometry it stays where the navigation put it; with it, it moves with image 1 (the navigation's
+        // displacement 1 → 2 is trusted to 1.5 cm, not its absolute position to 1 m).
+        let nav = [
+            sim(0.0, 0.0, 0.0, 1.0),
+            sim(0.3, 0.0, 0.0, 1.0),
+            sim(0.6, 0.0, 0.0, 1.0),
+        ];
+        let truth1 = sim(0.3, 0.02, 0.0, 1.0);
+        let priors: Vec<NavPrior> = nav
+            .iter()
+            .enumerate()
+            .map(|(k, s)| NavPrior {
+                similarity: *s,
+                sigma_north_m: if k == 0 { 0.001 } else { 1.0 },
+                sigma_east_m: if k == 0 { 0.001 } else { 1.0 },
+                sigma_yaw_rad: 0.02,
+            })
+            .collect();
+        let m = truth1.try_inverse().unwrap() * nav[0];
+        let points: Vec<Correspondence> = (0..25)
+            .map(|k| {
+                let a = [-0.3 + 0.15 * (k % 5) as f64, -0.2 + 0.1 * (k / 5) as f64];
+                Correspondence {
+                    a,
+                    b: crate::homography::apply(&m, a),
+                }
+            })
+            .collect();
+        let pairs = vec![PairConstraint { i: 0, j: 1, points }];
+        let east = |cfg: &AlignConfig| {
+            let r = align(&priors, &pairs, 500.0, cfg).unwrap();
+            let c: Vec<[f64; 2]> = r
+                .world_from_normalised
+                .iter()
+                .map(|h| crate::homography::apply(h, [0.0, 0.0]))
+                .collect();
+            [c[1][1], c[2][1]]
+        };
+        let without = east(&AlignConfig::default());
+        assert!(
+            (without[0] - 0.02).abs() < 1e-3 && without[1].abs() < 1e-4,
+            "{without:?}"
+        );
+        let with = east(&AlignConfig {
+            odometry_sigma_rel: 0.05,
+            ..AlignConfig::default()
+        });
+        assert!((with[0] - 0.02).abs() < 3e-3, "{with:?}");
+        assert!((with[1] - with[0]).abs() < 1e-3, "{with:?}");
     }
 }
