@@ -543,13 +543,16 @@ impl Behaviour for BottomInspection {
     }
 }
 
-/// AchieveAltitudeDist: terrain following. The target depth is the *filtered* bottom depth minus the
-/// altitude (perception's median gate + α-β filter on the bottom depth, so the vehicle's own heave is not
-/// taken for relief and a fish or a spike is dropped); the heave request is half the bottom's own rate
-/// (feed-forward) plus a proportional correction, rate-limited in value (`max_vertical_speed_mps`) and in
-/// change (0.5 m/s²), so a rock seen by one ping does not throw the vehicle up and down as the paper's
-/// did. Over ledges the BottomInspection slows down (see there): a down-looking echosounder cannot see
-/// them coming.
+/// AchieveAltitudeDist: terrain following. The target depth is the bottom the vehicle is about to be over
+/// minus the altitude: perception's terrain look-ahead (the DVL beams' bottom plane, evaluated where the
+/// vehicle will be a second from now) when a recent ping had all three beams on the bottom, otherwise
+/// the *filtered* echosounder bottom (median gate + α-β filter on the bottom depth, so the vehicle's own
+/// heave is not taken for relief and a fish or a spike is dropped). The heave request is half the
+/// bottom's rate under the vehicle (feed-forward: the beams' slope times the velocity, or the α-β rate)
+/// plus a proportional correction, rate-limited in value (`max_vertical_speed_mps`) and in change
+/// (0.5 m/s²), so a rock seen by one ping does not throw the vehicle up and down as the paper's did. The
+/// look-ahead is what lets the thrust-limited descent (≈ 0.4 m/s) start before a ledge drop; climbing, the
+/// BottomInspection also slows down (see there).
 #[derive(Debug, Clone)]
 pub struct AchieveAltitudeDist {
     /// Altitude, m.

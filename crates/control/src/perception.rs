@@ -649,6 +649,93 @@ mod tests {
         assert!(o.position(20.0).is_none());
     }
 
+    /// Slant ranges of a 25° DVL at (north, east, depth) with heading `yaw` over a bottom `z(north,
+    /// east)`, by marching each beam (1 mm steps).
+    fn ranges(p: [f64; 3], yaw: f64, z: impl Fn(f64, f64) -> f64) -> [Option<f64>; 3] {
+        let t = TerrainAhead::new(25.0, 0.0);
+        let (s, c) = yaw.sin_cos();
+        t.beams.map(|b| {
+            let d = [c * b[0] - s * b[1], s * b[0] + c * b[1], b[2]];
+            (1..5000)
+                .map(|k| k as f64 * 1e-3)
+                .find(|r| p[2] + r * d[2] >= z(p[0] + r * d[0], p[1] + r * d[1]))
+        })
+    }
+
+    #[test]
+    fn the_beams_see_a_ledge_drop_before_the_vehicle_is_over_it_on_any_heading() {
+        let cos = 25f64.to_radians().cos();
+        // A drop of 0.5 m, 0.1 m ahead of a vehicle 0.6 m above the upper level, heading north, then east.
+        for (yaw, ahead) in [(0.0, [1.0, 0.0]), (std::f64::consts::FRAC_PI_2, [0.0, 1.0])] {
+            let ledge = |n: f64, e: f64| {
+                if n * ahead[0] + e * ahead[1] < 0.1 {
+                    25.0
+                } else {
+                    25.5
+                }
+            };
+            let r = ranges([0.0, 0.0, 24.4], yaw, ledge);
+            assert!(
+                (r[0].unwrap() - 1.1 / cos).abs() < 2e-3,
+                "beam 1 sees the lower level: {r:?}"
+            );
+            let mut t = TerrainAhead::new(25.0, 0.0);
+            t.ping(1.0, &r, [0.0, 0.0], yaw, 24.4, Some(25.0), 1.0);
+            // 0.15 m/s towards the ledge, asked for 1 s ahead.
+            let v = [0.15 * ahead[0], 0.15 * ahead[1]];
+            let a = t.at(1.2, [0.18 * ahead[0], 0.18 * ahead[1]], v, 1.5).unwrap();
+            // The plane runs from the rear footprints (−0.14 m, upper level) to beam 1's (0.51 m, lower):
+            // 0.18 m ahead it is 0.25 m down, while the echosounder still reads the upper level.
+            assert!(a.depth_m > 25.2, "the drop ahead is seen: {a:?}");
+            assert!(a.rate_mps > 0.1, "the bottom deepens along the course: {a:?}");
+            // Behind the vehicle the plane stays near the upper level.
+            let back = t.at(1.2, [-0.14 * ahead[0], -0.14 * ahead[1]], v, 1.5).unwrap();
+            assert!((back.depth_m - 25.0).abs() < 0.05, "{back:?}");
+        }
+    }
+
+    #[test]
+    fn a_flat_bottom_is_level_ahead_and_a_lost_beam_an_outlier_or_an_old_ping_give_nothing() {
+        let flat = |_: f64, _: f64| 25.0;
+        let r = ranges([2.0, -1.0, 24.4], 0.7, flat);
+        let mut t = TerrainAhead::new(25.0, 0.0);
+        t.ping(3.0, &r, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        let a = t.at(3.1, [2.1, -0.9], [0.1, 0.1], 1.5).unwrap();
+        assert!(
+            (a.depth_m - 25.0).abs() < 2e-3 && a.rate_mps.abs() < 1e-2,
+            "{a:?}"
+        );
+        // Far outside the footprints the plane is held at its edge, not extrapolated.
+        assert!((t.at(3.1, [50.0, 0.0], [0.1, 0.0], 1.5).unwrap().depth_m - 25.0).abs() < 5e-3);
+        assert!(t.at(4.6, [2.1, -0.9], [0.1, 0.1], 1.5).is_none(), "too old");
+        let mut lost = r;
+        lost[1] = None;
+        t.ping(3.5, &lost, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        assert!(
+            t.at(3.6, [2.1, -0.9], [0.1, 0.1], 1.5).is_none(),
+            "a lost beam is a fallback"
+        );
+        let mut fish = r;
+        fish[2] = Some(0.1);
+        t.ping(4.0, &r, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        t.ping(4.5, &fish, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        assert!(
+            t.at(4.6, [2.1, -0.9], [0.1, 0.1], 1.5).is_none(),
+            "an outlier drops the ping"
+        );
+        assert_eq!(t.rejected, 1);
+        t.ping(
+            5.0,
+            &[Some(f64::NAN), Some(0.7), Some(0.7)],
+            [2.0, -1.0],
+            0.7,
+            24.4,
+            None,
+            1.0,
+        );
+        assert!(t.at(5.1, [2.1, -0.9], [0.1, 0.1], 1.5).is_none());
+    }
+
     #[test]
     fn a_rising_bottom_is_an_obstacle_ahead() {
         let mut d = EnvironmentDetector::new(EnvironmentConfig::default());

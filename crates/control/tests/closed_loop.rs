@@ -6,9 +6,10 @@ extern crate inspecsub_control as control;
 mod support;
 
 use control::Mode;
+use control::simulation::control_config;
 use sim::relief::Relief;
 use sim::{ScenarioConfig, VehicleState};
-use support::{Sample, fly};
+use support::{Sample, fly, fly_with};
 
 /// The rocky Mequinenza bottom, trimmed to the survey's surroundings and on a 2 cm grid so the test is
 /// quick; everything else (sensors, boat, USBL, current) is the preset's.
@@ -75,9 +76,36 @@ struct Figures {
     lane_rms: f64,
     alt_rms: f64,
     head_max_deg: f64,
+    /// Altitude error RMS over the 2 s after each drop of the true bottom (see [`drop_windows`]), m.
+    drop_rms: f64,
+    /// Drops flown over.
+    drops: usize,
+}
+
+/// A drop: the true bottom under the vehicle deepens by more than 0.3 m within 0.5 s (5 cycles). Marks the
+/// cycles from 1 s before each drop (where an anticipating vehicle starts down) to 2 s after it.
+fn drop_windows(bottom: &[f64]) -> (Vec<bool>, usize) {
+    let mut mark = vec![false; bottom.len()];
+    let (mut drops, mut last) = (0, None);
+    for k in 5..bottom.len() {
+        if bottom[k] - bottom[k - 5] > 0.3 {
+            if last.is_none_or(|l| k > l + 20) {
+                drops += 1;
+            }
+            last = Some(k);
+            for m in &mut mark[k.saturating_sub(15)..(k + 20).min(bottom.len())] {
+                *m = true;
+            }
+        }
+    }
+    (mark, drops)
 }
 
 fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
+    bottom_inspection_with(cfg, control_config(cfg))
+}
+
+fn bottom_inspection_with(cfg: &ScenarioConfig, ccfg: control::ControlConfig) -> Figures {
     let seabed = sim::build_seabed(cfg).unwrap();
     let src = shipped("bottom-inspection.mcl");
     let (_, net, _) = mission::load(&src, &mission::Catalogue::ictineu()).unwrap();
@@ -89,7 +117,7 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         .points("waypoints")
         .unwrap();
     let start = VehicleState::at_rest([0.0, 0.0, 23.5], 0.0);
-    let run = fly(cfg, &seabed, start, &src, Mode::Autonomous, 900.0);
+    let run = fly_with(cfg, ccfg, &seabed, start, &src, Mode::Autonomous, 900.0);
     let last = run.last().unwrap();
     assert_eq!(
         last.report.mission,
@@ -112,6 +140,7 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
     let t0 = first.time;
     let (mut lane, mut lane_abs, mut all, mut absolute, mut alt, mut head) =
         (vec![], vec![], vec![], vec![], vec![], 0.0f64);
+    let (mut under, mut alt_all) = (vec![], vec![]);
     for s in &inspecting {
         let [x, y, z, _, _, yaw] = s.truth.eta;
         let shape = [x - placement[0], y - placement[1]];
@@ -126,18 +155,30 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         head = head.max(types::wrap_angle(yaw).abs());
         if s.time > t0 + 15.0 {
             alt.push(seabed.bottom_z(x, y) - z - 0.6);
+            under.push(seabed.bottom_z(x, y));
+            alt_all.push(seabed.bottom_z(x, y) - z - 0.6);
         }
     }
+    let (mark, drops) = drop_windows(&under);
+    let at_drops: Vec<f64> = alt_all
+        .iter()
+        .zip(&mark)
+        .filter(|(_, m)| **m)
+        .map(|(e, _)| *e)
+        .collect();
     let max = |v: &[f64]| v.iter().map(|a| a.abs()).fold(0.0, f64::max);
     let f = Figures {
         lane_rms: rms(&lane),
         alt_rms: rms(&alt),
         head_max_deg: head.to_degrees(),
+        drop_rms: rms(&at_drops),
+        drops,
     };
     eprintln!(
         "bottom inspection, seed {}: {:.0} s; cross-track on the lanes RMS {:.3} m (max {:.3}, {} of {} cycles), \
          whole pattern incl. turns RMS {:.3} m; pattern placement error ({:.2}, {:.2}) m, navigator σ {placement_sigma:.2} m; \
-         absolute (placement included) on the lanes RMS {:.3} m, whole pattern RMS {:.3} m; altitude RMS {:.3} m (max {:.3}); heading max {:.2}°",
+         absolute (placement included) on the lanes RMS {:.3} m, whole pattern RMS {:.3} m; altitude RMS {:.3} m (max {:.3}), \
+         around {} drops RMS {:.3} m; heading max {:.2}°",
         cfg.seed,
         inspecting.len() as f64 * 0.1,
         f.lane_rms,
@@ -151,6 +192,8 @@ fn bottom_inspection(cfg: &ScenarioConfig) -> Figures {
         rms(&absolute),
         f.alt_rms,
         max(&alt),
+        f.drops,
+        f.drop_rms,
         f.head_max_deg
     );
     assert!(lane.len() * 2 > inspecting.len(), "too few cycles on the lanes");
@@ -181,17 +224,12 @@ fn autonomous_bottom_inspection_over_the_rocky_bottom() {
     assert!(f.head_max_deg <= 2.0, "heading error {:.2}°", f.head_max_deg);
 }
 
-/// The same mission over other rocky seabeds (other seeds of the preset). Cross-track and heading hold on
-/// every one; the altitude RMS is about 0.075, 0.075 and 0.095–0.10 m on seeds 2, 3, 4: seed 4 misses the
-/// 0.08 m target. Its error is the drops off its tallest ledges (0.45–0.5 m): the echosounder's 10° cone
-/// keeps seeing the ledge's edge for ~0.6 s after the vehicle has passed it, and the two vertical
-/// thrusters (2 × 22 N against 4.9 N of buoyancy) descend at 0.4 m/s at most, so each drop leaves ~0.5 m
-/// of error for ~1.5 s whatever the gains (swept: altitude gain 0.8–1.5, descent limit 0.3–0.5 m/s,
-/// acceleration limit 0.5–1 m/s², rate feed-forward 0.5–1, α 0.6–0.9: seed 4 stays at 0.096–0.104 m).
-/// Only a look-ahead (the DVL's slanted beams' ranges, 0.28 m ahead at 0.6 m) can remove it. Printed,
-/// not asserted, for that reason. Run with `--ignored`.
+/// The same mission over other rocky seabeds (other seeds of the preset): the same three targets on every
+/// one. Seed 4 has the tallest ledges (0.45–0.5 m); with the echosounder alone it flew at 0.096–0.104 m
+/// altitude RMS whatever the gains (see the look-ahead test below), with the DVL's beams it is inside.
+/// Run with `--ignored`.
 #[test]
-#[ignore = "a survey of other seabeds (about 3 s); the altitude figure is printed, see the doc comment"]
+#[ignore = "a survey of three other seabeds (about 3 s in release)"]
 fn bottom_inspection_over_other_rocky_seabeds() {
     for seed in 2..=4 {
         let mut cfg = rocky();
@@ -202,12 +240,49 @@ fn bottom_inspection_over_other_rocky_seabeds() {
             "seed {seed}: cross-track RMS {:.3} m",
             f.lane_rms
         );
+        assert!(f.alt_rms <= 0.08, "seed {seed}: altitude RMS {:.3} m", f.alt_rms);
         assert!(
             f.head_max_deg <= 2.0,
             "seed {seed}: heading {:.2}°",
             f.head_max_deg
         );
     }
+}
+
+/// The terrain look-ahead against the echosounder alone, over seed 4's ledges, against truth. Without the
+/// DVL's beams the error is the drops off the tallest ledges: the echosounder's 10° cone keeps seeing a
+/// ledge's edge for ~0.6 s after the vehicle has passed it, and the two vertical thrusters (2 × 22 N
+/// against 4.9 N of buoyancy) descend at 0.4 m/s at most, so each drop left ~0.5 m of error for ~1.5 s
+/// whatever the gains (swept before: altitude gain 0.8–1.5, descent limit 0.3–0.5 m/s, acceleration limit
+/// 0.5–1 m/s², rate feed-forward 0.5–1, α 0.6–0.9: 0.096–0.104 m). The beams' footprints, 0.28 m from
+/// the vehicle at 0.6 m altitude, show the drop a second or more before the vehicle is over it.
+/// Run with `--ignored` (two surveys, about 2 s in release).
+#[test]
+#[ignore = "two surveys of seed 4 (about 2 s in release)"]
+fn the_dvl_look_ahead_removes_the_ledge_drop_error() {
+    let mut cfg = rocky();
+    cfg.seed = 4;
+    let with = bottom_inspection(&cfg);
+    let mut echo_only = control_config(&cfg);
+    echo_only.environment.terrain_lookahead_s = 0.0;
+    let without = bottom_inspection_with(&cfg, echo_only);
+    eprintln!(
+        "seed 4, altitude RMS: with the look-ahead {:.3} m ({:.3} m around {} drops), echosounder alone {:.3} m \
+         ({:.3} m around {} drops)",
+        with.alt_rms, with.drop_rms, with.drops, without.alt_rms, without.drop_rms, without.drops
+    );
+    assert!(with.drops >= 3 && without.drops >= 3, "too few drops to compare");
+    assert!(
+        with.drop_rms < 0.7 * without.drop_rms,
+        "around the drops: {:.3} m with, {:.3} m without",
+        with.drop_rms,
+        without.drop_rms
+    );
+    assert!(
+        without.alt_rms > 0.08,
+        "the echosounder alone was expected to miss on seed 4"
+    );
+    assert!(with.alt_rms <= 0.08, "altitude RMS {:.3} m", with.alt_rms);
 }
 
 #[test]

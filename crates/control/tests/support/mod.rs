@@ -27,8 +27,20 @@ pub fn fly(
     mode: Mode,
     max_s: f64,
 ) -> Vec<Sample> {
+    fly_with(cfg, control_config(cfg), relief, start, mission, mode, max_s)
+}
+
+/// [`fly`] with a given control configuration.
+pub fn fly_with(
+    cfg: &ScenarioConfig,
+    ccfg: control::ControlConfig,
+    relief: &dyn Relief,
+    start: VehicleState,
+    mission: &str,
+    mode: Mode,
+    max_s: f64,
+) -> Vec<Sample> {
     let (_, net, _) = mission::load(mission, &mission::Catalogue::ictineu()).expect("mission");
-    let ccfg = control_config(cfg);
     let period = ccfg.period_s;
     let mut sys = ControlSystem::new(ccfg, Some(net), mode, OperatorScript::default()).expect("control");
     let mut plant = SimPlant::new(cfg, relief, start);
