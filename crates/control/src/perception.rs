@@ -123,14 +123,16 @@ const MAX_BEAM_GRADIENT: f64 = 2.5;
 pub struct TerrainAhead {
     /// Unit beam directions in {V} (x forward, y starboard, z down).
     beams: [[f64; 3]; 3],
+    /// A footprint further than this from the echosounder's bottom drops the ping, m.
+    gate_m: f64,
     plane: Option<BeamPlane>,
     /// Pings not used because a footprint failed the gate or the plane was implausibly steep.
     pub rejected: u64,
 }
 
 impl TerrainAhead {
-    /// A look-ahead for a DVL with this beam geometry.
-    pub fn new(beam_angle_deg: f64, beam_azimuth_deg: f64) -> Self {
+    /// A look-ahead for a DVL with this beam geometry; `gate_m`: see [`EnvironmentConfig::beam_gate_m`].
+    pub fn new(beam_angle_deg: f64, beam_azimuth_deg: f64, gate_m: f64) -> Self {
         let a = beam_angle_deg.to_radians();
         let beams = std::array::from_fn(|i| {
             let az = (beam_azimuth_deg + 120.0 * i as f64).to_radians();
@@ -138,33 +140,29 @@ impl TerrainAhead {
         });
         Self {
             beams,
+            gate_m,
             plane: None,
             rejected: 0,
         }
     }
 
     /// Takes one ping's slant ranges (beam order of the device) at `time`, when the vehicle was at
-    /// `at` (north, east, odometry frame), heading `yaw_rad`, depth `depth_m`. `reference` is the
-    /// echosounder's bottom depth: a footprint further than `gate_m` from it drops the ping. A ping
+    /// `at` (north, east in the odometry frame; depth), heading `yaw_rad`. `reference` is the
+    /// echosounder's bottom depth: a footprint further than the gate from it drops the ping. A ping
     /// without all three ranges clears the plane: the look-ahead then falls back to the echosounder.
     pub fn ping(
         &mut self,
         time: Time,
         ranges: &[Option<f64>; 3],
-        at: [f64; 2],
+        at: [f64; 3],
         yaw_rad: f64,
-        depth_m: f64,
         reference: Option<f64>,
-        gate_m: f64,
     ) {
         self.plane = None;
-        if !(time.is_finite()
-            && at.iter().all(|v| v.is_finite())
-            && yaw_rad.is_finite()
-            && depth_m.is_finite())
-        {
+        if !(time.is_finite() && at.iter().all(|v| v.is_finite()) && yaw_rad.is_finite()) {
             return;
         }
+        let (gate_m, depth_m) = (self.gate_m, at[2]);
         let (s, c) = yaw_rad.sin_cos();
         let mut pts = [[0.0; 3]; 3];
         for (i, p) in pts.iter_mut().enumerate() {
@@ -453,7 +451,7 @@ impl Perception {
     pub fn new(nav: NavConfig, env: EnvironmentConfig) -> Self {
         Self {
             nav: Navigator::new(nav),
-            terrain: TerrainAhead::new(env.dvl_beam_angle_deg, env.dvl_beam_azimuth_deg),
+            terrain: TerrainAhead::new(env.dvl_beam_angle_deg, env.dvl_beam_azimuth_deg, env.beam_gate_m),
             env: EnvironmentDetector::new(env.clone()),
             env_cfg: env,
             odometry: Odometry::default(),
@@ -533,7 +531,7 @@ impl Perception {
         let reference = self.env.bottom(d.time, z).map(|b| b.depth_m);
         let yaw = est.state.mean[3];
         self.terrain
-            .ping(d.time, &d.beam_range_m, at, yaw, z, reference, cfg.beam_gate_m);
+            .ping(d.time, &d.beam_range_m, [at[0], at[1], z], yaw, reference);
     }
 
     /// The bottom ahead at `now`: the look-ahead plane where the vehicle will be after
@@ -652,7 +650,7 @@ mod tests {
     /// Slant ranges of a 25° DVL at (north, east, depth) with heading `yaw` over a bottom `z(north,
     /// east)`, by marching each beam (1 mm steps).
     fn ranges(p: [f64; 3], yaw: f64, z: impl Fn(f64, f64) -> f64) -> [Option<f64>; 3] {
-        let t = TerrainAhead::new(25.0, 0.0);
+        let t = TerrainAhead::new(25.0, 0.0, 1.0);
         let (s, c) = yaw.sin_cos();
         t.beams.map(|b| {
             let d = [c * b[0] - s * b[1], s * b[0] + c * b[1], b[2]];
@@ -679,8 +677,8 @@ mod tests {
                 (r[0].unwrap() - 1.1 / cos).abs() < 2e-3,
                 "beam 1 sees the lower level: {r:?}"
             );
-            let mut t = TerrainAhead::new(25.0, 0.0);
-            t.ping(1.0, &r, [0.0, 0.0], yaw, 24.4, Some(25.0), 1.0);
+            let mut t = TerrainAhead::new(25.0, 0.0, 1.0);
+            t.ping(1.0, &r, [0.0, 0.0, 24.4], yaw, Some(25.0));
             // 0.15 m/s towards the ledge, asked for 1 s ahead.
             let v = [0.15 * ahead[0], 0.15 * ahead[1]];
             let a = t.at(1.2, [0.18 * ahead[0], 0.18 * ahead[1]], v, 1.5).unwrap();
@@ -698,8 +696,8 @@ mod tests {
     fn a_flat_bottom_is_level_ahead_and_a_lost_beam_an_outlier_or_an_old_ping_give_nothing() {
         let flat = |_: f64, _: f64| 25.0;
         let r = ranges([2.0, -1.0, 24.4], 0.7, flat);
-        let mut t = TerrainAhead::new(25.0, 0.0);
-        t.ping(3.0, &r, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        let mut t = TerrainAhead::new(25.0, 0.0, 1.0);
+        t.ping(3.0, &r, [2.0, -1.0, 24.4], 0.7, Some(25.0));
         let a = t.at(3.1, [2.1, -0.9], [0.1, 0.1], 1.5).unwrap();
         assert!(
             (a.depth_m - 25.0).abs() < 2e-3 && a.rate_mps.abs() < 1e-2,
@@ -710,15 +708,15 @@ mod tests {
         assert!(t.at(4.6, [2.1, -0.9], [0.1, 0.1], 1.5).is_none(), "too old");
         let mut lost = r;
         lost[1] = None;
-        t.ping(3.5, &lost, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        t.ping(3.5, &lost, [2.0, -1.0, 24.4], 0.7, Some(25.0));
         assert!(
             t.at(3.6, [2.1, -0.9], [0.1, 0.1], 1.5).is_none(),
             "a lost beam is a fallback"
         );
         let mut fish = r;
         fish[2] = Some(0.1);
-        t.ping(4.0, &r, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
-        t.ping(4.5, &fish, [2.0, -1.0], 0.7, 24.4, Some(25.0), 1.0);
+        t.ping(4.0, &r, [2.0, -1.0, 24.4], 0.7, Some(25.0));
+        t.ping(4.5, &fish, [2.0, -1.0, 24.4], 0.7, Some(25.0));
         assert!(
             t.at(4.6, [2.1, -0.9], [0.1, 0.1], 1.5).is_none(),
             "an outlier drops the ping"
@@ -727,11 +725,9 @@ mod tests {
         t.ping(
             5.0,
             &[Some(f64::NAN), Some(0.7), Some(0.7)],
-            [2.0, -1.0],
+            [2.0, -1.0, 24.4],
             0.7,
-            24.4,
             None,
-            1.0,
         );
         assert!(t.at(5.1, [2.1, -0.9], [0.1, 0.1], 1.5).is_none());
     }
