@@ -62,8 +62,8 @@ impl Default for TargetConfig {
         Self {
             min_diameter_m: 0.01,
             max_diameter_m: 0.03,
-            min_contrast: 0.16,
-            min_snr: 3.0,
+            min_contrast: 0.3,
+            min_snr: 4.0,
             max_elongation: 4.0,
             scales_per_octave: 3,
         }
@@ -262,9 +262,41 @@ const RING_Q: [f64; 2] = [1.5, 2.3];
 /// a little; pieces of one shell (or templates fitted inside it off its centre) overlap a lot.
 const MAX_OVERLAP: f64 = 0.3;
 
+/// Two shells that do not overlap have their centres at least (1 + b_small / b_big) ≥ 1.3 of the
+/// larger one's ellipse apart in any direction (shells of 1–3 cm: the smaller is at least a third of the
+/// larger); a smaller dark blob whose centre lies within this many of a larger one's ellipse is one of
+/// its pieces (the dark parts between the light bands).
+const PART_REACH: f64 = 1.25;
+
 /// Smallest outline sharpness (see [`Detection::sharpness`]): shells have a crisp outline, the bottoms
 /// of soft shadows and stains that the closing partly fills do not.
 const MIN_SHARPNESS: f64 = 0.3;
+
+/// End caps of the shell: beyond the outline along the long axis, from and to these ellipse units, and
+/// within this fraction of the half-width across it. A shell is a closed object; a crack, a cable, a
+/// shadow line or the dark side of a rock edge continues through both ends.
+const CAP_U: [f64; 2] = [1.25, 2.0];
+const CAP_V: f64 = 0.6;
+
+/// The surroundings just outside the outline, in ellipse units, cut in [`SECTORS`] angular sectors to
+/// test that the shell is darker than its surroundings all around, not a bay or a tongue of a larger
+/// dark area (sediment between rocks, a shadow's corner).
+const SECTOR_Q: [f64; 2] = [1.15, 1.7];
+
+/// Angular sectors of the outline test.
+const SECTORS: usize = 8;
+
+/// A part of the surroundings is "as dark as the shell" when its darkening against the background is
+/// above this fraction of the shell's own.
+const OPEN_FRACTION: f64 = 0.5;
+
+/// Most contiguous open sectors: a touching neighbour of a colony subtends one or two (≈ 30–70°); three
+/// or more (≥ 135°) means the dark blob is a part of something wider than a shell.
+const MAX_OPEN_RUN: usize = 2;
+
+/// Most open sectors in all: a shell boxed in by neighbours on more than half its outline cannot be told
+/// from a dark patch with a few bright specks.
+const MAX_OPEN: usize = 4;
 
 /// Pixels whose background is below this fraction of the mosaic's median brightness are too dark to
 /// judge (unlit or shadowed parts: the ratio to the background there is noise).
@@ -628,8 +660,10 @@ pub fn detect(raster: &Raster, cfg: &TargetConfig) -> Result<Vec<Detection>, Tar
     Ok(out)
 }
 
-/// Strongest first, drops a candidate whose centre is inside a kept shell or which contains a kept
-/// shell's centre (both ellipses shrunk a little: shells of a cluster touch and overlap slightly).
+/// Strongest first, drops a candidate whose centre is inside a kept shell's outline or whose outline
+/// contains a kept shell's centre (shells of a colony touch and overlap a little, but a shell does not
+/// lie on another's middle), or which shares more than [`MAX_OVERLAP`] of either one's area with a kept
+/// one: the dark pieces between a shell's light bands are parts of it, not shells.
 fn suppress(mut found: Vec<Candidate>, cell: f64) -> Vec<Candidate> {
     // Equal evidence, the template explaining more of the dark blob first: the ellipses that fit inside
     // a large shell off its centre are then parts of it.
@@ -650,7 +684,11 @@ fn suppress(mut found: Vec<Candidate>, cell: f64) -> Vec<Candidate> {
             (ky - 1..=ky + 1).any(|gy| {
                 grid.get(&(gx, gy)).into_iter().flatten().any(|&j| {
                     let k = &kept[j];
-                    k.contains(c.x, c.y, 0.85) || c.contains(k.x, k.y, 0.85) || c.overlap(k) > MAX_OVERLAP
+                    let (big, small) = if k.a >= c.a { (k, &c) } else { (&c, k) };
+                    big.contains(small.x, small.y, PART_REACH)
+                        || small.contains(big.x, big.y, 1.0)
+                        || c.overlap(k) > MAX_OVERLAP
+                        || k.overlap(&c) > MAX_OVERLAP
                 })
             })
         });
@@ -865,6 +903,9 @@ fn verify(
         if m.contrast < cfg.min_contrast || m.snr < cfg.min_snr || m.sharpness < MIN_SHARPNESS {
             return None;
         }
+        if !m.closed_outline() {
+            return None;
+        }
         return Some(Candidate {
             x: cx,
             y: cy,
@@ -962,6 +1003,43 @@ struct Measure {
     sharpness: f64,
     /// Centroid of the darkening inside the outline, tile pixels.
     centroid: [f64; 2],
+    /// Darkening of the two end caps against the background, in the contrast's units.
+    caps: [f64; 2],
+    /// Darkening of each angular sector of the surroundings against the background (contrast's units);
+    /// NaN where not covered.
+    sectors: [f64; SECTORS],
+}
+
+impl Measure {
+    /// Whether the dark blob is a closed object: not continued through both ends or two opposite sides
+    /// (a line), and darker than its surroundings all around but for a few neighbours (not a part of a
+    /// wider dark area).
+    fn closed_outline(&self) -> bool {
+        let open = |v: f64| v > OPEN_FRACTION * self.contrast;
+        if open(self.caps[0]) && open(self.caps[1]) {
+            return false;
+        }
+        let flags: Vec<bool> = self.sectors.iter().map(|&v| open(v)).collect();
+        // Dark on two opposite sides: a line through the blob that the fitted axis missed.
+        if (0..SECTORS / 2).any(|k| flags[k] && flags[k + SECTORS / 2]) {
+            return false;
+        }
+        let total = flags.iter().filter(|&&f| f).count();
+        if total > MAX_OPEN {
+            return false;
+        }
+        // Longest run of open sectors, around the circle.
+        let (mut run, mut best) = (0, 0);
+        for k in 0..2 * SECTORS {
+            if flags[k % SECTORS] {
+                run += 1;
+                best = best.max(run);
+            } else {
+                run = 0;
+            }
+        }
+        best.min(SECTORS) <= MAX_OPEN_RUN
+    }
 }
 
 /// Contrast of the core against the surrounding annulus, outline sharpness and centroid for the
@@ -982,6 +1060,8 @@ fn measure(
     let (mut core_sum, mut core_n, mut in_sum, mut in_n) = (0.0f64, 0usize, 0.0f64, 0usize);
     let (mut wx, mut wy, mut ws) = (0.0f64, 0.0f64, 0.0f64);
     let mut ring_total = 0usize;
+    let (mut cap_sum, mut cap_n) = ([0.0f64; 2], [0usize; 2]);
+    let (mut sec_sum, mut sec_n) = ([0.0f64; SECTORS], [0usize; SECTORS]);
     scratch.ring.clear();
     scratch.band.clear();
     for py in yi - reach..=yi + reach {
@@ -996,6 +1076,20 @@ fn measure(
             let inside = px >= 0 && py >= 0 && (px as usize) < w && (py as usize) < t.h;
             let j = if inside { py as usize * w + px as usize } else { 0 };
             let ok = inside && t.valid[j];
+            if ok {
+                let d = t.dark[j] as f64;
+                if (CAP_U[0]..=CAP_U[1]).contains(&u.abs()) && v.abs() <= CAP_V {
+                    let k = usize::from(u > 0.0);
+                    cap_sum[k] += d;
+                    cap_n[k] += 1;
+                }
+                if (SECTOR_Q[0]..=SECTOR_Q[1]).contains(&q) {
+                    let ang = v.atan2(u) + std::f64::consts::PI;
+                    let k = ((ang / std::f64::consts::TAU * SECTORS as f64) as usize).min(SECTORS - 1);
+                    sec_sum[k] += d;
+                    sec_n[k] += 1;
+                }
+            }
             if q <= CENTROID_Q && ok {
                 // Slightly beyond the outline, so a template fitted inside a larger dark blob is pulled
                 // towards the blob's centre.
@@ -1042,11 +1136,20 @@ fn measure(
     scratch.band.sort_by(f32::total_cmp);
     let band = quantile(&scratch.band, 0.5);
     let sharpness = (in_sum / in_n as f64 - band) / unit / contrast.max(1e-9);
+    let rel = |s: f64, n: usize| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            (s / n as f64 - background) / unit
+        }
+    };
     Some(Measure {
         contrast,
         snr: contrast / spread,
         sharpness,
         centroid: if ws > 0.0 { [wx / ws, wy / ws] } else { [cx, cy] },
+        caps: [rel(cap_sum[0], cap_n[0]), rel(cap_sum[1], cap_n[1])],
+        sectors: std::array::from_fn(|k| rel(sec_sum[k], sec_n[k])),
     })
 }
 
