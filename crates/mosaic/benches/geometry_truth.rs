@@ -123,6 +123,13 @@ fn run() -> Result<(), String> {
         "patches: {} used of {} covered ({} px, step {} px)",
         r.patches_used, r.patches_tried, cfg.patch_px, cfg.step_px
     );
+    if r.patches_used * 5 < r.patches_tried {
+        println!(
+            "WARNING: fewer than a fifth of the covered patches matched the truth: the mosaic may be too far \
+             from the truth (scale or rotation errors over ~10% are not searched) or its texture is shading, \
+             not albedo"
+        );
+    }
     println!(
         "residual after the best similarity: RMS {:.2} px ({:.2} mm), median {:.2} px, p95 {:.2} px, max {:.2} px",
         r.residual_rms_px,

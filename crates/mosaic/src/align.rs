@@ -44,8 +44,9 @@ pub struct AlignConfig {
     pub sigma_affine: f64,
     /// Standard deviation of the perspective terms of `D_i` (normalised coordinates⁻¹; ≈ tan of the tilt).
     pub sigma_perspective: f64,
-    /// The scale, affine and perspective σ above hold for an image with this many correspondences; an image
-    /// with more has them shrunk by √(count / this) (0: never). The pixel data's error is not independent
+    /// The scale, affine and perspective σ above hold for an image with this many correspondences (over all
+    /// its pairs); an image with more has them shrunk by √(count / this) (0: never). On the flown demo dive
+    /// (150 points a pair, ~6 pairs an image) 100 halved the residual against the truth orthophoto. The pixel data's error is not independent
     /// per correspondence: relief parallax bends every homography of a pair the same way, so more points do
     /// not make a bent homography more right, and without this the sheer number of points overrides the
     /// altimeter and the level camera.
@@ -70,7 +71,7 @@ impl Default for AlignConfig {
             sigma_scale_rel: 0.02,
             sigma_affine: 0.01,
             sigma_perspective: 0.05,
-            prior_reference_points: 0.0,
+            prior_reference_points: 100.0,
             odometry_sigma_rel: 0.0,
             odometry_sigma_min_m: 0.002,
             max_iterations: 50,
