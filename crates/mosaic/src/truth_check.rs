@@ -133,7 +133,7 @@ pub fn read_geotiff(path: &Path) -> Result<GeoRaster, MosaicError> {
     if scale.len() < 2 || tie.len() < 6 {
         return Err(read_err(path, "ModelPixelScale or ModelTiepoint too short"));
     }
-    if (scale[0] - scale[1]).abs() > 1e-9 * scale[0].abs() || !(scale[0] > 0.0) {
+    if (scale[0] - scale[1]).abs() > 1e-9 * scale[0].abs() || scale[0].is_nan() || scale[0] <= 0.0 {
         return Err(read_err(
             path,
             format!("pixels must be square and positive, ModelPixelScale = {scale:?}"),

@@ -223,3 +223,39 @@ fn a_flat_mosaic_is_refused_with_a_clear_message() {
     .unwrap_err();
     assert!(err.to_string().contains("truth check"), "{err}");
 }
+
+#[test]
+fn a_geotiff_written_by_the_mosaic_reads_back_with_its_georeference_and_coverage() {
+    use inspecsub_mosaic::geotiff::{CogWriter, GeoTiffSpec};
+    use inspecsub_mosaic::truth_check::read_geotiff;
+    let dir = std::env::temp_dir().join(format!("truth-check-read-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("m.tif");
+    let (w, h) = (300u32, 200u32);
+    let spec = GeoTiffSpec {
+        width: w,
+        height: h,
+        epsg: 32631,
+        origin_easting_m: 274_188.1947,
+        origin_northing_m: 4_583_355.5838,
+        pixel_size_m: 0.0007,
+        tile_px: 256,
+        deflate_level: 6,
+    };
+    let gray: Vec<u8> = (0..w * h).map(|k| ((k % w) as u8).wrapping_mul(3)).collect();
+    let alpha: Vec<u8> = (0..w * h).map(|k| if k % w < 250 { 255 } else { 0 }).collect();
+    let mut wr = CogWriter::create(&path, spec.clone()).unwrap();
+    wr.write_rows(&gray, &alpha, h as usize).unwrap();
+    wr.finish().unwrap();
+    let r = read_geotiff(&path).unwrap();
+    assert_eq!((r.width, r.height, r.epsg), (300, 200, Some(32631)));
+    assert!((r.origin_easting_m - spec.origin_easting_m).abs() < 1e-6);
+    assert!((r.origin_northing_m - spec.origin_northing_m).abs() < 1e-6);
+    assert!((r.pixel_size_m - 0.0007).abs() < 1e-12);
+    assert_eq!(r.gray[5 * 300 + 7], gray[5 * 300 + 7] as f32);
+    assert!(r.valid[5 * 300 + 249] && !r.valid[5 * 300 + 250]);
+    // A missing file names itself.
+    let err = read_geotiff(&dir.join("none.tif")).unwrap_err().to_string();
+    assert!(err.contains("none.tif"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
