@@ -48,6 +48,8 @@ pub struct HeightGrid {
     sni: usize,
     snj: usize,
     super_min: Vec<f32>,
+    /// Per node: the depth gradient (∂z/∂x, ∂z/∂y), central differences, one-sided on the border.
+    grad: Vec<[f32; 2]>,
     min_depth: f64,
     max_depth: f64,
     /// 1 / cell.
@@ -75,6 +77,7 @@ impl HeightGrid {
             sni: 0,
             snj: 0,
             super_min: Vec::new(),
+            grad: Vec::new(),
             min_depth: 0.0,
             max_depth: 0.0,
             inv_cell: 1.0 / cell,
@@ -114,6 +117,12 @@ impl HeightGrid {
                 self.super_min[k] = self.super_min[k].min(self.block_min[bi * self.bnj + bj]);
             }
         }
+        self.grad = (0..self.ni * self.nj)
+            .map(|k| {
+                let (gx, gy) = self.node_gradient(k / self.nj, k % self.nj);
+                [gx as f32, gy as f32]
+            })
+            .collect();
         let lo = self.block_min.iter().copied().fold(f32::INFINITY, f32::min);
         let hi = self.block_max.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         self.min_depth = lo as f64;
@@ -196,32 +205,19 @@ impl HeightGrid {
     }
 
     /// Unit normal of the bottom at (x, y), pointing into the water (up, −z in NED). Gradients are taken at
-    /// the nodes and interpolated, so shading is smooth across cells (no faceting at the grid spacing).
+    /// the nodes (kept from [`Self::rebuild_hierarchy`]) and interpolated, so shading is smooth across
+    /// cells (no faceting at the grid spacing).
     #[inline]
     pub fn normal_at(&self, x: f64, y: f64) -> Vector3<f64> {
-        let (i, j, s, r) = self.locate(x, y);
-        let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
-        let (gx, gy) = if i >= 1 && j >= 1 && i + 2 < self.ni && j + 2 < self.nj {
-            // Inside: central differences over the 4 × 4 nodes around the cell, no clamping.
-            let h = 0.5 / self.cell;
-            let d = |di: usize, dj: usize| self.depth[(i + di - 1) * self.nj + j + dj - 1] as f64;
-            let gxn = |a: usize, b: usize| (d(a + 1, b) - d(a - 1, b)) * h;
-            let gyn = |a: usize, b: usize| (d(a, b + 1) - d(a, b - 1)) * h;
-            (
-                lerp(lerp(gxn(1, 1), gxn(2, 1), s), lerp(gxn(1, 2), gxn(2, 2), s), r),
-                lerp(lerp(gyn(1, 1), gyn(2, 1), s), lerp(gyn(1, 2), gyn(2, 2), s), r),
-            )
-        } else {
-            let g00 = self.node_gradient(i, j);
-            let g10 = self.node_gradient(i + 1, j);
-            let g01 = self.node_gradient(i, j + 1);
-            let g11 = self.node_gradient(i + 1, j + 1);
-            (
-                lerp(lerp(g00.0, g10.0, s), lerp(g01.0, g11.0, s), r),
-                lerp(lerp(g00.1, g10.1, s), lerp(g01.1, g11.1, s), r),
-            )
+        let (k, s, r) = self.cell_of(x, y);
+        let g = &self.grad;
+        let (a, b, c, d) = (g[k], g[k + self.nj], g[k + 1], g[k + self.nj + 1]);
+        let lerp2 = |n: usize| {
+            let lo = a[n] + s * (b[n] - a[n]);
+            let hi = c[n] + s * (d[n] - c[n]);
+            (lo + r * (hi - lo)) as f64
         };
-        Vector3::new(gx, gy, -1.0).normalize()
+        Vector3::new(lerp2(0), lerp2(1), -1.0).normalize()
     }
 
     /// The first point where the ray `origin + t·dir`, t in [0, t_max], meets the bottom (the bilinear
@@ -353,7 +349,7 @@ impl HeightGrid {
             }
             end = tp;
         }
-        Some(root_in(&f, ta, end, f0, f1, f2))
+        Some(root_in(f, ta, end, f0, f1, f2))
     }
 }
 
@@ -389,7 +385,7 @@ impl Ray {
 
 /// The crossing of f from negative at `ta` to non-negative at `tb`: the quadratic's root in the interval,
 /// polished by a few bisection steps if rounding put it outside.
-fn root_in(f: &dyn Fn(f64) -> f64, ta: f64, tb: f64, f0: f64, f1: f64, f2: f64) -> f64 {
+fn root_in(f: impl Fn(f64) -> f64, ta: f64, tb: f64, f0: f64, f1: f64, f2: f64) -> f64 {
     let candidate = if f2.abs() < 1e-12 * (f1.abs() + 1e-30) {
         -f0 / f1
     } else {
@@ -423,8 +419,10 @@ fn dda<F>(ray: &Ray, t0: f64, t1: f64, size: f64, ni: usize, nj: usize, mut visi
 where
     F: FnMut(usize, usize, f64, f64) -> Option<f64>,
 {
-    let px = (ray.ox + ray.dx * t0) / size;
-    let py = (ray.oy + ray.dy * t0) / size;
+    // `size` is a power of two at every level, so its reciprocal is exact.
+    let inv_size = 1.0 / size;
+    let px = (ray.ox + ray.dx * t0) * inv_size;
+    let py = (ray.oy + ray.dy * t0) * inv_size;
     // Truncation equals `floor` once clamped at 0, and is not a libm call.
     let mut i = (px as i64).clamp(0, ni as i64 - 1);
     let mut j = (py as i64).clamp(0, nj as i64 - 1);
