@@ -11,6 +11,12 @@
 //! of the mosaic whatever the error. A displacement is kept only where the mosaic patch is textured and the
 //! correlation peak is high, inside the searched window and clearly above any other local peak: a wrong
 //! match would otherwise read as geometric error.
+//!
+//! Limits: the simulator's truth is *albedo*, the mosaic shows albedo under the vehicle's lamps and the
+//! relief's shading (ripples, rock faces), so only patches whose texture is albedo (stains, shells, rock
+//! outlines) pass the peak tests — about half the covered patches on the Mequinenza demo, a seventh on the
+//! clear preset. The coarse stage searches translations only: a mosaic off by more than ~10% in scale or a
+//! few degrees in rotation matches few patches (the bench says so).
 
 use crate::MosaicError;
 use rayon::prelude::*;
