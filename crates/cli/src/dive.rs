@@ -268,13 +268,24 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
         String::new(),
     );
-    let mut write_err: Option<anyhow::Error> = None;
     let batch = if cfg.camera.batch > 0 {
         cfg.camera.batch
     } else {
         4 * rayon::current_num_threads()
     };
     let mut pending: Vec<ImageRequest> = Vec::new();
+    // Messages wait here until the pictures among them are rendered, so each image event logs the
+    // exposure automatic exposure chose for its frame.
+    let mut log = sim::scenario::ExposureLog::default();
+    let render = |r: &sim::camera::Renderer,
+                  batch: &[ImageRequest],
+                  log: &mut sim::scenario::ExposureLog|
+     -> anyhow::Result<u64> {
+        for (index, exposure_s) in sim::scenario::render_batch_exposed(r, &seabed, batch, out, cfg.seed)? {
+            log.exposed(index, exposure_s);
+        }
+        Ok(batch.len() as u64)
+    };
     loop {
         let now = k as f64 * period;
         let report = sys.cycle(now, &mut plant, &mut |msg: &Message| {
@@ -284,18 +295,9 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
                 }
                 last_state.clone_from(&s.state);
             }
-            if let Err(e) = writer.write(msg)
-                && write_err.is_none()
-            {
-                write_err = Some(e.into());
-            }
+            log.hold([msg.clone()]);
         });
-        for t in plant.truth.drain(..) {
-            writer.write(&t)?;
-        }
-        if let Some(e) = write_err.take() {
-            return Err(e);
-        }
+        log.hold(plant.truth.drain(..));
         let s = *plant.vehicle.state();
         let [x, y, z, roll, pitch, yaw] = s.eta;
         let [u, v, w, _, _, r] = s.nu;
@@ -319,9 +321,10 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         if pending.len() >= batch
             && let Some(r) = &renderer
         {
-            images += sim::scenario::render_batch(r, &seabed, &pending, out, cfg.seed)?;
+            images += render(r, &pending, &mut log)?;
             pending.clear();
         }
+        log.flush(&mut writer)?;
         if k % 50 == 0 {
             bar.set_message(format!("{now:.0} s, {} img", images + pending.len() as u64));
             bar.set_position((1000.0 * now / cfg.duration_s).clamp(0.0, 1000.0) as u64);
@@ -339,16 +342,20 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         k += 1;
     }
     if let Some(r) = &renderer {
-        images += sim::scenario::render_batch(r, &seabed, &pending, out, cfg.seed)?;
+        images += render(r, &pending, &mut log)?;
     }
     traj.flush()?;
     drop(traj);
     let end = k as f64 * period;
-    for m in plant.suite.drain_all() {
-        if m.time() <= end && !matches!(m, Message::Image(_)) {
-            writer.write(&m)?;
-        }
-    }
+    log.hold(
+        plant
+            .suite
+            .drain_all()
+            .into_iter()
+            .filter(|m| m.time() <= end && !matches!(m, Message::Image(_))),
+    );
+    log.flush(&mut writer)?;
+    log.finish(&mut writer)?;
     let summary = writer.finish()?;
     bar.set_message("truth files");
     // Truth orthophoto over the flown area.

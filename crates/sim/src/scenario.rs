@@ -283,8 +283,7 @@ pub fn run_scenario(
         suite
             .drain_all()
             .into_iter()
-            .filter(|m| m.time() <= cfg.duration_s)
-            .collect(),
+            .filter(|m| m.time() <= cfg.duration_s),
     );
     log.flush(&mut writer)?;
     log.finish(&mut writer)?;
@@ -406,25 +405,30 @@ pub fn encode_png(img: &image::GrayImage) -> Result<Vec<u8>, image::ImageError> 
     Ok(png)
 }
 
-/// The dive log's messages held back until the pictures among them are rendered (see `run_scenario`).
-#[derive(Default)]
-struct ExposureLog {
+/// The dive log's messages held back until the pictures among them are rendered, so each image event
+/// carries the exposure its frame was actually taken with (automatic exposure). Used by `run_scenario`
+/// and by the closed-loop `inspecsub dive`: hold every message in log order, report each rendered
+/// picture with [`Self::exposed`], [`Self::flush`] after each batch, [`Self::finish`] at the end.
+#[derive(Debug, Default)]
+pub struct ExposureLog {
     held: std::collections::VecDeque<Message>,
     /// Exposure of rendered pictures whose event is still held, by image file.
     known: std::collections::HashMap<String, f64>,
 }
 
 impl ExposureLog {
-    fn hold(&mut self, msgs: Vec<Message>) {
+    /// Queues messages, in log order.
+    pub fn hold(&mut self, msgs: impl IntoIterator<Item = Message>) {
         self.held.extend(msgs);
     }
 
-    fn exposed(&mut self, index: u64, exposure_s: f64) {
+    /// Picture `index` was rendered with `exposure_s`.
+    pub fn exposed(&mut self, index: u64, exposure_s: f64) {
         self.known.insert(crate::suite::image_file(index), exposure_s);
     }
 
     /// Writes the held messages up to the first picture not rendered yet.
-    fn flush(&mut self, writer: &mut DiveWriter) -> Result<(), SimError> {
+    pub fn flush(&mut self, writer: &mut DiveWriter) -> Result<(), SimError> {
         while let Some(m) = self.held.front_mut() {
             if let Message::Image(ev) = m {
                 match self.known.remove(&ev.file) {
@@ -439,7 +443,7 @@ impl ExposureLog {
     }
 
     /// Writes whatever is left (pictures never rendered keep their configured exposure).
-    fn finish(&mut self, writer: &mut DiveWriter) -> Result<(), SimError> {
+    pub fn finish(&mut self, writer: &mut DiveWriter) -> Result<(), SimError> {
         for m in self.held.drain(..) {
             writer.write(&m)?;
         }
