@@ -18,9 +18,16 @@
 //!    outside (the outline). The shell's core must be darker than the surrounding annulus by at least
 //!    `min_contrast` *and* by `min_snr` times the texture's spread there; the annulus is summarised by low
 //!    quantiles, so neighbouring shells of a cluster (which darken part of it) do not hide a shell.
+//!    The outline must then be *closed*: a shell is a separate object, so the darkness must not continue
+//!    through both of its ends or two opposite sides (cracks, cables, shadow lines and the dark side of
+//!    rock edges do), and the surroundings just outside must be brighter than the core all around but
+//!    for a few touching neighbours (at most two adjacent eighths of the outline, four in all): a dark
+//!    blob open over a wider arc is a bay or tongue of a larger dark area (silt between rocks, a
+//!    shadow's corner), whatever its contrast.
 //! 4. **One detection per shell.** Verified candidates are kept strongest first; one whose centre lies
-//!    inside an already kept shell's ellipse (or contains its centre) is a part of it — the light zigzag
-//!    bands split a shell into dark pieces at fine scales.
+//!    inside an already kept shell's ellipse, or a smaller one within [`PART_REACH`] of a larger one's
+//!    (or sharing much of either one's area), is a part of it — the light zigzag bands split a shell
+//!    into dark pieces at fine scales.
 //!
 //! The work is split in overlapping tiles processed in parallel (rayon), so memory stays bounded for a
 //! 50-megapixel mosaic and empty parts of the raster cost nothing. Gaussians are three box passes (exact
@@ -46,9 +53,14 @@ pub struct TargetConfig {
     /// Longest shell length, m.
     pub max_diameter_m: f64,
     /// Smallest darkening of a shell's core against its surroundings, as a fraction of the local
-    /// background brightness (a shell takes away this much of the light at least). Default 0.16.
+    /// background brightness (a shell takes away this much of the light at least). Default 0.16: the
+    /// water's veil adds light to shell and bottom alike, so in turbid water a black shell on silt shows
+    /// only 0.2–0.3 in a raw frame; an absolute contrast cannot tell shells from texture there, the
+    /// signal-to-clutter ratio and the outline tests do.
     pub min_contrast: f64,
-    /// Smallest darkening in units of the surrounding texture's spread (signal to clutter). Default 3.
+    /// Smallest darkening in units of the surrounding texture's spread (signal to clutter). Default 3.5:
+    /// a square metre holds about 10⁴ shell-sized places, and texture spots 3σ dark are a per-mille event
+    /// (tens per m² on grainy silt), 3.5σ ten times rarer.
     pub min_snr: f64,
     /// Largest ratio of the blob's two curvatures (≈ length / width at the detection scale); above it the
     /// dark thing is a line (crack, edge). Default 4.
@@ -62,8 +74,8 @@ impl Default for TargetConfig {
         Self {
             min_diameter_m: 0.01,
             max_diameter_m: 0.03,
-            min_contrast: 0.3,
-            min_snr: 4.0,
+            min_contrast: 0.16,
+            min_snr: 3.5,
             max_elongation: 4.0,
             scales_per_octave: 3,
         }
@@ -1800,6 +1812,68 @@ mod tests {
             detect(&coarse, &TargetConfig::default()),
             Err(TargetError::TooCoarse { .. })
         ));
+    }
+
+    #[test]
+    fn cracks_and_the_edges_of_dark_areas_are_not_shells() {
+        use rand::{RngExt, SeedableRng};
+        // 1 mm/px: grainy ground with a lighting gradient, eight shells (two touching pairs), a winding
+        // crack 3 mm wide and as dark as a shell running in from the frame's edge, and a band of darker
+        // silt with a wavy edge. (A tongue of the silt shell-sized and open on less than 135° would be
+        // taken for a shell: the outline test only knows the surroundings.)
+        let (w, h, mpp) = (640, 420, 0.001);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let shells: [(f64, f64, f64, f64); 8] = [
+            (60.0, 60.0, 24.0, 0.3),
+            (150.0, 80.0, 14.0, 1.2),
+            (90.0, 170.0, 20.0, -0.6),
+            (110.0, 184.0, 16.0, 0.9), // touches the previous one
+            (200.0, 250.0, 28.0, 2.0),
+            (60.0, 320.0, 11.0, 0.0),
+            (250.0, 120.0, 18.0, -1.2),
+            (250.0, 141.0, 18.0, -1.0), // side by side with the previous one
+        ];
+        let grain: Vec<f64> = (0..w * h).map(|_| rng.random_range(-0.04..0.04)).collect();
+        let img: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let mut v = 0.5 * (1.0 + grain[i]) * (0.7 + 0.3 * x / w as f64);
+                // Crack: in from the top edge, winding down to the right edge.
+                let yc = 0.5 * (x - 330.0) + 10.0 * (x / 30.0).sin();
+                if x > 330.0 && (y - yc).abs() < 1.5 {
+                    v *= 0.5;
+                }
+                // Darker silt below a wavy edge, 12 px high waves 150 px apart.
+                if x > 330.0 && y > 300.0 - 6.0 * (1.0 + (x / 24.0).sin()) {
+                    v *= 0.6;
+                }
+                for &(sx, sy, len, ang) in &shells {
+                    let (dx, dy) = (x - sx, y - sy);
+                    let u = (dx * ang.cos() + dy * ang.sin()) / (0.5 * len);
+                    let q = (-dx * ang.sin() + dy * ang.cos()) / (0.275 * len);
+                    if u * u + q * q <= 1.0 {
+                        v *= 0.4;
+                    }
+                }
+                v as f32
+            })
+            .collect();
+        let r = Raster {
+            data: &img,
+            width: w,
+            height: h,
+            valid: None,
+            metres_per_pixel: mpp,
+        };
+        let found = detect(&r, &TargetConfig::default()).unwrap();
+        let det: Vec<[f64; 2]> = found.iter().map(|d| [d.col, d.row]).collect();
+        let truth: Vec<[f64; 2]> = shells.iter().map(|s| [s.0, s.1]).collect();
+        let s = score(&det, &truth, 5.0);
+        assert_eq!(
+            (s.true_positives, s.false_positives),
+            (shells.len(), 0),
+            "{found:?}"
+        );
     }
 
     #[test]

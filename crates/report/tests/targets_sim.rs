@@ -3,7 +3,7 @@
 //! found with the precision and recall issue 7 asks for (≥ 0.9, ≥ 0.8).
 //!
 //! The raster is exact (each pixel is projected into the frame through the true relief), so the score
-//! measures the detector alone (seed 7: precision 0.929, recall 0.837; seed 8: 0.961, 0.863); the whole chain (navigation and mosaic errors included) is measured on a
+//! measures the detector alone (seed 7: precision 0.982, recall 0.823 with the closed-outline tests; 0.929, 0.837 before them); the whole chain (navigation and mosaic errors included) is measured on a
 //! flown dive with `inspecsub targets`.
 
 use inspecsub_report::targets::{Raster, TargetConfig, detect, erode_mask, match_pairs};
