@@ -8,8 +8,10 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet: the 270 s demo scores precision 0.22 and recall 0.42, because the flown mosaic's
-//! internal geometry is off by 5–10 cm between lanes (issue 6) and false detections on bare bottom remain.
+//! It does not pass yet: the 270 s demo scores precision 0.37 and recall 0.36. The detector alone, on the
+//! dive's truth orthophoto, scores 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`); what it loses on the
+//! mosaic is the mosaic's geometry (13.7 px RMS against the truth after the best similarity, issue 6), which
+//! moves shells beyond the 1.5 cm match radius.
 
 use std::process::Command;
 
