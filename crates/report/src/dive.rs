@@ -60,25 +60,10 @@ pub fn read_mosaic(dive: &Path) -> Result<MosaicRaster, ReportError> {
     } else {
         dive.join("mosaic.tif")
     };
-    let f = std::fs::File::open(&tif).map_err(|e| file_err(&tif, e))?;
-    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(f)).map_err(|e| file_err(&tif, e))?;
-    let (w, h) = dec.dimensions().map_err(|e| file_err(&tif, e))?;
-    let colour = dec.colortype().map_err(|e| file_err(&tif, e))?;
-    let data = match dec.read_image().map_err(|e| file_err(&tif, e))? {
-        tiff::decoder::DecodingResult::U8(v) => v,
-        _ => return Err(file_err(&tif, "expected 8-bit samples")),
-    };
-    let n = w as usize * h as usize;
-    let (gray, valid): (Vec<f32>, Vec<bool>) = match colour {
-        tiff::ColorType::GrayA(8)
-        | tiff::ColorType::Multiband {
-            bit_depth: 8,
-            num_samples: 2,
-        } if data.len() == 2 * n => data.chunks_exact(2).map(|p| (p[0] as f32, p[1] > 0)).unzip(),
-        tiff::ColorType::Gray(8) if data.len() == n => data.iter().map(|&g| (g as f32, true)).unzip(),
-        other => return Err(file_err(&tif, format!("unsupported colour type {other:?}"))),
-    };
-    if (w as usize, h as usize) != (report.grid.grid.width, report.grid.grid.height) {
+    // The same reader the geometry check uses (8-bit grey, optionally with alpha, and its georeference).
+    let raster = mosaic::truth_check::read_geotiff(&tif).map_err(|e| file_err(&tif, e))?;
+    let (w, h, gray, valid) = (raster.width, raster.height, raster.gray, raster.valid);
+    if (w, h) != (report.grid.grid.width, report.grid.grid.height) {
         return Err(file_err(&tif, "raster size differs from mosaic.json's grid"));
     }
     Ok(MosaicRaster { gray, valid, report })

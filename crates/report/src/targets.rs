@@ -1598,6 +1598,18 @@ pub fn density(points: &[[f64; 2]], cell_m: f64) -> DensityMap {
 mod tests {
     use super::*;
 
+    /// The default detector over a whole image with no coverage mask.
+    fn detect_default(img: &[f32], w: usize, h: usize, mpp: f64) -> Vec<Detection> {
+        let r = Raster {
+            data: img,
+            width: w,
+            height: h,
+            valid: None,
+            metres_per_pixel: mpp,
+        };
+        detect(&r, &TargetConfig::default()).unwrap()
+    }
+
     #[test]
     fn three_box_passes_have_the_gaussian_variance() {
         // Blur an impulse and measure its second moment.
@@ -1788,14 +1800,7 @@ mod tests {
                 }) as f32
             })
             .collect();
-        let r = Raster {
-            data: &img,
-            width: w,
-            height: h,
-            valid: None,
-            metres_per_pixel: mpp,
-        };
-        let found = detect(&r, &TargetConfig::default()).unwrap();
+        let found = detect_default(&img, w, h, mpp);
         assert_eq!(found.len(), 1, "{found:?}");
         let d = found[0];
         assert!((d.col - cx).hypot(d.row - cy) < 1.5, "{d:?}");
@@ -1805,8 +1810,11 @@ mod tests {
         assert!((d.contrast - 0.55).abs() < 0.08, "{d:?}");
         // Too coarse a raster is an error that says why, not an empty answer.
         let coarse = Raster {
+            data: &img,
+            width: w,
+            height: h,
+            valid: None,
             metres_per_pixel: 0.004,
-            ..r
         };
         assert!(matches!(
             detect(&coarse, &TargetConfig::default()),
@@ -1858,14 +1866,7 @@ mod tests {
                 v as f32
             })
             .collect();
-        let r = Raster {
-            data: &img,
-            width: w,
-            height: h,
-            valid: None,
-            metres_per_pixel: mpp,
-        };
-        let found = detect(&r, &TargetConfig::default()).unwrap();
+        let found = detect_default(&img, w, h, mpp);
         let det: Vec<[f64; 2]> = found.iter().map(|d| [d.col, d.row]).collect();
         let truth: Vec<[f64; 2]> = shells.iter().map(|s| [s.0, s.1]).collect();
         let s = score(&det, &truth, 5.0);

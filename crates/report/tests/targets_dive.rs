@@ -95,13 +95,10 @@ fn on_the_truth_orthophoto() {
     let info: Info =
         serde_json::from_str(&std::fs::read_to_string(dive.join("truth/orthophoto_utm.json")).unwrap())
             .unwrap();
-    let f = std::fs::File::open(dive.join("truth/orthophoto_utm.tif")).unwrap();
-    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(f)).unwrap();
-    let tiff::decoder::DecodingResult::U8(px) = dec.read_image().unwrap() else {
-        panic!("8-bit orthophoto expected")
-    };
-    assert_eq!(px.len(), info.width * info.height);
-    let data: Vec<f32> = px.iter().map(|&v| v as f32).collect();
+    let data = mosaic::truth_check::read_geotiff(&dive.join("truth/orthophoto_utm.tif"))
+        .unwrap()
+        .gray;
+    assert_eq!(data.len(), info.width * info.height);
     // UTM → {W} through the mosaic's grid, which is in the same UTM zone (pixel corners both).
     let m = read_mosaic(&dive).unwrap();
     let g = &m.report.grid;
