@@ -69,6 +69,73 @@ pub fn read_mosaic(dive: &Path) -> Result<MosaicRaster, ReportError> {
     Ok(MosaicRaster { gray, valid, report })
 }
 
+/// When the dive has the simulator's truth orthophoto (`truth/orthophoto_utm.tif`): the mosaic's geometry
+/// against it ([`mosaic::truth_check`]: NCC displacement field, best similarity removed), as a table and
+/// in the summary.
+fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
+    let truth_path = dive.join("truth").join("orthophoto_utm.tif");
+    if !truth_path.exists() {
+        return;
+    }
+    let tif = if geotiff.is_absolute() {
+        geotiff.to_path_buf()
+    } else {
+        dive.join(geotiff)
+    };
+    // A dive folder moved since it was mosaicked: its own mosaic.tif.
+    let tif = if tif.exists() {
+        tif
+    } else {
+        dive.join("mosaic.tif")
+    };
+    let key = "Mosaic geometry vs truth orthophoto (best similarity removed)";
+    let checked = mosaic::truth_check::read_geotiff(&tif).and_then(|m| {
+        let truth = mosaic::truth_check::read_geotiff(&truth_path)?;
+        mosaic::truth_check::truth_check(&m, &truth, &Default::default())
+    });
+    match checked {
+        Ok(c) => {
+            let mm = c.mosaic_pixel_m * 1e3;
+            d.tables.push(Table {
+                title: "Mosaic geometry against the truth orthophoto".into(),
+                header: [
+                    "patches used",
+                    "residual RMS",
+                    "median",
+                    "p95",
+                    "scale error",
+                    "rotation",
+                    "offset (N, E)",
+                ]
+                .map(String::from)
+                .to_vec(),
+                rows: vec![vec![
+                    format!("{} of {}", c.patches_used, c.patches_tried),
+                    format!("{:.1} px ({:.1} mm)", c.residual_rms_px, c.residual_rms_px * mm),
+                    format!("{:.1} px", c.residual_median_px),
+                    format!("{:.1} px", c.residual_p95_px),
+                    format!("{:+.2}%", 100.0 * c.scale_error),
+                    format!("{:+.2}°", c.rotation_deg),
+                    format!(
+                        "{:+.3} m, {:+.3} m",
+                        c.offset_north_east_m[0], c.offset_north_east_m[1]
+                    ),
+                ]],
+            });
+            d.summary.push((
+                key.into(),
+                format!(
+                    "{:.1} px RMS ({:.1} mm), offset {:.3} m",
+                    c.residual_rms_px,
+                    c.residual_rms_px * mm,
+                    c.offset_north_east_m[0].hypot(c.offset_north_east_m[1])
+                ),
+            ));
+        }
+        Err(e) => d.summary.push((key.into(), format!("not measured: {e}"))),
+    }
+}
+
 /// What `inspecsub targets` found.
 #[derive(Debug, Clone)]
 pub struct TargetsOutcome {
@@ -641,6 +708,7 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
                 rep.grid.epsg
             ),
         ));
+        geometry_against_truth(dive, &rep.geotiff, &mut d);
         let png_path = dive.join("mosaic.png");
         if let Ok(png) = std::fs::read(&png_path) {
             let width = image::ImageReader::new(std::io::Cursor::new(&png))
