@@ -339,7 +339,8 @@ impl Integral {
         (
             self.s[d] - self.s[b] - self.s[c] + self.s[a],
             self.s2[d] - self.s2[b] - self.s2[c] + self.s2[a],
-            self.bad[d] - self.bad[b] - self.bad[c] + self.bad[a],
+            // (d + a) − (b + c): in this order no partial sum goes below zero.
+            (self.bad[d] + self.bad[a]) - (self.bad[b] + self.bad[c]),
         )
     }
 }
@@ -609,6 +610,12 @@ pub fn truth_check(
         )));
     }
     let (tv, tok) = resample_onto(truth, mosaic);
+    let t = Plane {
+        w: mosaic.width,
+        h: mosaic.height,
+        v: tv,
+        ok: tok,
+    };
     let base = Level {
         m: Plane {
             w: mosaic.width,
@@ -616,18 +623,8 @@ pub fn truth_check(
             v: mosaic.gray.clone(),
             ok: mosaic.valid.clone(),
         },
-        ti: Integral::new(&Plane {
-            w: mosaic.width,
-            h: mosaic.height,
-            v: tv.clone(),
-            ok: tok.clone(),
-        }),
-        t: Plane {
-            w: mosaic.width,
-            h: mosaic.height,
-            v: tv,
-            ok: tok,
-        },
+        ti: Integral::new(&t),
+        t,
     };
     let px_m = mosaic.pixel_size_m;
     let coarse = ((cfg.coarse_pixel_m / px_m).log2().round().max(0.0) as usize).min(8);
@@ -803,6 +800,40 @@ pub fn truth_check(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn integral_windows_equal_brute_force_sums_over_holes() {
+        // Uncovered pixels scattered so that window corners see every ordering of the partial counts.
+        let (w, h) = (23, 17);
+        let plane = Plane {
+            w,
+            h,
+            v: (0..w * h).map(|k| ((k * 37) % 11) as f32).collect(),
+            ok: (0..w * h).map(|k| (k * 7919) % 5 != 0).collect(),
+        };
+        let ii = Integral::new(&plane);
+        for n in [1, 4, 9] {
+            for y0 in 0..=h - n {
+                for x0 in 0..=w - n {
+                    let (mut s, mut s2, mut bad) = (0.0, 0.0, 0u32);
+                    for y in y0..y0 + n {
+                        for x in x0..x0 + n {
+                            let v = plane.v[y * w + x] as f64;
+                            s += v;
+                            s2 += v * v;
+                            bad += u32::from(!plane.ok[y * w + x]);
+                        }
+                    }
+                    let got = ii.window(x0, y0, n);
+                    assert!(
+                        (got.0 - s).abs() < 1e-9 && (got.1 - s2).abs() < 1e-9,
+                        "({x0}, {y0}, {n})"
+                    );
+                    assert_eq!(got.2, bad, "({x0}, {y0}, {n})");
+                }
+            }
+        }
+    }
 
     #[test]
     fn the_similarity_fit_recovers_a_known_similarity() {
