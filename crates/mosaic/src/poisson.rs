@@ -599,18 +599,24 @@ fn colour_residual(l: &Level, extra_row: &[f32], y: usize, p: usize, out: &mut [
     });
 }
 
-/// First cell of parity `p` at or after `a`, and how many there are before `e`; writes 0 at `a` when it
-/// is skipped.
+/// The cells of parity `p` in `[a, e)` as the range they span (every other cell) and the same range one
+/// cell to the left, or `None` when there are none; writes 0 at `a` when it is skipped.
 #[inline(always)]
-fn colour_span(p: usize, a: usize, e: usize, out: &mut [f32]) -> (usize, usize) {
+fn colour_span(
+    p: usize,
+    a: usize,
+    e: usize,
+    out: &mut [f32],
+) -> Option<(std::ops::Range<usize>, std::ops::Range<usize>)> {
     if e <= a {
-        return (a, 0);
+        return None;
     }
     let j0 = if a % 2 == p { a } else { a + 1 };
     if j0 > a {
         out[a] = 0.0;
     }
-    (j0, (e.saturating_sub(j0)).div_ceil(2))
+    let m = (e.saturating_sub(j0)).div_ceil(2);
+    (m > 0).then(|| (j0..j0 + 2 * m, j0 - 1..j0 - 1 + 2 * m))
 }
 
 /// [`general`] on the cells of one parity of `[a, e)`.
@@ -631,12 +637,9 @@ fn general_c(
     e: usize,
     out: &mut [f32],
 ) {
-    let (j0, m) = colour_span(p, a, e, out);
-    if m == 0 {
+    let Some((r, l)) = colour_span(p, a, e, out) else {
         return;
-    }
-    let r = j0..j0 + 2 * m;
-    let l = j0 - 1..j0 - 1 + 2 * m;
+    };
     let it = out[r.clone()]
         .chunks_exact_mut(2)
         .zip(xc[l.clone()].chunks_exact(2))
@@ -673,12 +676,9 @@ fn uniform_c(
     e: usize,
     out: &mut [f32],
 ) {
-    let (j0, m) = colour_span(p, a, e, out);
-    if m == 0 {
+    let Some((r, l)) = colour_span(p, a, e, out) else {
         return;
-    }
-    let r = j0..j0 + 2 * m;
-    let l = j0 - 1..j0 - 1 + 2 * m;
+    };
     let it = out[r.clone()]
         .chunks_exact_mut(2)
         .zip(xc[l].chunks_exact(2))

@@ -92,13 +92,7 @@ impl GeoRaster {
     /// only when all its pixels are.
     pub fn box_down(&self, k: usize) -> GeoRaster {
         let k = k.max(1);
-        let img = Plane {
-            w: self.width,
-            h: self.height,
-            v: self.gray.clone(),
-            ok: self.valid.clone(),
-        }
-        .box_down(k);
+        let img = box_down(&self.gray, &self.valid, self.width, self.height, k);
         GeoRaster {
             width: img.w,
             height: img.h,
@@ -273,28 +267,38 @@ struct Plane {
 
 impl Plane {
     fn box_down(&self, k: usize) -> Plane {
-        let (w, h) = (self.w / k, self.h / k);
-        let mut v = vec![0.0; w * h];
-        let mut ok = vec![false; w * h];
-        v.par_chunks_mut(w.max(1))
-            .zip(ok.par_chunks_mut(w.max(1)))
-            .enumerate()
-            .for_each(|(r, (vr, okr))| {
-                for c in 0..w {
-                    let (mut s, mut all) = (0.0f32, true);
-                    for y in r * k..(r + 1) * k {
-                        let row = y * self.w;
-                        for x in c * k..(c + 1) * k {
-                            all &= self.ok[row + x];
-                            s += self.v[row + x];
-                        }
-                    }
-                    okr[c] = all;
-                    vr[c] = s / (k * k) as f32;
-                }
-            });
-        Plane { w, h, v, ok }
+        box_down(&self.v, &self.ok, self.w, self.h, k)
     }
+}
+
+/// A `w × h` plane whose pixel (column, row) is `f(column, row)` = (value, covered), rows in parallel.
+fn fill_plane(w: usize, h: usize, f: impl Fn(usize, usize) -> (f32, bool) + Sync) -> Plane {
+    let mut v = vec![0.0f32; w * h];
+    let mut ok = vec![false; w * h];
+    v.par_chunks_mut(w.max(1))
+        .zip(ok.par_chunks_mut(w.max(1)))
+        .enumerate()
+        .for_each(|(r, (vr, okr))| {
+            for c in 0..w {
+                (vr[c], okr[c]) = f(c, r);
+            }
+        });
+    Plane { w, h, v, ok }
+}
+
+/// The `w × h` plane (`v`, `ok`) averaged over `k × k` blocks; a block is covered only when all its pixels are.
+fn box_down(v: &[f32], ok: &[bool], w: usize, h: usize, k: usize) -> Plane {
+    fill_plane(w / k, h / k, |c, r| {
+        let (mut s, mut all) = (0.0f32, true);
+        for y in r * k..(r + 1) * k {
+            let row = y * w;
+            for x in c * k..(c + 1) * k {
+                all &= ok[row + x];
+                s += v[row + x];
+            }
+        }
+        (s / (k * k) as f32, all)
+    })
 }
 
 /// Summed-area tables of one plane: values, squares and uncovered counts, for O(1) window statistics.
@@ -571,23 +575,12 @@ pub fn resample_onto(truth: &GeoRaster, mosaic: &GeoRaster) -> (Vec<f32>, Vec<bo
     } else {
         truth
     };
-    let (w, h) = (mosaic.width, mosaic.height);
-    let mut v = vec![0.0f32; w * h];
-    let mut ok = vec![false; w * h];
-    v.par_chunks_mut(w.max(1))
-        .zip(ok.par_chunks_mut(w.max(1)))
-        .enumerate()
-        .for_each(|(r, (vr, okr))| {
-            for c in 0..w {
-                let (e, nth) = mosaic.point_of(c as f64, r as f64);
-                let (tc, tr) = src.pixel_of(e, nth);
-                if let Some(g) = src.sample(tc, tr) {
-                    vr[c] = g;
-                    okr[c] = true;
-                }
-            }
-        });
-    (v, ok)
+    let p = fill_plane(mosaic.width, mosaic.height, |c, r| {
+        let (e, nth) = mosaic.point_of(c as f64, r as f64);
+        let (tc, tr) = src.pixel_of(e, nth);
+        src.sample(tc, tr).map_or((0.0, false), |g| (g, true))
+    });
+    (p.v, p.ok)
 }
 
 /// Measures the mosaic's geometry against the truth orthophoto (both in the same projected CRS).
