@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use types::{CameraModel, TruthPose};
 
-use crate::world::Seabed;
+use crate::world::{RayHit, Seabed};
 
 /// The vehicle's pose in {W} when the picture is taken; the camera's mounting comes from
 /// [`CameraModel::offset_m`] and its axes from [`CameraModel`]'s documentation (optical axis {V} +z,
@@ -91,6 +91,9 @@ impl CameraPose {
         Vector3::new(self.x, self.y, self.z)
     }
 }
+
+/// Side of the pixel tiles whose rays are cast as one bundle, pixels.
+const TILE_PX: usize = 8;
 
 /// Rotation camera frame → {V}: camera x (image u) is {V} +y, camera y (image v) is {V} −x, camera z
 /// (optical axis) is {V} +z.
@@ -516,6 +519,53 @@ impl Renderer {
         )
     }
 
+    /// Casts the rays of image rows `v0..v0 + rows` tile by tile and calls `hit(k, dir, pixel_angle, hit)`
+    /// for each that meets the bottom, `k` the pixel's index inside the band. The rays of a tile are a
+    /// thin bundle: the depths its relief spans (see [`Seabed::bundle_depth_bounds`]) tell each ray where
+    /// to start looking, so a ray walks a cell or two instead of the hierarchy from the camera down.
+    fn cast_band(
+        &self,
+        seabed: &Seabed,
+        frame: &Frame,
+        v0: usize,
+        rows: usize,
+        mut hit: impl FnMut(usize, &Vector3<f64>, f64, RayHit),
+    ) {
+        let w = self.camera.width as usize;
+        let o = frame.origin;
+        let mut tile: Vec<(usize, Vector3<f64>, f64)> = Vec::with_capacity(TILE_PX * TILE_PX);
+        for u0 in (0..w).step_by(TILE_PX) {
+            tile.clear();
+            let (mut sx, mut sy) = (
+                [f64::INFINITY, f64::NEG_INFINITY],
+                [f64::INFINITY, f64::NEG_INFINITY],
+            );
+            let mut down = true;
+            for dv in 0..rows {
+                for u in u0..(u0 + TILE_PX).min(w) {
+                    let (d, pix) = self.ray_w(frame, (v0 + dv) * w + u);
+                    down &= d.z > 1e-6;
+                    let (mx, my) = (d.x / d.z, d.y / d.z);
+                    sx = [sx[0].min(mx), sx[1].max(mx)];
+                    sy = [sy[0].min(my), sy[1].max(my)];
+                    tile.push((dv * w + u, d, pix));
+                }
+            }
+            let top = if down {
+                seabed.bundle_depth_bounds(&o, sx, sy).map(|b| b.0)
+            } else {
+                None
+            };
+            for (k, d, pix) in &tile {
+                // A micrometre shallower than the bound, so rounding never starts a ray past its hit.
+                let t_lo = top.map_or(0.0, |z| ((z - 1e-6 - o.z) / d.z).max(0.0));
+                if let Some(h) = seabed.intersect_ray_after(&o, d, t_lo, self.cfg.max_range_m) {
+                    hit(*k, d, *pix, h);
+                }
+            }
+        }
+    }
+
     /// The picture the camera takes at `pose`: 8-bit grey, noise drawn from `rng_seed` (ChaCha8, one
     /// stream per row, so the bytes do not depend on the thread count).
     pub fn render(&self, seabed: &Seabed, pose: &CameraPose, rng_seed: u64) -> GrayImage {
@@ -537,23 +587,25 @@ impl Renderer {
         let mut signal = vec![0f32; w * h];
         let mut range = vec![f32::INFINITY; w * h];
         signal
-            .par_chunks_mut(w)
-            .zip(range.par_chunks_mut(w))
+            .par_chunks_mut(w * TILE_PX)
+            .zip(range.par_chunks_mut(w * TILE_PX))
             .enumerate()
-            .for_each(|(v, (srow, rrow))| {
-                for u in 0..w {
-                    let (d, pix) = self.ray_w(&frame, v * w + u);
-                    let Some(hit) = seabed.intersect_ray(&frame.origin, &d, self.cfg.max_range_m) else {
-                        continue;
-                    };
-                    let p = hit.point;
-                    let n = seabed.normal_at(p.x, p.y);
-                    let cos_view = (-n.dot(&d)).max(0.25);
-                    let albedo = seabed.albedo_sampled(p.x, p.y, hit.t * pix / cos_view);
-                    let e = water.irradiance(seabed, &frame.lights, &p, &n, self.cfg.shadows);
-                    srow[u] = (albedo / std::f64::consts::PI * e * water.transmittance(hit.t)) as f32;
-                    rrow[u] = hit.t as f32;
-                }
+            .for_each(|(band, (sband, rband))| {
+                self.cast_band(
+                    seabed,
+                    &frame,
+                    band * TILE_PX,
+                    sband.len() / w,
+                    |k, d, pix, hit| {
+                        let p = hit.point;
+                        let n = seabed.normal_at(p.x, p.y);
+                        let cos_view = (-n.dot(d)).max(0.25);
+                        let albedo = seabed.albedo_sampled(p.x, p.y, hit.t * pix / cos_view);
+                        let e = water.irradiance(seabed, &frame.lights, &p, &n, self.cfg.shadows, hit.t);
+                        sband[k] = (albedo / std::f64::consts::PI * e) as f32;
+                        rband[k] = hit.t as f32;
+                    },
+                );
             });
         let sigma_px = self.cfg.water.forward_blur_mrad * 1e-3 * self.camera.fx;
         water.forward_scatter(&mut signal, &range, w, h, sigma_px);
@@ -573,17 +625,16 @@ impl Renderer {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let frame = self.frame(pose);
         let mut buf = vec![0u8; w * h];
-        buf.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
-            for (u, px) in row.iter_mut().enumerate() {
-                let (d, pix) = self.ray_w(&frame, v * w + u);
-                if let Some(hit) = seabed.intersect_ray(&frame.origin, &d, self.cfg.max_range_m) {
+        buf.par_chunks_mut(w * TILE_PX)
+            .enumerate()
+            .for_each(|(band, out)| {
+                self.cast_band(seabed, &frame, band * TILE_PX, out.len() / w, |k, d, pix, hit| {
                     let n = seabed.normal_at(hit.point.x, hit.point.y);
-                    let cos_view = (-n.dot(&d)).max(0.25);
+                    let cos_view = (-n.dot(d)).max(0.25);
                     let a = seabed.albedo_sampled(hit.point.x, hit.point.y, hit.t * pix / cos_view);
-                    *px = (255.0 * a).round().clamp(0.0, 255.0) as u8;
-                }
-            }
-        });
+                    out[k] = (255.0 * a).round().clamp(0.0, 255.0) as u8;
+                });
+            });
         GrayImage::from_raw(w as u32, h as u32, buf).expect("buffer sized to the image")
     }
 }

@@ -565,6 +565,28 @@ impl Seabed {
         self.grid.intersect(origin, dir, t_max)
     }
 
+    /// [`Self::intersect_ray`] for a ray that meets nothing before `t_lo` (the same hit, found faster).
+    pub fn intersect_ray_after(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_lo: f64,
+        t_max: f64,
+    ) -> Option<RayHit> {
+        self.grid.intersect_after(origin, dir, t_lo, t_max)
+    }
+
+    /// Depths between which every ray of a downward bundle from `origin` with horizontal slopes
+    /// (dx/dz, dy/dz) in `slope_x` × `slope_y` first meets the bottom (see [`HeightGrid::bundle_bounds`]).
+    pub fn bundle_depth_bounds(
+        &self,
+        origin: &Vector3<f64>,
+        slope_x: [f64; 2],
+        slope_y: [f64; 2],
+    ) -> Option<(f64, f64)> {
+        self.grid.bundle_bounds(origin, slope_x, slope_y)
+    }
+
     /// The albedo over `view`, north up, as an 8-bit image (value = round(255·albedo)).
     pub fn orthophoto(&self, view: &OrthoView) -> image::GrayImage {
         truth::orthophoto(self, view)

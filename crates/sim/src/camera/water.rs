@@ -76,7 +76,9 @@ impl Water {
     }
 
     /// Irradiance on the bottom at `p` (normal `n`) from the spots (inverse square, beam profile,
-    /// attenuation along the lamp → bottom path, optional shadow ray) and the daylight.
+    /// attenuation along the lamp → bottom path, optional shadow ray) and the daylight, times the
+    /// transmittance of a further `then_m` metres of water (the way back to the camera: one exponential
+    /// per lamp for the whole lamp → bottom → camera path instead of two).
     #[inline]
     pub fn irradiance(
         &self,
@@ -85,8 +87,13 @@ impl Water {
         p: &Vector3<f64>,
         n: &Vector3<f64>,
         shadows: bool,
+        then_m: f64,
     ) -> f64 {
-        let mut e = self.ambient * (0.5 - 0.5 * n.z);
+        let mut e = if self.ambient > 0.0 {
+            self.ambient * (0.5 - 0.5 * n.z) * self.transmittance(then_m)
+        } else {
+            0.0
+        };
         for l in lights {
             let to_light = l.pos - p;
             let d = to_light.norm();
@@ -105,7 +112,7 @@ impl Water {
             if shadows && seabed.intersect_ray(&(p + n * 0.003), &w, d - 0.01).is_some() {
                 continue;
             }
-            e += l.intensity * prof * cos_n / (d * d) * self.transmittance(d);
+            e += l.intensity * prof * cos_n / (d * d) * self.transmittance(d + then_m);
         }
         e
     }
@@ -139,13 +146,16 @@ impl Water {
         tmp.par_chunks_mut(w)
             .zip(signal.par_chunks(w))
             .for_each(|(out, row)| {
-                for (u, o) in out.iter_mut().enumerate() {
-                    let mut acc = 0.0;
-                    for (k, kw) in kernel.iter().enumerate() {
-                        let uu = (u + k).saturating_sub(radius).min(w - 1);
-                        acc += kw * row[uu];
+                // The row with its end pixels repeated `radius` times, so every tap is a plain slice
+                // (tap by tap over the whole row: the loops vectorise).
+                let mut padded = Vec::with_capacity(w + 2 * radius);
+                padded.extend(std::iter::repeat_n(row[0], radius));
+                padded.extend_from_slice(row);
+                padded.extend(std::iter::repeat_n(row[w - 1], radius));
+                for (k, kw) in kernel.iter().enumerate() {
+                    for (o, p) in out.iter_mut().zip(&padded[k..k + w]) {
+                        *o += kw * p;
                     }
-                    *o = acc;
                 }
             });
         let bf = self.b_forward as f32;

@@ -10,6 +10,10 @@
 
 use nalgebra::Vector3;
 
+/// Largest box of cells a bundle's bounds are refined over node by node; a wider one keeps its block
+/// bounds (reading the nodes would cost more than the few cells more its rays then walk).
+const NODE_BOX_CELLS: usize = 100;
+
 /// Cells per block side of the middle level.
 pub const BLOCK: usize = 8;
 /// Blocks per super-block side of the top level.
@@ -48,6 +52,7 @@ pub struct HeightGrid {
     sni: usize,
     snj: usize,
     super_min: Vec<f32>,
+    super_max: Vec<f32>,
     /// Per node: the depth gradient (∂z/∂x, ∂z/∂y), central differences, one-sided on the border.
     grad: Vec<[f32; 2]>,
     min_depth: f64,
@@ -77,6 +82,7 @@ impl HeightGrid {
             sni: 0,
             snj: 0,
             super_min: Vec::new(),
+            super_max: Vec::new(),
             grad: Vec::new(),
             min_depth: 0.0,
             max_depth: 0.0,
@@ -111,10 +117,12 @@ impl HeightGrid {
         self.sni = self.bni.div_ceil(SUPER);
         self.snj = self.bnj.div_ceil(SUPER);
         self.super_min = vec![f32::INFINITY; self.sni * self.snj];
+        self.super_max = vec![f32::NEG_INFINITY; self.sni * self.snj];
         for bi in 0..self.bni {
             for bj in 0..self.bnj {
                 let k = (bi / SUPER) * self.snj + bj / SUPER;
                 self.super_min[k] = self.super_min[k].min(self.block_min[bi * self.bnj + bj]);
+                self.super_max[k] = self.super_max[k].max(self.block_max[bi * self.bnj + bj]);
             }
         }
         self.grad = (0..self.ni * self.nj)
@@ -223,6 +231,20 @@ impl HeightGrid {
     /// The first point where the ray `origin + t·dir`, t in [0, t_max], meets the bottom (the bilinear
     /// surface over the grid). Rays leaving the grid's footprint miss.
     pub fn intersect(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t_max: f64) -> Option<RayHit> {
+        self.intersect_after(origin, dir, 0.0, t_max)
+    }
+
+    /// [`Self::intersect`] for a ray known to meet nothing before `t_lo` (from [`Self::bundle_bounds`]):
+    /// the walk starts there over the cells themselves, and takes the hierarchy only if the ray goes on
+    /// for more than a few cells (a pixel beside a ledge whose bundle bound is set by the ledge's top).
+    /// The same first crossing as [`Self::intersect`].
+    pub fn intersect_after(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_lo: f64,
+        t_max: f64,
+    ) -> Option<RayHit> {
         // Work in grid units: gx = (x − x0)/cell, gy = (y − y0)/cell, z in metres.
         let inv_cell = 1.0 / self.cell;
         let ox = (origin.x - self.x0) * inv_cell;
@@ -231,7 +253,7 @@ impl HeightGrid {
         let (oz, ci, cj) = (origin.z, (self.ni - 1) as f64, (self.nj - 1) as f64);
 
         // Clip to the slab between the shallowest and deepest point, and to the grid's footprint.
-        let (mut t0, mut t1) = (0.0f64, t_max);
+        let (mut t0, mut t1) = (t_lo.max(0.0), t_max);
         if dz.abs() < 1e-12 {
             if oz < self.min_depth || oz > self.max_depth {
                 return None;
@@ -259,8 +281,32 @@ impl HeightGrid {
             return None;
         }
 
-        let bsize = BLOCK as f64;
         let ray = Ray::new(ox, oy, oz, dx, dy, dz);
+        if t_lo > 0.0 {
+            // Cell by cell from the bound; past CELL_WALK cells the hierarchy takes over where this left.
+            const CELL_WALK: usize = 12;
+            let mut steps = 0;
+            let mut resume = t0;
+            let (ci, cj) = (self.ni - 1, self.nj - 1);
+            let hit = dda(&ray, t0, t1, 1.0, ci, cj, |i, j, ca, cb| {
+                steps += 1;
+                if steps > CELL_WALK {
+                    resume = ca;
+                    return Some(f64::NAN);
+                }
+                self.cell_hit(&ray, i, j, ca, cb)
+            });
+            match hit {
+                Some(t) if t.is_nan() => t0 = resume,
+                hit => {
+                    return hit.map(|t| RayHit {
+                        t,
+                        point: origin + dir * t,
+                    });
+                }
+            }
+        }
+        let bsize = BLOCK as f64;
         let idz = 1.0 / dz;
         let zmax = |ta: f64, tb: f64| (oz + dz * ta).max(oz + dz * tb);
         let hit = dda(
@@ -312,8 +358,85 @@ impl HeightGrid {
         })
     }
 
+    /// Depth bounds (shallowest, deepest) of the first hit of every ray of a bundle from one origin
+    /// (x, y, z in {W}) going down with horizontal slopes (dx/dz, dy/dz) inside `slope_x` × `slope_y`: no
+    /// ray of the bundle meets the bottom shallower than the first bound, or first meets it deeper than the
+    /// second. `None` where the bundle points up or its footprint leaves the grid (cast those rays whole).
+    ///
+    /// The footprint of the bundle between two depths is a box; the bottom under the box has a shallowest
+    /// and a deepest point, which narrow the depths, which shrink the box. Iterated on the blocks' bounds
+    /// and then on the nodes (a bilinear patch lies between its corners), it converges in a few rounds to
+    /// the relief the bundle can actually reach, so each pixel's ray starts within centimetres of its hit.
+    pub fn bundle_bounds(
+        &self,
+        origin: &Vector3<f64>,
+        slope_x: [f64; 2],
+        slope_y: [f64; 2],
+    ) -> Option<(f64, f64)> {
+        let inv = self.inv_cell;
+        let (ox, oy, oz) = ((origin.x - self.x0) * inv, (origin.y - self.y0) * inv, origin.z);
+        let (mut zt, mut zb) = (self.min_depth.max(oz), self.max_depth);
+        if zb <= zt || !(slope_x[0] <= slope_x[1] && slope_y[0] <= slope_y[1]) {
+            return None;
+        }
+        let (ci, cj) = ((self.ni - 1) as f64, (self.nj - 1) as f64);
+        // The box of the bundle between depths zt and zb, in cells, or None when it leaves the grid.
+        let footprint = |zt: f64, zb: f64| {
+            let (za, zd) = ((zt - oz) * inv, (zb - oz) * inv);
+            let lo = |o: f64, m: f64| o + (m * za).min(m * zd);
+            let hi = |o: f64, m: f64| o + (m * za).max(m * zd);
+            let b = [
+                lo(ox, slope_x[0]),
+                hi(ox, slope_x[1]),
+                lo(oy, slope_y[0]),
+                hi(oy, slope_y[1]),
+            ];
+            (b[0] >= 0.0 && b[1] < ci && b[2] >= 0.0 && b[3] < cj).then_some(b)
+        };
+        // The bounds of the cells' level-sized groups over the box: (min, max, groups per row) per level.
+        let levels: [(usize, &[f32], &[f32], usize); 3] = [
+            (BLOCK * SUPER, &self.super_min, &self.super_max, self.snj),
+            (BLOCK, &self.block_min, &self.block_max, self.bnj),
+            (1, &[], &[], 0),
+        ];
+        for (level, mins, maxs, stride) in levels {
+            for _ in 0..6 {
+                let b = footprint(zt, zb)?;
+                let (i0, i1) = (b[0] as usize / level, b[1] as usize / level);
+                let (j0, j1) = (b[2] as usize / level, b[3] as usize / level);
+                if level == 1 && (i1 - i0 + 1) * (j1 - j0 + 1) > NODE_BOX_CELLS {
+                    break;
+                }
+                let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                if level > 1 {
+                    for bi in i0..=i1 {
+                        let row = bi * stride;
+                        lo = mins[row + j0..=row + j1].iter().fold(lo, |a, &v| a.min(v));
+                        hi = maxs[row + j0..=row + j1].iter().fold(hi, |a, &v| a.max(v));
+                    }
+                } else {
+                    // Cells i0..=i1 have nodes i0..=i1 + 1.
+                    for i in i0..=i1 + 1 {
+                        for &d in &self.depth[i * self.nj + j0..=i * self.nj + j1 + 1] {
+                            lo = lo.min(d);
+                            hi = hi.max(d);
+                        }
+                    }
+                }
+                let (nt, nb) = (zt.max(lo as f64), zb.min(hi as f64));
+                // Settled within a millimetre: a ray walks that much further for free, another round is dearer.
+                let settled = nt - zt < 1e-3 && zb - nb < 1e-3;
+                (zt, zb) = (nt, nb.max(nt));
+                if settled {
+                    break;
+                }
+            }
+        }
+        Some((zt, zb))
+    }
+
     /// Exact first crossing of the ray with the bilinear patch of cell (i, j) over [ta, tb].
-    #[inline]
+    #[inline(always)]
     fn cell_hit(&self, ray: &Ray, i: usize, j: usize, ta: f64, tb: f64) -> Option<f64> {
         let h00 = self.node(i, j) as f64;
         let h10 = self.node(i + 1, j) as f64;
@@ -547,6 +670,75 @@ mod tests {
             }
         }
         best
+    }
+
+    #[test]
+    fn a_bundle_started_at_its_depth_bound_finds_the_brute_force_hit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        // 1 cm nodes over 1.6 × 1.2 m, gentle roughness with boulder-like spikes and a ledge, so bundles
+        // straddle steps where the bound is set by a top the ray itself misses.
+        let (ni, nj) = (161, 121);
+        let depth: Vec<f32> = (0..ni * nj)
+            .map(|k| {
+                let (i, j) = (k / nj, k % nj);
+                let spike = if rng.random::<f64>() < 0.01 { -0.25 } else { 0.0 };
+                let ledge = if i > 90 { 0.3 } else { 0.0 };
+                (10.0 + 0.01 * rng.random::<f64>() + spike + ledge + 0.002 * j as f64) as f32
+            })
+            .collect();
+        let g = HeightGrid::new(0.0, 0.0, 0.01, ni, nj, depth, Vec::new());
+        let (mut bounded, mut checked) = (0, 0);
+        for b in 0..300 {
+            let o = Vector3::new(
+                0.3 + rng.random::<f64>() * 1.0,
+                0.3 + rng.random::<f64>() * 0.6,
+                9.3 + rng.random::<f64>() * 0.3,
+            );
+            // A bundle like an 8 × 8 pixel tile somewhere in a 70° field of view.
+            let (cx, cy) = (rng.random::<f64>() * 1.4 - 0.7, rng.random::<f64>() * 1.0 - 0.5);
+            let rays: Vec<Vector3<f64>> = (0..16)
+                .map(|_| {
+                    Vector3::new(
+                        cx + 0.011 * rng.random::<f64>(),
+                        cy + 0.011 * rng.random::<f64>(),
+                        1.0,
+                    )
+                    .normalize()
+                })
+                .collect();
+            let slope = |f: fn(&Vector3<f64>) -> f64| {
+                rays.iter()
+                    .map(f)
+                    .fold([f64::INFINITY, f64::NEG_INFINITY], |a, v| {
+                        [a[0].min(v), a[1].max(v)]
+                    })
+            };
+            let (sx, sy) = (slope(|d| d.x / d.z), slope(|d| d.y / d.z));
+            let Some((top, bottom)) = g.bundle_bounds(&o, sx, sy) else {
+                continue;
+            };
+            bounded += 1;
+            for d in &rays {
+                let brute = brute_force(&g, &o, d, 3.0).expect("every ray meets this bottom");
+                let depth_hit = o.z + d.z * brute;
+                assert!(
+                    depth_hit >= top - 1e-9 && depth_hit <= bottom + 1e-9,
+                    "bundle {b}: hit at {depth_hit} outside [{top}, {bottom}]"
+                );
+                let t_lo = ((top - 1e-6 - o.z) / d.z).max(0.0);
+                let fast = g.intersect_after(&o, d, t_lo, 3.0).expect("hit").t;
+                assert!(
+                    (fast - brute).abs() < 1e-7,
+                    "bundle {b}: started {fast} brute {brute}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(
+            bounded > 150 && checked > 2400,
+            "{bounded} bundles, {checked} rays"
+        );
     }
 
     #[test]
