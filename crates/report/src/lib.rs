@@ -10,5 +10,6 @@
 
 pub mod dive;
 pub mod html;
+pub mod multiview;
 pub mod svg;
 pub mod targets;

@@ -1,0 +1,1093 @@
+//! Mussels counted in the photographs themselves and placed in 3D by multi-view triangulation.
+//!
+//! Why not on the mosaic: the mosaic is a plane. A shell on a boulder 0.3 m high, seen by a camera 0.45 m
+//! over the sediment, is drawn where its ray meets the sediment's plane, `h·r/(A − h)` away from its
+//! true place (`r` its distance from the nadir): centimetres to decimetres, far beyond a shell's length;
+//! and the frames over boulders, whose content moves with a parallax no homography explains, are often
+//! not linked into the mosaic at all. Each frame is a central projection whatever the relief, so a shell
+//! seen in two frames is a point where two rays meet.
+//!
+//! Method:
+//! 1. **Detection per frame** ([`detect_in_frame`]): the shell detector of [`crate::targets`] on the raw
+//!    frame, in two bands of range (the sediment, 0.28–0.75 m from the camera; boulder tops, 0.09–0.3
+//!    m), so that a shell's size in pixels is within the detector's length range in one of them. A
+//!    detection is a ray (through the undistorted centre) with an angular size.
+//! 2. **Association** ([`triangulate`]): two detections of frames close in time are the same shell when
+//!    their rays pass within [`MultiViewConfig::ray_tolerance_m`] of each other at a range a camera
+//!    over the bottom can have, the physical lengths they imply (angular size × range) agree, and their
+//!    axes agree once the camera's rotation between the frames is undone. Pairs are joined greedily,
+//!    best first, into tracks of one detection per frame at most, every ray of a track within the
+//!    tolerance of the track's least-squares point.
+//! 3. **Placement**: the track's point minimises the squared distances to its rays; tracks whose points
+//!    are closer than half a shell are one shell (a track split by a missed detection).
+//!
+//! The frames' poses come from the smoothed navigation (DVL-relative motion is millimetre-accurate over
+//! the seconds a shell stays in view; the absolute offset of the acoustic navigation is one translation
+//! for the whole dive, removed by the scoring like the mosaic's).
+
+use crate::targets::{Detection, Raster, TargetConfig, TargetError, detect};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use types::CameraModel;
+
+/// A 3-vector.
+pub type V3 = [f64; 3];
+
+fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn dot(a: V3, b: V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn norm(a: V3) -> f64 {
+    dot(a, a).sqrt()
+}
+fn axpy(p: V3, s: f64, d: V3) -> V3 {
+    [p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]]
+}
+
+/// Where a frame was taken: the vehicle's position ({W}, north–east–down, m) and yaw (rad); roll and
+/// pitch are taken as zero (the survey vehicle is passively stable: tenths of a degree).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FramePose {
+    /// Dive-clock time, s.
+    pub time: f64,
+    /// Vehicle origin, [north, east, down] m.
+    pub position: V3,
+    /// Heading, rad.
+    pub yaw: f64,
+}
+
+impl FramePose {
+    /// The camera's centre in {W}.
+    pub fn camera_centre(&self, camera: &CameraModel) -> V3 {
+        let (s, c) = self.yaw.sin_cos();
+        let o = camera.offset_m;
+        [
+            self.position[0] + c * o[0] - s * o[1],
+            self.position[1] + s * o[0] + c * o[1],
+            self.position[2] + o[2],
+        ]
+    }
+
+    /// Direction in {W} of the ray through the normalised image point (xn, yn): camera x is {V}'s +y
+    /// (starboard), camera y is {V}'s −x (aft), camera z is {V}'s +z (down).
+    pub fn ray(&self, xn: f64, yn: f64) -> V3 {
+        let (s, c) = self.yaw.sin_cos();
+        // In {V}: (−yn, xn, 1); then the yaw.
+        let (vx, vy) = (-yn, xn);
+        let d = [c * vx - s * vy, s * vx + c * vy, 1.0];
+        let n = norm(d);
+        [d[0] / n, d[1] / n, d[2] / n]
+    }
+
+    /// The normalised image point of a {W} point, `None` behind the camera.
+    pub fn project(&self, camera: &CameraModel, p: V3) -> Option<(f64, f64)> {
+        let d = sub(p, self.camera_centre(camera));
+        let (s, c) = self.yaw.sin_cos();
+        // {W} → {V} (yaw only), then {V} → camera.
+        let vx = c * d[0] + s * d[1];
+        let vy = -s * d[0] + c * d[1];
+        let z = d[2];
+        (z > 1e-9).then(|| (vy / z, -vx / z))
+    }
+}
+
+/// A shell detected in one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrameDetection {
+    /// Distorted pixel of the centre, [column, row].
+    pub pixel: [f64; 2],
+    /// Unit direction of the ray in {W}.
+    pub ray: V3,
+    /// Angular length of the shell, rad (its length in m over its range).
+    pub angular_length: f64,
+    /// Axis of the shell in the undistorted image, rad from +column towards +row.
+    pub axis_rad: f64,
+    /// Length over width.
+    pub aspect: f64,
+    /// [`Detection::strength`].
+    pub strength: f64,
+}
+
+/// One frame's detections with its pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// Where it was taken.
+    pub pose: FramePose,
+    /// What it shows.
+    pub detections: Vec<FrameDetection>,
+}
+
+/// Ranges from the camera (m) of the detection bands: a shell's length in pixels is `L·f/range`.
+pub const RANGE_BANDS: [[f64; 2]; 2] = [[0.28, 0.75], [0.09, 0.3]];
+
+/// Runs the detector on a raw grey frame in each band of ranges from the camera (m) and turns the
+/// detections into rays; the same shell found in two bands is kept once (the stronger).
+pub fn detect_in_frame(
+    gray: &[f32],
+    camera: &CameraModel,
+    pose: &FramePose,
+    cfg: &TargetConfig,
+    bands: &[[f64; 2]],
+) -> Result<Vec<FrameDetection>, TargetError> {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    if gray.len() != w * h {
+        return Err(TargetError::Raster(format!(
+            "{} samples for the camera's {w} × {h}",
+            gray.len()
+        )));
+    }
+    let f = 0.5 * (camera.fx + camera.fy);
+    let mut all: Vec<(Detection, f64)> = Vec::new();
+    for &band in bands {
+        // A nominal ground sampling distance at the band's geometric mean range, and the length range
+        // widened so that it holds every shell of the band in pixels.
+        let mid = (band[0] * band[1]).sqrt();
+        let mpp = mid / f;
+        let bcfg = TargetConfig {
+            min_diameter_m: cfg.min_diameter_m * mid / band[1],
+            max_diameter_m: cfg.max_diameter_m * mid / band[0],
+            ..cfg.clone()
+        };
+        let r = Raster {
+            data: gray,
+            width: w,
+            height: h,
+            valid: None,
+            metres_per_pixel: mpp,
+        };
+        for d in detect(&r, &bcfg)? {
+            all.push((d, mpp));
+        }
+    }
+    // One per shell: strongest first, a detection whose centre lies inside a kept one's ellipse (or the
+    // other way round) is the same shell seen in the other band.
+    all.sort_by(|a, b| b.0.strength().total_cmp(&a.0.strength()));
+    let mut kept: Vec<(Detection, f64)> = Vec::new();
+    for (d, mpp) in all {
+        let inside = |a: &Detection, ampp: f64, x: f64, y: f64| {
+            let (sn, cs) = a.axis_rad.sin_cos();
+            let (dx, dy) = (x - a.col, y - a.row);
+            let u = (dx * cs + dy * sn) / (0.5 * a.diameter_m / ampp);
+            let v = (-dx * sn + dy * cs) / (0.5 * a.width_m / ampp);
+            u * u + v * v <= 1.0
+        };
+        if kept
+            .iter()
+            .any(|(k, kmpp)| inside(k, *kmpp, d.col, d.row) || inside(&d, mpp, k.col, k.row))
+        {
+            continue;
+        }
+        kept.push((d, mpp));
+    }
+    Ok(kept
+        .iter()
+        .map(|(d, mpp)| {
+            let (xn, yn) = camera.unproject_normalised(d.col, d.row);
+            // The length's two ends, undistorted, give the angular length and the axis.
+            let half = 0.5 * d.diameter_m / mpp;
+            let (sn, cs) = d.axis_rad.sin_cos();
+            let (x0, y0) = camera.unproject_normalised(d.col - half * cs, d.row - half * sn);
+            let (x1, y1) = camera.unproject_normalised(d.col + half * cs, d.row + half * sn);
+            let r2 = xn * xn + yn * yn;
+            FrameDetection {
+                pixel: [d.col, d.row],
+                ray: pose.ray(xn, yn),
+                // A flat shell's normalised length is its length over its depth, and the depth is the
+                // range times the cosine of the ray's angle to the optical axis.
+                angular_length: (x1 - x0).hypot(y1 - y0) / (1.0 + r2).sqrt(),
+                axis_rad: (y1 - y0).atan2(x1 - x0),
+                aspect: (d.diameter_m / d.width_m.max(1e-9)).max(1.0),
+                strength: d.strength(),
+            }
+        })
+        .collect())
+}
+
+/// How detections of several frames are joined into shells.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MultiViewConfig {
+    /// Largest time between two frames whose detections may be the same shell, s.
+    pub max_gap_s: f64,
+    /// Largest distance between the rays of one shell (and from each ray to the shell's point) once the
+    /// frames' positions are refined on the tracks, m: the detector's centring (a pixel or two, about
+    /// a millimetre) and what the refinement leaves.
+    pub ray_tolerance_m: f64,
+    /// The same on the navigation's positions, before the refinement, m: its relative error over a few
+    /// seconds (half a centimetre a second).
+    pub coarse_tolerance_m: f64,
+    /// Rounds of refinement of the frames' positions and association.
+    pub refine_rounds: usize,
+    /// Standard deviation of a ray's distance from its shell in the refinement, m.
+    pub ray_sigma_m: f64,
+    /// The navigation's relative error between frames, m per √s.
+    pub nav_step_sigma_m: f64,
+    /// The navigation's absolute error, m.
+    pub nav_abs_sigma_m: f64,
+    /// Smallest miss of a tie's ray from its point that drops the tie, over 3, m.
+    pub tie_sigma_floor_m: f64,
+    /// Range window from the camera along the ray, m.
+    pub range_m: [f64; 2],
+    /// Largest ratio between the lengths two detections imply for one shell.
+    pub max_length_ratio: f64,
+    /// Largest difference of the axes of two detections of one shell, rad (only for shells elongated
+    /// enough to have an axis).
+    pub max_axis_diff_rad: f64,
+    /// Shortest and longest physical shell length accepted, m.
+    pub length_m: [f64; 2],
+    /// Fewest frames that must see a shell.
+    pub min_views: usize,
+}
+
+impl Default for MultiViewConfig {
+    fn default() -> Self {
+        Self {
+            max_gap_s: 3.5,
+            ray_tolerance_m: 0.004,
+            coarse_tolerance_m: 0.012,
+            refine_rounds: 2,
+            ray_sigma_m: 0.003,
+            nav_step_sigma_m: 0.005,
+            nav_abs_sigma_m: 0.1,
+            tie_sigma_floor_m: 0.002,
+            range_m: [0.07, 0.8],
+            max_length_ratio: 1.45,
+            max_axis_diff_rad: 0.5,
+            length_m: [0.007, 0.036],
+            min_views: 2,
+        }
+    }
+}
+
+/// A shell placed in 3D.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Shell {
+    /// [north, east, down] in {W}, m.
+    pub position: V3,
+    /// Length, m (median over the views).
+    pub length_m: f64,
+    /// Frames that saw it.
+    pub views: usize,
+    /// RMS distance of its rays from the point, m.
+    pub residual_m: f64,
+    /// Summed strength of its detections.
+    pub strength: f64,
+}
+
+/// Least-squares meeting point of rays (centre, unit direction): Σ (I − d dᵀ)(P − C) = 0.
+fn meet(rays: &[(V3, V3)]) -> Option<V3> {
+    let mut a = [[0.0f64; 3]; 3];
+    let mut b = [0.0f64; 3];
+    for (c, d) in rays {
+        for i in 0..3 {
+            for j in 0..3 {
+                let m = f64::from(u8::from(i == j)) - d[i] * d[j];
+                a[i][j] += m;
+                b[i] += m * c[j];
+            }
+        }
+    }
+    solve3(a, b)
+}
+
+fn solve3(a: [[f64; 3]; 3], b: V3) -> Option<V3> {
+    let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let col = |k: usize| -> f64 {
+        let mut m = a;
+        for (r, row) in m.iter_mut().enumerate() {
+            row[k] = b[r];
+        }
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    Some([col(0) / det, col(1) / det, col(2) / det])
+}
+
+/// Distance of point `p` from the ray (c, d), and its range along it.
+fn ray_distance(p: V3, c: V3, d: V3) -> (f64, f64) {
+    let v = sub(p, c);
+    let s = dot(v, d);
+    (norm(axpy(v, -s, d)), s)
+}
+
+/// Joins the frames' detections into shells (see the module's method): associates with a tolerance
+/// that covers the navigation's relative error, refines the frames' positions on the tracks, and
+/// associates again with the fine tolerance.
+pub fn triangulate(
+    frames: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    cfg: &MultiViewConfig,
+) -> Vec<Shell> {
+    triangulate_with_centres(frames, camera, ties, cfg).0
+}
+
+/// [`triangulate`], with the frames' refined camera centres.
+pub fn triangulate_with_centres(
+    frames: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    cfg: &MultiViewConfig,
+) -> (Vec<Shell>, Vec<V3>) {
+    let nav: Vec<V3> = frames.iter().map(|f| f.pose.camera_centre(camera)).collect();
+    let mut centres = nav.clone();
+    let rounds = cfg.refine_rounds;
+    for round in 0..=rounds {
+        let tol = if round == 0 {
+            cfg.coarse_tolerance_m
+        } else {
+            cfg.ray_tolerance_m
+        };
+        let tracks = associate(frames, &centres, tol, cfg);
+        if round == rounds {
+            return (shells_of(frames, &centres, &tracks, cfg), centres);
+        }
+        let mut all: Vec<Tie> = ties.to_vec();
+        all.extend(
+            tracks
+                .iter()
+                .filter(|t| t.len() >= 2)
+                .map(|t| t.iter().map(|&(i, k)| (i, frames[i].detections[k].ray)).collect()),
+        );
+        centres = refine_centres(frames, &nav, &all, cfg);
+    }
+    (Vec::new(), centres)
+}
+
+/// A point of the bottom seen by several frames, as (frame, unit ray in {W}) observations: a shell's
+/// track, or a correspondence of the mosaic's registration.
+pub type Tie = Vec<(usize, V3)>;
+
+/// The ties of the mosaic's registration: for every registered pair (consecutive or across lanes) with
+/// enough inliers, a grid of pixels of the first frame mapped by the pair's homography into the second,
+/// both turned into rays. A homography is exact only for the plane it was fitted on, so a tie over
+/// relief is off by its parallax; the refinement weighs ties down by their residuals.
+pub fn registration_ties(
+    report: &mosaic::output::MosaicReport,
+    frames: &[Frame],
+    camera: &CameraModel,
+    min_inliers: usize,
+    across_lanes_only: bool,
+) -> Vec<Tie> {
+    let Some(reg) = &report.registration else {
+        return Vec::new();
+    };
+    // Placement index → frame index, by time.
+    let frame_at = |t: f64| {
+        let k = frames.partition_point(|f| f.pose.time < t - 1e-3);
+        (k < frames.len() && (frames[k].pose.time - t).abs() < 1e-3).then_some(k)
+    };
+    let idx: Vec<Option<usize>> = reg.placements.iter().map(|p| frame_at(p.time)).collect();
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let mut ties = Vec::new();
+    for pr in &reg.pairs {
+        if pr.inliers < min_inliers || (across_lanes_only && pr.kind == mosaic::PairKind::Consecutive) {
+            continue;
+        }
+        let (Some(Some(i)), Some(Some(j))) = (idx.get(pr.i), idx.get(pr.j)) else {
+            continue;
+        };
+        let hm = &pr.homography;
+        for gy in 0..4 {
+            for gx in 0..5 {
+                let (u, v) = (w * (0.1 + 0.2 * gx as f64), h * (0.125 + 0.25 * gy as f64));
+                let z = hm[6] * u + hm[7] * v + hm[8];
+                if z.abs() < 1e-9 {
+                    continue;
+                }
+                let uj = (hm[0] * u + hm[1] * v + hm[2]) / z;
+                let vj = (hm[3] * u + hm[4] * v + hm[5]) / z;
+                if !(uj > 20.0 && vj > 20.0 && uj < w - 20.0 && vj < h - 20.0) {
+                    continue;
+                }
+                let ray = |f: &Frame, u: f64, v: f64| {
+                    f.pose
+                        .ray((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)
+                };
+                ties.push(vec![(*i, ray(&frames[*i], u, v)), (*j, ray(&frames[*j], uj, vj))]);
+            }
+        }
+    }
+    ties
+}
+
+/// The frames' camera centres that best explain the ties (every ray through its tie's point), tied
+/// to the navigation: consecutive corrections differ by the navigation's relative error,
+/// [`MultiViewConfig::nav_step_sigma_m`] per √s, and each stays within
+/// [`MultiViewConfig::nav_abs_sigma_m`] of the navigation. Translations only (the heading's error,
+/// hundredths of a degree, moves a shell 0.45 m away by a tenth of a millimetre), so the problem is
+/// linear: each tie's point is eliminated (Schur complement) and the frames' corrections solved at
+/// once; ties whose rays miss their point by more than 3σ are dropped and the solve repeated.
+pub fn refine_centres(frames: &[Frame], nav: &[V3], ties: &[Tie], cfg: &MultiViewConfig) -> Vec<V3> {
+    let n = frames.len();
+    let mut corr: Vec<V3> = vec![[0.0; 3]; n];
+    let mut active: Vec<bool> = vec![true; ties.len()];
+    let m_of = |d: V3| -> [[f64; 3]; 3] {
+        std::array::from_fn(|r| std::array::from_fn(|c| f64::from(u8::from(r == c)) - d[r] * d[c]))
+    };
+    for _ in 0..4 {
+        let mut h = nalgebra::DMatrix::<f64>::zeros(3 * n, 3 * n);
+        let mut g = nalgebra::DVector::<f64>::zeros(3 * n);
+        let w = 1.0 / cfg.ray_sigma_m.powi(2);
+        for (tie, _) in ties.iter().zip(&active).filter(|(_, a)| **a) {
+            let ms: Vec<nalgebra::Matrix3<f64>> = tie
+                .iter()
+                .map(|(_, d)| nalgebra::Matrix3::from_fn(|r, c| w * m_of(*d)[r][c]))
+                .collect();
+            let a: nalgebra::Matrix3<f64> = ms.iter().sum();
+            let Some(ai) = a.try_inverse() else { continue };
+            let cs: Vec<nalgebra::Vector3<f64>> = tie
+                .iter()
+                .map(|(i, _)| nalgebra::Vector3::from(nav[*i]))
+                .collect();
+            // Q = diag(W M_k) − (W M_k) A⁻¹ (W M_l); normal equations Q (C + δ) = 0.
+            for (k, (ik, _)) in tie.iter().enumerate() {
+                for (l, (il, _)) in tie.iter().enumerate() {
+                    let mut q = -(ms[k] * ai * ms[l]);
+                    if k == l {
+                        q += ms[k];
+                    }
+                    let qc = q * cs[l];
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            h[(3 * ik + r, 3 * il + c)] += q[(r, c)];
+                        }
+                        g[3 * ik + r] -= qc[r];
+                    }
+                }
+            }
+        }
+        let w_abs = 1.0 / cfg.nav_abs_sigma_m.powi(2);
+        for i in 0..n {
+            for r in 0..3 {
+                h[(3 * i + r, 3 * i + r)] += w_abs;
+            }
+            if i + 1 < n {
+                let dt = (frames[i + 1].pose.time - frames[i].pose.time).abs().max(0.05);
+                let w = 1.0 / (cfg.nav_step_sigma_m.powi(2) * dt);
+                for r in 0..3 {
+                    let (a, b) = (3 * i + r, 3 * (i + 1) + r);
+                    h[(a, a)] += w;
+                    h[(b, b)] += w;
+                    h[(a, b)] -= w;
+                    h[(b, a)] -= w;
+                }
+            }
+        }
+        let Some(ch) = h.cholesky() else { break };
+        let x = ch.solve(&g);
+        corr = (0..n).map(|i| [x[3 * i], x[3 * i + 1], x[3 * i + 2]]).collect();
+        // Drop the ties the solution does not explain.
+        let mut dropped = 0;
+        for (tie, act) in ties.iter().zip(active.iter_mut()) {
+            if !*act {
+                continue;
+            }
+            let rays: Vec<(V3, V3)> = tie
+                .iter()
+                .map(|&(i, d)| (axpy(nav[i], 1.0, corr[i]), d))
+                .collect();
+            let bad = meet(&rays).is_none_or(|p| {
+                rays.iter()
+                    .any(|&(c, d)| ray_distance(p, c, d).0 > 3.0 * cfg.ray_sigma_m.max(cfg.tie_sigma_floor_m))
+            });
+            if bad {
+                *act = false;
+                dropped += 1;
+            }
+        }
+        if dropped == 0 {
+            break;
+        }
+    }
+    (0..n).map(|i| axpy(nav[i], 1.0, corr[i])).collect()
+}
+
+/// Tracks of (frame, detection): pairs of detections of frames close in time whose rays meet within
+/// `tol`, at a range and with a length and axis a shell can have, joined greedily, closest first.
+fn associate(frames: &[Frame], centres: &[V3], tol: f64, cfg: &MultiViewConfig) -> Vec<Vec<(usize, usize)>> {
+    let mut start = Vec::with_capacity(frames.len() + 1);
+    let mut n = 0;
+    for f in frames {
+        start.push(n);
+        n += f.detections.len();
+    }
+    start.push(n);
+    let frame_of: Vec<usize> = (0..frames.len())
+        .flat_map(|i| std::iter::repeat_n(i, frames[i].detections.len()))
+        .collect();
+    let det = |g: usize| &frames[frame_of[g]].detections[g - start[frame_of[g]]];
+    let axis_ok = |a: &FrameDetection, b: &FrameDetection, dyaw: f64| {
+        if a.aspect < 1.4 || b.aspect < 1.4 {
+            return true;
+        }
+        let mut d = (a.axis_rad - b.axis_rad - dyaw).rem_euclid(std::f64::consts::PI);
+        if d > std::f64::consts::FRAC_PI_2 {
+            d = std::f64::consts::PI - d;
+        }
+        d <= cfg.max_axis_diff_rad
+    };
+    let in_range = |r: f64| (cfg.range_m[0]..=cfg.range_m[1]).contains(&r);
+    // Candidate pairs (cost, g1, g2).
+    let mut pairs: Vec<(f64, usize, usize)> = (0..frames.len())
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let mut out = Vec::new();
+            for j in i + 1..frames.len() {
+                if (frames[j].pose.time - frames[i].pose.time).abs() > cfg.max_gap_s {
+                    continue;
+                }
+                let (ci, cj) = (centres[i], centres[j]);
+                if (ci[0] - cj[0]).hypot(ci[1] - cj[1]) > 2.0 * cfg.range_m[1] {
+                    continue;
+                }
+                // The camera turns with the yaw; an image axis turns the other way.
+                let dyaw = frames[j].pose.yaw - frames[i].pose.yaw;
+                for (a, da) in frames[i].detections.iter().enumerate() {
+                    for (b, db) in frames[j].detections.iter().enumerate() {
+                        let Some((dist, s, t)) = closest(ci, da.ray, cj, db.ray) else {
+                            continue;
+                        };
+                        if dist > tol || !in_range(s) || !in_range(t) {
+                            continue;
+                        }
+                        let (la, lb) = (da.angular_length * s, db.angular_length * t);
+                        if la.max(lb) > cfg.max_length_ratio * la.min(lb) {
+                            continue;
+                        }
+                        let l = (la * lb).sqrt();
+                        if !(cfg.length_m[0]..=cfg.length_m[1]).contains(&l) {
+                            continue;
+                        }
+                        if !axis_ok(da, db, -dyaw) {
+                            continue;
+                        }
+                        // Closer rays first; a length mismatch counts as a fraction of the tolerance.
+                        let cost = dist + 0.5 * tol * (la.max(lb) / la.min(lb) - 1.0);
+                        out.push((cost, start[i] + a, start[j] + b));
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut track_of: Vec<usize> = (0..n).collect();
+    let mut members: Vec<Vec<usize>> = (0..n).map(|g| vec![g]).collect();
+    let rays_of =
+        |m: &[usize]| -> Vec<(V3, V3)> { m.iter().map(|&g| (centres[frame_of[g]], det(g).ray)).collect() };
+    for &(_, g1, g2) in &pairs {
+        let (t1, t2) = (track_of[g1], track_of[g2]);
+        if t1 == t2 {
+            continue;
+        }
+        // One detection per frame.
+        let frames1: std::collections::HashSet<usize> = members[t1].iter().map(|&g| frame_of[g]).collect();
+        if members[t2].iter().any(|&g| frames1.contains(&frame_of[g])) {
+            continue;
+        }
+        let mut all = members[t1].clone();
+        all.extend_from_slice(&members[t2]);
+        let rays = rays_of(&all);
+        let Some(p) = meet(&rays) else { continue };
+        let ok = rays.iter().all(|&(c, d)| {
+            let (dist, s) = ray_distance(p, c, d);
+            dist <= tol && in_range(s)
+        });
+        if !ok {
+            continue;
+        }
+        let (keep, drop) = if members[t1].len() >= members[t2].len() {
+            (t1, t2)
+        } else {
+            (t2, t1)
+        };
+        let moved = std::mem::take(&mut members[drop]);
+        for &g in &moved {
+            track_of[g] = keep;
+        }
+        members[keep].extend(moved);
+    }
+    members
+        .into_iter()
+        .filter(|m| !m.is_empty())
+        .map(|m| {
+            m.into_iter()
+                .map(|g| (frame_of[g], g - start[frame_of[g]]))
+                .collect()
+        })
+        .collect()
+}
+
+/// Shells of the tracks seen by enough frames, placed by their rays; tracks closer than half a shell
+/// are one shell.
+fn shells_of(
+    frames: &[Frame],
+    centres: &[V3],
+    tracks: &[Vec<(usize, usize)>],
+    cfg: &MultiViewConfig,
+) -> Vec<Shell> {
+    let mut shells: Vec<Shell> = tracks
+        .iter()
+        .filter(|m| m.len() >= cfg.min_views.max(2))
+        .filter_map(|m| {
+            let rays: Vec<(V3, V3)> = m
+                .iter()
+                .map(|&(i, k)| (centres[i], frames[i].detections[k].ray))
+                .collect();
+            let p = meet(&rays)?;
+            let mut lengths: Vec<f64> = m
+                .iter()
+                .map(|&(i, k)| {
+                    let d = &frames[i].detections[k];
+                    d.angular_length * ray_distance(p, centres[i], d.ray).1
+                })
+                .collect();
+            lengths.sort_by(f64::total_cmp);
+            let res = (rays
+                .iter()
+                .map(|&(c, d)| ray_distance(p, c, d).0.powi(2))
+                .sum::<f64>()
+                / rays.len() as f64)
+                .sqrt();
+            Some(Shell {
+                position: p,
+                length_m: lengths[lengths.len() / 2],
+                views: m.len(),
+                residual_m: res,
+                strength: m.iter().map(|&(i, k)| frames[i].detections[k].strength).sum(),
+            })
+        })
+        .collect();
+    shells.sort_by(|a, b| b.views.cmp(&a.views).then(b.strength.total_cmp(&a.strength)));
+    let mut out: Vec<Shell> = Vec::new();
+    for s in shells {
+        if out
+            .iter()
+            .any(|k| norm(sub(k.position, s.position)) < 0.5 * k.length_m.min(s.length_m))
+        {
+            continue;
+        }
+        out.push(s);
+    }
+    out
+}
+
+/// Closest approach of two rays: (distance, range along the first, range along the second).
+fn closest(c1: V3, d1: V3, c2: V3, d2: V3) -> Option<(f64, f64, f64)> {
+    let w = sub(c1, c2);
+    let b = dot(d1, d2);
+    let den = 1.0 - b * b;
+    if den < 1e-9 {
+        return None;
+    }
+    let (d, e) = (dot(d1, w), dot(d2, w));
+    let s = (b * e - d) / den;
+    let t = (e - b * d) / den;
+    let p1 = axpy(c1, s, d1);
+    let p2 = axpy(c2, t, d2);
+    Some((norm(sub(p1, p2)), s, t))
+}
+
+/// The frames of a dive folder: `camera.toml`, the log's down-camera image events, `nav.csv`
+/// (smoothed navigation: `time,x,y,z,yaw`, yaw in degrees), each image detected.
+pub fn dive_frames(
+    dive: &std::path::Path,
+    cfg: &TargetConfig,
+    bands: &[[f64; 2]],
+    every: usize,
+) -> Result<(CameraModel, Vec<Frame>), crate::dive::ReportError> {
+    use crate::dive::ReportError;
+    let err = |path: &std::path::Path, reason: String| ReportError::File {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let cam_path = dive.join("camera.toml");
+    let text = std::fs::read_to_string(&cam_path).map_err(|e| err(&cam_path, e.to_string()))?;
+    let camera: CameraModel = toml::from_str(&text).map_err(|e| err(&cam_path, e.to_string()))?;
+    let nav = read_nav(&dive.join("nav.csv"))?;
+    let reader = dive_io::DiveReader::open(dive)?;
+    let mut events = Vec::new();
+    for m in reader.messages_on(&["image"])? {
+        if let types::Message::Image(e) = m?
+            && (e.camera == "down" || e.camera.is_empty())
+        {
+            events.push(e);
+        }
+    }
+    events.sort_by(|a, b| a.time.total_cmp(&b.time));
+    let events: Vec<_> = events.into_iter().step_by(every.max(1)).collect();
+    let frames: Vec<Result<Option<Frame>, ReportError>> = events
+        .par_iter()
+        .map(|e| {
+            let Some(pose) = nav.at(e.time) else {
+                return Ok(None);
+            };
+            let path = dive.join(&e.file);
+            let img = image::open(&path)
+                .map_err(|x| err(&path, x.to_string()))?
+                .into_luma8();
+            if (img.width(), img.height()) != (camera.width, camera.height) {
+                return Err(err(
+                    &path,
+                    format!(
+                        "{} × {} but camera.toml says {} × {}",
+                        img.width(),
+                        img.height(),
+                        camera.width,
+                        camera.height
+                    ),
+                ));
+            }
+            let gray: Vec<f32> = img.as_raw().iter().map(|&v| f32::from(v)).collect();
+            let detections =
+                detect_in_frame(&gray, &camera, &pose, cfg, bands).map_err(|x| err(&path, x.to_string()))?;
+            Ok(Some(Frame { pose, detections }))
+        })
+        .collect();
+    let mut out = Vec::new();
+    for f in frames {
+        if let Some(f) = f? {
+            out.push(f);
+        }
+    }
+    Ok((camera, out))
+}
+
+/// The smoothed navigation, interpolated linearly (yaw on the circle).
+pub struct NavTrack {
+    rows: Vec<[f64; 5]>,
+}
+
+impl NavTrack {
+    /// The pose at `t`, `None` outside the track.
+    pub fn at(&self, t: f64) -> Option<FramePose> {
+        let r = &self.rows;
+        if r.is_empty() || t < r[0][0] || t > r[r.len() - 1][0] {
+            return None;
+        }
+        let k = r.partition_point(|x| x[0] <= t).clamp(1, r.len() - 1);
+        let (a, b) = (r[k - 1], r[k]);
+        let f = if b[0] > a[0] {
+            (t - a[0]) / (b[0] - a[0])
+        } else {
+            0.0
+        };
+        let lerp = |i: usize| a[i] + f * (b[i] - a[i]);
+        let dy =
+            (b[4] - a[4] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        Some(FramePose {
+            time: t,
+            position: [lerp(1), lerp(2), lerp(3)],
+            yaw: a[4] + f * dy,
+        })
+    }
+}
+
+/// Reads `nav.csv` (`time,x,y,z,yaw`, yaw in degrees).
+pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportError> {
+    use crate::dive::ReportError;
+    let err = |reason: String| ReportError::File {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut rdr = csv::Reader::from_path(path).map_err(|e| err(e.to_string()))?;
+    let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
+    let cols: Vec<usize> = ["time", "x", "y", "z", "yaw"]
+        .iter()
+        .map(|n| {
+            headers
+                .iter()
+                .position(|h| h == *n)
+                .ok_or_else(|| err(format!("no `{n}` column")))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut rows = Vec::new();
+    for (line, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| err(e.to_string()))?;
+        let mut row = [0.0; 5];
+        for (k, &c) in cols.iter().enumerate() {
+            row[k] = rec
+                .get(c)
+                .and_then(|s| s.trim().parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    err(format!(
+                        "line {}: column `{}` is not a number",
+                        line + 2,
+                        &headers[c]
+                    ))
+                })?;
+        }
+        row[4] = row[4].to_radians();
+        rows.push(row);
+    }
+    rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    Ok(NavTrack { rows })
+}
+
+/// Reads `truth/targets.csv` with depth (`x,y,z`, {W}); `None` without truth.
+pub fn read_truth_3d(dive: &std::path::Path) -> Result<Option<Vec<V3>>, crate::dive::ReportError> {
+    use crate::dive::ReportError;
+    let path = dive.join("truth").join("targets.csv");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let err = |reason: String| ReportError::File {
+        path: path.clone(),
+        reason,
+    };
+    let mut rdr = csv::Reader::from_path(&path).map_err(|e| err(e.to_string()))?;
+    let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
+    let cols: Vec<usize> = ["x", "y", "z"]
+        .iter()
+        .map(|n| {
+            headers
+                .iter()
+                .position(|h| h == *n)
+                .ok_or_else(|| err(format!("no `{n}` column")))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut out = Vec::new();
+    for (line, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| err(e.to_string()))?;
+        let mut p = [0.0; 3];
+        for (k, &c) in cols.iter().enumerate() {
+            p[k] = rec
+                .get(c)
+                .and_then(|s| s.trim().parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    err(format!(
+                        "line {}: column `{}` is not a number",
+                        line + 2,
+                        &headers[c]
+                    ))
+                })?;
+        }
+        out.push(p);
+    }
+    Ok(Some(out))
+}
+
+/// How many frames see the {W} point `p` whole: inside the image by `margin_px` at least.
+pub fn views_of(frames: &[Frame], camera: &CameraModel, p: V3, margin_px: f64) -> usize {
+    frames
+        .iter()
+        .filter(|f| {
+            f.pose.project(camera, p).is_some_and(|(xn, yn)| {
+                let (u, v) = camera.project_normalised(xn, yn);
+                u >= margin_px
+                    && v >= margin_px
+                    && u <= camera.width as f64 - 1.0 - margin_px
+                    && v <= camera.height as f64 - 1.0 - margin_px
+            })
+        })
+        .count()
+}
+
+/// Shells against truth: one translation for the whole dive (the navigation's absolute error), found
+/// by [`crate::targets::consensus_offset`] on the strongest shells; the true shells counted are those
+/// that at least `min_views` frames saw whole (after the translation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MultiViewEvaluation {
+    /// Precision and recall.
+    pub score: crate::targets::Score,
+    /// Added to the shells to bring them onto truth, [north, east] m.
+    pub offset_m: [f64; 2],
+    /// True shells seen by enough frames.
+    pub truth_in_coverage: usize,
+    /// RMS horizontal error of the matched shells, m.
+    pub matched_rms_m: Option<f64>,
+}
+
+/// Scores `shells` against `truth` (see [`MultiViewEvaluation`]).
+pub fn evaluate_shells(
+    shells: &[Shell],
+    truth: &[V3],
+    frames: &[Frame],
+    camera: &CameraModel,
+    match_radius_m: f64,
+    search_radius_m: f64,
+    min_views: usize,
+) -> MultiViewEvaluation {
+    let mut order: Vec<usize> = (0..shells.len()).collect();
+    order.sort_by(|&a, &b| shells[b].strength.total_cmp(&shells[a].strength).then(a.cmp(&b)));
+    let strongest: Vec<[f64; 2]> = order
+        .iter()
+        .take(200)
+        .map(|&i| [shells[i].position[0], shells[i].position[1]])
+        .collect();
+    let t2: Vec<[f64; 2]> = truth.iter().map(|t| [t[0], t[1]]).collect();
+    let o = crate::targets::consensus_offset(&strongest, &t2, search_radius_m, match_radius_m)
+        .filter(|&(_, n)| n >= 3)
+        .map_or([0.0, 0.0], |(o, _)| o);
+    let f = 0.5 * (camera.fx + camera.fy);
+    let truth_in: Vec<[f64; 2]> = truth
+        .iter()
+        .filter(|t| {
+            let p = [t[0] - o[0], t[1] - o[1], t[2]];
+            // The shell's half-length (the longest) at its range, about 0.45 m.
+            views_of(frames, camera, p, 0.015 * f / 0.45) >= min_views
+        })
+        .map(|t| [t[0], t[1]])
+        .collect();
+    let aligned: Vec<[f64; 2]> = shells
+        .iter()
+        .map(|s| [s.position[0] + o[0], s.position[1] + o[1]])
+        .collect();
+    let pairs = crate::targets::match_pairs(&aligned, &truth_in, match_radius_m);
+    let rms = (!pairs.is_empty())
+        .then(|| (pairs.iter().map(|p| p.2 * p.2).sum::<f64>() / pairs.len() as f64).sqrt());
+    MultiViewEvaluation {
+        score: crate::targets::score(&aligned, &truth_in, match_radius_m),
+        offset_m: o,
+        truth_in_coverage: truth_in.len(),
+        matched_rms_m: rms,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rays_and_projection_agree() {
+        let cam = CameraModel::ictineu_downward();
+        let pose = FramePose {
+            time: 0.0,
+            position: [1.0, 2.0, 20.0],
+            yaw: 0.7,
+        };
+        let p = [1.1, 2.05, 20.6];
+        let (xn, yn) = pose.project(&cam, p).unwrap();
+        let c = pose.camera_centre(&cam);
+        let (d, s) = ray_distance(p, c, pose.ray(xn, yn));
+        assert!(d < 1e-12 && s > 0.0, "{d} {s}");
+    }
+
+    #[test]
+    fn two_views_of_points_at_several_heights_meet_at_them() {
+        let cam = CameraModel::ictineu_downward();
+        let poses = [0.0, 0.15, 0.3].map(|n| FramePose {
+            time: n * 5.0,
+            position: [n, 0.0, 24.3],
+            yaw: 0.05,
+        });
+        // Shells on the sediment and on a boulder top, 0.2 m below the camera.
+        let truth = [[0.1, 0.02, 25.0], [0.16, -0.05, 24.75], [0.2, 0.04, 24.75]];
+        let frames: Vec<Frame> = poses
+            .iter()
+            .map(|pose| Frame {
+                pose: *pose,
+                detections: truth
+                    .iter()
+                    .filter_map(|&p| {
+                        let (xn, yn) = pose.project(&cam, p)?;
+                        let range = norm(sub(p, pose.camera_centre(&cam)));
+                        Some(FrameDetection {
+                            pixel: [0.0, 0.0],
+                            ray: pose.ray(xn, yn),
+                            angular_length: 0.02 / range,
+                            axis_rad: 0.0,
+                            aspect: 1.0,
+                            strength: 1.0,
+                        })
+                    })
+                    .collect(),
+            })
+            .collect();
+        let shells = triangulate(&frames, &cam, &[], &MultiViewConfig::default());
+        assert_eq!(shells.len(), truth.len(), "{shells:?}");
+        for t in truth {
+            assert!(
+                shells
+                    .iter()
+                    .any(|s| norm(sub(s.position, t)) < 1e-6 && s.views == 3),
+                "{t:?}: {shells:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn ties_across_lanes_take_out_the_navigations_drift_between_them() {
+        // Two lanes 0.3 m apart flown north then south; the navigation is right on the first and 3 cm
+        // north, 2 cm east off on the second. Points of the bottom (flat, 0.45 m below the cameras) seen
+        // by frames of both lanes tie them.
+        let cam = CameraModel::ictineu_downward();
+        let mut frames = Vec::new();
+        let mut truth_centres = Vec::new();
+        for k in 0..12 {
+            let (lane, n) = if k < 6 {
+                (0.0, k as f64 * 0.15)
+            } else {
+                (0.3, (11 - k) as f64 * 0.15)
+            };
+            // The turn between the lanes takes half a minute, over which the navigation drifts.
+            let true_pose = FramePose {
+                time: if k < 6 { k as f64 } else { k as f64 + 30.0 },
+                position: [n, lane, 24.3],
+                yaw: 0.0,
+            };
+            truth_centres.push(true_pose.camera_centre(&cam));
+            let off = if k < 6 { [0.0, 0.0] } else { [0.03, 0.02] };
+            let nav_pose = FramePose {
+                position: [n + off[0], lane + off[1], 24.3],
+                ..true_pose
+            };
+            frames.push((
+                true_pose,
+                Frame {
+                    pose: nav_pose,
+                    detections: vec![],
+                },
+            ));
+        }
+        let mut ties = Vec::new();
+        for gn in 0..16 {
+            for ge in 0..8 {
+                let p = [-0.1 + gn as f64 * 0.06, -0.1 + ge as f64 * 0.07, 25.0];
+                let tie: Tie = frames
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, (t, _))| {
+                        let (xn, yn) = t.project(&cam, p)?;
+                        let (u, v) = cam.project_normalised(xn, yn);
+                        (u > 0.0 && v > 0.0 && u < 767.0 && v < 575.0).then(|| (i, t.ray(xn, yn)))
+                    })
+                    .collect();
+                if tie.len() >= 2 {
+                    ties.push(tie);
+                }
+            }
+        }
+        let frames: Vec<Frame> = frames.into_iter().map(|(_, f)| f).collect();
+        let nav: Vec<V3> = frames.iter().map(|f| f.pose.camera_centre(&cam)).collect();
+        let refined = refine_centres(&frames, &nav, &ties, &MultiViewConfig::default());
+        // The lanes agree again: the same offset for every frame (the absolute one stays free, pulled
+        // to the navigation's mean).
+        let err: Vec<V3> = refined
+            .iter()
+            .zip(&truth_centres)
+            .map(|(r, t)| sub(*r, *t))
+            .collect();
+        let before = nav.iter().zip(&truth_centres).map(|(r, t)| sub(*r, *t));
+        let spread = |e: &mut dyn Iterator<Item = V3>| {
+            let v: Vec<V3> = e.collect();
+            let m: V3 = std::array::from_fn(|c| v.iter().map(|x| x[c]).sum::<f64>() / v.len() as f64);
+            v.iter().map(|x| norm(sub(*x, m))).fold(0.0, f64::max)
+        };
+        let (s0, s1) = (spread(&mut before.into_iter()), spread(&mut err.iter().copied()));
+        assert!(
+            s0 > 0.015 && s1 < 0.002,
+            "spread before {s0}, after {s1}: {err:?}"
+        );
+    }
+}
