@@ -9,7 +9,7 @@
 //! together; all the pixels decide *where*.
 
 use crate::align::{AlignConfig, NavPrior, PairConstraint, align};
-use crate::direct::{DirectConfig, DirectPyramid, refine_direct_pyramids};
+use crate::direct::{DirectConfig, DirectPyramid, ShiftSearchConfig, refine_direct_pyramids, search_shift};
 use crate::features::{
     FeatureDetector, FeatureSet, GrayImage, NormaliseConfig, Surf, SurfConfig, Undistorter, load_gray,
     normalise_illumination, read_cache, write_cache,
@@ -80,8 +80,19 @@ pub struct RegisterConfig {
     pub gate_sigma: f64,
     /// … but at least this, pixels.
     pub gate_min_px: f64,
+    /// Dead-reckoning drift of the navigation, as a fraction of the distance travelled: two images taken
+    /// close together along the track are predicted relative to each other far better than their absolute
+    /// σ says (their errors are nearly the same), so their first gate uses this relative σ. 0 disables.
+    pub relative_drift: f64,
     /// Retry a failed gated pair without the gate.
     pub ungated_fallback: bool,
+    /// When features fail on a consecutive pair whose relative gate is at most `search_max_radius_px`,
+    /// search the shift by correlation around the navigation's prediction and refine it directly.
+    pub search_fallback: bool,
+    /// See `search_fallback`, pixels.
+    pub search_max_radius_px: f64,
+    /// The shift search.
+    pub shift_search: ShiftSearchConfig,
     /// Non-consecutive candidates need at least this predicted overlap (fraction of the smaller footprint).
     pub min_overlap: f64,
     /// Loop-detection / optimisation rounds, at most (§5.4).
@@ -112,7 +123,11 @@ impl Default for RegisterConfig {
             direct: DirectConfig::default(),
             gate_sigma: 3.0,
             gate_min_px: 40.0,
+            relative_drift: 0.05,
             ungated_fallback: true,
+            search_fallback: true,
+            search_max_radius_px: 64.0,
+            shift_search: ShiftSearchConfig::default(),
             min_overlap: 0.2,
             max_loop_iterations: 5,
             max_points_per_pair: 150,
@@ -360,6 +375,97 @@ pub enum PairFailure {
     /// The homography folds, flips or changes scale implausibly.
     #[error("implausible homography")]
     Implausible,
+    /// The correlation search found no unique, well-observed shift, or direct alignment did not confirm it.
+    #[error("no unique correlation peak (NCC {ncc:.2}, second {second:.2}, drop {drop:.2})")]
+    NoPeak {
+        /// Peak NCC.
+        ncc: f64,
+        /// Highest other local maximum.
+        second: f64,
+        /// Smallest fall of the NCC around the peak, fraction of the peak.
+        drop: f64,
+    },
+}
+
+/// Registers `a` to `b` without features: the shift around `gate`'s prediction (within its radius) that
+/// maximises the correlation, accepted only when unique and observed in every direction, then polished by
+/// direct alignment, which must accept it. The pair's correspondences are a grid of A's points in the
+/// overlap and their images under the result.
+pub fn register_pair_by_search(
+    a: &PreparedImage,
+    b: &PreparedImage,
+    gate: &Gate,
+    cfg: &RegisterConfig,
+) -> Result<PairRegistration, PairFailure> {
+    let levels = cfg.direct.levels.max(cfg.shift_search.level + 1);
+    let (Some(pa), Some(pb)) = (
+        DirectPyramid::from_u8(a.width, a.height, &a.pixels, levels),
+        DirectPyramid::from_u8(b.width, b.height, &b.pixels, levels),
+    ) else {
+        return Err(PairFailure::Implausible);
+    };
+    let no_peak = PairFailure::NoPeak {
+        ncc: f64::NAN,
+        second: f64::NAN,
+        drop: f64::NAN,
+    };
+    let sr = search_shift(&pa, &pb, &gate.homography, gate.radius_px, &cfg.shift_search).ok_or(no_peak)?;
+    if !sr.accepted {
+        return Err(PairFailure::NoPeak {
+            ncc: sr.ncc,
+            second: sr.second_ncc,
+            drop: sr.drop,
+        });
+    }
+    // The search is good to a level pixel; the prediction's small rotation and scale errors move A's
+    // corners a few pixels more.
+    let direct = DirectConfig {
+        max_corner_shift_px: cfg.direct.max_corner_shift_px + 2.0 * (1u32 << cfg.shift_search.level) as f64,
+        ..cfg.direct.clone()
+    };
+    let r = refine_direct_pyramids(&pa, &pb, &sr.homography, &direct);
+    if !r.accepted {
+        return Err(PairFailure::NoPeak {
+            ncc: sr.ncc,
+            second: sr.second_ncc,
+            drop: sr.drop,
+        });
+    }
+    let h = r.homography;
+    if !plausible(&h, a.width, a.height) {
+        return Err(PairFailure::Implausible);
+    }
+    // A faint texture pins the shift and rotation far better than the perspective terms, which move the
+    // image corners most: the correspondences are taken from the middle of both images only.
+    let (nx, ny) = (12, 9);
+    let inner = |p: [f64; 2], w: usize, hh: usize| {
+        p[0] >= 0.2 * w as f64 && p[1] >= 0.2 * hh as f64 && p[0] <= 0.8 * w as f64 && p[1] <= 0.8 * hh as f64
+    };
+    let points: Vec<Correspondence> = (0..ny)
+        .flat_map(|gy| (0..nx).map(move |gx| (gx, gy)))
+        .map(|(gx, gy)| {
+            [
+                (0.1 + 0.8 * (gx as f64 + 0.5) / nx as f64) * a.width as f64,
+                (0.1 + 0.8 * (gy as f64 + 0.5) / ny as f64) * a.height as f64,
+            ]
+        })
+        .map(|p| Correspondence {
+            a: p,
+            b: apply(&h, p),
+        })
+        .filter(|c| inner(c.a, a.width, a.height) && inner(c.b, b.width, b.height))
+        .collect();
+    if points.len() < cfg.min_inliers {
+        return Err(PairFailure::FewInliers(points.len()));
+    }
+    Ok(PairRegistration {
+        homography: h,
+        matches: 0,
+        inliers: points.len(),
+        rms_px: 0.0,
+        direct_refined: true,
+        points,
+    })
 }
 
 /// True when `h` maps A's frame to a convex quadrilateral of the same orientation and comparable area.
@@ -643,15 +749,43 @@ struct State<'a> {
     k_inv: Matrix3<f64>,
     current: Vec<Matrix3<f64>>,
     gsd: Vec<f64>,
+    /// Distance travelled from the first image to each image along the navigation, m.
+    path_m: Vec<f64>,
 }
 
 impl State<'_> {
-    /// Predicted homography i → j (pixels) from world_from_normalised placements, and a gate radius.
+    /// Predicted homography i → j (pixels) from world_from_normalised placements, and a gate radius from
+    /// the absolute σ of both positions.
     fn gate(&self, i: usize, j: usize, placements: &[Matrix3<f64>], cfg: &RegisterConfig) -> Option<Gate> {
+        self.gate_with(i, j, placements, cfg, false)
+    }
+
+    /// The gates to try for a pair predicted by the navigation, tightest first: the relative one (drift over
+    /// the path between the two images) when it is clearly tighter, then the absolute one.
+    fn nav_gates(&self, i: usize, j: usize, nav: &[Matrix3<f64>], cfg: &RegisterConfig) -> Vec<Option<Gate>> {
+        let abs = self.gate_with(i, j, nav, cfg, false);
+        let rel = self.gate_with(i, j, nav, cfg, true);
+        match (rel, abs) {
+            (Some(r), Some(a)) if r.radius_px < 0.8 * a.radius_px => vec![Some(r), Some(a)],
+            _ => vec![abs],
+        }
+    }
+
+    fn gate_with(
+        &self,
+        i: usize,
+        j: usize,
+        placements: &[Matrix3<f64>],
+        cfg: &RegisterConfig,
+        relative: bool,
+    ) -> Option<Gate> {
         let h = self.k * placements[j].try_inverse()? * placements[i] * self.k_inv;
         let (pi, pj) = (self.poses[i], self.poses[j]);
-        let sig_m =
+        let mut sig_m =
             (pi.sigma_north.max(pi.sigma_east).powi(2) + pj.sigma_north.max(pj.sigma_east).powi(2)).sqrt();
+        if relative {
+            sig_m = sig_m.min(cfg.relative_drift.max(0.0) * (self.path_m[j] - self.path_m[i]).abs());
+        }
         let half_diag = 0.5 * ((self.images[i].width.pow(2) + self.images[i].height.pow(2)) as f64).sqrt();
         let sig_px =
             (sig_m / self.gsd[i].min(self.gsd[j])).hypot((pi.sigma_yaw.hypot(pj.sigma_yaw)) * half_diag);
@@ -661,23 +795,24 @@ impl State<'_> {
         })
     }
 
+    /// Tries the gates in order; when all fail and `search` is given (a tight prediction), the
+    /// correlation search.
     fn try_pair(
         &self,
         i: usize,
         j: usize,
         gates: &[Option<Gate>],
+        search: Option<&Gate>,
         cfg: &RegisterConfig,
     ) -> Option<PairRegistration> {
         let seed = cfg.seed ^ ((i as u64) << 32 | j as u64);
-        let mut last = None;
         for g in gates {
-            match register_pair(&self.images[i], &self.images[j], g.as_ref(), cfg, seed) {
-                Ok(r) => return Some(r),
-                Err(e) => last = Some(e),
+            if let Ok(r) = register_pair(&self.images[i], &self.images[j], g.as_ref(), cfg, seed) {
+                return Some(r);
             }
         }
-        let _ = last;
-        None
+        let g = search.filter(|g| cfg.search_fallback && g.radius_px <= cfg.search_max_radius_px)?;
+        register_pair_by_search(&self.images[i], &self.images[j], g, cfg).ok()
     }
 }
 
@@ -782,6 +917,12 @@ pub fn register(
     let focal = 0.5 * (camera.fx + camera.fy);
     let gsd: Vec<f64> = poses.iter().map(|p| p.altitude_m / focal).collect();
     let nav: Vec<Matrix3<f64>> = priors.iter().map(|p| p.similarity).collect();
+    let path_m: Vec<f64> = std::iter::once(0.0)
+        .chain(poses.windows(2).scan(0.0, |d, w| {
+            *d += (w[1].north - w[0].north).hypot(w[1].east - w[0].east);
+            Some(*d)
+        }))
+        .collect();
     let mut st = State {
         poses,
         images: imgs,
@@ -790,6 +931,7 @@ pub fn register(
         k_inv,
         current: nav.clone(),
         gsd,
+        path_m,
     };
 
     // §5.1: consecutive pairs.
@@ -797,11 +939,12 @@ pub fn register(
     let cons: Vec<(usize, Option<PairRegistration>)> = (0..n.saturating_sub(1))
         .into_par_iter()
         .map(|i| {
-            let mut gates = vec![st.gate(i, i + 1, &nav, cfg)];
+            let mut gates = st.nav_gates(i, i + 1, &nav, cfg);
+            let tight = gates[0];
             if cfg.ungated_fallback {
                 gates.push(None);
             }
-            let r = st.try_pair(i, i + 1, &gates, cfg);
+            let r = st.try_pair(i, i + 1, &gates, tight.as_ref(), cfg);
             let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             progress(Progress {
                 stage: Stage::Consecutive,
@@ -855,9 +998,9 @@ pub fn register(
             .filter_map(|&(i, j)| {
                 let mut gates = vec![st.gate(i, j, &st.current, cfg)];
                 if cfg.ungated_fallback {
-                    gates.push(st.gate(i, j, &nav, cfg));
+                    gates.extend(st.nav_gates(i, j, &nav, cfg));
                 }
-                let r = st.try_pair(i, j, &gates, cfg);
+                let r = st.try_pair(i, j, &gates, None, cfg);
                 let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 progress(Progress {
                     stage,

@@ -20,6 +20,11 @@ pub struct SurfConfig {
     pub initial_step: usize,
     /// Minimum determinant-of-Hessian response (intensities normalised to about [0, 1]).
     pub hessian_threshold: f32,
+    /// When fewer than `min_features` pass `hessian_threshold` (a nearly uniform bottom: clear water over
+    /// smooth sediment, where the texture is faint but real), features down to this response are kept too.
+    pub hessian_floor: f32,
+    /// See `hessian_floor`.
+    pub min_features: usize,
     /// At most this many features per image, the strongest, spread over a grid.
     pub max_features: usize,
     /// Grid cells across and down used to spread the kept features (turbid images concentrate texture).
@@ -34,6 +39,8 @@ impl Default for SurfConfig {
             octaves: 4,
             initial_step: 2,
             hessian_threshold: 2e-4,
+            hessian_floor: 5e-5,
+            min_features: 500,
             max_features: 1000,
             spread_grid: [8, 6],
             upright: false,
@@ -198,10 +205,12 @@ impl FeatureDetector for Surf {
     fn name(&self) -> String {
         let c = &self.config;
         format!(
-            "surf64-o{}-s{}-t{:e}-n{}-g{}x{}-u{}",
+            "surf64-o{}-s{}-t{:e}-f{:e}-m{}-n{}-g{}x{}-u{}",
             c.octaves,
             c.initial_step,
             c.hessian_threshold,
+            c.hessian_floor,
+            c.min_features,
             c.max_features,
             c.spread_grid[0],
             c.spread_grid[1],
@@ -211,7 +220,12 @@ impl FeatureDetector for Surf {
 
     fn detect(&self, image: &GrayImage) -> FeatureSet {
         let ii = IntegralImage::new(image);
-        let mut kps = detect_keypoints(&ii, &self.config);
+        let cfg = &self.config;
+        let floor = cfg.hessian_floor.min(cfg.hessian_threshold);
+        let mut kps = detect_keypoints(&ii, cfg, floor);
+        if kps.iter().filter(|k| k.response > cfg.hessian_threshold).count() >= cfg.min_features {
+            kps.retain(|k| k.response > cfg.hessian_threshold);
+        }
         select_spread(&mut kps, image.width(), image.height(), &self.config);
         let mut descriptors = Vec::with_capacity(kps.len());
         for kp in &mut kps {
@@ -227,7 +241,7 @@ impl FeatureDetector for Surf {
     }
 }
 
-fn detect_keypoints(ii: &IntegralImage, cfg: &SurfConfig) -> Vec<Keypoint> {
+fn detect_keypoints(ii: &IntegralImage, cfg: &SurfConfig, threshold: f32) -> Vec<Keypoint> {
     let mut out = Vec::new();
     let step0 = cfg.initial_step.max(1);
     for o in 0..cfg.octaves {
@@ -248,7 +262,7 @@ fn detect_keypoints(ii: &IntegralImage, cfg: &SurfConfig) -> Vec<Keypoint> {
             for y in border..mid.height - border {
                 for x in border..mid.width - border {
                     let v = mid.at(x, y);
-                    if v <= cfg.hessian_threshold || !is_local_max(v, x, y, bot, mid, top) {
+                    if v <= threshold || !is_local_max(v, x, y, bot, mid, top) {
                         continue;
                     }
                     if let Some(kp) = interpolate(x, y, bot, mid, top) {
