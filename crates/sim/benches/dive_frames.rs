@@ -64,6 +64,7 @@ fn main() {
         cpu_s() - c0,
         w0.elapsed().as_secs_f64(),
     );
+    println!("  albedo cache {:.1} MB", fresh.albedo_cache_bytes() as f64 / 1e6);
     let (c0, w0) = (cpu_s(), Instant::now());
     for k in 0..frames {
         std::hint::black_box(r.render_albedo(&fresh, &pose(&fresh, k)));

@@ -202,6 +202,9 @@ impl Water {
                 let (d, _) = r.ray_w(frame, node_px(kv, h) * w + node_px(ku, w));
                 let mut t = [0f32; K + 1];
                 let mut acc = 0.0;
+                // exp(−c·s) at the step midpoints and ends, by one factor a step.
+                let step_t = self.transmittance(ds);
+                let (mut t_mid, mut t_end) = (self.transmittance(0.5 * ds), 1.0);
                 for (k, slot) in t.iter_mut().enumerate().skip(1) {
                     let s = (k as f64 - 0.5) * ds;
                     let x = frame.origin + d * s;
@@ -217,40 +220,40 @@ impl Water {
                         dl +=
                             l.intensity * prof / (rl * rl) * self.transmittance(rl) * self.phase(wl.dot(&d));
                     }
-                    acc += self.b * dl * self.transmittance(s) * ds;
-                    *slot = (acc + ambient_inf * (1.0 - self.transmittance(k as f64 * ds))) as f32;
+                    t_end *= step_t;
+                    acc += self.b * dl * t_mid * ds;
+                    t_mid *= step_t;
+                    *slot = (acc + ambient_inf * (1.0 - t_end)) as f32;
                 }
                 t
             })
             .collect();
         let inv_ds = (1.0 / ds) as f32;
-        let lookup = |t: &[f32; K + 1], rng: f32| -> f32 {
-            let x = (rng * inv_ds).min(K as f32);
-            let k = (x as usize).min(K - 1);
-            let f = x - k as f32;
-            t[k] + f * (t[k + 1] - t[k])
-        };
-        out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
-            let kv = (v / step).min(nv - 2);
-            let (v0, v1) = (node_px(kv, h), node_px(kv + 1, h));
-            let fv = if v1 > v0 {
-                (v - v0) as f32 / (v1 - v0) as f32
+        // Grid node and weight of a pixel coordinate along one axis (the same for every row or column).
+        let axis = |p: usize, n_nodes: usize, n_px: usize| {
+            let k = (p / step).min(n_nodes - 2);
+            let (p0, p1) = (node_px(k, n_px), node_px(k + 1, n_px));
+            let f = if p1 > p0 {
+                (p - p0) as f32 / (p1 - p0) as f32
             } else {
                 0.0
             };
-            for (u, o) in row.iter_mut().enumerate() {
-                let ku = (u / step).min(nu - 2);
-                let (u0, u1) = (node_px(ku, w), node_px(ku + 1, w));
-                let fu = if u1 > u0 {
-                    (u - u0) as f32 / (u1 - u0) as f32
-                } else {
-                    0.0
+            (k, f)
+        };
+        let columns: Vec<(usize, f32)> = (0..w).map(|u| axis(u, nu, w)).collect();
+        out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+            let (kv, fv) = axis(v, nv, h);
+            for ((o, &(ku, fu)), &rng) in row.iter_mut().zip(&columns).zip(&range[v * w..(v + 1) * w]) {
+                // One range position for the four tables around the pixel.
+                let x = (rng * inv_ds).min(K as f32);
+                let k = (x as usize).min(K - 1);
+                let f = x - k as f32;
+                let at = |node: usize| {
+                    let t = &tables[node];
+                    t[k] + f * (t[k + 1] - t[k])
                 };
-                let rng = range[v * w + u];
-                let b00 = lookup(&tables[kv * nu + ku], rng);
-                let b10 = lookup(&tables[kv * nu + ku + 1], rng);
-                let b01 = lookup(&tables[(kv + 1) * nu + ku], rng);
-                let b11 = lookup(&tables[(kv + 1) * nu + ku + 1], rng);
+                let (b00, b10) = (at(kv * nu + ku), at(kv * nu + ku + 1));
+                let (b01, b11) = (at((kv + 1) * nu + ku), at((kv + 1) * nu + ku + 1));
                 let a = b00 + fu * (b10 - b00);
                 let b = b01 + fu * (b11 - b01);
                 *o = a + fv * (b - a);

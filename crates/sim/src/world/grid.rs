@@ -225,7 +225,10 @@ impl HeightGrid {
             let hi = c[n] + s * (d[n] - c[n]);
             (lo + r * (hi - lo)) as f64
         };
-        Vector3::new(lerp2(0), lerp2(1), -1.0).normalize()
+        // One reciprocal square root and three products, not a norm and three divisions.
+        let (gx, gy) = (lerp2(0), lerp2(1));
+        let inv = 1.0 / (gx * gx + gy * gy + 1.0).sqrt();
+        Vector3::new(gx * inv, gy * inv, -inv)
     }
 
     /// The first point where the ray `origin + t·dir`, t in [0, t_max], meets the bottom (the bilinear
