@@ -255,7 +255,9 @@ impl HeightGrid {
         let (dx, dy, dz) = (dir.x * inv_cell, dir.y * inv_cell, dir.z);
         let (oz, ci, cj) = (origin.z, (self.ni - 1) as f64, (self.nj - 1) as f64);
 
-        // Clip to the slab between the shallowest and deepest point, and to the grid's footprint.
+        // Clip to the slab between the shallowest and deepest point, and to the grid's footprint (by the
+        // direction's reciprocals, which the walks below use too: three divisions a ray, not eight).
+        let ray = Ray::new(ox, oy, oz, dx, dy, dz);
         let (mut t0, mut t1) = (t_lo.max(0.0), t_max);
         if dz.abs() < 1e-12 {
             if oz < self.min_depth || oz > self.max_depth {
@@ -263,19 +265,20 @@ impl HeightGrid {
             }
         } else {
             // Padded by a micrometre so a flat bottom (min = max) still leaves an interval to search.
-            let ta = (self.min_depth - 1e-6 - oz) / dz;
-            let tb = (self.max_depth + 1e-6 - oz) / dz;
+            let idz = 1.0 / dz;
+            let ta = (self.min_depth - 1e-6 - oz) * idz;
+            let tb = (self.max_depth + 1e-6 - oz) * idz;
             t0 = t0.max(ta.min(tb));
             t1 = t1.min(ta.max(tb));
         }
-        for (o, d, hi) in [(ox, dx, ci), (oy, dy, cj)] {
+        for (o, d, id, hi) in [(ox, dx, ray.idx, ci), (oy, dy, ray.idy, cj)] {
             if d.abs() < 1e-15 {
                 if o < 0.0 || o > hi {
                     return None;
                 }
             } else {
-                let ta = (0.0 - o) / d;
-                let tb = (hi - o) / d;
+                let ta = (0.0 - o) * id;
+                let tb = (hi - o) * id;
                 t0 = t0.max(ta.min(tb));
                 t1 = t1.min(ta.max(tb));
             }
@@ -284,7 +287,6 @@ impl HeightGrid {
             return None;
         }
 
-        let ray = Ray::new(ox, oy, oz, dx, dy, dz);
         if t_lo > 0.0 {
             // Cell by cell from the bound; past CELL_WALK cells the hierarchy takes over where this left.
             const CELL_WALK: usize = 12;
@@ -511,6 +513,7 @@ impl Ray {
 
 /// The crossing of f from negative at `ta` to non-negative at `tb`: the quadratic's root in the interval,
 /// polished by a few bisection steps if rounding put it outside.
+#[inline]
 fn root_in(f: impl Fn(f64) -> f64, ta: f64, tb: f64, f0: f64, f1: f64, f2: f64) -> f64 {
     let candidate = if f2.abs() < 1e-12 * (f1.abs() + 1e-30) {
         -f0 / f1
