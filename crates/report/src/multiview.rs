@@ -20,10 +20,22 @@
 //!    tolerance of the track's least-squares point.
 //! 3. **Placement**: the track's point minimises the squared distances to its rays; tracks whose points
 //!    are closer than half a shell are one shell (a track split by a missed detection).
+//! 4. **Poses** ([`refine_centres`]): the smoothed navigation is right to decimetres absolutely and to
+//!    about 4 mm horizontally (1 cm with depth) between frames a second apart, and its error drifts by
+//!    2–5 cm from lane to lane — a shell is 1–3 cm long. The frames' camera centres are refined on the
+//!    shells' tracks and on ties from the mosaic's registration ([`registration_ties`]: a grid of pixels
+//!    of each registered pair mapped by the pair's homography, consecutive and across lanes), every ray
+//!    through its tie's point, consecutive corrections held to the navigation's relative error: linear
+//!    least squares with the points eliminated. Then the shells are associated again with the fine
+//!    tolerance.
 //!
-//! The frames' poses come from the smoothed navigation (DVL-relative motion is millimetre-accurate over
-//! the seconds a shell stays in view; the absolute offset of the acoustic navigation is one translation
-//! for the whole dive, removed by the scoring like the mosaic's).
+//! Measured on the 270 s demo dive (`crates/report/tests/targets_multiview.rs`), one translation for the
+//! whole dive removed: precision 0.51, recall 0.48 of the 198 true shells seen by two frames or more
+//! (the mosaic's count: 0.37 / 0.36 with a translation per unlinked part). Navigation alone: 0.38 / 0.39;
+//! the simulator's true poses: 0.77 / 0.74 (what the per-frame detection and the association leave).
+//! What is left is mostly the along-track component of the frames' positions: the ties fix the lanes
+//! across (east error within ±3 mm over the dive) but not along (±1.6 cm), where a tie's depth and the
+//! baseline trade off and the vehicle's pitch, which the navigation does not give, tilts the rays.
 
 use crate::targets::{Detection, Raster, TargetConfig, TargetError, detect};
 use rayon::prelude::*;
