@@ -82,7 +82,8 @@ pub struct RegisterConfig {
     pub gate_min_px: f64,
     /// Dead-reckoning drift of the navigation, as a fraction of the distance travelled: two images taken
     /// close together along the track are predicted relative to each other far better than their absolute
-    /// σ says (their errors are nearly the same), so their first gate uses this relative σ. 0 disables.
+    /// σ says (their errors are nearly the same), so when the absolute gate fails they are tried with this
+    /// relative σ. 0 disables.
     pub relative_drift: f64,
     /// Retry a failed gated pair without the gate.
     pub ungated_fallback: bool,
@@ -760,13 +761,14 @@ impl State<'_> {
         self.gate_with(i, j, placements, cfg, false)
     }
 
-    /// The gates to try for a pair predicted by the navigation, tightest first: the relative one (drift over
-    /// the path between the two images) when it is clearly tighter, then the absolute one.
+    /// The gates to try for a pair predicted by the navigation: the absolute one, then, when it is clearly
+    /// tighter, the relative one (drift over the path between the two images). The tight gate comes second
+    /// so that a pair the absolute gate registers is registered exactly as without it.
     fn nav_gates(&self, i: usize, j: usize, nav: &[Matrix3<f64>], cfg: &RegisterConfig) -> Vec<Option<Gate>> {
         let abs = self.gate_with(i, j, nav, cfg, false);
         let rel = self.gate_with(i, j, nav, cfg, true);
         match (rel, abs) {
-            (Some(r), Some(a)) if r.radius_px < 0.8 * a.radius_px => vec![Some(r), Some(a)],
+            (Some(r), Some(a)) if r.radius_px < 0.8 * a.radius_px => vec![Some(a), Some(r)],
             _ => vec![abs],
         }
     }
@@ -940,7 +942,7 @@ pub fn register(
         .into_par_iter()
         .map(|i| {
             let mut gates = st.nav_gates(i, i + 1, &nav, cfg);
-            let tight = gates[0];
+            let tight = gates.last().copied().flatten();
             if cfg.ungated_fallback {
                 gates.push(None);
             }
