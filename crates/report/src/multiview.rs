@@ -803,16 +803,18 @@ impl NavTrack {
     }
 }
 
-/// Reads `nav.csv` (`time,x,y,z,yaw`, yaw in degrees).
-pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportError> {
-    use crate::dive::ReportError;
-    let err = |reason: String| ReportError::File {
+/// The named numeric columns of a CSV file, row by row; the error names the file, the line and the column.
+fn read_columns<const N: usize>(
+    path: &std::path::Path,
+    names: [&str; N],
+) -> Result<Vec<[f64; N]>, crate::dive::ReportError> {
+    let err = |reason: String| crate::dive::ReportError::File {
         path: path.to_path_buf(),
         reason,
     };
     let mut rdr = csv::Reader::from_path(path).map_err(|e| err(e.to_string()))?;
     let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
-    let cols: Vec<usize> = ["time", "x", "y", "z", "yaw"]
+    let cols: Vec<usize> = names
         .iter()
         .map(|n| {
             headers
@@ -824,7 +826,7 @@ pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportE
     let mut rows = Vec::new();
     for (line, rec) in rdr.records().enumerate() {
         let rec = rec.map_err(|e| err(e.to_string()))?;
-        let mut row = [0.0; 5];
+        let mut row = [0.0; N];
         for (k, &c) in cols.iter().enumerate() {
             row[k] = rec
                 .get(c)
@@ -838,8 +840,16 @@ pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportE
                     ))
                 })?;
         }
-        row[4] = row[4].to_radians();
         rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// Reads `nav.csv` (`time,x,y,z,yaw`, yaw in degrees).
+pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportError> {
+    let mut rows = read_columns(path, ["time", "x", "y", "z", "yaw"])?;
+    for row in &mut rows {
+        row[4] = row[4].to_radians();
     }
     rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
     Ok(NavTrack { rows })
@@ -847,46 +857,11 @@ pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportE
 
 /// Reads `truth/targets.csv` with depth (`x,y,z`, {W}); `None` without truth.
 pub fn read_truth_3d(dive: &std::path::Path) -> Result<Option<Vec<V3>>, crate::dive::ReportError> {
-    use crate::dive::ReportError;
     let path = dive.join("truth").join("targets.csv");
     if !path.exists() {
         return Ok(None);
     }
-    let err = |reason: String| ReportError::File {
-        path: path.clone(),
-        reason,
-    };
-    let mut rdr = csv::Reader::from_path(&path).map_err(|e| err(e.to_string()))?;
-    let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
-    let cols: Vec<usize> = ["x", "y", "z"]
-        .iter()
-        .map(|n| {
-            headers
-                .iter()
-                .position(|h| h == *n)
-                .ok_or_else(|| err(format!("no `{n}` column")))
-        })
-        .collect::<Result<_, _>>()?;
-    let mut out = Vec::new();
-    for (line, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| err(e.to_string()))?;
-        let mut p = [0.0; 3];
-        for (k, &c) in cols.iter().enumerate() {
-            p[k] = rec
-                .get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    err(format!(
-                        "line {}: column `{}` is not a number",
-                        line + 2,
-                        &headers[c]
-                    ))
-                })?;
-        }
-        out.push(p);
-    }
-    Ok(Some(out))
+    read_columns(&path, ["x", "y", "z"]).map(Some)
 }
 
 /// How many frames see the {W} point `p` whole: inside the image by `margin_px` at least.
