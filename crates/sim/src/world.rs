@@ -84,12 +84,11 @@ pub struct SeabedConfig {
     pub texture: TextureConfig,
     /// Zebra-mussel colonies.
     pub mussels: MusselConfig,
-    /// Finest texel of the camera's albedo cache, m. Default 0.0007: a pixel of the downward camera
-    /// covers 0.68 mm of bottom from the survey's 0.45 m, so it resolves detail down to a period of
-    /// 1.4 mm, which is what texels at that spacing carry (each holds the albedo band-limited to its
-    /// spacing). A finer texel adds nothing the camera can see from there, and costs twice the texels to
-    /// fill (the trilinear blend would even mix in the coarser level); nearer the bottom the texture is
-    /// magnified, as it is with any finite texel.
+    /// Finest texel of the camera's albedo cache, m. Default 0.0005: a pixel of the downward camera
+    /// covers 0.68 mm of bottom from the survey's 0.45 m. A 0.7 mm texel was tried (half the texels,
+    /// the demo dive 10% faster to simulate) and made the images measurably poorer for the mosaic: on the
+    /// demo, geometry against truth 15.6 px RMS instead of 13.9, pairwise transfer error 1.67 px instead
+    /// of 1.54 (the trilinear blend then leans on the 1.4 mm level at the image edges).
     pub cache_texel_m: f64,
     /// Memory the camera's albedo cache may hold, MiB. Default 2048 (a 6 × 3 m survey uses ~300);
     /// beyond it texels are recomputed per query: slower, same pictures.
@@ -166,7 +165,7 @@ impl Default for SeabedConfig {
             relief: ReliefConfig::default(),
             texture: TextureConfig::default(),
             mussels: MusselConfig::default(),
-            cache_texel_m: 0.0007,
+            cache_texel_m: 0.0005,
             cache_memory_mib: 2048.0,
         }
     }
