@@ -411,12 +411,13 @@ pub fn register_pair_by_search(
         drop: f64::NAN,
     };
     let sr = search_shift(&pa, &pb, &gate.homography, gate.radius_px, &cfg.shift_search).ok_or(no_peak)?;
+    let rejected = || PairFailure::NoPeak {
+        ncc: sr.ncc,
+        second: sr.second_ncc,
+        drop: sr.drop,
+    };
     if !sr.accepted {
-        return Err(PairFailure::NoPeak {
-            ncc: sr.ncc,
-            second: sr.second_ncc,
-            drop: sr.drop,
-        });
+        return Err(rejected());
     }
     // The search is good to a level pixel; the prediction's small rotation and scale errors move A's
     // corners a few pixels more.
@@ -426,11 +427,7 @@ pub fn register_pair_by_search(
     };
     let r = refine_direct_pyramids(&pa, &pb, &sr.homography, &direct);
     if !r.accepted {
-        return Err(PairFailure::NoPeak {
-            ncc: sr.ncc,
-            second: sr.second_ncc,
-            drop: sr.drop,
-        });
+        return Err(rejected());
     }
     let h = r.homography;
     if !plausible(&h, a.width, a.height) {

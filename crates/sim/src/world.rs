@@ -85,10 +85,11 @@ pub struct SeabedConfig {
     /// Zebra-mussel colonies.
     pub mussels: MusselConfig,
     /// Finest texel of the camera's albedo cache, m. Default 0.0005: a pixel of the downward camera
-    /// covers 0.68 mm of bottom from the survey's 0.45 m. A 0.7 mm texel was tried (half the texels,
-    /// the demo dive 10% faster to simulate) and made the images measurably poorer for the mosaic: on the
-    /// demo, geometry against truth 15.6 px RMS instead of 13.9, pairwise transfer error 1.67 px instead
-    /// of 1.54 (the trilinear blend then leans on the 1.4 mm level at the image edges).
+    /// covers 0.68 mm of bottom from the survey's 0.45 m. A 0.7 mm texel was tried: the 600 s mequinenza
+    /// dive was no faster (87.9 s against 88.0 s wall; 239 MB against 362 MB peak) and the images were
+    /// measurably poorer for the mosaic: on the demo, geometry against truth 15.6 px RMS instead of 13.9,
+    /// pairwise transfer error 1.67 px instead of 1.54 (the trilinear blend then leans on the 1.4 mm
+    /// level at the image edges).
     pub cache_texel_m: f64,
     /// Memory the camera's albedo cache may hold, MiB. Default 2048 (a 6 × 3 m survey uses ~300);
     /// beyond it texels are recomputed per query: slower, same pictures.

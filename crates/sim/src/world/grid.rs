@@ -369,8 +369,8 @@ impl HeightGrid {
     /// second. `None` where the bundle points up or its footprint leaves the grid (cast those rays whole).
     ///
     /// The footprint of the bundle between two depths is a box; the bottom under the box has a shallowest
-    /// and a deepest point, which narrow the depths, which shrink the box. Iterated on the blocks' bounds
-    /// and then on the nodes (a bilinear patch lies between its corners), it converges in a few rounds to
+    /// and a deepest point, which narrow the depths, which shrink the box. Iterated on the super-blocks'
+    /// bounds, the blocks', then the nodes (a bilinear patch lies between its corners), it converges in a few rounds to
     /// the relief the bundle can actually reach, so each pixel's ray starts within centimetres of its hit.
     pub fn bundle_bounds(
         &self,
