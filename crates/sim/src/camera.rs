@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use types::{CameraModel, TruthPose};
 
-use crate::world::{RayHit, Seabed};
+use crate::world::Seabed;
 
 /// The vehicle's pose in {W} when the picture is taken; the camera's mounting comes from
 /// [`CameraModel::offset_m`] and its axes from [`CameraModel`]'s documentation (optical axis {V} +z,
@@ -192,6 +192,10 @@ pub struct RenderConfig {
     pub max_range_m: f64,
     /// Spacing of the coarse rays that sample the backscatter veil, pixels.
     pub veil_grid_px: u32,
+    /// Cast exactly only every second pixel's ray in each direction where the bottom is smooth, and take
+    /// the others' hit point, normal, range and lighting from those four (see [`Renderer::trace_band`]);
+    /// every pixel still reads its own albedo. On by default (about 3× fewer rays); off casts every ray.
+    pub ray_lattice: bool,
 }
 
 impl Default for WaterConfig {
@@ -274,6 +278,7 @@ impl RenderConfig {
             shadows: false,
             max_range_m: 6.0,
             veil_grid_px: 16,
+            ray_lattice: true,
         }
     }
 
@@ -413,6 +418,67 @@ pub struct LinearImage {
     pub range_m: Vec<f32>,
 }
 
+/// Where one pixel's ray met the bottom, and how that point is lit.
+#[derive(Debug, Clone, Copy)]
+struct Hit {
+    /// The point in {W}.
+    p: Vector3<f64>,
+    /// The bottom's unit normal there (upwards, −z).
+    n: Vector3<f64>,
+    /// Distance from the camera, m.
+    t: f64,
+    /// Irradiance from the spots and daylight times the transmittance of the way back to the camera
+    /// (`water::Water::irradiance`); 0 for albedo-only renders.
+    e: f64,
+}
+
+impl Hit {
+    /// The mean of the lattice hits around a pixel of angular size `pix`, if they are coherent (see
+    /// [`Renderer::trace_band`]): all hit, inside a box of 4 × 2 footprints, the footprint being the
+    /// nearest hit's range times `pix`.
+    ///
+    /// The mean normal is not renormalised: neighbours two pixels apart on a smooth surface differ by
+    /// a few degrees at most, which shortens it by under 0.1 %.
+    #[inline]
+    fn coherent_mean<const N: usize>(near: [&Option<Hit>; N], pix: f64) -> Option<Hit> {
+        let mut hits = [Hit {
+            p: Vector3::zeros(),
+            n: Vector3::zeros(),
+            t: 0.0,
+            e: 0.0,
+        }; N];
+        for (h, n) in hits.iter_mut().zip(near) {
+            *h = (*n)?;
+        }
+        let (mut lo, mut hi) = (hits[0].p, hits[0].p);
+        let mut t_min = hits[0].t;
+        for h in &hits[1..] {
+            for a in 0..3 {
+                lo[a] = lo[a].min(h.p[a]);
+                hi[a] = hi[a].max(h.p[a]);
+            }
+            t_min = t_min.min(h.t);
+        }
+        let box_m = 8.0 * t_min * pix;
+        if hi.x - lo.x > box_m || hi.y - lo.y > box_m || hi.z - lo.z > box_m {
+            return None;
+        }
+        let k = 1.0 / N as f64;
+        let mut m = hits[0];
+        for h in &hits[1..] {
+            m.p += h.p;
+            m.n += h.n;
+            m.t += h.t;
+            m.e += h.e;
+        }
+        m.p *= k;
+        m.n *= k;
+        m.t *= k;
+        m.e *= k;
+        Some(m)
+    }
+}
+
 /// Per-image geometry in {W}.
 struct Frame {
     origin: Vector3<f64>,
@@ -519,48 +585,135 @@ impl Renderer {
         )
     }
 
-    /// Casts the rays of image rows `v0..v0 + rows` tile by tile and calls `hit(k, dir, pixel_angle, hit)`
-    /// for each that meets the bottom, `k` the pixel's index inside the band. The rays of a tile are a
-    /// thin bundle: the depths its relief spans (see [`Seabed::bundle_depth_bounds`]) tell each ray where
-    /// to start looking, so a ray walks a cell or two instead of the hierarchy from the camera down.
-    fn cast_band(
+    /// Traces image rows `v0..v0 + rows` (`v0` even) and calls `out(k, dir, pixel_angle, hit)` for each
+    /// pixel whose ray meets the bottom, `k` the pixel's index inside the band; `light(p, n, t)` gives a
+    /// hit's lighting ([`Hit::e`]).
+    ///
+    /// The rays of each 8×8 tile are a thin bundle: the depths its relief spans (see
+    /// [`Seabed::bundle_depth_bounds`]) tell each ray where to start looking, so a ray walks a cell or two
+    /// instead of the hierarchy from the camera down.
+    ///
+    /// With `ray_lattice`, only the pixels of even row and column are cast first. A pixel between lattice
+    /// pixels takes the mean of their hits when they are *coherent*: all met the bottom, within a box of
+    /// four nominal footprints of their spacing (the hit points of two pixels two apart lie two
+    /// footprints apart on a surface facing the camera, eight at the 75° incidence where shading clamps).
+    /// The relief is a continuous height field of centimetre cells, so a surface that met neither
+    /// neighbour's ray cannot cut between them within millimetres of both hits: the pixel's own hit
+    /// lies between theirs, and linear interpolation misses it by the surface's curvature over two
+    /// footprints (hundredths of a pixel on the simulator's relief). Any other pixel — beside an occluding
+    /// edge, a miss, a steep wall, a grid as fine as the footprint — is cast exactly. Lighting is smooth
+    /// in position and normal, so it is interpolated too, except with cast shadows, whose edges are not.
+    fn trace_band(
         &self,
         seabed: &Seabed,
         frame: &Frame,
         v0: usize,
         rows: usize,
-        mut hit: impl FnMut(usize, &Vector3<f64>, f64, RayHit),
+        light: impl Fn(&Vector3<f64>, &Vector3<f64>, f64) -> f64,
+        mut out: impl FnMut(usize, &Vector3<f64>, f64, &Hit),
     ) {
-        let w = self.camera.width as usize;
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let o = frame.origin;
-        let mut tile: Vec<(usize, Vector3<f64>, f64)> = Vec::with_capacity(TILE_PX * TILE_PX);
-        for u0 in (0..w).step_by(TILE_PX) {
-            tile.clear();
-            let (mut sx, mut sy) = (
-                [f64::INFINITY, f64::NEG_INFINITY],
-                [f64::INFINITY, f64::NEG_INFINITY],
-            );
-            let mut down = true;
-            for dv in 0..rows {
-                for u in u0..(u0 + TILE_PX).min(w) {
-                    let (d, pix) = self.ray_w(frame, (v0 + dv) * w + u);
-                    down &= d.z > 1e-6;
-                    let (mx, my) = (d.x / d.z, d.y / d.z);
-                    sx = [sx[0].min(mx), sx[1].max(mx)];
-                    sy = [sy[0].min(my), sy[1].max(my)];
-                    tile.push((dv * w + u, d, pix));
+        let lattice = self.cfg.ray_lattice;
+        // The band's last odd row is interpolated towards the next band's first row.
+        let rows_ext = if lattice { (rows + 1).min(h - v0) } else { rows };
+        let tops: Vec<Option<f64>> = (0..w)
+            .step_by(TILE_PX)
+            .map(|u0| {
+                let (mut sx, mut sy) = (
+                    [f64::INFINITY, f64::NEG_INFINITY],
+                    [f64::INFINITY, f64::NEG_INFINITY],
+                );
+                let mut down = true;
+                for v in v0..v0 + rows_ext {
+                    for u in u0..(u0 + TILE_PX).min(w) {
+                        let d = self.ray_w(frame, v * w + u).0;
+                        down &= d.z > 1e-6;
+                        let (mx, my) = (d.x / d.z, d.y / d.z);
+                        sx = [sx[0].min(mx), sx[1].max(mx)];
+                        sy = [sy[0].min(my), sy[1].max(my)];
+                    }
+                }
+                if down {
+                    seabed.bundle_depth_bounds(&o, sx, sy).map(|b| b.0)
+                } else {
+                    None
+                }
+            })
+            .collect();
+        let cast = |u: usize, d: &Vector3<f64>| {
+            // A micrometre shallower than the bound, so rounding never starts a ray past its hit.
+            let t_lo = tops[u / TILE_PX].map_or(0.0, |z| ((z - 1e-6 - o.z) / d.z).max(0.0));
+            seabed
+                .intersect_ray_after(&o, d, t_lo, self.cfg.max_range_m)
+                .map(|hit| {
+                    let p = hit.point;
+                    let n = seabed.normal_at(p.x, p.y);
+                    Hit {
+                        p,
+                        n,
+                        t: hit.t,
+                        e: light(&p, &n, hit.t),
+                    }
+                })
+        };
+        if !lattice {
+            for v in v0..v0 + rows {
+                for u in 0..w {
+                    let (d, pix) = self.ray_w(frame, v * w + u);
+                    if let Some(hit) = cast(u, &d) {
+                        out((v - v0) * w + u, &d, pix, &hit);
+                    }
                 }
             }
-            let top = if down {
-                seabed.bundle_depth_bounds(&o, sx, sy).map(|b| b.0)
-            } else {
-                None
-            };
-            for (k, d, pix) in &tile {
-                // A micrometre shallower than the bound, so rounding never starts a ray past its hit.
-                let t_lo = top.map_or(0.0, |z| ((z - 1e-6 - o.z) / d.z).max(0.0));
-                if let Some(h) = seabed.intersect_ray_after(&o, d, t_lo, self.cfg.max_range_m) {
-                    hit(*k, d, *pix, h);
+            return;
+        }
+        let lw = w.div_ceil(2);
+        let grid: Vec<Option<Hit>> = (v0..v0 + rows_ext)
+            .step_by(2)
+            .flat_map(|v| (0..w).step_by(2).map(move |u| (u, v)))
+            .map(|(u, v)| cast(u, &self.ray_w(frame, v * w + u).0))
+            .collect();
+        for v in v0..v0 + rows {
+            let odd_v = v % 2 == 1;
+            // The lattice rows at or above and below this row.
+            let (above, below) = ((v - v0) / 2 * lw, ((v - v0) / 2 + 1) * lw);
+            let no_row_below = odd_v && v + 1 >= v0 + rows_ext;
+            for u in 0..w {
+                let (d, pix) = self.ray_w(frame, v * w + u);
+                let odd_u = u % 2 == 1;
+                let c = u / 2;
+                let mean = match (odd_u, odd_v) {
+                    (false, false) => {
+                        if let Some(hit) = &grid[above + c] {
+                            out((v - v0) * w + u, &d, pix, hit);
+                        }
+                        continue;
+                    }
+                    _ if no_row_below || (odd_u && u + 1 >= w) => None,
+                    (true, false) => Hit::coherent_mean([&grid[above + c], &grid[above + c + 1]], pix),
+                    (false, true) => Hit::coherent_mean([&grid[above + c], &grid[below + c]], pix),
+                    (true, true) => Hit::coherent_mean(
+                        [
+                            &grid[above + c],
+                            &grid[above + c + 1],
+                            &grid[below + c],
+                            &grid[below + c + 1],
+                        ],
+                        pix,
+                    ),
+                };
+                let hit = match mean {
+                    Some(mut hit) => {
+                        if self.cfg.shadows {
+                            hit.e = light(&hit.p, &hit.n, hit.t);
+                        }
+                        Some(hit)
+                    }
+                    None => cast(u, &d),
+                };
+                if let Some(hit) = hit {
+                    out((v - v0) * w + u, &d, pix, &hit);
                 }
             }
         }
@@ -591,18 +744,16 @@ impl Renderer {
             .zip(range.par_chunks_mut(w * TILE_PX))
             .enumerate()
             .for_each(|(band, (sband, rband))| {
-                self.cast_band(
+                self.trace_band(
                     seabed,
                     &frame,
                     band * TILE_PX,
                     sband.len() / w,
+                    |p, n, t| water.irradiance(seabed, &frame.lights, p, n, self.cfg.shadows, t),
                     |k, d, pix, hit| {
-                        let p = hit.point;
-                        let n = seabed.normal_at(p.x, p.y);
-                        let cos_view = (-n.dot(d)).max(0.25);
-                        let albedo = seabed.albedo_sampled(p.x, p.y, hit.t * pix / cos_view);
-                        let e = water.irradiance(seabed, &frame.lights, &p, &n, self.cfg.shadows, hit.t);
-                        sband[k] = (albedo / std::f64::consts::PI * e) as f32;
+                        let cos_view = (-hit.n.dot(d)).max(0.25);
+                        let albedo = seabed.albedo_sampled(hit.p.x, hit.p.y, hit.t * pix / cos_view);
+                        sband[k] = (albedo / std::f64::consts::PI * hit.e) as f32;
                         rband[k] = hit.t as f32;
                     },
                 );
@@ -628,12 +779,19 @@ impl Renderer {
         buf.par_chunks_mut(w * TILE_PX)
             .enumerate()
             .for_each(|(band, out)| {
-                self.cast_band(seabed, &frame, band * TILE_PX, out.len() / w, |k, d, pix, hit| {
-                    let n = seabed.normal_at(hit.point.x, hit.point.y);
-                    let cos_view = (-n.dot(d)).max(0.25);
-                    let a = seabed.albedo_sampled(hit.point.x, hit.point.y, hit.t * pix / cos_view);
-                    out[k] = (255.0 * a).round().clamp(0.0, 255.0) as u8;
-                });
+                let light = |_: &Vector3<f64>, _: &Vector3<f64>, _: f64| 0.0;
+                self.trace_band(
+                    seabed,
+                    &frame,
+                    band * TILE_PX,
+                    out.len() / w,
+                    light,
+                    |k, d, pix, hit| {
+                        let cos_view = (-hit.n.dot(d)).max(0.25);
+                        let a = seabed.albedo_sampled(hit.p.x, hit.p.y, hit.t * pix / cos_view);
+                        out[k] = (255.0 * a).round().clamp(0.0, 255.0) as u8;
+                    },
+                );
             });
         GrayImage::from_raw(w as u32, h as u32, buf).expect("buffer sized to the image")
     }
