@@ -20,6 +20,7 @@ pub mod matching;
 pub mod output;
 pub mod pairs;
 pub mod poisson;
+pub mod pose;
 pub mod ransac;
 pub mod register;
 pub mod truth_check;

@@ -1,0 +1,338 @@
+//! The floor of a planar mosaic on a simulated dive: the same images blended onto the same grid, each
+//! placed by the homography of its TRUE camera (the simulator's truth pose, the camera's mounting) onto
+//! one bottom plane, then measured against the truth orthophoto exactly as the estimated mosaic is
+//! ([`mosaic::truth_check`]). What is left is the relief's parallax: no planar placement of these images
+//! can do better on average, however well it is estimated.
+//!
+//! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR] [--plane mean|fit]`
+//!
+//! Reads `DIVE/mosaic.json` (the estimated mosaic: its grid, its images and their times), `DIVE/camera.toml`,
+//! `DIVE/truth/trajectory.csv`, the dive log's altitudes (the bottom plane: the depth of the bottom under
+//! each image, truth camera depth + echosounder range, averaged; `--plane fit` fits a tilted plane to
+//! them instead) and `DIVE/truth/orthophoto_utm.tif`. Writes `DIR/floor.tif` (default `DIVE/floor/`) and
+//! prints, for the floor and for the estimated mosaic, the issue's residual after the best similarity,
+//! plus the estimated placements' own error against the true-pose placements (image points mapped
+//! through both, best similarity removed) — the part of the estimated mosaic's error that is alignment,
+//! not parallax.
+
+use inspecsub_mosaic as mosaic;
+use mosaic::blend::{BlendConfig, FileImages};
+use mosaic::output::{MosaicReport, OutputConfig, ProductInputs, write_products};
+use mosaic::pose::{CameraPose, plane_homography};
+use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
+use mosaic::{ImagePlacement, register::camera_matrix};
+use nalgebra::{Matrix3, Vector3};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[path = "common/cpu_time.rs"]
+#[allow(dead_code)]
+mod cpu_time;
+
+/// The demo's levelling scale (`inspecsub mosaic` on a dive folder), so that both mosaics are blended
+/// alike.
+const LEVEL_SCALE_M: f64 = 0.15;
+
+struct Truth {
+    t: Vec<f64>,
+    rows: Vec<[f64; 6]>,
+}
+
+impl Truth {
+    fn read(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut lines = text.lines();
+        let head: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
+        let col = |n: &str| {
+            head.iter()
+                .position(|h| *h == n)
+                .ok_or_else(|| format!("{}: no `{n}` column", path.display()))
+        };
+        let cols = ["time", "x", "y", "z", "roll", "pitch", "yaw"]
+            .iter()
+            .map(|n| col(n))
+            .collect::<Result<Vec<_>, _>>()?;
+        let (mut t, mut rows) = (Vec::new(), Vec::new());
+        for (k, line) in lines.enumerate() {
+            let f: Vec<&str> = line.split(',').collect();
+            let v = cols
+                .iter()
+                .map(|&c| f.get(c).and_then(|s| s.trim().parse::<f64>().ok()))
+                .collect::<Option<Vec<f64>>>()
+                .ok_or_else(|| format!("{}: line {}: not a number", path.display(), k + 2))?;
+            t.push(v[0]);
+            rows.push([v[1], v[2], v[3], v[4], v[5], v[6]]);
+        }
+        Ok(Self { t, rows })
+    }
+
+    /// The pose at `time` (linear; angles through their shortest difference).
+    fn at(&self, time: f64) -> Option<[f64; 6]> {
+        let (first, last) = (*self.t.first()?, *self.t.last()?);
+        // The last image may be taken a tick after the last truth record.
+        if time < first - 0.2 || time > last + 0.2 {
+            return None;
+        }
+        let k = self.t.partition_point(|&x| x <= time).clamp(1, self.t.len() - 1);
+        let (a, b) = (&self.rows[k - 1], &self.rows[k]);
+        let f = ((time - self.t[k - 1]) / (self.t[k] - self.t[k - 1]).max(1e-12)).clamp(0.0, 1.0);
+        Some(std::array::from_fn(|i| {
+            let d = b[i] - a[i];
+            let d = if i >= 3 { types::wrap_angle(d) } else { d };
+            a[i] + f * d
+        }))
+    }
+}
+
+fn altitudes(dive: &Path) -> Result<Vec<(f64, f64)>, String> {
+    let reader = dive_io::DiveReader::open(dive).map_err(|e| e.to_string())?;
+    let mut out = Vec::new();
+    for m in reader.messages_on(&["altitude"]).map_err(|e| e.to_string())? {
+        if let types::Message::Altitude(a) = m.map_err(|e| e.to_string())? {
+            out.push((a.time, a.altitude_m));
+        }
+    }
+    Ok(out)
+}
+
+fn interp(s: &[(f64, f64)], t: f64) -> Option<f64> {
+    if s.len() < 2 || t < s[0].0 - 0.5 || t > s[s.len() - 1].0 + 0.5 {
+        return None;
+    }
+    let k = s.partition_point(|p| p.0 <= t).clamp(1, s.len() - 1);
+    let (a, b) = (s[k - 1], s[k]);
+    Some(a.1 + ((t - a.0) / (b.0 - a.0).max(1e-12)).clamp(0.0, 1.0) * (b.1 - a.1))
+}
+
+/// Image points (undistorted pixels) on a 9×7 grid over the frame.
+fn grid_points(w: f64, h: f64) -> Vec<[f64; 2]> {
+    let mut v = Vec::new();
+    for j in 0..7 {
+        for i in 0..9 {
+            v.push([
+                w * (0.05 + 0.9 * i as f64 / 8.0),
+                h * (0.05 + 0.9 * j as f64 / 6.0),
+            ]);
+        }
+    }
+    v
+}
+
+fn apply(h: &Matrix3<f64>, p: [f64; 2]) -> [f64; 2] {
+    let q = h * Vector3::new(p[0], p[1], 1.0);
+    [q[0] / q[2], q[1] / q[2]]
+}
+
+/// RMS of `b − S(a)` after the best similarity S (least squares, closed form), in the points' unit.
+fn similarity_rms(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    let n = a.len() as f64;
+    let ma = a
+        .iter()
+        .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+    let mb = b
+        .iter()
+        .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+    let (mut sxx, mut sab, mut sabx) = (0.0, 0.0, 0.0);
+    for (p, q) in a.iter().zip(b) {
+        let (x, y) = (p[0] - ma[0], p[1] - ma[1]);
+        let (u, v) = (q[0] - mb[0], q[1] - mb[1]);
+        sxx += x * x + y * y;
+        sab += x * u + y * v;
+        sabx += x * v - y * u;
+    }
+    let (c, s) = (sab / sxx, sabx / sxx);
+    let mut s2 = 0.0;
+    for (p, q) in a.iter().zip(b) {
+        let (x, y) = (p[0] - ma[0], p[1] - ma[1]);
+        let (u, v) = (c * x - s * y + mb[0], s * x + c * y + mb[1]);
+        s2 += (q[0] - u).powi(2) + (q[1] - v).powi(2);
+    }
+    (s2 / n).sqrt()
+}
+
+fn run() -> Result<(), String> {
+    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
+    let (mut dive, mut out, mut fit) = (None::<PathBuf>, None::<PathBuf>, false);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--out" => out = Some(PathBuf::from(args.next().ok_or("--out needs a value")?)),
+            "--plane" => fit = args.next().ok_or("--plane needs mean|fit")? == "fit",
+            s if s.starts_with('-') => return Err(format!("unknown option {s}")),
+            s => dive = Some(PathBuf::from(s)),
+        }
+    }
+    let dive = dive.ok_or("usage: geometry_floor DIVE [--out DIR] [--plane mean|fit]")?;
+    let out = out.unwrap_or_else(|| dive.join("floor"));
+    let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
+    let json = dive.join("mosaic.json");
+    let report: MosaicReport = serde_json::from_str(
+        &std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", json.display()))?;
+    let cam_path = dive.join("camera.toml");
+    let camera: types::CameraModel = toml::from_str(
+        &std::fs::read_to_string(&cam_path).map_err(|e| format!("{}: {e}", cam_path.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", cam_path.display()))?;
+    let truth = Truth::read(&dive.join("truth").join("trajectory.csv"))?;
+    let alt = altitudes(&dive)?;
+    let k_inv = camera_matrix(&camera)
+        .try_inverse()
+        .ok_or("singular camera matrix")?;
+
+    // The true camera poses and the depth of the bottom under each (truth vehicle depth + echosounder).
+    let mut poses = Vec::new();
+    let mut bottom = Vec::new();
+    for im in &report.images {
+        let p = truth
+            .at(im.time)
+            .ok_or_else(|| format!("{}: t = {} outside the truth", im.file.display(), im.time))?;
+        let a = interp(&alt, im.time).ok_or("image outside the altitudes")?;
+        let pose = CameraPose::from_vehicle(&camera, p[0], p[1], p[2], p[3], p[4], p[5]);
+        bottom.push([p[0], p[1], p[2] + a]);
+        poses.push(pose);
+    }
+    let n = bottom.len() as f64;
+    // Plane depth = d0 + gn·(north − n̄) + ge·(east − ē).
+    let mean = bottom.iter().fold([0.0; 3], |s, b| {
+        [s[0] + b[0] / n, s[1] + b[1] / n, s[2] + b[2] / n]
+    });
+    let (mut gn, mut ge) = (0.0, 0.0);
+    if fit {
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for b in &bottom {
+            let (x, y, z) = (b[0] - mean[0], b[1] - mean[1], b[2] - mean[2]);
+            a11 += x * x;
+            a12 += x * y;
+            a22 += y * y;
+            b1 += x * z;
+            b2 += y * z;
+        }
+        let det = a11 * a22 - a12 * a12;
+        gn = (a22 * b1 - a12 * b2) / det;
+        ge = (a11 * b2 - a12 * b1) / det;
+    }
+    let sd = (bottom
+        .iter()
+        .map(|b| (b[2] - mean[2] - gn * (b[0] - mean[0]) - ge * (b[1] - mean[1])).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    println!(
+        "bottom plane: depth {:.3} m at ({:.2}, {:.2}), slope {gn:+.4} N {ge:+.4} E; bottom under the images \
+         off it by {sd:.3} m RMS",
+        mean[2], mean[0], mean[1]
+    );
+    let (mut tilt2, mut h2) = (0.0, 0.0);
+    let placements: Vec<ImagePlacement> = report
+        .images
+        .iter()
+        .zip(&poses)
+        .map(|(im, pose)| {
+            let depth = mean[2] + gn * (pose.centre[0] - mean[0]) + ge * (pose.centre[1] - mean[1]);
+            let axis = pose.r_wc * Vector3::z();
+            tilt2 += axis[0].hypot(axis[1]).asin().powi(2);
+            h2 += (depth - pose.centre[2]).powi(2);
+            // The plane through the image's point on the mean plane, with the mean plane's slope.
+            let h = plane_homography(pose, depth, [gn, ge]);
+            ImagePlacement {
+                file: im.file.clone(),
+                time: im.time,
+                image_to_world: h * k_inv,
+            }
+        })
+        .collect();
+    println!(
+        "true cameras: {} images, optical axis off the vertical {:.2}° RMS, camera height over the plane {:.3} m RMS",
+        placements.len(),
+        (tilt2 / n).sqrt().to_degrees(),
+        (h2 / n).sqrt()
+    );
+
+    // The estimated placements against the true-pose ones: image points through both, in mosaic pixels.
+    let px = report.grid.pixel_size_m;
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let (mut est_pts, mut tru_pts) = (Vec::new(), Vec::new());
+    for (im, tp) in report.images.iter().zip(&placements) {
+        let he = Matrix3::from_row_slice(&im.image_to_world);
+        for p in grid_points(w, h) {
+            let (a, b) = (apply(&he, p), apply(&tp.image_to_world, p));
+            est_pts.push([a[0] / px, a[1] / px]);
+            tru_pts.push([b[0] / px, b[1] / px]);
+        }
+    }
+    println!(
+        "estimated placements vs true-pose placements (9×7 points an image, best similarity removed): \
+         RMS {:.2} mosaic px",
+        similarity_rms(&est_pts, &tru_pts)
+    );
+
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let tif = out.join("floor.tif");
+    let blend = BlendConfig {
+        level_scale_m: Some(LEVEL_SCALE_M),
+        ..BlendConfig::default()
+    };
+    write_products(
+        ProductInputs {
+            placements: &placements,
+            registration: None,
+            camera: &camera,
+            source: &FileImages,
+            grid: &report.grid,
+            blend: &blend,
+            output: &OutputConfig::default(),
+        },
+        &tif,
+        &|_, _, _| {},
+    )
+    .map_err(|e| e.to_string())?;
+    let (w1, c1) = (Instant::now(), cpu_time::cpu_seconds());
+    let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif")).map_err(|e| e.to_string())?;
+    let cfg = TruthCheckConfig::default();
+    for (name, file) in [
+        ("floor (true poses)", tif.clone()),
+        ("estimated", dive.join("mosaic.tif")),
+    ] {
+        let m = read_geotiff(&file).map_err(|e| e.to_string())?;
+        match truth_check(&m, &t, &cfg) {
+            Ok(r) => {
+                let js = out.join(format!("{}.json", name.split(' ').next().unwrap_or("check")));
+                if let Ok(text) = serde_json::to_string(&r) {
+                    let _ = std::fs::write(&js, text);
+                }
+                println!(
+                    "{name:<20} residual RMS {:.2} px ({:.2} mm), median {:.2}, p95 {:.2}; {} of {} patches; \
+                 scale {:+.4}, rotation {:+.3}°, offset N {:+.4} E {:+.4} m",
+                    r.residual_rms_px,
+                    r.residual_rms_px * r.mosaic_pixel_m * 1e3,
+                    r.residual_median_px,
+                    r.residual_p95_px,
+                    r.patches_used,
+                    r.patches_tried,
+                    r.scale_error,
+                    r.rotation_deg,
+                    r.offset_north_east_m[0],
+                    r.offset_north_east_m[1]
+                )
+            }
+            Err(e) => println!("{name:<20} truth check failed: {e}"),
+        }
+    }
+    let (w2, c2) = (Instant::now(), cpu_time::cpu_seconds());
+    println!(
+        "time: blend {:.1} s wall / {:.1} s CPU, checks {:.1} s wall / {:.1} s CPU",
+        (w1 - w0).as_secs_f64(),
+        c1 - c0,
+        (w2 - w1).as_secs_f64(),
+        c2 - c1
+    );
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("geometry_floor: {e}");
+        std::process::exit(1);
+    }
+}
