@@ -4,12 +4,13 @@
 //! ([`mosaic::truth_check`]). What is left is the relief's parallax: no planar placement of these images
 //! can do better on average, however well it is estimated.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR] [--plane mean|fit]`
+//! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR] [--plane mean|fit|echo]`
 //!
 //! Reads `DIVE/mosaic.json` (the estimated mosaic: its grid, its images and their times), `DIVE/camera.toml`,
 //! `DIVE/truth/trajectory.csv`, the dive log's altitudes (the bottom plane: the depth of the bottom under
 //! each image, truth camera depth + echosounder range, averaged; `--plane fit` fits a tilted plane to
-//! them instead) and `DIVE/truth/orthophoto_utm.tif`. Writes `DIR/floor.tif` (default `DIVE/floor/`) and
+//! them instead; `--plane echo` puts each image on its own level plane at its own sounding, as the
+//! navigation's similarity does, to tell the error of the echosounder's scale from that of the positions) and `DIVE/truth/orthophoto_utm.tif`. Writes `DIR/floor.tif` (default `DIVE/floor/`) and
 //! prints, for the floor and for the estimated mosaic, the residual after the best similarity,
 //! plus the estimated placements' own error against the true-pose placements (image points mapped
 //! through both, best similarity removed) — the part of the estimated mosaic's error that is alignment,
@@ -152,16 +153,20 @@ fn similarity_rms(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
 
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let (mut dive, mut out, mut fit) = (None::<PathBuf>, None::<PathBuf>, false);
+    let (mut dive, mut out, mut plane) = (None::<PathBuf>, None::<PathBuf>, String::from("mean"));
     while let Some(a) = args.next() {
         match a.as_str() {
             "--out" => out = Some(PathBuf::from(args.next().ok_or("--out needs a value")?)),
-            "--plane" => fit = args.next().ok_or("--plane needs mean|fit")? == "fit",
+            "--plane" => plane = args.next().ok_or("--plane needs mean|fit|echo")?,
             s if s.starts_with('-') => return Err(format!("unknown option {s}")),
             s => dive = Some(PathBuf::from(s)),
         }
     }
-    let dive = dive.ok_or("usage: geometry_floor DIVE [--out DIR] [--plane mean|fit]")?;
+    let dive = dive.ok_or("usage: geometry_floor DIVE [--out DIR] [--plane mean|fit|echo]")?;
+    if !["mean", "fit", "echo"].contains(&plane.as_str()) {
+        return Err(format!("--plane {plane}: mean, fit or echo"));
+    }
+    let fit = plane == "fit";
     let out = out.unwrap_or_else(|| dive.join("floor"));
     let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
     let json = dive.join("mosaic.json");
@@ -227,9 +232,13 @@ fn run() -> Result<(), String> {
     let placements: Vec<ImagePlacement> = report
         .images
         .iter()
-        .zip(&poses)
-        .map(|(im, pose)| {
-            let depth = mean[2] + gn * (pose.centre[0] - mean[0]) + ge * (pose.centre[1] - mean[1]);
+        .zip(poses.iter().zip(&bottom))
+        .map(|(im, (pose, sounding))| {
+            let depth = if plane == "echo" {
+                sounding[2]
+            } else {
+                mean[2] + gn * (pose.centre[0] - mean[0]) + ge * (pose.centre[1] - mean[1])
+            };
             let axis = pose.r_wc * Vector3::z();
             tilt2 += axis[0].hypot(axis[1]).asin().powi(2);
             h2 += (depth - pose.centre[2]).powi(2);
