@@ -4,17 +4,29 @@
 //! ([`mosaic::truth_check`]). What is left is the relief's parallax: no planar placement of these images
 //! can do better on average, however well it is estimated.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR] [--plane mean|fit|echo]`
+//! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR]
+//! [--plane mean|fit|echo|estimated-level] [--true-heading]`
 //!
 //! Reads `DIVE/mosaic.json` (the estimated mosaic: its grid, its images and their times), `DIVE/camera.toml`,
 //! `DIVE/truth/trajectory.csv`, the dive log's altitudes (the bottom plane: the depth of the bottom under
 //! each image, truth camera depth + echosounder range, averaged; `--plane fit` fits a tilted plane to
 //! them instead; `--plane echo` puts each image on its own level plane at its own sounding, as the
-//! navigation's similarity does, to tell the error of the echosounder's scale from that of the positions) and `DIVE/truth/orthophoto_utm.tif`. Writes `DIR/floor.tif` (default `DIVE/floor/`) and
+//! navigation's similarity does, to tell the error of the echosounder's scale from that of the positions;
+//! `--plane estimated-level` is `echo` with the estimated mosaic's camera positions and headings instead of
+//! the true ones, and level cameras: what the estimate's positions give without its homographies' bending;
+//! `--true-heading` takes the true heading there instead of the estimate's) and `DIVE/truth/orthophoto_utm.tif`. Writes `DIR/floor.tif` (default `DIVE/floor/`) and
 //! prints, for the floor and for the estimated mosaic, the residual after the best similarity,
 //! plus the estimated placements' own error against the true-pose placements (image points mapped
 //! through both, best similarity removed) — the part of the estimated mosaic's error that is alignment,
 //! not parallax.
+//!
+//! Measured on the flown demo dive (`inspecsub demo`, 270 s, 148 linked images, 0.7 mm/px; the
+//! estimated mosaic 13.94 px RMS): mean plane 12.37 px (median 4.06, p95 27.1; 288 of 1637 patches
+//! match), fitted plane 7.52 px (median 1.79), `echo` 5.19 px (median 1.42, p95 6.15; 735 patches),
+//! `estimated-level` 14.48 px (13.97 with `--true-heading`). No planar mosaic of this dive reaches 2 px:
+//! the relief's parallax alone leaves 5.2 px; the rest of the estimate's error is where it puts the
+//! cameras (centres 13 mm RMS along the track, 5 mm across, after the best similarity), not the
+//! bending of its homographies nor its headings.
 
 use inspecsub_mosaic as mosaic;
 use mosaic::blend::{BlendConfig, FileImages};
@@ -154,17 +166,21 @@ fn similarity_rms(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
     let (mut dive, mut out, mut plane) = (None::<PathBuf>, None::<PathBuf>, String::from("mean"));
+    let mut true_heading = false;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--out" => out = Some(PathBuf::from(args.next().ok_or("--out needs a value")?)),
-            "--plane" => plane = args.next().ok_or("--plane needs mean|fit|echo")?,
+            "--plane" => plane = args.next().ok_or("--plane needs mean|fit|echo|estimated-level")?,
+            "--true-heading" => true_heading = true,
             s if s.starts_with('-') => return Err(format!("unknown option {s}")),
             s => dive = Some(PathBuf::from(s)),
         }
     }
-    let dive = dive.ok_or("usage: geometry_floor DIVE [--out DIR] [--plane mean|fit|echo]")?;
-    if !["mean", "fit", "echo"].contains(&plane.as_str()) {
-        return Err(format!("--plane {plane}: mean, fit or echo"));
+    let dive = dive.ok_or(
+        "usage: geometry_floor DIVE [--out DIR] [--plane mean|fit|echo|estimated-level] [--true-heading]",
+    )?;
+    if !["mean", "fit", "echo", "estimated-level"].contains(&plane.as_str()) {
+        return Err(format!("--plane {plane}: mean, fit, echo or estimated-level"));
     }
     let fit = plane == "fit";
     let out = out.unwrap_or_else(|| dive.join("floor"));
@@ -234,7 +250,7 @@ fn run() -> Result<(), String> {
         .iter()
         .zip(poses.iter().zip(&bottom))
         .map(|(im, (pose, sounding))| {
-            let depth = if plane == "echo" {
+            let depth = if plane == "echo" || plane == "estimated-level" {
                 sounding[2]
             } else {
                 mean[2] + gn * (pose.centre[0] - mean[0]) + ge * (pose.centre[1] - mean[1])
@@ -242,8 +258,25 @@ fn run() -> Result<(), String> {
             let axis = pose.r_wc * Vector3::z();
             tilt2 += axis[0].hypot(axis[1]).asin().powi(2);
             h2 += (depth - pose.centre[2]).powi(2);
+            let pose = if plane == "estimated-level" {
+                // Where the estimate puts the principal point, and its heading (the estimate's Jacobian there).
+                let he = Matrix3::from_row_slice(&im.image_to_world) * camera_matrix(&camera);
+                let c = apply(&he, [0.0, 0.0]);
+                let dx = apply(&he, [1e-4, 0.0]);
+                let yaw = if true_heading {
+                    truth.at(im.time).map_or(0.0, |p| p[5])
+                } else {
+                    (-(dx[0] - c[0])).atan2(dx[1] - c[1])
+                };
+                CameraPose {
+                    centre: [c[0], c[1], pose.centre[2]],
+                    r_wc: mosaic::pose::vehicle_rotation(0.0, 0.0, yaw) * mosaic::pose::camera_to_vehicle(),
+                }
+            } else {
+                *pose
+            };
             // The plane through the image's point on the mean plane, with the mean plane's slope.
-            let h = plane_homography(pose, depth, [gn, ge]);
+            let h = plane_homography(&pose, depth, [gn, ge]);
             ImagePlacement {
                 file: im.file.clone(),
                 time: im.time,
