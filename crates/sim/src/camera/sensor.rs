@@ -60,7 +60,9 @@ pub fn expose(lin: &LinearImage, vignette: &[f32], s: &SensorConfig, seed: u64) 
                 let z: f32 = StandardNormal.sample(&mut rng);
                 e += z * (e.max(0.0) + read2).sqrt();
             }
-            *px = (black + e * inv_gain).round().clamp(0.0, 255.0) as u8;
+            // Rounded by adding a half and truncating: the value is clamped non-negative first, and
+            // `round` is a library call on baseline x86-64.
+            *px = ((black + e * inv_gain).clamp(0.0, 255.0) + 0.5) as u8;
         }
     });
     (

@@ -195,6 +195,49 @@ impl Water {
         let ds = s_max / K as f64;
         let node_px = |k: usize, n: usize| (k * step).min(n - 1);
         let ambient_inf = self.b / self.c.max(1e-9) * self.ambient / (4.0 * std::f64::consts::PI);
+        let inv_ds = (1.0 / ds) as f32;
+        // The range position a pixel reads its tables at: entry k and k + 1.
+        let position = |rng: f32| {
+            let x = (rng * inv_ds).min(K as f32);
+            let k = (x as usize).min(K - 1);
+            (k, x - k as f32)
+        };
+        // Grid node and weight of a pixel coordinate along one axis (the same for every row or column).
+        let axis = |p: usize, n_nodes: usize, n_px: usize| {
+            let k = (p / step).min(n_nodes - 2);
+            let (p0, p1) = (node_px(k, n_px), node_px(k + 1, n_px));
+            let f = if p1 > p0 {
+                (p - p0) as f32 / (p1 - p0) as f32
+            } else {
+                0.0
+            };
+            (k, f)
+        };
+        let columns: Vec<(usize, f32)> = (0..w).map(|u| axis(u, nu, w)).collect();
+        // How far each node's table is read: the last entry any pixel of the four cells around it
+        // needs. The sum along a ray is cumulative, so stopping there changes no entry that is read;
+        // with the bottom at 0.6 m it spares four fifths of the integration.
+        let (cu, cv) = (nu - 1, nv - 1);
+        let mut cell_need = vec![0usize; cu * cv];
+        cell_need.par_chunks_mut(cu).enumerate().for_each(|(kv, need)| {
+            for v in (0..h).filter(|&v| axis(v, nv, h).0 == kv) {
+                for (&(ku, _), &rng) in columns.iter().zip(&range[v * w..(v + 1) * w]) {
+                    need[ku] = need[ku].max(position(rng).0 + 1);
+                }
+            }
+        });
+        let last: Vec<usize> = (0..nu * nv)
+            .map(|node| {
+                let (ku, kv) = (node % nu, node / nu);
+                let mut m = 0;
+                for ckv in kv.saturating_sub(1)..(kv + 1).min(cv) {
+                    for cku in ku.saturating_sub(1)..(ku + 1).min(cu) {
+                        m = m.max(cell_need[ckv * cu + cku]);
+                    }
+                }
+                m
+            })
+            .collect();
         let tables: Vec<[f32; K + 1]> = (0..nu * nv)
             .into_par_iter()
             .map(|node| {
@@ -205,7 +248,7 @@ impl Water {
                 // exp(−c·s) at the step midpoints and ends, by one factor a step.
                 let step_t = self.transmittance(ds);
                 let (mut t_mid, mut t_end) = (self.transmittance(0.5 * ds), 1.0);
-                for (k, slot) in t.iter_mut().enumerate().skip(1) {
+                for (k, slot) in t.iter_mut().enumerate().take(last[node] + 1).skip(1) {
                     let s = (k as f64 - 0.5) * ds;
                     let x = frame.origin + d * s;
                     let mut dl = 0.0;
@@ -228,26 +271,11 @@ impl Water {
                 t
             })
             .collect();
-        let inv_ds = (1.0 / ds) as f32;
-        // Grid node and weight of a pixel coordinate along one axis (the same for every row or column).
-        let axis = |p: usize, n_nodes: usize, n_px: usize| {
-            let k = (p / step).min(n_nodes - 2);
-            let (p0, p1) = (node_px(k, n_px), node_px(k + 1, n_px));
-            let f = if p1 > p0 {
-                (p - p0) as f32 / (p1 - p0) as f32
-            } else {
-                0.0
-            };
-            (k, f)
-        };
-        let columns: Vec<(usize, f32)> = (0..w).map(|u| axis(u, nu, w)).collect();
         out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
             let (kv, fv) = axis(v, nv, h);
             for ((o, &(ku, fu)), &rng) in row.iter_mut().zip(&columns).zip(&range[v * w..(v + 1) * w]) {
                 // One range position for the four tables around the pixel.
-                let x = (rng * inv_ds).min(K as f32);
-                let k = (x as usize).min(K - 1);
-                let f = x - k as f32;
+                let (k, f) = position(rng);
                 let at = |node: usize| {
                     let t = &tables[node];
                     t[k] + f * (t[k + 1] - t[k])

@@ -218,7 +218,8 @@ impl AlbedoCache {
 
 #[inline]
 fn quantise(a: f64) -> u16 {
-    (a.clamp(0.0, 1.0) * 65535.0).round() as u16
+    // Half-up by truncation of a non-negative value (`round` is a library call on baseline x86-64).
+    (a.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16
 }
 
 /// Bilinear blend of the corners (0,0), (1,0), (0,1), (1,1) at offsets s (first index), r (second).
