@@ -127,6 +127,29 @@ pub fn run(args: DemoArgs) -> Result<()> {
         })?);
         Ok(())
     })?;
+    // The shells counted in the frames themselves and triangulated (`report::multiview`): the mosaic is
+    // a plane, and a shell on a boulder, or under a part the mosaic placed a few centimetres off, is
+    // drawn away from its place; each frame is a central projection whatever the relief.
+    let mut multiview = None;
+    step("count mussels (multiview)", &mut || {
+        let cfg = report::targets::TargetConfig::default();
+        let o = report::multiview::run_dive(&dive, &cfg, &report::multiview::MultiViewConfig::default())
+            .with_context(|| format!("multiview count in {}", dive.display()))?;
+        println!(
+            "{} shells triangulated from {} frames ({} registration ties); wrote targets-multiview.csv",
+            o.shells.len(),
+            o.frames,
+            o.ties
+        );
+        if let Some(e) = &o.evaluation {
+            println!(
+                "against truth ({} shells seen by two frames): precision {:.3}, recall {:.3}",
+                e.truth_in_coverage, e.score.precision, e.score.recall
+            );
+        }
+        multiview = Some(o);
+        Ok(())
+    })?;
     step("report", &mut || {
         report_cmd::run_report(report_cmd::ReportArgs { dive: dive.clone() }).map(|_| ())
     })?;
@@ -140,6 +163,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         "mosaic.png",
         "mosaic.json",
         "targets.csv",
+        "targets-multiview.csv",
         "density.csv",
         "report.html",
     ] {
@@ -183,10 +207,20 @@ pub fn run(args: DemoArgs) -> Result<()> {
         && let Some(s) = o.score
     {
         println!(
-            "  Mussels: {} found, precision {:.3}, recall {:.3} against truth",
+            "  Mussels on the mosaic: {} found, precision {:.3}, recall {:.3} against truth",
             o.found.len(),
             s.precision,
             s.recall
+        );
+    }
+    if let Some(o) = &multiview
+        && let Some(e) = &o.evaluation
+    {
+        println!(
+            "  Mussels in the frames (multiview): {} found, precision {:.3}, recall {:.3} against truth",
+            o.shells.len(),
+            e.score.precision,
+            e.score.recall
         );
     }
     println!("Open {} in a browser.", dive.join("report.html").display());

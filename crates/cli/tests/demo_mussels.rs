@@ -1,17 +1,24 @@
 //! Issue 7's counting criterion on the whole chain: a shorter demo dive (the semi-autonomous Mequinenza
-//! mission flown in the simulator, navigated, mosaicked, shells detected) finds the simulator's truth
-//! mussels with precision ≥ 0.9 and recall ≥ 0.8. The score removes one translation for the whole mosaic
-//! and one per part of it that registration did not link (see `report::targets::evaluate`), nothing else.
+//! mission flown in the simulator, navigated, mosaicked, shells counted) finds the simulator's truth
+//! mussels with precision ≥ 0.9 and recall ≥ 0.8. The demo counts twice: on the mosaic
+//! (`targets-score.json`: one translation for the whole mosaic and one per part of it that registration
+//! did not link, see `report::targets::evaluate`) and in the frames themselves, triangulated
+//! (`targets-multiview-score.json`: one translation for the whole dive, see
+//! `report::multiview::evaluate_shells`). The criterion is asserted on the multiview count, which must
+//! also be at least the mosaic's.
 //!
 //! Minutes of rendering and mosaicking, so ignored in the default suite; run it in release:
 //! `cargo test --release -p inspecsub --test demo_mussels -- --ignored --nocapture`
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet: the 270 s demo scores precision 0.37 and recall 0.36. The detector alone, on the
-//! dive's truth orthophoto, scores 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`); what it loses on the
-//! mosaic is the mosaic's geometry (13.7 px RMS against the truth after the best similarity, issue 6), which
-//! moves shells beyond the 1.5 cm match radius.
+//! It does not pass yet. On the 270 s demo dive the mosaic count scores precision 0.40, recall 0.36 and
+//! the multiview count 0.55 / 0.50 (0.88 / 0.77 with the simulator's true poses: what the per-frame
+//! detection and the association leave). The detector alone, on the dive's truth orthophoto, scores
+//! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`); what the mosaic loses is its geometry (13.9 px
+//! RMS against the truth after the best similarity, issue 6), and what the multiview count loses is the
+//! frames' poses where registration does not tie them (the lane ends over the boulders: 4–5 cm along
+//! the track).
 
 use std::process::Command;
 
@@ -27,6 +34,18 @@ struct TargetsScore {
     found: usize,
     truth_in_coverage: usize,
     score: Option<Score>,
+}
+
+#[derive(serde::Deserialize, Debug)]
+struct MultiViewEvaluation {
+    score: Score,
+    truth_in_coverage: usize,
+}
+
+#[derive(serde::Deserialize, Debug)]
+struct MultiViewScore {
+    found: usize,
+    evaluation: Option<MultiViewEvaluation>,
 }
 
 #[test]
@@ -66,13 +85,33 @@ fn a_short_demo_dive_counts_the_true_mussels() {
         s.truth_in_coverage
     );
     assert!(score.true_positives > 0 && s.found > 0);
+    let text = std::fs::read_to_string(dir.join("targets-multiview-score.json")).unwrap();
+    let m: MultiViewScore = serde_json::from_str(&text).unwrap();
+    println!("{m:?}");
+    let mv = m.evaluation.expect("the simulated dive has truth");
     assert!(
-        score.precision >= 0.9 && score.recall >= 0.8,
-        "precision {:.3}, recall {:.3} ({} found, {} true shells in coverage)",
+        mv.truth_in_coverage >= 30 && m.found > 0,
+        "too few true shells seen by two frames to measure: {}",
+        mv.truth_in_coverage
+    );
+    assert!(
+        mv.score.precision >= score.precision && mv.score.recall >= score.recall,
+        "multiview {:.3} / {:.3} below the mosaic's {:.3} / {:.3}",
+        mv.score.precision,
+        mv.score.recall,
         score.precision,
-        score.recall,
-        s.found,
-        s.truth_in_coverage
+        score.recall
+    );
+    assert!(
+        mv.score.precision >= 0.9 && mv.score.recall >= 0.8,
+        "multiview precision {:.3}, recall {:.3} ({} found, {} true shells seen by two frames); mosaic \
+         {:.3} / {:.3}",
+        mv.score.precision,
+        mv.score.recall,
+        m.found,
+        mv.truth_in_coverage,
+        score.precision,
+        score.recall
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

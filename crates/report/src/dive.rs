@@ -315,7 +315,7 @@ pub fn mosaic_parts(dive: &Path, report: &MosaicReport) -> crate::targets::Compo
 
 /// How far the mosaic's georeference may be off: 3σ of the navigation's horizontal uncertainty, the
 /// largest over the dive (`nav.csv`'s `std_x`, `std_y`), within 5 cm – 3 m; 1 m without `nav.csv`.
-fn offset_search_radius(dive: &Path) -> f64 {
+pub(crate) fn offset_search_radius(dive: &Path) -> f64 {
     let Ok(mut rdr) = csv::Reader::from_path(dive.join("nav.csv")) else {
         return 1.0;
     };
@@ -776,6 +776,29 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
                     .map(|b| format!("{:.3}, {:.3} m", b[0], b[1]))
                     .unwrap_or_else(|| "–".into()),
             ]);
+            // The multiview count (`report::multiview::run_dive`), when the dive has one.
+            let mpath = dive.join("targets-multiview-score.json");
+            if let Some(m) = std::fs::read_to_string(&mpath)
+                .ok()
+                .and_then(|t| serde_json::from_str::<crate::multiview::MultiViewScore>(&t).ok())
+            {
+                let e = m.evaluation.as_ref();
+                t.rows.push(vec![
+                    format!("{} (in the frames, triangulated)", m.found),
+                    e.map(|e| e.truth_in_coverage.to_string()).unwrap_or_default(),
+                    e.map(|e| format!("{:.3}", e.score.precision)).unwrap_or_default(),
+                    e.map(|e| format!("{:.3}", e.score.recall)).unwrap_or_default(),
+                    fmt_opt(e.and_then(|e| e.matched_rms_m), "mm", 1000.0, 1),
+                    e.map(|e| format!("{:.3}, {:.3} m", -e.offset_m[0], -e.offset_m[1]))
+                        .unwrap_or_else(|| "–".into()),
+                ]);
+                if let Some(e) = e {
+                    d.summary.push((
+                        "Mussels in the frames (multiview), precision / recall".into(),
+                        format!("{:.3} / {:.3}", e.score.precision, e.score.recall),
+                    ));
+                }
+            }
             d.tables.push(t);
             if let Some(rms) = o.matched_rms_m {
                 d.summary.push((

@@ -20,7 +20,7 @@
 //!    tolerance of the track's least-squares point.
 //! 3. **Placement**: the track's point minimises the squared distances to its rays; tracks whose points
 //!    are closer than half a shell are one shell (a track split by a missed detection).
-//! 4. **Poses** ([`refine_centres`]): the smoothed navigation is right to decimetres absolutely and to
+//! 4. **Poses** ([`refine_poses`]): the smoothed navigation is right to decimetres absolutely and to
 //!    about 4 mm horizontally (1 cm with depth) between frames a second apart, and its error drifts by
 //!    2–5 cm from lane to lane — a shell is 1–3 cm long. The frames' camera centres are refined on the
 //!    shells' tracks and on ties from the mosaic's registration ([`registration_ties`]: a grid of pixels
@@ -58,8 +58,10 @@ fn axpy(p: V3, s: f64, d: V3) -> V3 {
     [p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]]
 }
 
-/// Where a frame was taken: the vehicle's position ({W}, north–east–down, m) and yaw (rad); roll and
-/// pitch are taken as zero (the survey vehicle is passively stable: tenths of a degree).
+/// Where a frame was taken: the vehicle's position ({W}, north–east–down, m) and attitude (ZYX Euler
+/// angles, rad). The navigation gives no roll or pitch (the survey vehicle is passively stable: tenths of
+/// a degree, a degree or so when it manoeuvres), so they are zero unless known (the simulator's truth) or
+/// estimated ([`refine_poses`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FramePose {
     /// Dive-clock time, s.
@@ -68,16 +70,56 @@ pub struct FramePose {
     pub position: V3,
     /// Heading, rad.
     pub yaw: f64,
+    /// Pitch, rad.
+    #[serde(default)]
+    pub pitch: f64,
+    /// Roll, rad.
+    #[serde(default)]
+    pub roll: f64,
+}
+
+/// Rotation {V} → {W}, R = Rz(yaw) · Ry(pitch) · Rx(roll), row-major.
+fn rotation(yaw: f64, pitch: f64, roll: f64) -> [[f64; 3]; 3] {
+    let (sy, cy) = yaw.sin_cos();
+    let (sp, cp) = pitch.sin_cos();
+    let (sr, cr) = roll.sin_cos();
+    [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+}
+
+fn mul(r: &[[f64; 3]; 3], v: V3) -> V3 {
+    [dot(r[0], v), dot(r[1], v), dot(r[2], v)]
+}
+
+fn mul_t(r: &[[f64; 3]; 3], v: V3) -> V3 {
+    std::array::from_fn(|c| r[0][c] * v[0] + r[1][c] * v[1] + r[2][c] * v[2])
 }
 
 impl FramePose {
+    /// A level pose (no roll or pitch).
+    pub fn level(time: f64, position: V3, yaw: f64) -> Self {
+        Self {
+            time,
+            position,
+            yaw,
+            pitch: 0.0,
+            roll: 0.0,
+        }
+    }
+
+    fn rot(&self) -> [[f64; 3]; 3] {
+        rotation(self.yaw, self.pitch, self.roll)
+    }
+
     /// The camera's centre in {W}.
     pub fn camera_centre(&self, camera: &CameraModel) -> V3 {
-        let (s, c) = self.yaw.sin_cos();
-        let o = camera.offset_m;
+        let o = mul(&self.rot(), camera.offset_m);
         [
-            self.position[0] + c * o[0] - s * o[1],
-            self.position[1] + s * o[0] + c * o[1],
+            self.position[0] + o[0],
+            self.position[1] + o[1],
             self.position[2] + o[2],
         ]
     }
@@ -85,23 +127,16 @@ impl FramePose {
     /// Direction in {W} of the ray through the normalised image point (xn, yn): camera x is {V}'s +y
     /// (starboard), camera y is {V}'s −x (aft), camera z is {V}'s +z (down).
     pub fn ray(&self, xn: f64, yn: f64) -> V3 {
-        let (s, c) = self.yaw.sin_cos();
-        // In {V}: (−yn, xn, 1); then the yaw.
-        let (vx, vy) = (-yn, xn);
-        let d = [c * vx - s * vy, s * vx + c * vy, 1.0];
+        let d = mul(&self.rot(), [-yn, xn, 1.0]);
         let n = norm(d);
         [d[0] / n, d[1] / n, d[2] / n]
     }
 
     /// The normalised image point of a {W} point, `None` behind the camera.
     pub fn project(&self, camera: &CameraModel, p: V3) -> Option<(f64, f64)> {
-        let d = sub(p, self.camera_centre(camera));
-        let (s, c) = self.yaw.sin_cos();
-        // {W} → {V} (yaw only), then {V} → camera.
-        let vx = c * d[0] + s * d[1];
-        let vy = -s * d[0] + c * d[1];
-        let z = d[2];
-        (z > 1e-9).then(|| (vy / z, -vx / z))
+        let v = mul_t(&self.rot(), sub(p, self.camera_centre(camera)));
+        // {V} → camera.
+        (v[2] > 1e-9).then(|| (v[1] / v[2], -v[0] / v[2]))
     }
 }
 
@@ -160,6 +195,7 @@ pub fn detect_in_frame(
         let bcfg = TargetConfig {
             min_diameter_m: cfg.min_diameter_m * mid / band[1],
             max_diameter_m: cfg.max_diameter_m * mid / band[0],
+            fit_near_scale: true,
             ..cfg.clone()
         };
         let r = Raster {
@@ -240,6 +276,9 @@ pub struct MultiViewConfig {
     pub nav_abs_sigma_m: f64,
     /// Smallest miss of a tie's ray from its point that drops the tie, over 3, m.
     pub tie_sigma_floor_m: f64,
+    /// Standard deviation of the frames' roll and pitch about level, rad, for their estimation in the
+    /// refinement (0: the frames are taken as level).
+    pub attitude_sigma_rad: f64,
     /// Range window from the camera along the ray, m.
     pub range_m: [f64; 2],
     /// Largest ratio between the lengths two detections imply for one shell.
@@ -264,6 +303,7 @@ impl Default for MultiViewConfig {
             nav_step_sigma_m: 0.005,
             nav_abs_sigma_m: 0.1,
             tie_sigma_floor_m: 0.002,
+            attitude_sigma_rad: 0.01,
             range_m: [0.07, 0.8],
             max_length_ratio: 1.45,
             max_axis_diff_rad: 0.5,
@@ -348,8 +388,19 @@ pub fn triangulate_with_centres(
     ties: &[Tie],
     cfg: &MultiViewConfig,
 ) -> (Vec<Shell>, Vec<V3>) {
-    let nav: Vec<V3> = frames.iter().map(|f| f.pose.camera_centre(camera)).collect();
-    let mut centres = nav.clone();
+    let (shells, refined) = triangulate_with_poses(frames, camera, ties, cfg);
+    let centres = refined.iter().map(|f| f.pose.camera_centre(camera)).collect();
+    (shells, centres)
+}
+
+/// [`triangulate`], with the frames at their refined poses (rays turned with them).
+pub fn triangulate_with_poses(
+    frames: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    cfg: &MultiViewConfig,
+) -> (Vec<Shell>, Vec<Frame>) {
+    let mut cur: Vec<Frame> = frames.to_vec();
     let rounds = cfg.refine_rounds;
     for round in 0..=rounds {
         let tol = if round == 0 {
@@ -357,9 +408,10 @@ pub fn triangulate_with_centres(
         } else {
             cfg.ray_tolerance_m
         };
-        let tracks = associate(frames, &centres, tol, cfg);
+        let centres: Vec<V3> = cur.iter().map(|f| f.pose.camera_centre(camera)).collect();
+        let tracks = associate(&cur, &centres, tol, cfg);
         if round == rounds {
-            return (shells_of(frames, &centres, &tracks, cfg), centres);
+            return (shells_of(&cur, &centres, &tracks, cfg), cur);
         }
         let mut all: Vec<Tie> = ties.to_vec();
         all.extend(
@@ -368,9 +420,9 @@ pub fn triangulate_with_centres(
                 .filter(|t| t.len() >= 2)
                 .map(|t| t.iter().map(|&(i, k)| (i, frames[i].detections[k].ray)).collect()),
         );
-        centres = refine_centres(frames, &nav, &all, cfg);
+        cur = refine_poses(frames, camera, &all, cfg);
     }
-    (Vec::new(), centres)
+    (Vec::new(), cur)
 }
 
 /// A point of the bottom seen by several frames, as (frame, unit ray in {W}) observations: a shell's
@@ -430,62 +482,163 @@ pub fn registration_ties(
     ties
 }
 
-/// The frames' camera centres that best explain the ties (every ray through its tie's point), tied
-/// to the navigation: consecutive corrections differ by the navigation's relative error,
-/// [`MultiViewConfig::nav_step_sigma_m`] per √s, and each stays within
-/// [`MultiViewConfig::nav_abs_sigma_m`] of the navigation. Translations only (the heading's error,
-/// hundredths of a degree, moves a shell 0.45 m away by a tenth of a millimetre), so the problem is
-/// linear: each tie's point is eliminated (Schur complement) and the frames' corrections solved at
+fn skew(v: V3) -> nalgebra::Matrix3<f64> {
+    nalgebra::Matrix3::new(0.0, -v[2], v[1], v[2], 0.0, -v[0], -v[1], v[0], 0.0)
+}
+
+/// Rotation by the rotation vector `w` (Rodrigues).
+fn rotation_vector(w: V3) -> [[f64; 3]; 3] {
+    let th = norm(w);
+    if th < 1e-15 {
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    }
+    let k = [w[0] / th, w[1] / th, w[2] / th];
+    let (s, c) = th.sin_cos();
+    let kx = skew(k);
+    let r = nalgebra::Matrix3::identity() + kx * s + kx * kx * (1.0 - c);
+    std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)]))
+}
+
+/// A frame's pose corrected by a shift of the vehicle's origin `dc` and a small rotation `dw` (rotation
+/// vector in {W}); its detections' rays turned with it.
+fn corrected(frame: &Frame, dc: V3, dw: V3) -> Frame {
+    let r0 = frame.pose.rot();
+    let q = rotation_vector(dw);
+    let r: [[f64; 3]; 3] =
+        std::array::from_fn(|i| std::array::from_fn(|j| dot(q[i], [r0[0][j], r0[1][j], r0[2][j]])));
+    // ZYX Euler angles of R = Rz(ψ) Ry(θ) Rx(φ).
+    let pitch = (-r[2][0]).clamp(-1.0, 1.0).asin();
+    let roll = r[2][1].atan2(r[2][2]);
+    let yaw = r[1][0].atan2(r[0][0]);
+    let pose = FramePose {
+        time: frame.pose.time,
+        position: axpy(frame.pose.position, 1.0, dc),
+        yaw,
+        pitch,
+        roll,
+    };
+    let detections = frame
+        .detections
+        .iter()
+        .map(|d| FrameDetection {
+            ray: mul(&q, d.ray),
+            ..*d
+        })
+        .collect();
+    Frame { pose, detections }
+}
+
+/// The frames' poses that best explain the ties (every ray through its tie's point), tied to the
+/// navigation: consecutive position corrections differ by the navigation's relative error,
+/// [`MultiViewConfig::nav_step_sigma_m`] per √s, each stays within
+/// [`MultiViewConfig::nav_abs_sigma_m`] of the navigation, and each frame's roll and pitch (which the
+/// navigation does not give: a degree of pitch moves the bottom 0.45 m below by 8 mm) within
+/// [`MultiViewConfig::attitude_sigma_rad`] of its pose's. The heading's error (hundredths of a degree:
+/// a tenth of a millimetre at the bottom) is not estimated. Linearised about the frames' poses, so the
+/// problem is linear: a rotation `ω` moves the ray at range `s` by `ω × (o + s·d)` (`o` the camera's
+/// lever arm); each tie's point is eliminated (Schur complement) and the frames' corrections solved at
 /// once; ties whose rays miss their point by more than 3σ are dropped and the solve repeated.
-pub fn refine_centres(frames: &[Frame], nav: &[V3], ties: &[Tie], cfg: &MultiViewConfig) -> Vec<V3> {
+/// `ties` hold rays at the frames' given poses.
+pub fn refine_poses(
+    frames: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    cfg: &MultiViewConfig,
+) -> Vec<Frame> {
     let n = frames.len();
-    let mut corr: Vec<V3> = vec![[0.0; 3]; n];
+    // Unknowns per frame: the origin's shift (3) and, with attitude, the rotation about north and east.
+    let na = if cfg.attitude_sigma_rad > 0.0 { 2 } else { 0 };
+    let nu = 3 + na;
+    let nav: Vec<V3> = frames.iter().map(|f| f.pose.camera_centre(camera)).collect();
+    let lever: Vec<V3> = frames
+        .iter()
+        .map(|f| mul(&f.pose.rot(), camera.offset_m))
+        .collect();
+    // Each tie's point from the given poses, for the rays' ranges in the linearisation.
+    let jac: Vec<Vec<nalgebra::SMatrix<f64, 3, 5>>> = ties
+        .iter()
+        .map(|tie| {
+            let rays: Vec<(V3, V3)> = tie.iter().map(|&(i, d)| (nav[i], d)).collect();
+            let p = meet(&rays);
+            tie.iter()
+                .map(|&(i, d)| {
+                    let s = p.map_or(0.45, |p| ray_distance(p, nav[i], d).1);
+                    let arm = axpy(lever[i], s, d);
+                    let mut j = nalgebra::SMatrix::<f64, 3, 5>::zeros();
+                    j.fixed_view_mut::<3, 3>(0, 0)
+                        .copy_from(&nalgebra::Matrix3::identity());
+                    // ω × arm = −[arm]× ω, ω = (ωN, ωE, 0).
+                    let m = -skew(arm);
+                    j.fixed_view_mut::<3, 2>(0, 3)
+                        .copy_from(&m.fixed_view::<3, 2>(0, 0));
+                    j
+                })
+                .collect()
+        })
+        .collect();
+    let mut x = nalgebra::DVector::<f64>::zeros(nu * n);
     let mut active: Vec<bool> = vec![true; ties.len()];
-    let m_of = |d: V3| -> [[f64; 3]; 3] {
-        std::array::from_fn(|r| std::array::from_fn(|c| f64::from(u8::from(r == c)) - d[r] * d[c]))
+    let m_of = |d: V3| -> nalgebra::Matrix3<f64> {
+        nalgebra::Matrix3::from_fn(|r, c| f64::from(u8::from(r == c)) - d[r] * d[c])
+    };
+    let shift_of = |x: &nalgebra::DVector<f64>, i: usize, j: &nalgebra::SMatrix<f64, 3, 5>| -> V3 {
+        let mut u = nalgebra::SVector::<f64, 5>::zeros();
+        for k in 0..nu {
+            u[k] = x[nu * i + k];
+        }
+        let v = j * u;
+        [v[0], v[1], v[2]]
     };
     for _ in 0..4 {
-        let mut h = nalgebra::DMatrix::<f64>::zeros(3 * n, 3 * n);
-        let mut g = nalgebra::DVector::<f64>::zeros(3 * n);
+        let mut h = nalgebra::DMatrix::<f64>::zeros(nu * n, nu * n);
+        let mut g = nalgebra::DVector::<f64>::zeros(nu * n);
         let w = 1.0 / cfg.ray_sigma_m.powi(2);
-        for (tie, _) in ties.iter().zip(&active).filter(|(_, a)| **a) {
-            let ms: Vec<nalgebra::Matrix3<f64>> = tie
-                .iter()
-                .map(|(_, d)| nalgebra::Matrix3::from_fn(|r, c| w * m_of(*d)[r][c]))
-                .collect();
+        for ((tie, jt), _) in ties.iter().zip(&jac).zip(&active).filter(|(_, a)| **a) {
+            let ms: Vec<nalgebra::Matrix3<f64>> = tie.iter().map(|(_, d)| m_of(*d) * w).collect();
             let a: nalgebra::Matrix3<f64> = ms.iter().sum();
             let Some(ai) = a.try_inverse() else { continue };
             let cs: Vec<nalgebra::Vector3<f64>> = tie
                 .iter()
                 .map(|(i, _)| nalgebra::Vector3::from(nav[*i]))
                 .collect();
-            // Q = diag(W M_k) − (W M_k) A⁻¹ (W M_l); normal equations Q (C + δ) = 0.
+            // Q = diag(W M_k) − (W M_k) A⁻¹ (W M_l); normal equations Q (C + J δ) = 0.
             for (k, (ik, _)) in tie.iter().enumerate() {
+                let jk = jt[k].columns(0, nu);
                 for (l, (il, _)) in tie.iter().enumerate() {
                     let mut q = -(ms[k] * ai * ms[l]);
                     if k == l {
                         q += ms[k];
                     }
-                    let qc = q * cs[l];
-                    for r in 0..3 {
-                        for c in 0..3 {
-                            h[(3 * ik + r, 3 * il + c)] += q[(r, c)];
+                    let jl = jt[l].columns(0, nu);
+                    let hb = jk.transpose() * q * jl;
+                    let gb = jk.transpose() * (q * cs[l]);
+                    for r in 0..nu {
+                        for c in 0..nu {
+                            h[(nu * ik + r, nu * il + c)] += hb[(r, c)];
                         }
-                        g[3 * ik + r] -= qc[r];
+                        g[nu * ik + r] -= gb[r];
                     }
                 }
             }
         }
         let w_abs = 1.0 / cfg.nav_abs_sigma_m.powi(2);
+        let w_att = if na > 0 {
+            1.0 / cfg.attitude_sigma_rad.powi(2)
+        } else {
+            0.0
+        };
         for i in 0..n {
             for r in 0..3 {
-                h[(3 * i + r, 3 * i + r)] += w_abs;
+                h[(nu * i + r, nu * i + r)] += w_abs;
+            }
+            for r in 3..nu {
+                h[(nu * i + r, nu * i + r)] += w_att;
             }
             if i + 1 < n {
                 let dt = (frames[i + 1].pose.time - frames[i].pose.time).abs().max(0.05);
                 let w = 1.0 / (cfg.nav_step_sigma_m.powi(2) * dt);
                 for r in 0..3 {
-                    let (a, b) = (3 * i + r, 3 * (i + 1) + r);
+                    let (a, b) = (nu * i + r, nu * (i + 1) + r);
                     h[(a, a)] += w;
                     h[(b, b)] += w;
                     h[(a, b)] -= w;
@@ -494,17 +647,18 @@ pub fn refine_centres(frames: &[Frame], nav: &[V3], ties: &[Tie], cfg: &MultiVie
             }
         }
         let Some(ch) = h.cholesky() else { break };
-        let x = ch.solve(&g);
-        corr = (0..n).map(|i| [x[3 * i], x[3 * i + 1], x[3 * i + 2]]).collect();
+        x = ch.solve(&g);
         // Drop the ties the solution does not explain.
         let mut dropped = 0;
-        for (tie, act) in ties.iter().zip(active.iter_mut()) {
+        for ((tie, jt), act) in ties.iter().zip(&jac).zip(active.iter_mut()) {
             if !*act {
                 continue;
             }
+            // A ray turned by ω is, near its tie's point, the ray moved by J δ.
             let rays: Vec<(V3, V3)> = tie
                 .iter()
-                .map(|&(i, d)| (axpy(nav[i], 1.0, corr[i]), d))
+                .zip(jt)
+                .map(|(&(i, d), j)| (axpy(nav[i], 1.0, shift_of(&x, i, j)), d))
                 .collect();
             let bad = meet(&rays).is_none_or(|p| {
                 rays.iter()
@@ -519,7 +673,19 @@ pub fn refine_centres(frames: &[Frame], nav: &[V3], ties: &[Tie], cfg: &MultiVie
             break;
         }
     }
-    (0..n).map(|i| axpy(nav[i], 1.0, corr[i])).collect()
+    frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let dc = [x[nu * i], x[nu * i + 1], x[nu * i + 2]];
+            let dw = if na > 0 {
+                [x[nu * i + 3], x[nu * i + 4], 0.0]
+            } else {
+                [0.0; 3]
+            };
+            corrected(f, dc, dw)
+        })
+        .collect()
 }
 
 /// Tracks of (frame, detection): pairs of detections of frames close in time whose rays meet within
@@ -716,6 +882,17 @@ pub fn dive_frames(
     bands: &[[f64; 2]],
     every: usize,
 ) -> Result<(CameraModel, Vec<Frame>), crate::dive::ReportError> {
+    dive_frames_where(dive, cfg, bands, every, &|_| true)
+}
+
+/// [`dive_frames`] of the images whose time `keep` accepts.
+pub fn dive_frames_where(
+    dive: &std::path::Path,
+    cfg: &TargetConfig,
+    bands: &[[f64; 2]],
+    every: usize,
+    keep: &(dyn Fn(f64) -> bool + Sync),
+) -> Result<(CameraModel, Vec<Frame>), crate::dive::ReportError> {
     use crate::dive::ReportError;
     let err = |path: &std::path::Path, reason: String| ReportError::File {
         path: path.to_path_buf(),
@@ -735,7 +912,11 @@ pub fn dive_frames(
         }
     }
     events.sort_by(|a, b| a.time.total_cmp(&b.time));
-    let events: Vec<_> = events.into_iter().step_by(every.max(1)).collect();
+    let events: Vec<_> = events
+        .into_iter()
+        .filter(|e| keep(e.time))
+        .step_by(every.max(1))
+        .collect();
     let frames: Vec<Result<Option<Frame>, ReportError>> = events
         .par_iter()
         .map(|e| {
@@ -773,9 +954,11 @@ pub fn dive_frames(
     Ok((camera, out))
 }
 
-/// The smoothed navigation, interpolated linearly (yaw on the circle).
+/// A pose track (the smoothed navigation, or the simulator's truth), interpolated linearly (angles on
+/// the circle).
 pub struct NavTrack {
-    rows: Vec<[f64; 5]>,
+    /// time, north, east, down, yaw, pitch, roll.
+    rows: Vec<[f64; 7]>,
 }
 
 impl NavTrack {
@@ -793,12 +976,17 @@ impl NavTrack {
             0.0
         };
         let lerp = |i: usize| a[i] + f * (b[i] - a[i]);
-        let dy =
-            (b[4] - a[4] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let angle = |i: usize| {
+            let d =
+                (b[i] - a[i] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            a[i] + f * d
+        };
         Some(FramePose {
             time: t,
             position: [lerp(1), lerp(2), lerp(3)],
-            yaw: a[4] + f * dy,
+            yaw: angle(4),
+            pitch: angle(5),
+            roll: angle(6),
         })
     }
 }
@@ -845,14 +1033,28 @@ fn read_columns<const N: usize>(
     Ok(rows)
 }
 
-/// Reads `nav.csv` (`time,x,y,z,yaw`, yaw in degrees).
+/// Reads `nav.csv` (`time,x,y,z,yaw`, yaw in degrees); level poses.
 pub fn read_nav(path: &std::path::Path) -> Result<NavTrack, crate::dive::ReportError> {
-    let mut rows = read_columns(path, ["time", "x", "y", "z", "yaw"])?;
-    for row in &mut rows {
-        row[4] = row[4].to_radians();
-    }
+    let rows = read_columns(path, ["time", "x", "y", "z", "yaw"])?;
+    let mut rows: Vec<[f64; 7]> = rows
+        .iter()
+        .map(|r| [r[0], r[1], r[2], r[3], r[4].to_radians(), 0.0, 0.0])
+        .collect();
     rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
     Ok(NavTrack { rows })
+}
+
+/// Reads the simulator's `truth/trajectory.csv` (`time,x,y,z,roll,pitch,yaw`, radians); `None` without
+/// truth.
+pub fn read_truth_track(dive: &std::path::Path) -> Result<Option<NavTrack>, crate::dive::ReportError> {
+    let path = dive.join("truth").join("trajectory.csv");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let rows = read_columns(&path, ["time", "x", "y", "z", "yaw", "pitch", "roll"])?;
+    let mut rows: Vec<[f64; 7]> = rows;
+    rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    Ok(Some(NavTrack { rows }))
 }
 
 /// Reads `truth/targets.csv` with depth (`x,y,z`, {W}); `None` without truth.
@@ -864,25 +1066,30 @@ pub fn read_truth_3d(dive: &std::path::Path) -> Result<Option<Vec<V3>>, crate::d
     read_columns(&path, ["x", "y", "z"]).map(Some)
 }
 
-/// How many frames see the {W} point `p` whole: inside the image by `margin_px` at least.
-pub fn views_of(frames: &[Frame], camera: &CameraModel, p: V3, margin_px: f64) -> usize {
+/// How many frames see the {W} point `p` whole (inside the image by `margin_px` at least) from no
+/// farther than `max_range_m`.
+pub fn views_of(frames: &[Frame], camera: &CameraModel, p: V3, margin_px: f64, max_range_m: f64) -> usize {
     frames
         .iter()
         .filter(|f| {
-            f.pose.project(camera, p).is_some_and(|(xn, yn)| {
-                let (u, v) = camera.project_normalised(xn, yn);
-                u >= margin_px
-                    && v >= margin_px
-                    && u <= camera.width as f64 - 1.0 - margin_px
-                    && v <= camera.height as f64 - 1.0 - margin_px
-            })
+            norm(sub(p, f.pose.camera_centre(camera))) <= max_range_m
+                && f.pose.project(camera, p).is_some_and(|(xn, yn)| {
+                    let (u, v) = camera.project_normalised(xn, yn);
+                    u >= margin_px
+                        && v >= margin_px
+                        && u <= camera.width as f64 - 1.0 - margin_px
+                        && v <= camera.height as f64 - 1.0 - margin_px
+                })
         })
         .count()
 }
 
 /// Shells against truth: one translation for the whole dive (the navigation's absolute error), found
 /// by [`crate::targets::consensus_offset`] on the strongest shells; the true shells counted are those
-/// that at least `min_views` frames saw whole (after the translation).
+/// that at least `min_views` frames saw whole (after the translation) from within `max_range_m`: the
+/// water's visibility (40–80 cm at Mequinenza) is why the survey flies 0.45 m over the bottom, and a
+/// shell farther away than the detection's range bands ([`RANGE_BANDS`]) is a few pixels of veil. The
+/// shells scored are those in the same coverage.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MultiViewEvaluation {
     /// Precision and recall.
@@ -896,6 +1103,7 @@ pub struct MultiViewEvaluation {
 }
 
 /// Scores `shells` against `truth` (see [`MultiViewEvaluation`]).
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate_shells(
     shells: &[Shell],
     truth: &[V3],
@@ -904,6 +1112,7 @@ pub fn evaluate_shells(
     match_radius_m: f64,
     search_radius_m: f64,
     min_views: usize,
+    max_range_m: f64,
 ) -> MultiViewEvaluation {
     let mut order: Vec<usize> = (0..shells.len()).collect();
     order.sort_by(|&a, &b| shells[b].strength.total_cmp(&shells[a].strength).then(a.cmp(&b)));
@@ -922,12 +1131,16 @@ pub fn evaluate_shells(
         .filter(|t| {
             let p = [t[0] - o[0], t[1] - o[1], t[2]];
             // The shell's half-length (the longest) at its range, about 0.45 m.
-            views_of(frames, camera, p, 0.015 * f / 0.45) >= min_views
+            views_of(frames, camera, p, 0.015 * f / 0.45, max_range_m) >= min_views
         })
         .map(|t| [t[0], t[1]])
         .collect();
+    // Shells are scored in the same coverage as the truth (as the mosaic's count scores only its
+    // detections inside the mosaic's coverage): a shell at the edge of the frames, seen whole by one
+    // frame and in part by another, is neither counted against the truth nor for it.
     let aligned: Vec<[f64; 2]> = shells
         .iter()
+        .filter(|s| views_of(frames, camera, s.position, 0.015 * f / 0.45, max_range_m) >= min_views)
         .map(|s| [s.position[0] + o[0], s.position[1] + o[1]])
         .collect();
     let pairs = crate::targets::match_pairs(&aligned, &truth_in, match_radius_m);
@@ -941,6 +1154,92 @@ pub fn evaluate_shells(
     }
 }
 
+/// What the multiview count of a dive found, and its score against truth when the dive has it.
+#[derive(Debug, Clone)]
+pub struct MultiViewOutcome {
+    /// The shells, {W}.
+    pub shells: Vec<Shell>,
+    /// Frames detected.
+    pub frames: usize,
+    /// Registration ties used.
+    pub ties: usize,
+    /// Against `truth/targets.csv`.
+    pub evaluation: Option<MultiViewEvaluation>,
+}
+
+/// The figures of `targets-multiview-score.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MultiViewScore {
+    /// Shells found.
+    pub found: usize,
+    /// Frames detected.
+    pub frames: usize,
+    /// Against truth.
+    pub evaluation: Option<MultiViewEvaluation>,
+}
+
+/// Smallest inliers of a registered pair whose homography ties its frames (the mosaic keeps pairs from
+/// 10; direct alignment refines them all).
+pub const TIE_MIN_INLIERS: usize = 15;
+
+/// The multiview count of a dive folder (images, `camera.toml`, `nav.csv`, `mosaic.json` for the
+/// registration's ties): detects shells in every frame, triangulates them, writes `targets-multiview.csv` (`x,y,z,length_m,views,
+/// residual_m,strength`, {W}) and, when the dive has truth, scores them (match radius: the largest
+/// shell's radius, 1.5 cm) into `targets-multiview-score.json`.
+pub fn run_dive(
+    dive: &std::path::Path,
+    cfg: &TargetConfig,
+    mv: &MultiViewConfig,
+) -> Result<MultiViewOutcome, crate::dive::ReportError> {
+    let err = |path: &std::path::Path, reason: String| crate::dive::ReportError::File {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mpath = dive.join("mosaic.json");
+    let text = std::fs::read_to_string(&mpath).map_err(|e| err(&mpath, e.to_string()))?;
+    let report: mosaic::output::MosaicReport =
+        serde_json::from_str(&text).map_err(|e| err(&mpath, e.to_string()))?;
+    let max_range = RANGE_BANDS.iter().map(|b| b[1]).fold(0.0, f64::max);
+    let (camera, frames) = dive_frames(dive, cfg, &RANGE_BANDS, 1)?;
+    let ties = registration_ties(&report, &frames, &camera, TIE_MIN_INLIERS, false);
+    let shells = triangulate(&frames, &camera, &ties, mv);
+    let out = dive.join("targets-multiview.csv");
+    let mut csv = String::from("x,y,z,length_m,views,residual_m,strength\n");
+    for k in &shells {
+        csv.push_str(&format!(
+            "{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.3}\n",
+            k.position[0], k.position[1], k.position[2], k.length_m, k.views, k.residual_m, k.strength
+        ));
+    }
+    std::fs::write(&out, csv).map_err(|e| err(&out, e.to_string()))?;
+    let evaluation = read_truth_3d(dive)?.map(|truth| {
+        evaluate_shells(
+            &shells,
+            &truth,
+            &frames,
+            &camera,
+            0.5 * cfg.max_diameter_m,
+            crate::dive::offset_search_radius(dive),
+            mv.min_views.max(2),
+            max_range,
+        )
+    });
+    let score = MultiViewScore {
+        found: shells.len(),
+        frames: frames.len(),
+        evaluation: evaluation.clone(),
+    };
+    let spath = dive.join("targets-multiview-score.json");
+    let text = serde_json::to_string_pretty(&score).map_err(|e| err(&spath, e.to_string()))?;
+    std::fs::write(&spath, text).map_err(|e| err(&spath, e.to_string()))?;
+    Ok(MultiViewOutcome {
+        shells,
+        frames: frames.len(),
+        ties: ties.len(),
+        evaluation,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -952,6 +1251,8 @@ mod tests {
             time: 0.0,
             position: [1.0, 2.0, 20.0],
             yaw: 0.7,
+            pitch: 0.02,
+            roll: -0.03,
         };
         let p = [1.1, 2.05, 20.6];
         let (xn, yn) = pose.project(&cam, p).unwrap();
@@ -963,11 +1264,7 @@ mod tests {
     #[test]
     fn two_views_of_points_at_several_heights_meet_at_them() {
         let cam = CameraModel::ictineu_downward();
-        let poses = [0.0, 0.15, 0.3].map(|n| FramePose {
-            time: n * 5.0,
-            position: [n, 0.0, 24.3],
-            yaw: 0.05,
-        });
+        let poses = [0.0, 0.15, 0.3].map(|n| FramePose::level(n * 5.0, [n, 0.0, 24.3], 0.05));
         // Shells on the sediment and on a boulder top, 0.2 m below the camera.
         let truth = [[0.1, 0.02, 25.0], [0.16, -0.05, 24.75], [0.2, 0.04, 24.75]];
         let frames: Vec<Frame> = poses
@@ -991,7 +1288,11 @@ mod tests {
                     .collect(),
             })
             .collect();
-        let shells = triangulate(&frames, &cam, &[], &MultiViewConfig::default());
+        let cfg = MultiViewConfig {
+            attitude_sigma_rad: std::env::var("ATT").map_or(0.01, |v| v.parse().unwrap()),
+            ..Default::default()
+        };
+        let shells = triangulate(&frames, &cam, &[], &cfg);
         assert_eq!(shells.len(), truth.len(), "{shells:?}");
         for t in truth {
             assert!(
@@ -1018,11 +1319,11 @@ mod tests {
                 (0.3, (11 - k) as f64 * 0.15)
             };
             // The turn between the lanes takes half a minute, over which the navigation drifts.
-            let true_pose = FramePose {
-                time: if k < 6 { k as f64 } else { k as f64 + 30.0 },
-                position: [n, lane, 24.3],
-                yaw: 0.0,
-            };
+            let true_pose = FramePose::level(
+                if k < 6 { k as f64 } else { k as f64 + 30.0 },
+                [n, lane, 24.3],
+                0.0,
+            );
             truth_centres.push(true_pose.camera_centre(&cam));
             let off = if k < 6 { [0.0, 0.0] } else { [0.03, 0.02] };
             let nav_pose = FramePose {
@@ -1057,7 +1358,10 @@ mod tests {
         }
         let frames: Vec<Frame> = frames.into_iter().map(|(_, f)| f).collect();
         let nav: Vec<V3> = frames.iter().map(|f| f.pose.camera_centre(&cam)).collect();
-        let refined = refine_centres(&frames, &nav, &ties, &MultiViewConfig::default());
+        let refined: Vec<V3> = refine_poses(&frames, &cam, &ties, &MultiViewConfig::default())
+            .iter()
+            .map(|f| f.pose.camera_centre(&cam))
+            .collect();
         // The lanes agree again: the same offset for every frame (the absolute one stays free, pulled
         // to the navigation's mean).
         let err: Vec<V3> = refined
@@ -1075,6 +1379,94 @@ mod tests {
         assert!(
             s0 > 0.015 && s1 < 0.002,
             "spread before {s0}, after {s1}: {err:?}"
+        );
+    }
+
+    #[test]
+    fn the_frames_pitch_and_roll_are_estimated_from_the_ties() {
+        // One lane flown north, level navigation but a vehicle that pitches and rolls by up to a degree
+        // (the simulator's survey: 0.4° RMS, 1.6° at most); the navigation's positions are right. Points
+        // of a bottom with relief (sediment 0.45 m and boulder tops 0.25 m below the cameras) tie them.
+        let cam = CameraModel::ictineu_downward();
+        let mut frames = Vec::new();
+        let mut truth = Vec::new();
+        for k in 0..10 {
+            let t = k as f64;
+            let pitch = 0.015 * (1.3 * t).sin();
+            let roll = 0.008 * (0.7 * t + 1.0).cos();
+            let true_pose = FramePose {
+                pitch,
+                roll,
+                ..FramePose::level(t, [0.12 * t, 0.0, 24.3], 0.02)
+            };
+            truth.push(true_pose);
+            frames.push(Frame {
+                pose: FramePose::level(t, true_pose.position, true_pose.yaw),
+                detections: vec![],
+            });
+        }
+        let mut points = Vec::new();
+        for gn in 0..24 {
+            for ge in 0..7 {
+                let depth = if (gn + ge) % 3 == 0 { 24.8 } else { 25.0 };
+                points.push([-0.15 + gn as f64 * 0.06, -0.2 + ge as f64 * 0.065, depth + 0.25]);
+            }
+        }
+        let mut ties = Vec::new();
+        for &p in &points {
+            let tie: Tie = truth
+                .iter()
+                .enumerate()
+                .filter_map(|(i, t)| {
+                    let (xn, yn) = t.project(&cam, p)?;
+                    let (u, v) = cam.project_normalised(xn, yn);
+                    if !(u > 0.0 && v > 0.0 && u < 767.0 && v < 575.0) {
+                        return None;
+                    }
+                    // The ray as the level navigation sees the same pixel.
+                    Some((i, frames[i].pose.ray(xn, yn)))
+                })
+                .collect();
+            if tie.len() >= 2 {
+                ties.push(tie);
+            }
+        }
+        // Where each frame's optical axis meets the sediment, against the truth.
+        // Where rays through a few pixels meet the sediment and a boulder top, against the truth.
+        let foot_err = |poses: &[FramePose]| -> f64 {
+            let mut e = Vec::new();
+            for (p, t) in poses.iter().zip(&truth) {
+                for depth in [25.05, 25.25] {
+                    for (xn, yn) in [(0.0, 0.0), (0.3, -0.2), (-0.3, 0.2)] {
+                        let foot = |q: &FramePose| {
+                            let (c, d) = (q.camera_centre(&cam), q.ray(xn, yn));
+                            axpy(c, (depth - c[2]) / d[2], d)
+                        };
+                        e.push(norm(sub(foot(p), foot(t))));
+                    }
+                }
+            }
+            (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+        };
+        let nav: Vec<FramePose> = frames.iter().map(|f| f.pose).collect();
+        let level_cfg = MultiViewConfig {
+            attitude_sigma_rad: 0.0,
+            ..MultiViewConfig::default()
+        };
+        let refined = |cfg: &MultiViewConfig| -> Vec<FramePose> {
+            refine_poses(&frames, &cam, &ties, cfg)
+                .iter()
+                .map(|f| f.pose)
+                .collect()
+        };
+        let (e_nav, e_level, e_att) = (
+            foot_err(&nav),
+            foot_err(&refined(&level_cfg)),
+            foot_err(&refined(&MultiViewConfig::default())),
+        );
+        assert!(
+            e_nav > 0.004 && e_att < 0.3 * e_nav && e_att < e_level,
+            "ground error RMS: navigation {e_nav}, refined level {e_level}, refined with attitude {e_att}"
         );
     }
 }

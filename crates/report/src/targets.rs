@@ -67,6 +67,12 @@ pub struct TargetConfig {
     pub max_elongation: f64,
     /// Scales per doubling of σ.
     pub scales_per_octave: usize,
+    /// Fit the template only over lengths near the candidate's detection scale (semi-axes 1.4–5 σ: a
+    /// uniform ellipse of aspect 1–3 peaks at σ = a / (2√α)), widened to the whole range when the best
+    /// length lies on the window's edge. Several times cheaper on a range of sizes as wide as a raw
+    /// frame's (a shell 0.15–0.75 m from the camera); off by default, the mosaic's count fits the whole
+    /// range.
+    pub fit_near_scale: bool,
 }
 
 impl Default for TargetConfig {
@@ -78,6 +84,7 @@ impl Default for TargetConfig {
             min_snr: 3.5,
             max_elongation: 4.0,
             scales_per_octave: 3,
+            fit_near_scale: false,
         }
     }
 }
@@ -629,15 +636,17 @@ pub fn detect(raster: &Raster, cfg: &TargetConfig) -> Result<Vec<Detection>, Tar
         return Ok(Vec::new());
     }
     let dim = DIM_FRACTION * median_valid(&work);
+    // A raster no larger than a tile with its margins is one tile: tiles overlap by their margins (the
+    // closing's and the template's reach), which on a camera frame would be most of the work.
+    let core = if work.width * work.height <= (TILE_CORE + 2 * plan.margin).pow(2) {
+        work.width.max(work.height)
+    } else {
+        TILE_CORE
+    };
     let mut cores = Vec::new();
-    for y0 in (0..work.height).step_by(TILE_CORE) {
-        for x0 in (0..work.width).step_by(TILE_CORE) {
-            cores.push([
-                x0,
-                y0,
-                (x0 + TILE_CORE).min(work.width),
-                (y0 + TILE_CORE).min(work.height),
-            ]);
+    for y0 in (0..work.height).step_by(core) {
+        for x0 in (0..work.width).step_by(core) {
+            cores.push([x0, y0, (x0 + core).min(work.width), (y0 + core).min(work.height)]);
         }
     }
     let found: Vec<Candidate> = cores
@@ -751,29 +760,26 @@ fn detect_tile(work: &Work, plan: &Plan, cfg: &TargetConfig, dim: f32, core: [us
         h: th,
     };
 
-    // σ⁴·det H of the darkening where both curvatures are negative (a bright blob in `dark`).
-    let levels: Vec<(Vec<f32>, Vec<f32>)> = plan
-        .sigmas
-        .iter()
-        .map(|&s| {
-            let g = gaussian_blur(&dark, tw, th, s);
-            let s4 = (s * s * s * s) as f32;
-            let mut r = vec![0.0f32; tw * th];
-            for y in 1..th - 1 {
-                for x in 1..tw - 1 {
-                    let i = y * tw + x;
-                    let gxx = g[i - 1] - 2.0 * g[i] + g[i + 1];
-                    let gyy = g[i - tw] - 2.0 * g[i] + g[i + tw];
-                    let gxy = 0.25 * (g[i + tw + 1] + g[i - tw - 1] - g[i - tw + 1] - g[i + tw - 1]);
-                    let det = gxx * gyy - gxy * gxy;
-                    if gxx < 0.0 && gyy < 0.0 && det > 0.0 {
-                        r[i] = s4 * det;
-                    }
+    // σ⁴·det H of the darkening where both curvatures are negative (a bright blob in `dark`), level by
+    // level: three at a time are kept (a maximum is compared with the levels below and above).
+    let level = |s: f64| -> (Vec<f32>, Vec<f32>) {
+        let g = gaussian_blur(&dark, tw, th, s);
+        let s4 = (s * s * s * s) as f32;
+        let mut r = vec![0.0f32; tw * th];
+        for y in 1..th - 1 {
+            for x in 1..tw - 1 {
+                let i = y * tw + x;
+                let gxx = g[i - 1] - 2.0 * g[i] + g[i + 1];
+                let gyy = g[i - tw] - 2.0 * g[i] + g[i + tw];
+                let gxy = 0.25 * (g[i + tw + 1] + g[i - tw - 1] - g[i - tw + 1] - g[i + tw - 1]);
+                let det = gxx * gyy - gxy * gxy;
+                if gxx < 0.0 && gyy < 0.0 && det > 0.0 {
+                    r[i] = s4 * det;
                 }
             }
-            (g, r)
-        })
-        .collect();
+        }
+        (g, r)
+    };
 
     // A Gaussian blob of darkening C and aspect ≤ 3 peaks at σ⁴·det H ≥ C²/30; half the smallest
     // contrast leaves room for the difference between a shell and a Gaussian.
@@ -782,8 +788,12 @@ fn detect_tile(work: &Work, plan: &Plan, cfg: &TargetConfig, dim: f32, core: [us
     let mut scratch = Scratch::default();
     let (lx0, ly0) = ((cx0 - x0).max(1), (cy0 - y0).max(1));
     let (lx1, ly1) = ((cx1 - x0).min(tw - 1), (cy1 - y0).min(th - 1));
-    for k in 1..levels.len() - 1 {
-        let (below, here, above) = (&levels[k - 1].1, &levels[k].1, &levels[k + 1].1);
+    let n_levels = plan.sigmas.len();
+    let mut prev = level(plan.sigmas[0]);
+    let mut cur = level(plan.sigmas[1]);
+    for k in 1..n_levels - 1 {
+        let next = level(plan.sigmas[k + 1]);
+        let (below, here, above) = (&prev.1, &cur.1, &next.1);
         for y in ly0..ly1 {
             for x in lx0..lx1 {
                 let i = y * tw + x;
@@ -800,13 +810,15 @@ fn detect_tile(work: &Work, plan: &Plan, cfg: &TargetConfig, dim: f32, core: [us
                 if !is_max {
                     continue;
                 }
-                if let Some(mut c) = verify(&view, x, y, &levels[k].0, here, plan, cfg, &mut scratch) {
+                let sigma = plan.sigmas[k];
+                if let Some(mut c) = verify(&view, x, y, sigma, &cur.0, here, plan, cfg, &mut scratch) {
                     c.x += x0 as f64;
                     c.y += y0 as f64;
                     out.push(c);
                 }
             }
         }
+        prev = std::mem::replace(&mut cur, next);
     }
     out
 }
@@ -853,6 +865,8 @@ fn darkening(img: &[f32], valid: &[bool], w: usize, h: usize, r: usize, dim: f32
 /// Reused buffers of the verification.
 #[derive(Default)]
 struct Scratch {
+    /// ⌊√m⌋ for the template's bins.
+    isqrt: Vec<u16>,
     sum: Vec<f64>,
     cnt: Vec<f64>,
     ring: Vec<f32>,
@@ -866,6 +880,7 @@ fn verify(
     t: &TileView,
     x: usize,
     y: usize,
+    sigma: f64,
     g: &[f32],
     response: &[f32],
     plan: &Plan,
@@ -896,16 +911,35 @@ fn verify(
     let cx = x as f64 + peak(response[i - 1], response[i], response[i + 1]);
     let cy = y as f64 + peak(response[i - w], response[i], response[i + w]);
     let (sn, cs) = theta.sin_cos();
-    let axes = plan.semi_axes();
+    let all_axes = plan.semi_axes();
+    // The window of lengths near the detection scale, whole indices of `all_axes`.
+    let window = if cfg.fit_near_scale {
+        let lo = all_axes.partition_point(|&a| a < 1.4 * sigma).saturating_sub(1);
+        let hi = all_axes
+            .partition_point(|&a| a <= 5.0 * sigma)
+            .min(all_axes.len() - 1);
+        (lo, hi.max(lo + 2).min(all_axes.len() - 1))
+    } else {
+        (0, all_axes.len() - 1)
+    };
     // Fit, then move to the darkening's centroid inside the fitted outline and fit again: a maximum
     // found off the centre of a large dark shell converges onto the same shell as the others.
     let (mut cx, mut cy) = (cx, cy);
+    let mut range = window;
     for _ in 0..6 {
-        let (k, ia) = fit_template(t, cx, cy, (sn, cs), &axes, scratch)?;
-        if ia == 0 || ia == axes.len() - 1 {
+        let axes = &all_axes[range.0..=range.1];
+        let (k, ia) = fit_template(t, cx, cy, (sn, cs), axes, scratch)?;
+        let ia = ia + range.0;
+        let on_window_edge =
+            (ia == range.0 && range.0 > 0) || (ia == range.1 && range.1 < all_axes.len() - 1);
+        if on_window_edge {
+            range = (0, all_axes.len() - 1);
+            continue;
+        }
+        if ia == 0 || ia == all_axes.len() - 1 {
             return None; // the best outline is outside the shell size range
         }
-        let (a, b) = (axes[ia], axes[ia] / ASPECTS[k]);
+        let (a, b) = (all_axes[ia], all_axes[ia] / ASPECTS[k]);
         let m = measure(t, cx, cy, (sn, cs), a, b, scratch)?;
         let moved = (m.centroid[0] - cx).hypot(m.centroid[1] - cy);
         if moved > 0.25 * b {
@@ -955,6 +989,15 @@ fn fit_template(
     scratch.cnt.resize(na * nb, 0.0);
     let reach = (BAND_OUT * a_hi).ceil() as isize + 1;
     let (xi, yi) = (cx.round() as isize, cy.round() as isize);
+    // The bin of ρ, ⌊ρ / 0.5⌋ = ⌊√(4ρ²)⌋ = isqrt(⌊4ρ²⌋) (the bins' edges fall on integers of 4ρ²), read
+    // from a table: ρ < nb·bin ⟺ ⌊4ρ²⌋ < nb².
+    debug_assert!(bin == 0.5);
+    if scratch.isqrt.len() < nb * nb {
+        scratch.isqrt = (0..nb * nb).map(|m| (m as f64).sqrt().floor() as u16).collect();
+    }
+    let table = &scratch.isqrt[..nb * nb];
+    let al2 = ASPECTS.map(|a| a * a);
+    let r2_max = (nb * nb) as f64 / 4.0;
     for py in (yi - reach).max(0)..(yi + reach + 1).min(t.h as isize) {
         for px in (xi - reach).max(0)..(xi + reach + 1).min(w as isize) {
             let j = py as usize * w + px as usize;
@@ -964,11 +1007,16 @@ fn fit_template(
             let (dx, dy) = (px as f64 - cx, py as f64 - cy);
             let u = dx * cs + dy * sn;
             let v = -dx * sn + dy * cs;
+            let (uu, vv) = (u * u, v * v);
+            // Aspect 1 has the smallest ρ: beyond the last bin there, beyond it for all.
+            if uu + vv >= r2_max {
+                continue;
+            }
             let d = t.dark[j] as f64;
-            for (k, &al) in ASPECTS.iter().enumerate() {
-                let rho = (u * u + al * al * v * v).sqrt();
-                let b = (rho / bin) as usize;
-                if b < nb {
+            for (k, &a2) in al2.iter().enumerate() {
+                let m = (4.0 * (uu + a2 * vv)) as usize;
+                if let Some(&b) = table.get(m) {
+                    let b = b as usize;
                     scratch.sum[k * nb + b] += d;
                     scratch.cnt[k * nb + b] += 1.0;
                 }

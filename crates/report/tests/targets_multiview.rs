@@ -5,16 +5,36 @@
 //! `TARGETS_MV_DIVE=DIR cargo test --release -p inspecsub-report --test targets_multiview -- --ignored --nocapture`.
 
 use inspecsub_report::multiview::{
-    MultiViewConfig, RANGE_BANDS, dive_frames, evaluate_shells, read_truth_3d, registration_ties,
-    triangulate_with_centres,
+    Frame, MultiViewConfig, RANGE_BANDS, dive_frames, evaluate_shells, read_truth_3d, read_truth_track,
+    registration_ties, triangulate_with_poses,
 };
 use inspecsub_report::targets::TargetConfig;
+use types::CameraModel;
 
 #[test]
 #[ignore = "needs a dive folder in TARGETS_MV_DIVE"]
 fn triangulated_shells_of_a_flown_dive_match_truth() {
     let dive = std::path::PathBuf::from(std::env::var("TARGETS_MV_DIVE").expect("TARGETS_MV_DIVE=DIR"));
     let t0 = std::time::Instant::now();
+    if std::env::var("TARGETS_MV_RUN_DIVE").is_ok() {
+        let c0 = process_cpu_s();
+        let o = inspecsub_report::multiview::run_dive(
+            &dive,
+            &TargetConfig::default(),
+            &MultiViewConfig::default(),
+        )
+        .unwrap();
+        println!(
+            "run_dive: {} frames, {} ties, {} shells, {:.1} s wall, {:.1} s process CPU; {:?}",
+            o.frames,
+            o.ties,
+            o.shells.len(),
+            t0.elapsed().as_secs_f64(),
+            process_cpu_s() - c0,
+            o.evaluation
+        );
+        return;
+    }
     // `TARGETS_MV_CACHE=FILE` keeps the frames' detections between runs (tuning the association).
     let cache = std::env::var("TARGETS_MV_CACHE").ok();
     let (camera, frames) = match cache.as_ref().and_then(|c| std::fs::read_to_string(c).ok()) {
@@ -42,21 +62,23 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     // separate the method's own error from the navigation's.
     let mut frames = frames;
     if std::env::var("TARGETS_MV_TRUTH_POSES").is_ok() {
-        let truth =
-            inspecsub_report::multiview::read_nav(&dive.join("truth").join("trajectory.csv")).unwrap();
+        let truth = read_truth_track(&dive).unwrap().expect("the dive has truth");
+        let level = std::env::var("TARGETS_MV_LEVEL").is_ok();
         for f in &mut frames {
-            let p = truth.at(f.pose.time).unwrap();
-            // trajectory.csv's yaw is in radians; read_nav took it for degrees.
-            let pose = inspecsub_report::multiview::FramePose {
-                yaw: p.yaw.to_degrees(),
-                ..p
-            };
+            let mut pose = truth.at(f.pose.time).unwrap();
+            if level {
+                pose.pitch = 0.0;
+                pose.roll = 0.0;
+            }
             for d in &mut f.detections {
                 let (xn, yn) = camera.unproject_normalised(d.pixel[0], d.pixel[1]);
                 d.ray = pose.ray(xn, yn);
             }
             f.pose = pose;
         }
+    }
+    if std::env::var("TARGETS_MV_DIAG").is_ok() {
+        diagnose(&dive, &camera, &frames);
     }
     let env = |k: &str, d: f64| std::env::var(k).map_or(d, |v| v.parse().unwrap());
     let d = MultiViewConfig::default();
@@ -68,6 +90,8 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
         tie_sigma_floor_m: env("MV_FLOOR", d.tie_sigma_floor_m),
         min_views: env("MV_MIN_VIEWS", d.min_views as f64) as usize,
         max_gap_s: env("MV_GAP", d.max_gap_s),
+        attitude_sigma_rad: env("MV_ATT", d.attitude_sigma_rad),
+        refine_rounds: env("MV_ROUNDS", d.refine_rounds as f64) as usize,
         ..d
     };
     let report: mosaic::output::MosaicReport =
@@ -75,14 +99,107 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     let ties = if std::env::var("TARGETS_MV_NO_TIES").is_ok() {
         Vec::new()
     } else {
-        registration_ties(&report, &frames, &camera, 30, std::env::var("MV_CROSS").is_ok())
+        registration_ties(
+            &report,
+            &frames,
+            &camera,
+            env(
+                "MV_MIN_INLIERS",
+                inspecsub_report::multiview::TIE_MIN_INLIERS as f64,
+            ) as usize,
+            std::env::var("MV_CROSS").is_ok(),
+        )
     };
     println!("{} registration ties", ties.len());
-    let (shells, centres) = triangulate_with_centres(&frames, &camera, &ties, &cfg);
+    let (shells, refined) = triangulate_with_poses(&frames, &camera, &ties, &cfg);
+    let centres: Vec<[f64; 3]> = refined.iter().map(|f| f.pose.camera_centre(&camera)).collect();
+    if std::env::var("TARGETS_MV_POSE_DIAG").is_ok() {
+        let truth = read_truth_track(&dive).unwrap().expect("truth");
+        // Where the optical axis meets a level bottom 0.45 m below the camera.
+        let foot = |p: &inspecsub_report::multiview::FramePose| {
+            let c = p.camera_centre(&camera);
+            let d = p.ray(0.0, 0.0);
+            let s = 0.45 / d[2];
+            [c[0] + s * d[0], c[1] + s * d[1], c[2] + s * d[2]]
+        };
+        let err: Vec<[f64; 3]> = refined
+            .iter()
+            .map(|f| {
+                let (a, b) = (foot(&f.pose), foot(&truth.at(f.pose.time).unwrap()));
+                [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+            })
+            .collect();
+        let navd: Vec<[f64; 3]> = frames
+            .iter()
+            .map(|f| {
+                let (a, b) = (foot(&f.pose), foot(&truth.at(f.pose.time).unwrap()));
+                [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+            })
+            .collect();
+        let stats = |e: &[[f64; 3]]| -> [f64; 3] {
+            std::array::from_fn(|k| {
+                let m = e.iter().map(|x| x[k]).sum::<f64>() / e.len() as f64;
+                (e.iter().map(|x| (x[k] - m).powi(2)).sum::<f64>() / e.len() as f64).sqrt()
+            })
+        };
+        println!(
+            "footprint centre error std (N, E, D) mm: nav {:?}, refined {:?}",
+            stats(&navd).map(|v| (v * 1e3).round()),
+            stats(&err).map(|v| (v * 1e3).round())
+        );
+        let mut tie_n = vec![0usize; frames.len()];
+        let mut tie_far = vec![0.0f64; frames.len()];
+        for t in &ties {
+            for &(i, _) in t {
+                tie_n[i] += 1;
+                for &(j, _) in t {
+                    tie_far[i] = tie_far[i].max((frames[j].pose.time - frames[i].pose.time).abs());
+                }
+            }
+        }
+        let tt = read_truth_track(&dive).unwrap().unwrap();
+        for (k, (f, e)) in frames.iter().zip(&err).enumerate() {
+            let step: usize = std::env::var("MV_DIAG_STEP").map_or(6, |v| v.parse().unwrap());
+            if k % step != 0 {
+                continue;
+            }
+            let p = tt.at(f.pose.time).unwrap();
+            println!(
+                "  t {:6.1}: ties {:3} (farthest {:5.1} s) truth ({:.2},{:.2},{:.2}) yaw {:5.1} pitch {:4.1} roll {:4.1}",
+                f.pose.time,
+                tie_n[k],
+                tie_far[k],
+                p.position[0],
+                p.position[1],
+                p.position[2],
+                p.yaw.to_degrees(),
+                p.pitch.to_degrees(),
+                p.roll.to_degrees()
+            );
+            let _ = e;
+        }
+        for (f, e) in frames
+            .iter()
+            .zip(&err)
+            .step_by(std::env::var("MV_DIAG_STEP").map_or(6, |v| v.parse().unwrap()))
+        {
+            println!(
+                "  t {:6.1}: refined − truth {:+6.1} {:+6.1} {:+6.1} mm",
+                f.pose.time,
+                e[0] * 1e3,
+                e[1] * 1e3,
+                e[2] * 1e3
+            );
+        }
+    }
     println!("{} shells, {:.1} s", shells.len(), t0.elapsed().as_secs_f64());
     let truth = read_truth_3d(&dive).unwrap().expect("the dive has truth");
-    let ev = evaluate_shells(&shells, &truth, &frames, &camera, 0.015, 1.0, 2);
+    let max_range = env("MV_EVAL_RANGE", RANGE_BANDS[0][1]);
+    let ev = evaluate_shells(&shells, &truth, &frames, &camera, 0.015, 1.0, 2, max_range);
     println!("{ev:?}");
+    if std::env::var("TARGETS_MV_DIAG").is_ok() {
+        diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range);
+    }
     // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores 0.51 / 0.48 (its mosaic count
     // 0.37 / 0.36), `demo --duration 200` 0.58 / 0.36 (mosaic 0.48 / 0.33). The test guards the gain: at
     // least the mosaic count's precision and recall on the same dive (its `targets-score.json`).
@@ -122,4 +239,234 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
         }
         std::fs::write(format!("{out}.centres"), c).unwrap();
     }
+}
+
+/// Per-frame detections against the true shells projected into each frame at the frames' poses: the
+/// detector's own precision and recall, how far the matched rays pass from the true shells, and how many
+/// true shells are detected in two frames or more.
+fn diagnose(dive: &std::path::Path, camera: &CameraModel, frames: &[Frame]) {
+    let truth = read_truth_3d(dive).unwrap().expect("truth");
+    let f = 0.5 * (camera.fx + camera.fy);
+    let (mut tp, mut fp, mut fnn) = (0usize, 0usize, 0usize);
+    let mut miss: Vec<f64> = Vec::new();
+    let mut seen = vec![0usize; truth.len()];
+    let truth_d: Vec<f64> = inspecsub_report::dive::read_truth_targets(dive)
+        .unwrap()
+        .unwrap()
+        .iter()
+        .map(|t| t[2])
+        .collect();
+    let mut miss_by: std::collections::BTreeMap<(&str, usize), [usize; 2]> = Default::default();
+    let mut visible = vec![0usize; truth.len()];
+    for fr in frames {
+        let c = fr.pose.camera_centre(camera);
+        let mut used = vec![false; fr.detections.len()];
+        for (ti, t) in truth.iter().enumerate() {
+            let Some((xn, yn)) = fr.pose.project(camera, *t) else {
+                continue;
+            };
+            let (u, v) = camera.project_normalised(xn, yn);
+            let range = ((t[0] - c[0]).powi(2) + (t[1] - c[1]).powi(2) + (t[2] - c[2]).powi(2)).sqrt();
+            let m = 0.015 * f / range;
+            if !(u >= m
+                && v >= m
+                && u <= camera.width as f64 - 1.0 - m
+                && v <= camera.height as f64 - 1.0 - m)
+            {
+                continue;
+            }
+            visible[ti] += 1;
+            // Nearest detection within a shell's half-length in pixels.
+            let best = fr
+                .detections
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| !used[*k])
+                .map(|(k, d)| (k, (d.pixel[0] - u).hypot(d.pixel[1] - v)))
+                .filter(|(_, dist)| *dist < 0.5 * m)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                Some((k, _)) => {
+                    used[k] = true;
+                    tp += 1;
+                    seen[ti] += 1;
+                    let d = fr.detections[k].ray;
+                    let w = [t[0] - c[0], t[1] - c[1], t[2] - c[2]];
+                    let s = w[0] * d[0] + w[1] * d[1] + w[2] * d[2];
+                    let p = [w[0] - s * d[0], w[1] - s * d[1], w[2] - s * d[2]];
+                    miss.push((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt());
+                }
+                None => {
+                    fnn += 1;
+                    let rb = ((range / 0.05) as usize).min(20);
+                    let e = miss_by.entry(("range_cm/5", rb)).or_insert([0, 0]);
+                    e[1] += 1;
+                    let r = (xn * xn + yn * yn).sqrt();
+                    miss_by
+                        .entry(("radius_x10", (r * 10.0) as usize))
+                        .or_insert([0, 0])[1] += 1;
+                    miss_by
+                        .entry(("diam_mm/3", (truth_d[ti] * 1e3 / 3.0) as usize))
+                        .or_insert([0, 0])[1] += 1;
+                }
+            }
+            if best.is_some() {
+                let rb = ((range / 0.05) as usize).min(20);
+                miss_by.entry(("range_cm/5", rb)).or_insert([0, 0])[0] += 1;
+                let r = (xn * xn + yn * yn).sqrt();
+                miss_by
+                    .entry(("radius_x10", (r * 10.0) as usize))
+                    .or_insert([0, 0])[0] += 1;
+                miss_by
+                    .entry(("diam_mm/3", (truth_d[ti] * 1e3 / 3.0) as usize))
+                    .or_insert([0, 0])[0] += 1;
+            }
+        }
+        fp += used.iter().filter(|u| !**u).count();
+    }
+    miss.sort_by(f64::total_cmp);
+    let q = |x: f64| {
+        miss.get(((miss.len() as f64 - 1.0) * x) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "per frame: precision {:.3} recall {:.3} ({tp} tp, {fp} fp, {fnn} fn); ray miss mm p50 {:.2} p90 {:.2} p99 {:.2}",
+        tp as f64 / (tp + fp).max(1) as f64,
+        tp as f64 / (tp + fnn).max(1) as f64,
+        q(0.5) * 1e3,
+        q(0.9) * 1e3,
+        q(0.99) * 1e3
+    );
+    let vis2 = visible.iter().filter(|v| **v >= 2).count();
+    let seen2 = seen
+        .iter()
+        .zip(&visible)
+        .filter(|(s, v)| **v >= 2 && **s >= 2)
+        .count();
+    println!("true shells visible in ≥2 frames: {vis2}; detected in ≥2 of them: {seen2}");
+    let mut hist = std::collections::BTreeMap::new();
+    for (s, v) in seen.iter().zip(&visible) {
+        if *v >= 2 {
+            *hist.entry((*v, *s)).or_insert(0) += 1;
+        }
+    }
+    println!("(visible, detected) → count: {hist:?}");
+    println!("[found, missed] by bucket: {miss_by:?}");
+}
+
+/// The misses and the false shells, one line each: the true shells not matched (how many frames saw
+/// and detected them, the nearest shell), the shells not matched (nearest true shell, views, residual).
+fn diagnose_shells(
+    shells: &[inspecsub_report::multiview::Shell],
+    truth: &[[f64; 3]],
+    frames: &[Frame],
+    camera: &CameraModel,
+    ev: &inspecsub_report::multiview::MultiViewEvaluation,
+    max_range: f64,
+) {
+    let o = ev.offset_m;
+    let f = 0.5 * (camera.fx + camera.fy);
+    let tin: Vec<usize> = (0..truth.len())
+        .filter(|&i| {
+            let t = truth[i];
+            inspecsub_report::multiview::views_of(
+                frames,
+                camera,
+                [t[0] - o[0], t[1] - o[1], t[2]],
+                0.015 * f / 0.45,
+                max_range,
+            ) >= 2
+        })
+        .collect();
+    let t2: Vec<[f64; 2]> = tin.iter().map(|&i| [truth[i][0], truth[i][1]]).collect();
+    let shells: Vec<_> = shells
+        .iter()
+        .filter(|s| {
+            inspecsub_report::multiview::views_of(frames, camera, s.position, 0.015 * f / 0.45, max_range)
+                >= 2
+        })
+        .copied()
+        .collect();
+    let al: Vec<[f64; 2]> = shells
+        .iter()
+        .map(|s| [s.position[0] + o[0], s.position[1] + o[1]])
+        .collect();
+    let pairs = inspecsub_report::targets::match_pairs(&al, &t2, 0.015);
+    let (mut md, mut mt) = (vec![false; al.len()], vec![false; t2.len()]);
+    for p in &pairs {
+        md[p.0] = true;
+        mt[p.1] = true;
+    }
+    // The sediment's depth near a point: the deepest true shell within 0.3 m (shells lie on the bottom).
+    let bottom = |p: [f64; 3]| {
+        truth
+            .iter()
+            .filter(|t| (t[0] - p[0]).hypot(t[1] - p[1]) < 0.3)
+            .map(|t| t[2])
+            .fold(p[2], f64::max)
+    };
+    for (j, &i) in tin.iter().enumerate() {
+        if mt[j] {
+            continue;
+        }
+        let t = truth[i];
+        let near = al
+            .iter()
+            .enumerate()
+            .map(|(k, a)| (k, (a[0] - t[0]).hypot(a[1] - t[1])))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let views = inspecsub_report::multiview::views_of(
+            frames,
+            camera,
+            [t[0] - o[0], t[1] - o[1], t[2]],
+            0.015 * f / 0.45,
+            max_range,
+        );
+        println!(
+            "FN truth ({:.3},{:.3},{:.3}) above bottom {:.2} m, views {views}; nearest shell {:?}",
+            t[0],
+            t[1],
+            t[2],
+            bottom(t) - t[2],
+            near.map(|(k, d)| (
+                k,
+                (d * 1e3).round(),
+                md[k],
+                shells[k].views,
+                (shells[k].position[2] - t[2]) * 1e3
+            ))
+        );
+    }
+    for (k, s) in shells.iter().enumerate() {
+        if md[k] {
+            continue;
+        }
+        let a = al[k];
+        let near = truth
+            .iter()
+            .map(|t| ((a[0] - t[0]).hypot(a[1] - t[1]), t[2]))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        println!(
+            "FP shell ({:.3},{:.3},{:.3}) views {} residual {:.1} mm length {:.1} mm strength {:.2}; nearest truth {:?}",
+            a[0],
+            a[1],
+            s.position[2],
+            s.views,
+            s.residual_m * 1e3,
+            s.length_m * 1e3,
+            s.strength,
+            near.map(|(d, z)| ((d * 1e3).round(), ((s.position[2] - z) * 1e3).round()))
+        );
+    }
+}
+
+/// CPU time of the whole process, s.
+fn process_cpu_s() -> f64 {
+    // SAFETY: an all-zero rusage is a valid value for the call to overwrite.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `ru` is a valid rusage for the call to write.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
 }
