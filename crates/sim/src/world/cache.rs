@@ -33,6 +33,12 @@ struct Level {
     nj: usize,
     /// Tiles along east.
     tiles_j: usize,
+    /// The last node's and the last cell's index along north and east (ni − 1, ni − 2, …), for the
+    /// lookups' clamping.
+    last_node_i: f64,
+    last_node_j: f64,
+    last_cell_i: i32,
+    last_cell_j: i32,
     tiles: Vec<OnceLock<Box<[u16]>>>,
 }
 
@@ -95,6 +101,10 @@ impl AlbedoCache {
                 ni,
                 nj,
                 tiles_j: tj,
+                last_node_i: (ni - 1) as f64,
+                last_node_j: (nj - 1) as f64,
+                last_cell_i: (ni - 2) as i32,
+                last_cell_j: (nj - 2) as i32,
                 tiles: (0..ti * tj).map(|_| OnceLock::new()).collect(),
             });
             if h * 2.0 > COARSEST_M || (ti == 1 && tj == 1) {
@@ -143,11 +153,13 @@ impl AlbedoCache {
     fn bilinear(&self, seabed: &Seabed, l: usize, x: f64, y: f64) -> f32 {
         let lv = &self.levels[l];
         let inv = lv.inv_texel;
-        let gi = ((x - self.x0) * inv).clamp(0.0, (lv.ni - 1) as f64);
-        let gj = ((y - self.y0) * inv).clamp(0.0, (lv.nj - 1) as f64);
-        let i = (gi as usize).min(lv.ni - 2);
-        let j = (gj as usize).min(lv.nj - 2);
-        let (s, r) = ((gi - i as f64) as f32, (gj - j as f64) as f32);
+        // `max`/`min` rather than `clamp` drop a NaN to 0; the cell index through i32, whose conversions
+        // are single instructions (f64 ↔ usize are a dozen each on x86-64, and this runs twice a pixel).
+        let gi = ((x - self.x0) * inv).max(0.0).min(lv.last_node_i);
+        let gj = ((y - self.y0) * inv).max(0.0).min(lv.last_node_j);
+        let (ci, cj) = ((gi as i32).min(lv.last_cell_i), (gj as i32).min(lv.last_cell_j));
+        let (s, r) = ((gi - ci as f64) as f32, (gj - cj as f64) as f32);
+        let (i, j) = (ci as usize, cj as usize);
         let (ti, tj) = (i / TILE, j / TILE);
         let (li, lj) = (i - ti * TILE, j - tj * TILE);
         let slot = &lv.tiles[ti * lv.tiles_j + tj];
