@@ -22,20 +22,26 @@
 //!    are closer than half a shell are one shell (a track split by a missed detection).
 //! 4. **Poses** ([`refine_poses`]): the smoothed navigation is right to decimetres absolutely and to
 //!    about 4 mm horizontally (1 cm with depth) between frames a second apart, and its error drifts by
-//!    2–5 cm from lane to lane — a shell is 1–3 cm long. The frames' camera centres are refined on the
-//!    shells' tracks and on ties from the mosaic's registration ([`registration_ties`]: a grid of pixels
-//!    of each registered pair mapped by the pair's homography, consecutive and across lanes), every ray
-//!    through its tie's point, consecutive corrections held to the navigation's relative error: linear
-//!    least squares with the points eliminated. Then the shells are associated again with the fine
-//!    tolerance.
+//!    2–5 cm from lane to lane — a shell is 1–3 cm long; it gives no roll or pitch, and the vehicle
+//!    pitches by 0.4° RMS (1.6° at most on the demo dive: 3–12 mm at the bottom). The frames' poses
+//!    (camera centre, roll and pitch) are refined on the shells' tracks and on ties from the mosaic's
+//!    registration ([`registration_ties`]: a grid of pixels of each registered pair mapped by the
+//!    pair's homography, consecutive and across lanes), every ray through its tie's point, consecutive
+//!    position corrections held to the navigation's relative error and the attitude to its spread about
+//!    level: linear least squares with the points eliminated. Then the shells are associated again with
+//!    the fine tolerance.
 //!
-//! Measured on the 270 s demo dive (`crates/report/tests/targets_multiview.rs`), one translation for the
-//! whole dive removed: precision 0.51, recall 0.48 of the 198 true shells seen by two frames or more
-//! (the mosaic's count: 0.37 / 0.36 with a translation per unlinked part). Navigation alone: 0.38 / 0.39;
-//! the simulator's true poses: 0.77 / 0.74 (what the per-frame detection and the association leave).
-//! What is left is mostly the along-track component of the frames' positions: the ties fix the lanes
-//! across (east error within ±3 mm over the dive) but not along (±1.6 cm), where a tie's depth and the
-//! baseline trade off and the vehicle's pitch, which the navigation does not give, tilts the rays.
+//! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
+//! two frames saw whole from within the detection's range and the shells in that same coverage, match
+//! radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
+//! `crates/report/tests/targets_multiview.rs`): precision 0.55, recall 0.50 of 193 true shells (the
+//! mosaic's count on the same dive: 0.40 / 0.36 with a translation per unlinked part). With the
+//! simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`): 0.88 / 0.77 (true poses taken level: 0.83 /
+//! 0.75): what the per-frame detection leaves — of the 211 true shells two frames saw, the detector
+//! found 169 in two frames or more (a recall of 0.80 at most), and clumps of touching shells on the
+//! boulders and in colonies are split or merged. With the estimated poses the error left is in the
+//! frames registration does not tie (the descent, the lane ends over the boulders: 4–5 cm along the
+//! track, against ±4 mm elsewhere).
 
 use crate::targets::{Detection, Raster, TargetConfig, TargetError, detect};
 use rayon::prelude::*;

@@ -67,7 +67,7 @@ pub struct TargetConfig {
     pub max_elongation: f64,
     /// Scales per doubling of σ.
     pub scales_per_octave: usize,
-    /// Fit the template only over lengths near the candidate's detection scale (semi-axes 1.4–5 σ: a
+    /// Fit the template only over lengths near the candidate's detection scale (semi-axes 1.4–4.2 σ: a
     /// uniform ellipse of aspect 1–3 peaks at σ = a / (2√α)), widened to the whole range when the best
     /// length lies on the window's edge. Several times cheaper on a range of sizes as wide as a raw
     /// frame's (a shell 0.15–0.75 m from the camera); off by default, the mosaic's count fits the whole
@@ -203,9 +203,10 @@ fn box_blur(src: &[f32], w: usize, h_img: usize, h: usize, dst: &mut [f32]) {
         .for_each(|(out, row)| {
             let at = |i: isize| row[i.clamp(0, w as isize - 1) as usize];
             let mut acc: f32 = (-(h as isize)..=h as isize).map(at).sum();
+            let last = w - 1;
             for (x, o) in out.iter_mut().enumerate() {
                 *o = acc * norm;
-                acc += at(x as isize + h as isize + 1) - at(x as isize - h as isize);
+                acc += row[(x + h + 1).min(last)] - row[x.saturating_sub(h)];
             }
         });
     // Columns: process in row-major order, sliding a window of rows.
@@ -916,7 +917,7 @@ fn verify(
     let window = if cfg.fit_near_scale {
         let lo = all_axes.partition_point(|&a| a < 1.4 * sigma).saturating_sub(1);
         let hi = all_axes
-            .partition_point(|&a| a <= 5.0 * sigma)
+            .partition_point(|&a| a <= 4.2 * sigma)
             .min(all_axes.len() - 1);
         (lo, hi.max(lo + 2).min(all_axes.len() - 1))
     } else {

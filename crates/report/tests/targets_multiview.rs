@@ -1,8 +1,14 @@
 //! Shells counted in a flown dive's frames and triangulated, against the simulator's truth.
 //!
-//! Needs a finished dive folder (e.g. from `inspecsub demo --duration 200 --out DIR`, about 2 minutes);
-//! the frames' detection takes about 4 minutes for 110 frames on two loaded cores. Run with
+//! Needs a finished dive folder (e.g. from `inspecsub demo --out DIR`, which runs the same count itself
+//! and writes `targets-multiview-score.json`); the frames' detection takes about 0.45 s of CPU a frame
+//! (`cargo bench -p inspecsub-report --bench frame_detect`). Run with
 //! `TARGETS_MV_DIVE=DIR cargo test --release -p inspecsub-report --test targets_multiview -- --ignored --nocapture`.
+//! Knobs for the study: `TARGETS_MV_CACHE=FILE` keeps the detections, `TARGETS_MV_TRUTH_POSES=1` puts the
+//! frames at the simulator's poses (`TARGETS_MV_LEVEL=1`: taken level), `TARGETS_MV_DIAG=1` scores the
+//! per-frame detections against the projected truth and lists the misses and false shells,
+//! `TARGETS_MV_POSE_DIAG=1` the refined poses' error, `TARGETS_MV_RUN_DIVE=1` times `run_dive`, `MV_*`
+//! the configuration.
 
 use inspecsub_report::multiview::{
     Frame, MultiViewConfig, RANGE_BANDS, dive_frames, evaluate_shells, read_truth_3d, read_truth_track,
@@ -200,9 +206,9 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     if std::env::var("TARGETS_MV_DIAG").is_ok() {
         diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range);
     }
-    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores 0.51 / 0.48 (its mosaic count
-    // 0.37 / 0.36), `demo --duration 200` 0.58 / 0.36 (mosaic 0.48 / 0.33). The test guards the gain: at
-    // least the mosaic count's precision and recall on the same dive (its `targets-score.json`).
+    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.55 / 0.50 (its mosaic
+    // count 0.40 / 0.36; with true poses 0.88 / 0.77). The test guards the gain: at least the mosaic
+    // count's precision and recall on the same dive (its `targets-score.json`).
     assert!(
         ev.truth_in_coverage >= 30,
         "too few true shells seen twice: {}",
