@@ -198,8 +198,9 @@ impl Water {
         let inv_ds = (1.0 / ds) as f32;
         // The range position a pixel reads its tables at: entry k and k + 1.
         let position = |rng: f32| {
+            // Ranges are non-negative; through i32, a single instruction (f32 → usize takes a dozen).
             let x = (rng * inv_ds).min(K as f32);
-            let k = (x as usize).min(K - 1);
+            let k = (x as i32).min(K as i32 - 1) as usize;
             (k, x - k as f32)
         };
         // Grid node and weight of a pixel coordinate along one axis (the same for every row or column).
@@ -220,10 +221,19 @@ impl Water {
         let (cu, cv) = (nu - 1, nv - 1);
         let mut cell_need = vec![0usize; cu * cv];
         cell_need.par_chunks_mut(cu).enumerate().for_each(|(kv, need)| {
+            // The farthest range in each cell (position is monotonic in range; NaN counts as far).
+            let mut far = vec![0f32; cu];
             for v in (0..h).filter(|&v| axis(v, nv, h).0 == kv) {
                 for (&(ku, _), &rng) in columns.iter().zip(&range[v * w..(v + 1) * w]) {
-                    need[ku] = need[ku].max(position(rng).0 + 1);
+                    far[ku] = if rng.is_nan() {
+                        f32::INFINITY
+                    } else {
+                        far[ku].max(rng)
+                    };
                 }
+            }
+            for (n, f) in need.iter_mut().zip(&far) {
+                *n = position(*f).0 + 1;
             }
         });
         let last: Vec<usize> = (0..nu * nv)

@@ -160,11 +160,13 @@ impl HeightGrid {
     /// Cell index and fraction of a coordinate, clamped to the grid.
     #[inline]
     fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
-        let gi = ((x - self.x0) * self.inv_cell).clamp(0.0, (self.ni - 1) as f64);
-        let gj = ((y - self.y0) * self.inv_cell).clamp(0.0, (self.nj - 1) as f64);
-        let i = (gi as usize).min(self.ni - 2);
-        let j = (gj as usize).min(self.nj - 2);
-        (i, j, gi - i as f64, gj - j as f64)
+        // Through i32, whose conversions are single instructions (f64 ↔ usize take a dozen on x86-64);
+        // `max`/`min` drop a NaN to the grid's first cell.
+        let gi = ((x - self.x0) * self.inv_cell).max(0.0).min((self.ni - 1) as f64);
+        let gj = ((y - self.y0) * self.inv_cell).max(0.0).min((self.nj - 1) as f64);
+        let i = (gi as i32).min(self.ni as i32 - 2);
+        let j = (gj as i32).min(self.nj as i32 - 2);
+        (i as usize, j as usize, gi - i as f64, gj - j as f64)
     }
 
     /// Bilinear depth at (x, y), m; outside the grid the edge value.

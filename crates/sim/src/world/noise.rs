@@ -192,7 +192,99 @@ impl Fbm {
         f
     }
 
-    /// The field at (x, y), m.
+    /// The field at (x, y), m: the four lanes in SSE2 registers (every x86-64 has them), written out
+    /// because the compiler vectorises the portable loops below only in part.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    pub fn at(&mut self, x: f64, y: f64) -> f32 {
+        // SAFETY: SSE2 is part of the x86-64 baseline, so every x86-64 CPU runs it.
+        unsafe { self.at_sse2(x, y) }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "sse2")]
+    #[inline]
+    fn at_sse2(&mut self, x: f64, y: f64) -> f32 {
+        use std::arch::x86_64::*;
+        let lanes = |a: &[f32; MAX_OCTAVES]| _mm_setr_ps(a[0], a[1], a[2], a[3]);
+        let scaled = |p: f64| {
+            let v = _mm_set1_pd(p);
+            let lo = _mm_cvtpd_ps(_mm_mul_pd(v, _mm_setr_pd(self.inv[0], self.inv[1])));
+            let hi = _mm_cvtpd_ps(_mm_mul_pd(v, _mm_setr_pd(self.inv[2], self.inv[3])));
+            _mm_movelh_ps(lo, hi)
+        };
+        let (lx, ly) = (scaled(x), scaled(y));
+        // Truncation, minus one where that rounded up (negative coordinates): floor.
+        let floor = |l: __m128| {
+            let t = _mm_cvttps_epi32(l);
+            _mm_add_epi32(t, _mm_castps_si128(_mm_cmplt_ps(l, _mm_cvtepi32_ps(t))))
+        };
+        let (ix, iy) = (floor(lx), floor(ly));
+        let cells = |c: &[i32; MAX_OCTAVES]| _mm_setr_epi32(c[0], c[1], c[2], c[3]);
+        let same = _mm_and_si128(
+            _mm_cmpeq_epi32(ix, cells(&self.cell_x)),
+            _mm_cmpeq_epi32(iy, cells(&self.cell_y)),
+        );
+        let kept_mask = (1 << self.kept) - 1;
+        if _mm_movemask_ps(_mm_castsi128_ps(same)) & kept_mask != kept_mask {
+            let (cx, cy) = self.cells_at(x, y);
+            self.enter(&cx, &cy);
+        }
+        let g = &self.grads;
+        let one = _mm_set1_ps(1.0);
+        let fx = _mm_sub_ps(lx, _mm_cvtepi32_ps(ix));
+        let fy = _mm_sub_ps(ly, _mm_cvtepi32_ps(iy));
+        let (fx1, fy1) = (_mm_sub_ps(fx, one), _mm_sub_ps(fy, one));
+        let dot = |gx: &[f32; MAX_OCTAVES], gy: &[f32; MAX_OCTAVES], dx: __m128, dy: __m128| {
+            _mm_add_ps(_mm_mul_ps(lanes(gx), dx), _mm_mul_ps(lanes(gy), dy))
+        };
+        let n00 = dot(&g[0], &g[1], fx, fy);
+        let n10 = dot(&g[2], &g[3], fx1, fy);
+        let n01 = dot(&g[4], &g[5], fx, fy1);
+        let n11 = dot(&g[6], &g[7], fx1, fy1);
+        // fade(t) = t·t·t·(t·(t·6 − 15) + 10), in the scalar order.
+        let fade4 = |t: __m128| {
+            let inner = _mm_add_ps(
+                _mm_mul_ps(t, _mm_sub_ps(_mm_mul_ps(t, _mm_set1_ps(6.0)), _mm_set1_ps(15.0))),
+                _mm_set1_ps(10.0),
+            );
+            _mm_mul_ps(_mm_mul_ps(_mm_mul_ps(t, t), t), inner)
+        };
+        let (u, v) = (fade4(fx), fade4(fy));
+        let a = _mm_add_ps(n00, _mm_mul_ps(u, _mm_sub_ps(n10, n00)));
+        let b = _mm_add_ps(n01, _mm_mul_ps(u, _mm_sub_ps(n11, n01)));
+        let val = _mm_mul_ps(_mm_set1_ps(1.4), _mm_add_ps(a, _mm_mul_ps(v, _mm_sub_ps(b, a))));
+        let wv = _mm_mul_ps(lanes(&self.weights), val);
+        // Summed in octave order, as the scalar sum is.
+        let lane = [
+            _mm_cvtss_f32(wv),
+            _mm_cvtss_f32(_mm_shuffle_ps::<0b01_01_01_01>(wv, wv)),
+            _mm_cvtss_f32(_mm_shuffle_ps::<0b10_10_10_10>(wv, wv)),
+            _mm_cvtss_f32(_mm_shuffle_ps::<0b11_11_11_11>(wv, wv)),
+        ];
+        let mut sum = 0.0;
+        for l in &lane[..self.kept] {
+            sum += l;
+        }
+        sum * self.inv_norm
+    }
+
+    /// Each octave's lattice cell at (x, y), as [`Lattice`] finds it.
+    #[cfg(target_arch = "x86_64")]
+    #[cold]
+    fn cells_at(&self, x: f64, y: f64) -> ([i32; MAX_OCTAVES], [i32; MAX_OCTAVES]) {
+        let (mut ix, mut iy) = ([0i32; MAX_OCTAVES], [0i32; MAX_OCTAVES]);
+        for o in 0..MAX_OCTAVES {
+            let (lx, ly) = ((x * self.inv[o]) as f32, (y * self.inv[o]) as f32);
+            (ix[o], iy[o]) = (lx as i32, ly as i32);
+            ix[o] -= (lx < ix[o] as f32) as i32;
+            iy[o] -= (ly < iy[o] as f32) as i32;
+        }
+        (ix, iy)
+    }
+
+    /// The field at (x, y), m (portable lanes).
+    #[cfg(not(target_arch = "x86_64"))]
     #[inline]
     pub fn at(&mut self, x: f64, y: f64) -> f32 {
         const L: usize = MAX_OCTAVES;
