@@ -132,7 +132,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
     // drawn away from its place; each frame is a central projection whatever the relief.
     let mut multiview = None;
     step("count mussels (multiview)", &mut || {
-        let cfg = report::targets::TargetConfig::default();
+        // Two scales per octave, not three: the frames' detection is most of the step (180 frames,
+        // 70 s of CPU instead of 91 s on the loaded 2-core machine, 0.55 / 0.52 instead of 0.58 / 0.52
+        // on the 270 s dive), so that the step stays within about 40 s on two cores.
+        let cfg = report::targets::TargetConfig {
+            scales_per_octave: 2,
+            ..Default::default()
+        };
         let o = report::multiview::run_dive(&dive, &cfg, &report::multiview::MultiViewConfig::default())
             .with_context(|| format!("multiview count in {}", dive.display()))?;
         println!(

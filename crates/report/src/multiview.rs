@@ -34,8 +34,9 @@
 //! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
 //! two frames saw whole from within the detection's range and the shells in that same coverage, match
 //! radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
-//! `crates/report/tests/targets_multiview.rs`): precision 0.55, recall 0.50 of 193 true shells (the
-//! mosaic's count on the same dive: 0.40 / 0.36 with a translation per unlinked part). With the
+//! `crates/report/tests/targets_multiview.rs`): precision 0.55, recall 0.52 of 190 true shells with the
+//! demo's two scales per octave (0.58 / 0.52 with three, 30 % more CPU; the mosaic's count on the same
+//! dive: 0.43 / 0.40 with a translation per unlinked part). With the
 //! simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`): 0.88 / 0.77 (true poses taken level: 0.83 /
 //! 0.75): what the per-frame detection leaves — of the 211 true shells two frames saw, the detector
 //! found 169 in two frames or more (a recall of 0.80 at most), and clumps of touching shells on the

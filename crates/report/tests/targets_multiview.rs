@@ -24,12 +24,12 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     let t0 = std::time::Instant::now();
     if std::env::var("TARGETS_MV_RUN_DIVE").is_ok() {
         let c0 = process_cpu_s();
-        let o = inspecsub_report::multiview::run_dive(
-            &dive,
-            &TargetConfig::default(),
-            &MultiViewConfig::default(),
-        )
-        .unwrap();
+        let tcfg = TargetConfig {
+            // The demo's choice (`crates/cli/src/demo.rs`).
+            scales_per_octave: std::env::var("TARGETS_MV_SPO").map_or(2, |v| v.parse().unwrap()),
+            ..TargetConfig::default()
+        };
+        let o = inspecsub_report::multiview::run_dive(&dive, &tcfg, &MultiViewConfig::default()).unwrap();
         println!(
             "run_dive: {} frames, {} ties, {} shells, {:.1} s wall, {:.1} s process CPU; {:?}",
             o.frames,
@@ -206,8 +206,8 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     if std::env::var("TARGETS_MV_DIAG").is_ok() {
         diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range);
     }
-    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.55 / 0.50 (its mosaic
-    // count 0.40 / 0.36; with true poses 0.88 / 0.77). The test guards the gain: at least the mosaic
+    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.55 / 0.52 (its mosaic
+    // count 0.43 / 0.40; with true poses 0.88 / 0.77). The test guards the gain: at least the mosaic
     // count's precision and recall on the same dive (its `targets-score.json`).
     assert!(
         ev.truth_in_coverage >= 30,
