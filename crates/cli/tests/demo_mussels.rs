@@ -12,8 +12,10 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet. On the 270 s demo dive the mosaic count scores precision 0.43, recall 0.40 and
-//! the multiview count 0.55 / 0.52 (0.88 / 0.77 with the simulator's true poses: what the per-frame
+//! It does not pass yet. On the 200 s dive (the test's default) the mosaic count scores precision 0.55,
+//! recall 0.37 and the multiview count 0.60 / 0.38 (159 true shells seen by two frames against the
+//! mosaic's 78 in coverage). On the 270 s demo dive the mosaic count scores 0.43 / 0.40 and the
+//! multiview count 0.55 / 0.52 (0.88 / 0.77 with the simulator's true poses: what the per-frame
 //! detection and the association leave). The detector alone, on the dive's truth orthophoto, scores
 //! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`); what the mosaic loses is its geometry (13.9 px
 //! RMS against the truth after the best similarity, issue 6), and what the multiview count loses is the
