@@ -617,6 +617,11 @@ impl Renderer {
         let lattice = self.cfg.ray_lattice;
         // The band's last odd row is interpolated towards the next band's first row.
         let rows_ext = if lattice { (rows + 1).min(h - v0) } else { rows };
+        // The band's rays in {W} (with their angular size), turned once for the three passes below.
+        let rays: Vec<(Vector3<f64>, f64)> = (v0 * w..(v0 + rows_ext) * w)
+            .map(|k| self.ray_w(frame, k))
+            .collect();
+        let ray = |u: usize, v: usize| rays[(v - v0) * w + u];
         let tops: Vec<Option<f64>> = (0..w)
             .step_by(TILE_PX)
             .map(|u0| {
@@ -627,7 +632,7 @@ impl Renderer {
                 let mut down = true;
                 for v in v0..v0 + rows_ext {
                     for u in u0..(u0 + TILE_PX).min(w) {
-                        let d = self.ray_w(frame, v * w + u).0;
+                        let d = ray(u, v).0;
                         down &= d.z > 1e-6;
                         let (mx, my) = (d.x / d.z, d.y / d.z);
                         sx = [sx[0].min(mx), sx[1].max(mx)];
@@ -660,7 +665,7 @@ impl Renderer {
         if !lattice {
             for v in v0..v0 + rows {
                 for u in 0..w {
-                    let (d, pix) = self.ray_w(frame, v * w + u);
+                    let (d, pix) = ray(u, v);
                     if let Some(hit) = cast(u, &d) {
                         out((v - v0) * w + u, &d, pix, &hit);
                     }
@@ -672,7 +677,7 @@ impl Renderer {
         let grid: Vec<Option<Hit>> = (v0..v0 + rows_ext)
             .step_by(2)
             .flat_map(|v| (0..w).step_by(2).map(move |u| (u, v)))
-            .map(|(u, v)| cast(u, &self.ray_w(frame, v * w + u).0))
+            .map(|(u, v)| cast(u, &ray(u, v).0))
             .collect();
         for v in v0..v0 + rows {
             let odd_v = v % 2 == 1;
@@ -680,7 +685,7 @@ impl Renderer {
             let (above, below) = ((v - v0) / 2 * lw, ((v - v0) / 2 + 1) * lw);
             let no_row_below = odd_v && v + 1 >= v0 + rows_ext;
             for u in 0..w {
-                let (d, pix) = self.ray_w(frame, v * w + u);
+                let (d, pix) = ray(u, v);
                 let odd_u = u % 2 == 1;
                 let c = u / 2;
                 let mean = match (odd_u, odd_v) {
