@@ -200,7 +200,7 @@ impl Water {
         let position = |rng: f32| {
             // Ranges are non-negative; through i32, a single instruction (f32 → usize takes a dozen).
             let x = (rng * inv_ds).min(K as f32);
-            let k = (x as i32).min(K as i32 - 1) as usize;
+            let k = (x as i32).clamp(0, K as i32 - 1) as usize;
             (k, x - k as f32)
         };
         // Grid node and weight of a pixel coordinate along one axis (the same for every row or column).
@@ -283,15 +283,17 @@ impl Water {
             .collect();
         out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
             let (kv, fv) = axis(v, nv, h);
+            // The tables of the node rows above and below this pixel row.
+            let (upper, lower) = (
+                &tables[kv * nu..(kv + 1) * nu],
+                &tables[(kv + 1) * nu..(kv + 2) * nu],
+            );
             for ((o, &(ku, fu)), &rng) in row.iter_mut().zip(&columns).zip(&range[v * w..(v + 1) * w]) {
-                // One range position for the four tables around the pixel.
+                // One range position for the four tables around the pixel (k ≤ K − 1: no index check).
                 let (k, f) = position(rng);
-                let at = |node: usize| {
-                    let t = &tables[node];
-                    t[k] + f * (t[k + 1] - t[k])
-                };
-                let (b00, b10) = (at(kv * nu + ku), at(kv * nu + ku + 1));
-                let (b01, b11) = (at((kv + 1) * nu + ku), at((kv + 1) * nu + ku + 1));
+                let at = |t: &[f32; K + 1]| t[k] + f * (t[k + 1] - t[k]);
+                let (b00, b10) = (at(&upper[ku]), at(&upper[ku + 1]));
+                let (b01, b11) = (at(&lower[ku]), at(&lower[ku + 1]));
                 let a = b00 + fu * (b10 - b00);
                 let b = b01 + fu * (b11 - b01);
                 *o = a + fv * (b - a);

@@ -227,8 +227,17 @@ impl Fbm {
         );
         let kept_mask = (1 << self.kept) - 1;
         if _mm_movemask_ps(_mm_castsi128_ps(same)) & kept_mask != kept_mask {
-            let (cx, cy) = self.cells_at(x, y);
-            self.enter(&cx, &cy);
+            // The finest octave moves every few texels, so this is not rare: the lanes come straight
+            // out of the registers.
+            let lanes_i = |c: __m128i| {
+                [
+                    _mm_cvtsi128_si32(c),
+                    _mm_cvtsi128_si32(_mm_shuffle_epi32::<0b01_01_01_01>(c)),
+                    _mm_cvtsi128_si32(_mm_shuffle_epi32::<0b10_10_10_10>(c)),
+                    _mm_cvtsi128_si32(_mm_shuffle_epi32::<0b11_11_11_11>(c)),
+                ]
+            };
+            self.enter(&lanes_i(ix), &lanes_i(iy));
         }
         let g = &self.grads;
         let one = _mm_set1_ps(1.0);
@@ -267,20 +276,6 @@ impl Fbm {
             sum += l;
         }
         sum * self.inv_norm
-    }
-
-    /// Each octave's lattice cell at (x, y), as [`Lattice`] finds it.
-    #[cfg(target_arch = "x86_64")]
-    #[cold]
-    fn cells_at(&self, x: f64, y: f64) -> ([i32; MAX_OCTAVES], [i32; MAX_OCTAVES]) {
-        let (mut ix, mut iy) = ([0i32; MAX_OCTAVES], [0i32; MAX_OCTAVES]);
-        for o in 0..MAX_OCTAVES {
-            let (lx, ly) = ((x * self.inv[o]) as f32, (y * self.inv[o]) as f32);
-            (ix[o], iy[o]) = (lx as i32, ly as i32);
-            ix[o] -= (lx < ix[o] as f32) as i32;
-            iy[o] -= (ly < iy[o] as f32) as i32;
-        }
-        (ix, iy)
     }
 
     /// The field at (x, y), m (portable lanes).
@@ -330,7 +325,6 @@ impl Fbm {
     }
 
     /// Loads the corner gradients of the cells the kept octaves moved into.
-    #[cold]
     fn enter(&mut self, ix: &[i32; MAX_OCTAVES], iy: &[i32; MAX_OCTAVES]) {
         for o in 0..self.kept {
             if (ix[o], iy[o]) != (self.cell_x[o], self.cell_y[o]) {
