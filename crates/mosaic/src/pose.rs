@@ -21,22 +21,10 @@ pub fn camera_to_vehicle() -> Matrix3<f64> {
     Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 }
 
-/// {V} → {W} for ZYX Euler angles (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll).
+/// {V} → {W} for ZYX Euler angles (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll), nalgebra's
+/// roll–pitch–yaw order.
 pub fn vehicle_rotation(roll: f64, pitch: f64, yaw: f64) -> Matrix3<f64> {
-    let (sr, cr) = roll.sin_cos();
-    let (sp, cp) = pitch.sin_cos();
-    let (sy, cy) = yaw.sin_cos();
-    Matrix3::new(
-        cy * cp,
-        cy * sp * sr - sy * cr,
-        cy * sp * cr + sy * sr,
-        sy * cp,
-        sy * sp * sr + cy * cr,
-        sy * sp * cr - cy * sr,
-        -sp,
-        cp * sr,
-        cp * cr,
-    )
+    nalgebra::Rotation3::from_euler_angles(roll, pitch, yaw).into_inner()
 }
 
 impl CameraPose {
@@ -85,6 +73,20 @@ pub fn plane_homography(pose: &CameraPose, depth: f64, slope: [f64; 2]) -> Matri
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_vehicle_rotation_is_fossens_zyx() {
+        use nalgebra::{Rotation3, Vector3};
+        let (roll, pitch, yaw) = (0.05, -0.08, 2.0);
+        let z = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
+        let y = Rotation3::from_axis_angle(&Vector3::y_axis(), pitch);
+        let x = Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
+        let r = vehicle_rotation(roll, pitch, yaw);
+        assert!((r - (z * y * x).into_inner()).abs().max() < 1e-12);
+        // Level, the bow points along the heading, clockwise from north.
+        let bow = vehicle_rotation(0.0, 0.0, yaw) * Vector3::x();
+        assert!((bow - Vector3::new(yaw.cos(), yaw.sin(), 0.0)).norm() < 1e-12);
+    }
+
     use super::*;
 
     #[test]
