@@ -42,6 +42,9 @@ use std::time::Instant;
 #[allow(dead_code)]
 mod cpu_time;
 
+#[path = "common/csv_columns.rs"]
+mod csv_columns;
+
 /// The demo's levelling scale (`inspecsub mosaic` on a dive folder), so that both mosaics are blended
 /// alike.
 const LEVEL_SCALE_M: f64 = 0.15;
@@ -53,30 +56,14 @@ struct Truth {
 
 impl Truth {
     fn read(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut lines = text.lines();
-        let head: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
-        let col = |n: &str| {
-            head.iter()
-                .position(|h| *h == n)
-                .ok_or_else(|| format!("{}: no `{n}` column", path.display()))
-        };
-        let cols = ["time", "x", "y", "z", "roll", "pitch", "yaw"]
-            .iter()
-            .map(|n| col(n))
-            .collect::<Result<Vec<_>, _>>()?;
-        let (mut t, mut rows) = (Vec::new(), Vec::new());
-        for (k, line) in lines.enumerate() {
-            let f: Vec<&str> = line.split(',').collect();
-            let v = cols
+        let rows = csv_columns::read_columns(path, ["time", "x", "y", "z", "roll", "pitch", "yaw"])?;
+        Ok(Self {
+            t: rows.iter().map(|r| r[0]).collect(),
+            rows: rows
                 .iter()
-                .map(|&c| f.get(c).and_then(|s| s.trim().parse::<f64>().ok()))
-                .collect::<Option<Vec<f64>>>()
-                .ok_or_else(|| format!("{}: line {}: not a number", path.display(), k + 2))?;
-            t.push(v[0]);
-            rows.push([v[1], v[2], v[3], v[4], v[5], v[6]]);
-        }
-        Ok(Self { t, rows })
+                .map(|r| [r[1], r[2], r[3], r[4], r[5], r[6]])
+                .collect(),
+        })
     }
 
     /// The pose at `time` (linear; angles through their shortest difference).

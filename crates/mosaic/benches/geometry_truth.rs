@@ -14,6 +14,9 @@ use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+#[path = "common/csv_columns.rs"]
+mod csv_columns;
+
 fn cpu_s() -> f64 {
     // SAFETY: getrusage writes into the struct we own.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
@@ -24,38 +27,15 @@ fn cpu_s() -> f64 {
 
 /// RMS of the navigation's (std_x, std_y) over the rows of nav.csv within [t0, t1].
 fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> Result<[f64; 2], String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
-    let col = |n: &str| {
-        head.iter()
-            .position(|h| *h == n)
-            .ok_or_else(|| format!("{}: no `{n}` column", path.display()))
-    };
-    let (ct, cx, cy) = (col("time")?, col("std_x")?, col("std_y")?);
     let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
-    for (k, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |c: usize| {
-            f.get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .ok_or_else(|| {
-                    format!(
-                        "{}: line {}: column {} is not a number",
-                        path.display(),
-                        k + 2,
-                        c + 1
-                    )
-                })
-        };
-        let t = num(ct)?;
+    for [t, x, y] in csv_columns::read_columns(path, ["time", "std_x", "std_y"])? {
         if let Some((t0, t1)) = span
             && (t < t0 || t > t1)
         {
             continue;
         }
-        sx += num(cx)?.powi(2);
-        sy += num(cy)?.powi(2);
+        sx += x.powi(2);
+        sy += y.powi(2);
         n += 1;
     }
     if n == 0 {
