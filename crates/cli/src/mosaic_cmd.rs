@@ -386,15 +386,15 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
     }
     let nav_path = dive.join("nav.csv");
     let nav = Table::read(&nav_path)?;
-    let cols: Vec<usize> = ["time", "x", "y", "yaw", "std_x", "std_y", "std_yaw"]
+    let cols: Vec<usize> = ["time", "x", "y", "yaw", "std_x", "std_y", "std_yaw", "z", "std_z"]
         .iter()
         .map(|c| nav.require(c))
         .collect::<Result<_>>()?;
-    let mut series: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 6];
+    let mut series: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 8];
     for (line, rec) in &nav.rows {
         let t = nav.number(*line, rec, cols[0], "time")?;
-        let names = ["x", "y", "yaw", "std_x", "std_y", "std_yaw"];
-        for k in 0..6 {
+        let names = ["x", "y", "yaw", "std_x", "std_y", "std_yaw", "z", "std_z"];
+        for k in 0..8 {
             let mut v = nav.number(*line, rec, cols[k + 1], names[k])?;
             if k == 2 || k == 5 {
                 v = v.to_radians();
@@ -402,7 +402,7 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
             series[k].push((t, v));
         }
     }
-    let [x, y, yaw, sx, sy, syaw]: [Series; 6] =
+    let [x, y, yaw, sx, sy, syaw, z, sz]: [Series; 8] =
         std::array::from_fn(|k| Series::new(std::mem::take(&mut series[k]), k == 2));
     let alt = Series::new(altitude, false);
     let mut poses = Vec::new();
@@ -430,6 +430,9 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
             sigma_north: sx.at(e.time).unwrap_or(0.5),
             sigma_east: sy.at(e.time).unwrap_or(0.5),
             sigma_yaw: syaw.at(e.time).unwrap_or(0.03),
+            depth_m: z.at(e.time).unwrap_or(f64::NAN),
+            sigma_depth: sz.at(e.time).unwrap_or(f64::NAN),
+            roll_pitch_rad: [0.0; 2],
         });
     }
     Ok(Inputs {
@@ -509,13 +512,13 @@ fn user_inputs(images_csv: &Path, nav_csv: &Path, camera_toml: &Path) -> Result<
     let opt = |n: &str| nav.columns.get(n).copied();
     let (c_roll, c_pitch, c_sx, c_sy) = (opt("roll"), opt("pitch"), opt("std_x"), opt("std_y"));
     let mut frame: Option<geo::LocalFrame> = None;
-    let mut s: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 6];
+    let mut s: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 9];
     for (line, rec) in &nav.rows {
         let num = |col: usize, name: &str| nav.number(*line, rec, col, name);
         let t = num(req[0], "time")?;
         let lat = num(req[1], "latitude")?;
         let lon = num(req[2], "longitude")?;
-        let _depth = num(req[3], "depth")?;
+        let depth = num(req[3], "depth")?;
         let alt = num(req[4], "altitude")?;
         let yaw = num(req[5], "yaw")?.to_radians();
         if !(-90.0..=90.0).contains(&lat) || !(-180.0..=180.0).contains(&lon) {
@@ -531,11 +534,16 @@ fn user_inputs(images_csv: &Path, nav_csv: &Path, camera_toml: &Path) -> Result<
                 req[4] + 1
             );
         }
-        for (c, name) in [(c_roll, "roll"), (c_pitch, "pitch")] {
-            if let Some(c) = c {
-                num(c, name)?; // validated; the planar model assumes a nadir camera
-            }
-        }
+        let roll = c_roll
+            .map(|c| num(c, "roll"))
+            .transpose()?
+            .unwrap_or(0.0)
+            .to_radians();
+        let pitch = c_pitch
+            .map(|c| num(c, "pitch"))
+            .transpose()?
+            .unwrap_or(0.0)
+            .to_radians();
         let g = Geodetic {
             latitude_deg: lat,
             longitude_deg: lon,
@@ -549,10 +557,13 @@ fn user_inputs(images_csv: &Path, nav_csv: &Path, camera_toml: &Path) -> Result<
         s[3].push((t, alt));
         s[4].push((t, c_sx.map(|c| num(c, "std_x")).transpose()?.unwrap_or(0.5)));
         s[5].push((t, c_sy.map(|c| num(c, "std_y")).transpose()?.unwrap_or(0.5)));
+        s[6].push((t, depth));
+        s[7].push((t, roll));
+        s[8].push((t, pitch));
     }
     let frame = frame.ok_or_else(|| anyhow!("{}: no navigation rows", nav_csv.display()))?;
-    let [n, e, yaw, alt, sx, sy]: [Series; 6] =
-        std::array::from_fn(|k| Series::new(std::mem::take(&mut s[k]), k == 2));
+    let [n, e, yaw, alt, sx, sy, depth, roll, pitch]: [Series; 9] =
+        std::array::from_fn(|k| Series::new(std::mem::take(&mut s[k]), k == 2 || k == 7 || k == 8));
 
     let images = Table::read(images_csv)?;
     let (ct, cf) = (images.require("time")?, images.require("file")?);
@@ -597,6 +608,9 @@ fn user_inputs(images_csv: &Path, nav_csv: &Path, camera_toml: &Path) -> Result<
             sigma_north: sx.at(t).unwrap_or(0.5),
             sigma_east: sy.at(t).unwrap_or(0.5),
             sigma_yaw: 2f64.to_radians(),
+            depth_m: depth.at(t).unwrap_or(f64::NAN),
+            sigma_depth: 0.05,
+            roll_pitch_rad: [roll.at(t).unwrap_or(0.0), pitch.at(t).unwrap_or(0.0)],
         });
     }
     Ok(Inputs {

@@ -94,6 +94,7 @@ fn scene() -> (Vec<ImagePlacement>, MemoryImages, CameraModel, MosaicGrid) {
                 file: PathBuf::from(format!("{row}_{col}.png")),
                 time: 0.0,
                 image_to_world: h,
+                camera: None,
             });
         }
     }

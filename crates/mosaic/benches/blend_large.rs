@@ -74,6 +74,7 @@ fn main() {
                 file: PathBuf::from(format!("{i}.png")),
                 time: i as f64,
                 image_to_world: h,
+                camera: None,
             });
             east += 0.6;
         }

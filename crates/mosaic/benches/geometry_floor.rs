@@ -268,6 +268,7 @@ fn run() -> Result<(), String> {
                 file: im.file.clone(),
                 time: im.time,
                 image_to_world: h * k_inv,
+                camera: None,
             }
         })
         .collect();

@@ -129,6 +129,9 @@ fn survey(camera: &types::CameraModel, leg: usize, dir: &Path) -> Vec<Shot> {
                 sigma_north: 0.0,
                 sigma_east: 0.0,
                 sigma_yaw: 0.0,
+                depth_m: f64::NAN,
+                sigma_depth: f64::NAN,
+                roll_pitch_rad: [0.0; 2],
             };
             let truth = nav_similarity(&truth_pose, camera)
                 * Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, tilt[0], tilt[1], 1.0);
@@ -142,6 +145,9 @@ fn survey(camera: &types::CameraModel, leg: usize, dir: &Path) -> Vec<Shot> {
                 sigma_north: 0.15,
                 sigma_east: 0.15,
                 sigma_yaw: 0.02,
+                depth_m: f64::NAN,
+                sigma_depth: f64::NAN,
+                roll_pitch_rad: [0.0; 2],
             };
             Shot { truth, pose }
         })

@@ -64,4 +64,19 @@ pub struct ImagePlacement {
     /// Maps homogeneous undistorted pixel coordinates `[u, v, 1]` (pinhole with the camera's fx, fy, cx, cy;
     /// apply the camera's distortion to reach the stored pixel) to `[north, east, 1]` in {W}, metres.
     pub image_to_world: nalgebra::Matrix3<f64>,
+    /// The camera that took the image, when the registration estimated it in 3D (the bundle adjustment):
+    /// with a height map of the bottom the image is ortho-rectified through it instead of the plane that
+    /// `image_to_world` stands for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<PlacedCamera>,
+}
+
+/// A camera in {W}: its optical centre (north, east, down, m) and its rotation camera frame → {W}
+/// (row-major; camera x = image u, y = image v, z = the optical axis).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlacedCamera {
+    /// North, east, down of the optical centre, m.
+    pub centre: [f64; 3],
+    /// Camera → {W}, row-major.
+    pub r_wc: [f64; 9],
 }

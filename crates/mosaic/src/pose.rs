@@ -105,6 +105,9 @@ mod tests {
             sigma_north: 0.1,
             sigma_east: 0.1,
             sigma_yaw: 0.01,
+            depth_m: f64::NAN,
+            sigma_depth: f64::NAN,
+            roll_pitch_rad: [0.0; 2],
         };
         let c = CameraPose::from_vehicle(&camera, 2.0, -1.0, 24.0, 0.0, 0.0, 0.7);
         let h = plane_homography(&c, 24.25 + 0.5, [0.0, 0.0]);

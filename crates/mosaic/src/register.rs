@@ -48,6 +48,21 @@ pub struct PoseInput {
     pub sigma_east: f64,
     /// Standard deviation of yaw, radians.
     pub sigma_yaw: f64,
+    /// Vehicle depth in {W} (down), m, from the pressure sensor through the navigation; NaN when unknown
+    /// (the bundle adjustment then takes it from the altitude over the mean bottom).
+    #[serde(default = "f64_nan")]
+    pub depth_m: f64,
+    /// Standard deviation of the depth, m.
+    #[serde(default = "f64_nan")]
+    pub sigma_depth: f64,
+    /// Vehicle roll and pitch, radians, when the navigation has them (0 otherwise: the survey vehicle is
+    /// passively level to tenths of a degree).
+    #[serde(default)]
+    pub roll_pitch_rad: [f64; 2],
+}
+
+fn f64_nan() -> f64 {
+    f64::NAN
 }
 
 /// Parameters of the whole registration (one TOML section `[register]`).
@@ -1032,6 +1047,7 @@ pub fn register(
             file: st.poses[i].file.clone(),
             time: st.poses[i].time,
             image_to_world: st.current[i] * k_inv,
+            camera: None,
         })
         .collect();
     let pairs = accepted

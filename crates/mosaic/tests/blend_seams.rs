@@ -83,6 +83,7 @@ fn scene(poses: &[(f64, f64, f64)], gains: &[f64], light: &dyn Fn(usize, f64, f6
             file: PathBuf::from(format!("img{i}.png")),
             time: i as f64,
             image_to_world: h,
+            camera: None,
         });
     }
     Scene {

@@ -49,6 +49,7 @@ fn placements(spacing: f64) -> Vec<ImagePlacement> {
                 file: PathBuf::from(format!("{i}_{j}.png")),
                 time: 0.0,
                 image_to_world: h,
+                camera: None,
             });
         }
     }

@@ -58,6 +58,9 @@ fn lawnmower(dir: &std::path::Path) -> Dive {
                 sigma_north: 0.03,
                 sigma_east: 0.03,
                 sigma_yaw: 1f64.to_radians(),
+                depth_m: f64::NAN,
+                sigma_depth: f64::NAN,
+                roll_pitch_rad: [0.0; 2],
             };
             nav.push(mosaic::register::nav_similarity(&pose, &cam));
             truth.push(w);
@@ -243,6 +246,9 @@ fn a_missing_image_is_skipped_and_named() {
             sigma_north: 0.02,
             sigma_east: 0.02,
             sigma_yaw: 0.01,
+            depth_m: f64::NAN,
+            sigma_depth: f64::NAN,
+            roll_pitch_rad: [0.0; 2],
         });
     }
     let cfg = RegisterConfig {
