@@ -182,6 +182,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
             grid: &grid,
             blend: &config.blend,
             output: &config.output,
+            relief: None,
         },
         &out,
         &|stage, done, total| bars.update(stage, done, total),

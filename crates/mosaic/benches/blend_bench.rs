@@ -138,6 +138,7 @@ fn blending(c: &mut Criterion) {
                         grid: &grid,
                         config: &config,
                         flat_field: None,
+                        relief: None,
                     },
                     &|_, _, _| {},
                 )

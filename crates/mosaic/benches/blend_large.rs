@@ -114,6 +114,7 @@ fn main() {
             grid: &grid,
             config: &config,
             flat_field: None,
+            relief: None,
         },
         &mut sink,
         &|_, _, _| {},

@@ -5,7 +5,16 @@
 //! can do better on average, however well it is estimated.
 //!
 //! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR]
-//! [--plane mean|fit|echo|estimated-level] [--true-heading]`
+//! [--plane mean|fit|echo|estimated-level|dem-truth|dem-sparse] [--true-heading]
+//! [--tie-spacing M] [--tie-noise M] [--tie-outliers F] [--dem-cell M] [--min-views N]`
+//!
+//! The `dem-*` modes are no plane: the true cameras ortho-rectify the images through a height map
+//! ([`mosaic::relief`]) — `dem-truth` the simulator's own bottom (regenerated from `DIVE/scenario.toml`,
+//! on its own nodes, so exact), `dem-sparse` the true bottom sampled only at tie-point-like points (a
+//! jittered lattice of `--tie-spacing` m, default 0.015, where at least `--min-views` images, default 2,
+//! saw it; `--tie-noise` m of Gaussian noise, default 0.002; a fraction `--tie-outliers`, default 0.03,
+//! off by up to ±0.2 m) gridded by [`mosaic::relief::HeightMap::from_points`] at `--dem-cell` m (default
+//! 0.02): the DEM quality the bundle adjustment must deliver.
 //!
 //! Reads `DIVE/mosaic.json` (the estimated mosaic: its grid, its images and their times), `DIVE/camera.toml`,
 //! `DIVE/truth/trajectory.csv`, the dive log's altitudes (the bottom plane: the depth of the bottom under
@@ -32,9 +41,11 @@ use inspecsub_mosaic as mosaic;
 use mosaic::blend::{BlendConfig, FileImages};
 use mosaic::output::{MosaicReport, OutputConfig, ProductInputs, write_products};
 use mosaic::pose::{CameraPose, plane_homography};
+use mosaic::relief::{HeightMap, HeightMapConfig};
 use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
-use mosaic::{ImagePlacement, register::camera_matrix};
+use mosaic::{ImagePlacement, PlacedCamera, register::camera_matrix};
 use nalgebra::{Matrix3, Vector3};
+use rand::{RngExt, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -150,25 +161,205 @@ fn similarity_rms(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
     (s2 / n).sqrt()
 }
 
+/// The synthetic tie points of `--plane dem-sparse`.
+#[derive(Debug, Clone)]
+struct TieSpec {
+    spacing_m: f64,
+    noise_m: f64,
+    outliers: f64,
+    cell_m: f64,
+    min_views: usize,
+}
+
+impl Default for TieSpec {
+    fn default() -> Self {
+        Self {
+            spacing_m: 0.015,
+            noise_m: 0.002,
+            outliers: 0.03,
+            cell_m: 0.02,
+            min_views: 2,
+        }
+    }
+}
+
+/// The height map of a `dem-*` mode over the mosaic grid (plus a margin), with its error against the
+/// true bottom printed.
+fn height_map(
+    dive: &Path,
+    grid: &mosaic::blend::MosaicGrid,
+    placements: &[ImagePlacement],
+    camera: &types::CameraModel,
+    plane: &str,
+    ties: &TieSpec,
+) -> Result<HeightMap, String> {
+    let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
+    let scen = dive.join("scenario.toml");
+    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
+    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let (mut n0, mut n1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (c, r) in [
+        (0.0, 0.0),
+        (grid.width as f64, 0.0),
+        (0.0, grid.height as f64),
+        (grid.width as f64, grid.height as f64),
+    ] {
+        let (n, e) = grid.world(c - 0.5, r - 0.5);
+        (n0, n1, e0, e1) = (n0.min(n), n1.max(n), e0.min(e), e1.max(e));
+    }
+    // The simulator's own nodes (its relief is bilinear on them), so that `dem-truth` is exact.
+    let area = seabed.area();
+    let cell = if cfg.orthophoto.is_none() {
+        cfg.world.cell_m
+    } else {
+        0.005
+    };
+    let snap = |v: f64, o: f64| o + ((v - o) / cell).floor() * cell;
+    let (tn0, te0) = (snap(n0 - 0.1, area.north_min_m), snap(e0 - 0.1, area.east_min_m));
+    let rows = ((n1 + 0.1 - tn0) / cell).ceil() as usize + 1;
+    let cols = ((e1 + 0.1 - te0) / cell).ceil() as usize + 1;
+    let truth = HeightMap::from_fn(tn0, te0, cell, cols, rows, |n, e| seabed.height_at(n, e))
+        .map_err(|e| e.to_string())?;
+    let (lo, hi) = truth.depth_range();
+    println!(
+        "true bottom: {cols} × {rows} nodes of {cell} m, depth {lo:.3}–{hi:.3} m ({:.1} s wall)",
+        w0.elapsed().as_secs_f64()
+    );
+    if plane == "dem-truth" {
+        return Ok(truth);
+    }
+    // Where the images saw the bottom: inside the footprint (on its echo plane) of `min_views` images.
+    let inv: Vec<(Matrix3<f64>, [f64; 4])> = placements
+        .iter()
+        .filter_map(|p| {
+            let hi = p.image_to_world.try_inverse()?;
+            let (mut a, mut b, mut c, mut d) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for (u, v) in [
+                (0.0, 0.0),
+                (camera.width as f64, 0.0),
+                (0.0, camera.height as f64),
+                (camera.width as f64, camera.height as f64),
+            ] {
+                let q = apply(&p.image_to_world, [u, v]);
+                (a, b, c, d) = (a.min(q[0]), b.max(q[0]), c.min(q[1]), d.max(q[1]));
+            }
+            Some((hi, [a, b, c, d]))
+        })
+        .collect();
+    let seen = |n: f64, e: f64| {
+        inv.iter()
+            .filter(|(hi, bb)| {
+                if n < bb[0] || n > bb[1] || e < bb[2] || e > bb[3] {
+                    return false;
+                }
+                let q = apply(hi, [n, e]);
+                q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= camera.width as f64 && q[1] <= camera.height as f64
+            })
+            .count()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20_261_218);
+    let normal = rand_distr::Normal::new(0.0, ties.noise_m.max(1e-12)).map_err(|e| e.to_string())?;
+    let s = ties.spacing_m;
+    let (mut pts, mut truth_at) = (Vec::new(), Vec::new());
+    let (ni, nj) = (((n1 - n0) / s) as usize + 1, ((e1 - e0) / s) as usize + 1);
+    for i in 0..ni {
+        for j in 0..nj {
+            let n = n0 + (i as f64 + rng.random_range(0.0..1.0)) * s;
+            let e = e0 + (j as f64 + rng.random_range(0.0..1.0)) * s;
+            let noise = rand_distr::Distribution::sample(&normal, &mut rng);
+            let outlier = rng.random_range(0.0..1.0) < ties.outliers;
+            let off = rng.random_range(-0.2..0.2);
+            if seen(n, e) < ties.min_views {
+                continue;
+            }
+            let d = seabed.height_at(n, e);
+            truth_at.push([n, e, d]);
+            pts.push([n, e, d + if outlier { off } else { noise }]);
+        }
+    }
+    let hcfg = HeightMapConfig {
+        cell_m: ties.cell_m,
+        ..HeightMapConfig::default()
+    };
+    let (map, st) = HeightMap::from_points(&pts, &hcfg).map_err(|e| e.to_string())?;
+    // The map's error against the truth where the points are (the part of the mosaic that matters).
+    let mut err: Vec<f64> = truth_at
+        .iter()
+        .map(|p| (map.depth_at(p[0], p[1]) - p[2]).abs())
+        .filter(|v| v.is_finite())
+        .collect();
+    err.sort_by(f64::total_cmp);
+    let rms = (err.iter().map(|v| v * v).sum::<f64>() / err.len().max(1) as f64).sqrt();
+    let q = |f: f64| {
+        err.get(((err.len() as f64 - 1.0) * f) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "sparse DEM: {} points ({s} m lattice seen by ≥ {} images, noise {} m, {:.0} % outliers), {} rejected; \
+         {} cells of {} m measured, {} filled ({} cycles); error vs the truth at the points: RMS {:.2} mm, \
+         median {:.2}, p95 {:.2}, p99 {:.2} mm ({:.1} s wall / {:.1} s CPU)",
+        st.points,
+        ties.min_views,
+        ties.noise_m,
+        ties.outliers * 100.0,
+        st.rejected,
+        st.cells_measured,
+        ties.cell_m,
+        st.cells_filled,
+        st.fill_cycles,
+        rms * 1e3,
+        q(0.5) * 1e3,
+        q(0.95) * 1e3,
+        q(0.99) * 1e3,
+        w0.elapsed().as_secs_f64(),
+        cpu_time::cpu_seconds() - c0
+    );
+    Ok(map)
+}
+
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
     let (mut dive, mut out, mut plane) = (None::<PathBuf>, None::<PathBuf>, String::from("mean"));
     let mut true_heading = false;
+    let mut ties = TieSpec::default();
     while let Some(a) = args.next() {
+        let mut num = |what: &str| -> Result<f64, String> {
+            let v = args.next().ok_or(format!("{what} needs a value"))?;
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && *x >= 0.0)
+                .ok_or(format!("{what} {v}: not a non-negative number"))
+        };
         match a.as_str() {
             "--out" => out = Some(PathBuf::from(args.next().ok_or("--out needs a value")?)),
-            "--plane" => plane = args.next().ok_or("--plane needs mean|fit|echo|estimated-level")?,
+            "--plane" => plane = args.next().ok_or("--plane needs a mode")?,
             "--true-heading" => true_heading = true,
+            "--tie-spacing" => ties.spacing_m = num("--tie-spacing")?.max(1e-3),
+            "--tie-noise" => ties.noise_m = num("--tie-noise")?,
+            "--tie-outliers" => ties.outliers = num("--tie-outliers")?.min(1.0),
+            "--dem-cell" => ties.cell_m = num("--dem-cell")?.max(1e-3),
+            "--min-views" => ties.min_views = num("--min-views")?.max(1.0) as usize,
             s if s.starts_with('-') => return Err(format!("unknown option {s}")),
             s => dive = Some(PathBuf::from(s)),
         }
     }
     let dive = dive.ok_or(
-        "usage: geometry_floor DIVE [--out DIR] [--plane mean|fit|echo|estimated-level] [--true-heading]",
+        "usage: geometry_floor DIVE [--out DIR] [--plane mean|fit|echo|estimated-level|dem-truth|dem-sparse] \
+         [--true-heading] [--tie-spacing M] [--tie-noise M] [--tie-outliers F] [--dem-cell M] [--min-views N]",
     )?;
-    if !["mean", "fit", "echo", "estimated-level"].contains(&plane.as_str()) {
-        return Err(format!("--plane {plane}: mean, fit, echo or estimated-level"));
+    let modes = [
+        "mean",
+        "fit",
+        "echo",
+        "estimated-level",
+        "dem-truth",
+        "dem-sparse",
+    ];
+    if !modes.contains(&plane.as_str()) {
+        return Err(format!("--plane {plane}: one of {}", modes.join(", ")));
     }
+    let dem = plane.starts_with("dem-");
     let fit = plane == "fit";
     let out = out.unwrap_or_else(|| dive.join("floor"));
     let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
@@ -237,7 +428,7 @@ fn run() -> Result<(), String> {
         .iter()
         .zip(poses.iter().zip(&bottom))
         .map(|(im, (pose, sounding))| {
-            let depth = if plane == "echo" || plane == "estimated-level" {
+            let depth = if plane == "echo" || plane == "estimated-level" || dem {
                 sounding[2]
             } else {
                 mean[2] + gn * (pose.centre[0] - mean[0]) + ge * (pose.centre[1] - mean[1])
@@ -268,7 +459,10 @@ fn run() -> Result<(), String> {
                 file: im.file.clone(),
                 time: im.time,
                 image_to_world: h * k_inv,
-                camera: None,
+                camera: dem.then(|| PlacedCamera {
+                    centre: pose.centre,
+                    r_wc: std::array::from_fn(|i| pose.r_wc[(i / 3, i % 3)]),
+                }),
             }
         })
         .collect();
@@ -297,6 +491,19 @@ fn run() -> Result<(), String> {
         similarity_rms(&est_pts, &tru_pts)
     );
 
+    let relief = if dem {
+        Some(height_map(
+            &dive,
+            &report.grid.grid,
+            &placements,
+            &camera,
+            &plane,
+            &ties,
+        )?)
+    } else {
+        None
+    };
+
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     let tif = out.join("floor.tif");
     let blend = BlendConfig {
@@ -312,6 +519,7 @@ fn run() -> Result<(), String> {
             grid: &report.grid,
             blend: &blend,
             output: &OutputConfig::default(),
+            relief: relief.as_ref(),
         },
         &tif,
         &|_, _, _| {},

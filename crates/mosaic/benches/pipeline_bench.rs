@@ -376,6 +376,7 @@ fn main() {
             grid: &grid,
             blend: &blend_cfg,
             output: &OutputConfig::default(),
+            relief: None,
         },
         &tif,
         &|stage, _, _| timeline.mark(&format!("blend: {stage}")),

@@ -21,10 +21,22 @@
 //! where they meet. Memory is the coarse problem plus a few tiles plus the images one band touches,
 //! whatever the mosaic's size; rows leave through a sink in order (the GeoTIFF writer streams them).
 //! When the whole mosaic fits in the coarse cap, the coarse solve *is* the full-resolution solve.
+//!
+//! **Ortho-rectification.** With a height map of the bottom ([`BlendInputs::relief`]), every placement
+//! that carries its 3D camera ([`crate::PlacedCamera`]) is sampled through it instead of its plane
+//! homography: grid pixel (c, r) → {W} (n, e) → depth d from the map → X = (n, e, d) → x_c = R_wcᵀ (X − C) →
+//! the undistorted pixel K x_c / z_c → distortion → bilinear sample. Grid → {W} is affine, so each view
+//! holds one 3×4 matrix P with `K x_c = P · (c, r, d, 1)` and the depth is looked up once per pixel, not
+//! once per view. A view's bounding box is its footprint at the map's shallowest and deepest depth (every
+//! ray's ground track runs between the two). Occlusion by the relief is ignored: a mosaic pixel hidden
+//! from a camera behind a rock still takes that camera's sample (of the rock) if its weight wins; the
+//! weight favours the image whose centre is nearest, which is the camera that sees the pixel most
+//! steeply, where occlusion is rarest. Placements without a camera keep the homography.
 
 use crate::ImagePlacement;
 use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator, SATURATED_DN};
 use crate::poisson::{CellKind, PoissonConfig, PoissonError, PoissonSolver};
+use crate::relief::HeightMap;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -273,6 +285,9 @@ pub struct BlendInputs<'a> {
     pub config: &'a BlendConfig,
     /// A flat field estimated elsewhere; `None` estimates one here when the config asks for it.
     pub flat_field: Option<FlatField>,
+    /// The bottom's relief: placements with a [`crate::PlacedCamera`] are ortho-rectified through it
+    /// (module documentation); `None` places every image by its homography.
+    pub relief: Option<&'a HeightMap>,
 }
 
 /// One image as seen from one grid.
@@ -281,6 +296,9 @@ struct View {
     index: usize,
     /// Grid pixel indices → homogeneous undistorted image pixel.
     g: [f64; 9],
+    /// Ortho-rectified view: (grid column, row, bottom depth, 1) → homogeneous undistorted image pixel
+    /// (row-major 3×4), used instead of `g`.
+    ortho: Option<[f64; 12]>,
     /// Bounding box in grid pixels, [x0, x1) × [y0, y1).
     bbox: [usize; 4],
     /// Pyramid level to sample.
@@ -327,6 +345,30 @@ impl Cam {
         }
         let uu = (g[0] * c + g[1] * r + g[2]) / z;
         let vv = (g[3] * c + g[4] * r + g[5]) / z;
+        self.distort(uu, vv)
+    }
+
+    /// Distorted pixel of grid pixel (c, r), whose bottom depth is `depth`, through `view`, or None
+    /// outside the image (or where an ortho view has no depth).
+    #[inline]
+    fn view_point(&self, view: &View, c: f64, r: f64, depth: f32) -> Option<(f64, f64)> {
+        let Some(p) = &view.ortho else {
+            return self.image_point(&view.g, c, r);
+        };
+        let d = depth as f64;
+        let z = p[8] * c + p[9] * r + p[10] * d + p[11];
+        // A NaN depth makes z NaN.
+        if z.is_nan() || z <= 0.0 {
+            return None;
+        }
+        let uu = (p[0] * c + p[1] * r + p[2] * d + p[3]) / z;
+        let vv = (p[4] * c + p[5] * r + p[6] * d + p[7]) / z;
+        self.distort(uu, vv)
+    }
+
+    /// Undistorted pixel → stored (distorted) pixel, or None outside the image.
+    #[inline]
+    fn distort(&self, uu: f64, vv: f64) -> Option<(f64, f64)> {
         let (xn, yn) = ((uu - self.cx) / self.fx, (vv - self.cy) / self.fy);
         let r2 = xn * xn + yn * yn;
         let d = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
@@ -448,6 +490,7 @@ fn views_for(
     usable: &[bool],
     cam: &Cam,
     max_level: usize,
+    relief: Option<&HeightMap>,
 ) -> Result<Vec<View>, BlendError> {
     let m = grid.matrix();
     let m_inv = m
@@ -493,7 +536,11 @@ fn views_for(
             border.push((0.0, (1.0 - t) * (cam.h - 1.0)));
         }
         let mut ok = true;
-        for (u, v) in border {
+        let ortho = match (relief, &p.camera) {
+            (Some(map), Some(placed)) => Some(ortho_view(&m, &m_inv, cam, placed, map, &p.file)?),
+            _ => None,
+        };
+        for &(u, v) in &border {
             let (uu, vv) = camera_model(u, v);
             let q = to_grid * nalgebra::Vector3::new(uu, vv, 1.0);
             if q.z <= 0.0 || !q.x.is_finite() || !q.y.is_finite() {
@@ -511,6 +558,25 @@ fn views_for(
                 "placement of {} puts the image behind the camera",
                 p.file.display()
             )));
+        }
+        if let Some((_, p_ortho)) = &ortho {
+            // Every ray's ground track lies between its points at the map's shallowest and deepest depth.
+            (x0, y0, x1, y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+            for &(u, v) in &border {
+                let (uu, vv) = camera_model(u, v);
+                let track = p_ortho.ground_track(uu, vv).ok_or_else(|| {
+                    BlendError::BadInput(format!(
+                        "the camera of {} looks at or above the horizon",
+                        p.file.display()
+                    ))
+                })?;
+                for (gx, gy) in track {
+                    x0 = x0.min(gx);
+                    y0 = y0.min(gy);
+                    x1 = x1.max(gx);
+                    y1 = y1.max(gy);
+                }
+            }
         }
         let clip = |v: f64, hi: usize| v.clamp(0.0, hi as f64) as usize;
         let bbox = [
@@ -541,11 +607,94 @@ fn views_for(
         views.push(View {
             index,
             g: gm,
+            ortho: ortho.map(|o| o.0),
             bbox,
             level,
         });
     }
     Ok(views)
+}
+
+/// An ortho-rectified view's rays, for its bounding box.
+struct OrthoRays {
+    /// Normalised pixel → ray in {W}, and the camera centre.
+    r_wc: Matrix3<f64>,
+    centre: nalgebra::Vector3<f64>,
+    k_inv: [f64; 4],
+    /// Depths to intersect, m.
+    depths: [f64; 2],
+    m_inv: Matrix3<f64>,
+}
+
+impl OrthoRays {
+    /// Grid points where the ray of undistorted pixel (uu, vv) crosses the two depths; None when the ray
+    /// does not point down.
+    fn ground_track(&self, uu: f64, vv: f64) -> Option<[(f64, f64); 2]> {
+        let [fx, fy, cx, cy] = self.k_inv;
+        let ray = self.r_wc * nalgebra::Vector3::new((uu - cx) / fx, (vv - cy) / fy, 1.0);
+        if ray.z.is_nan() || ray.z <= 1e-3 * ray.norm() {
+            return None;
+        }
+        Some(self.depths.map(|d| {
+            // `ortho_view` checked that the depths are below the camera.
+            let lambda = (d - self.centre.z) / ray.z;
+            let q = self.m_inv
+                * nalgebra::Vector3::new(
+                    self.centre.x + lambda * ray.x,
+                    self.centre.y + lambda * ray.y,
+                    1.0,
+                );
+            (q.x / q.z, q.y / q.z)
+        }))
+    }
+}
+
+/// The 3×4 matrix (grid column, row, depth, 1) → homogeneous undistorted pixel of a placed camera on the
+/// grid whose pixel → {W} map is `m`, and its rays.
+fn ortho_view(
+    m: &Matrix3<f64>,
+    m_inv: &Matrix3<f64>,
+    cam: &Cam,
+    placed: &crate::PlacedCamera,
+    relief: &HeightMap,
+    file: &Path,
+) -> Result<([f64; 12], OrthoRays), BlendError> {
+    let r_wc = Matrix3::from_row_slice(&placed.r_wc);
+    let c = nalgebra::Vector3::from(placed.centre);
+    if !(r_wc.iter().all(|v| v.is_finite()) && c.iter().all(|v| v.is_finite())) {
+        return Err(BlendError::BadInput(format!(
+            "placement of {} has a non-finite camera",
+            file.display()
+        )));
+    }
+    let k = Matrix3::new(cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0);
+    let a = k * r_wc.transpose();
+    let t = -(a * c);
+    let mut p = [0.0; 12];
+    for i in 0..3 {
+        p[4 * i] = a[(i, 0)] * m[(0, 0)] + a[(i, 1)] * m[(1, 0)];
+        p[4 * i + 1] = a[(i, 0)] * m[(0, 1)] + a[(i, 1)] * m[(1, 1)];
+        p[4 * i + 2] = a[(i, 2)];
+        p[4 * i + 3] = a[(i, 0)] * m[(0, 2)] + a[(i, 1)] * m[(1, 2)] + t[i];
+    }
+    let (lo, hi) = relief.depth_range();
+    // A camera below the shallowest relief sees the bottom from its nadir outwards.
+    let near = lo.max(c.z + 1e-3 * (hi - c.z).abs().max(1e-3));
+    if hi <= near {
+        return Err(BlendError::BadInput(format!(
+            "the camera of {} is below the whole height map (camera depth {:.3} m, deepest bottom {hi:.3} m)",
+            file.display(),
+            c.z
+        )));
+    }
+    let rays = OrthoRays {
+        r_wc,
+        centre: c,
+        k_inv: [cam.fx, cam.fy, cam.cx, cam.cy],
+        depths: [near, hi],
+        m_inv: *m_inv,
+    };
+    Ok((p, rays))
 }
 
 /// One rectangle of a grid, composited and ready to solve.
@@ -556,14 +705,43 @@ struct Region {
     h: usize,
     label: Vec<u32>,
     value: Vec<f32>,
+    /// Bottom depth per pixel when an ortho view takes part (NaN: unknown), else empty.
+    depth: Vec<f32>,
 }
 
-/// Composites a rectangle: per pixel the highest-weight view and its sample.
-fn composite(views: &[View], cands: &[usize], cache: &Cache, cam: &Cam, rect: [usize; 4]) -> Region {
+impl Region {
+    /// The bottom depth at region pixel (x, y) (NaN without one).
+    #[inline]
+    fn depth(&self, x: usize, y: usize) -> f32 {
+        self.depth.get(y * self.w + x).copied().unwrap_or(f32::NAN)
+    }
+}
+
+/// Composites a rectangle: per pixel the highest-weight view and its sample. `relief` is the height map
+/// and the grid the views are on, needed when any view is ortho-rectified.
+fn composite(
+    views: &[View],
+    cands: &[usize],
+    cache: &Cache,
+    cam: &Cam,
+    rect: [usize; 4],
+    relief: Option<(&HeightMap, &MosaicGrid)>,
+) -> Region {
     let [x0, x1, y0, y1] = rect;
     let (w, h) = (x1 - x0, y1 - y0);
     let mut label = vec![NO_LABEL; w * h];
     let mut value = vec![f32::NAN; w * h];
+    let relief = relief.filter(|_| cands.iter().any(|&k| views[k].ortho.is_some()));
+    let mut depth = Vec::new();
+    if let Some((map, grid)) = relief {
+        depth = vec![f32::NAN; w * h];
+        depth.par_chunks_mut(w).enumerate().for_each(|(ry, drow)| {
+            for (rx, d) in drow.iter_mut().enumerate() {
+                let (n, e) = grid.world((x0 + rx) as f64, (y0 + ry) as f64);
+                *d = map.depth_at(n, e) as f32;
+            }
+        });
+    }
     label
         .par_chunks_mut(w)
         .zip(value.par_chunks_mut(w))
@@ -575,15 +753,17 @@ fn composite(views: &[View], cands: &[usize], cache: &Cache, cam: &Cam, rect: [u
                 .copied()
                 .filter(|&k| views[k].bbox[2] <= y && y < views[k].bbox[3])
                 .collect();
+            let drow = depth.get(ry * w..(ry + 1) * w);
             for rx in 0..w {
                 let x = x0 + rx;
+                let d = drow.map_or(f32::NAN, |r| r[rx]);
                 let (mut best, mut best_w, mut best_uv) = (usize::MAX, 0.0, (0.0, 0.0));
                 for &k in &row_cands {
                     let v = &views[k];
                     if x < v.bbox[0] || x >= v.bbox[1] {
                         continue;
                     }
-                    if let Some((u, vv)) = cam.image_point(&v.g, x as f64, y as f64) {
+                    if let Some((u, vv)) = cam.view_point(v, x as f64, y as f64, d) {
                         // A clipped sample says nothing of the scene: any unclipped view wins over it.
                         let mut wt = cam.weight(u, vv);
                         if cache[&v.index].clipped_at(v.level, u, vv) {
@@ -608,14 +788,23 @@ fn composite(views: &[View], cands: &[usize], cache: &Cache, cam: &Cam, rect: [u
         h,
         label,
         value,
+        depth,
     }
 }
 
-/// Sample of view `k` at grid pixel (x, y), if it covers it.
+/// Sample of view `k` at grid pixel (x, y), whose bottom depth is `depth`, if it covers it.
 #[inline]
-fn sample_view(views: &[View], cache: &Cache, cam: &Cam, k: usize, x: usize, y: usize) -> Option<f32> {
+fn sample_view(
+    views: &[View],
+    cache: &Cache,
+    cam: &Cam,
+    k: usize,
+    x: usize,
+    y: usize,
+    depth: f32,
+) -> Option<f32> {
     let v = &views[k];
-    cam.image_point(&v.g, x as f64, y as f64)
+    cam.view_point(v, x as f64, y as f64, depth)
         .map(|(u, vv)| cache[&v.index].sample(v.level, u, vv))
 }
 
@@ -640,8 +829,8 @@ fn gradient_rhs(
             return 0.0;
         }
         let (gx, gy, hx, hy) = (r.x0 + px, r.y0 + py, r.x0 + qx, r.y0 + qy);
-        let a_q = sample_view(views, cache, cam, la as usize, hx, hy);
-        let b_p = sample_view(views, cache, cam, lb as usize, gx, gy);
+        let a_q = sample_view(views, cache, cam, la as usize, hx, hy, r.depth(qx, qy));
+        let b_p = sample_view(views, cache, cam, lb as usize, gx, gy, r.depth(px, py));
         let mut acc = 0.0;
         let mut n = 0;
         if let Some(aq) = a_q {
@@ -762,6 +951,7 @@ pub fn blend(
         grid,
         config,
         flat_field,
+        relief,
     } = inputs;
     if placements.is_empty() {
         return Err(BlendError::BadInput("no images to blend".into()));
@@ -846,7 +1036,7 @@ pub fn blend(
         grid.coarsened(factor)
     };
     let max_level = ((cw.min(ch).max(1) as f64).log2().floor() as usize).saturating_sub(2);
-    let coarse_views = views_for(&coarse_grid, placements, &usable, &cam, max_level)?;
+    let coarse_views = views_for(&coarse_grid, placements, &usable, &cam, max_level, relief)?;
     done.store(0, std::sync::atomic::Ordering::Relaxed);
     let loaded: Vec<Option<(usize, Arc<SourceImage>)>> = coarse_views
         .par_iter()
@@ -879,7 +1069,14 @@ pub fn blend(
     let solver = PoissonSolver::new(config.poisson.clone());
     let rect = [0, coarse_grid.width, 0, coarse_grid.height];
     progress("coarse: solving", 0, 1);
-    let region = composite(&coarse_views, &all, &coarse_cache, &cam, rect);
+    let region = composite(
+        &coarse_views,
+        &all,
+        &coarse_cache,
+        &cam,
+        rect,
+        relief.map(|m| (m, &coarse_grid)),
+    );
     let (mut solution, stats0) =
         solve_region(&region, &coarse_views, &coarse_cache, &cam, config, &solver, None)?;
     if let Some(scale_m) = config.level_scale_m {
@@ -968,7 +1165,7 @@ pub fn blend(
         };
         drop(coarse_cache);
         images_in_coarse.clear();
-        let fine_views = views_for(grid, placements, &usable, &cam, 0)?;
+        let fine_views = views_for(grid, placements, &usable, &cam, 0, relief)?;
         let mut cache: Cache = HashMap::new();
         let (t, m) = (config.tile_px, config.margin_px);
         let mut used = std::collections::HashSet::new();
@@ -1006,7 +1203,8 @@ pub fn blend(
                         .copied()
                         .filter(|&k| fine_views[k].bbox[0] < rect[1] && fine_views[k].bbox[1] > rect[0])
                         .collect();
-                    let region = composite(&fine_views, &cands, &cache, &cam, rect);
+                    let region =
+                        composite(&fine_views, &cands, &cache, &cam, rect, relief.map(|m| (m, grid)));
                     let (sol, st) = solve_region(
                         &region,
                         &fine_views,

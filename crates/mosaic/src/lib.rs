@@ -23,6 +23,7 @@ pub mod poisson;
 pub mod pose;
 pub mod ransac;
 pub mod register;
+pub mod relief;
 pub mod truth_check;
 
 pub use register::{PairKind, PairReport, PoseInput, RegisterConfig, Registration, register};

@@ -307,6 +307,9 @@ pub struct ProductInputs<'a> {
     pub blend: &'a BlendConfig,
     /// Output parameters.
     pub output: &'a OutputConfig,
+    /// The bottom's relief, to ortho-rectify the placements that carry a camera
+    /// ([`BlendInputs::relief`]).
+    pub relief: Option<&'a crate::relief::HeightMap>,
 }
 
 /// Blends and writes `tif` plus `mosaic.png` and `mosaic.json` beside it (same stem: `X.tif` →
@@ -344,6 +347,7 @@ pub fn write_products(
             grid: &g.grid,
             config: inputs.blend,
             flat_field: None,
+            relief: inputs.relief,
         },
         &mut sink,
         progress,

@@ -154,6 +154,7 @@ fn two_views_with_different_gains_blend_without_a_seam_and_match_the_texture() {
             grid: &g,
             config: &config,
             flat_field: None,
+            relief: None,
         },
         &|_, _, _| {},
     )
@@ -205,6 +206,7 @@ fn zero_seam_gradients_also_remove_the_step() {
             grid: &g,
             config: &config,
             flat_field: None,
+            relief: None,
         },
         &|_, _, _| {},
     )
@@ -299,6 +301,7 @@ fn tiled_blend_matches_the_single_piece_blend() {
                 grid: &g,
                 config,
                 flat_field: None,
+                relief: None,
             },
             &|_, _, _| {},
         )
@@ -347,6 +350,7 @@ fn an_unreadable_image_is_left_out_and_named() {
             grid: &g,
             config: &config,
             flat_field: None,
+            relief: None,
         },
         &|_, _, _| {},
     )

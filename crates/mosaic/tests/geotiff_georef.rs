@@ -182,6 +182,7 @@ fn gdal_reads_the_products_georeference() {
             grid: &g,
             blend: &BlendConfig::default(),
             output: &OutputConfig::default(),
+            relief: None,
         },
         &tif,
         &|_, _, _| {},
