@@ -28,10 +28,13 @@
 //! the undistorted pixel K x_c / z_c → distortion → bilinear sample. Grid → {W} is affine, so each view
 //! holds one 3×4 matrix P with `K x_c = P · (c, r, d, 1)` and the depth is looked up once per pixel, not
 //! once per view. A view's bounding box is its footprint at the map's shallowest and deepest depth (every
-//! ray's ground track runs between the two). Occlusion by the relief is ignored: a mosaic pixel hidden
-//! from a camera behind a rock still takes that camera's sample (of the rock) if its weight wins; the
-//! weight favours the image whose centre is nearest, which is the camera that sees the pixel most
-//! steeply, where occlusion is rarest. Placements without a camera keep the homography.
+//! ray's ground track runs between the two). Occlusion: every ortho-rectified image carries a depth
+//! buffer, the height map rasterised into its undistorted frame (the nearest relief along each ray); a
+//! mosaic pixel that lies behind it is hidden from that camera, and the best camera that sees it wins
+//! (the best hidden one only where none does, so that coverage is the same). Across the edge of an
+//! occlusion, where neither camera sees the other's side, the seam keeps the composite's own step (a
+//! rock's rim against the floor behind it) instead of asking for none. Placements without a camera keep
+//! the homography, and without a relief the blend is what it was, to the byte.
 
 use crate::ImagePlacement;
 use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator, SATURATED_DN};
@@ -348,14 +351,23 @@ impl Cam {
         self.distort(uu, vv)
     }
 
-    /// Distorted pixel of grid pixel (c, r), whose bottom depth is `depth`, through `view`, or None
-    /// outside the image (or where an ortho view has no depth).
+    /// Distorted pixel of grid pixel (c, r), whose bottom depth is `depth`, through `view`, and whether
+    /// the camera sees that bottom point (false when `zbuf` says the relief hides it; always true for a
+    /// plane view); None outside the image (or where an ortho view has no depth).
     #[inline]
-    fn view_point(&self, view: &View, c: f64, r: f64, depth: f32) -> Option<(f64, f64)> {
+    fn view_point(
+        &self,
+        view: &View,
+        zbuf: Option<&DepthBuffer>,
+        c: f64,
+        r: f64,
+        depth: f32,
+    ) -> Option<(f64, f64, bool)> {
         let Some(p) = &view.ortho else {
-            return self.image_point(&view.g, c, r);
+            return self.image_point(&view.g, c, r).map(|(u, v)| (u, v, true));
         };
         let d = depth as f64;
+        // z is the point's distance along the optical axis (K's last row is (0, 0, 1)).
         let z = p[8] * c + p[9] * r + p[10] * d + p[11];
         // A NaN depth makes z NaN.
         if z.is_nan() || z <= 0.0 {
@@ -363,7 +375,21 @@ impl Cam {
         }
         let uu = (p[0] * c + p[1] * r + p[2] * d + p[3]) / z;
         let vv = (p[4] * c + p[5] * r + p[6] * d + p[7]) / z;
-        self.distort(uu, vv)
+        let seen = zbuf.is_none_or(|b| !b.hides(uu, vv, z));
+        self.distort(uu, vv).map(|(u, v)| (u, v, seen))
+    }
+
+    /// Stored (distorted) pixel → undistorted pixel, by fixed-point iteration.
+    fn undistort(&self, u: f64, v: f64) -> (f64, f64) {
+        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..30 {
+            let r2 = x * x + y * y;
+            let d = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
+            x = xd / d;
+            y = yd / d;
+        }
+        (self.cx + self.fx * x, self.cy + self.fy * y)
     }
 
     /// Undistorted pixel → stored (distorted) pixel, or None outside the image.
@@ -385,6 +411,184 @@ impl Cam {
     }
 }
 
+/// Image pixels per sample of a [`DepthBuffer`].
+const DEPTH_BUFFER_STEP: f64 = 1.0;
+
+/// The nearest relief along a camera's rays: the height map's cells rasterised (two triangles each,
+/// distance along the optical axis interpolated linearly on the image) at every `DEPTH_BUFFER_STEP`-th
+/// undistorted pixel; the occlusion test of the ortho-rectification.
+struct DepthBuffer {
+    /// Undistorted pixel of sample (0, 0) (the undistorted image reaches beyond the stored one's frame).
+    u0: f64,
+    v0: f64,
+    w: usize,
+    h: usize,
+    /// Distance along the optical axis, m; infinite where no cell projects.
+    z: Vec<f32>,
+}
+
+impl DepthBuffer {
+    fn build(cam: &Cam, placed: &crate::PlacedCamera, map: &HeightMap) -> Self {
+        let s = DEPTH_BUFFER_STEP;
+        let n = 16;
+        let mut border = Vec::with_capacity(4 * (n + 1));
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            for (u, v) in [
+                (t * (cam.w - 1.0), 0.0),
+                (t * (cam.w - 1.0), cam.h - 1.0),
+                (0.0, t * (cam.h - 1.0)),
+                (cam.w - 1.0, t * (cam.h - 1.0)),
+            ] {
+                border.push(cam.undistort(u, v));
+            }
+        }
+        let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &(uu, vv) in &border {
+            (u0, u1, v0, v1) = (u0.min(uu), u1.max(uu), v0.min(vv), v1.max(vv));
+        }
+        let (u0, v0) = (u0.floor() - s, v0.floor() - s);
+        let w = ((u1 - u0) / s).ceil() as usize + 2;
+        let h = ((v1 - v0) / s).ceil() as usize + 2;
+        let mut z = vec![f32::INFINITY; w * h];
+        let r_wc = Matrix3::from_row_slice(&placed.r_wc);
+        let c = nalgebra::Vector3::from(placed.centre);
+        let k = Matrix3::new(cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0);
+        let a = k * r_wc.transpose();
+        // The cells any ray can meet: between the rays' points at the shallowest and deepest relief.
+        let (lo, hi) = map.depth_range();
+        let near = lo.max(c.z + 1e-3);
+        let (mut n0, mut n1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &(uu, vv) in &border {
+            let ray = r_wc * nalgebra::Vector3::new((uu - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy, 1.0);
+            if ray.z <= 1e-6 {
+                continue;
+            }
+            for d in [near, hi] {
+                let l = ((d - c.z) / ray.z).max(0.0);
+                let (pn, pe) = (c.x + l * ray.x, c.y + l * ray.y);
+                (n0, n1, e0, e1) = (n0.min(pn), n1.max(pn), e0.min(pe), e1.max(pe));
+            }
+        }
+        let empty = |z| Self { u0, v0, w, h, z };
+        let (north0, east0) = map.origin();
+        let (cols, rows) = map.size();
+        let cell = map.cell_m();
+        if n0 > n1 || e0 > e1 {
+            return empty(z);
+        }
+        let range = |a: f64, b: f64, o: f64, len: usize| {
+            let i0 = ((a - o) / cell).floor() - 1.0;
+            let i1 = ((b - o) / cell).ceil() + 1.0;
+            (
+                i0.clamp(0.0, (len - 1) as f64) as usize,
+                i1.clamp(0.0, (len - 1) as f64) as usize,
+            )
+        };
+        let (r0, r1) = range(n0, n1, north0, rows);
+        let (c0, c1) = range(e0, e1, east0, cols);
+        if r0 >= r1 || c0 >= c1 {
+            return empty(z);
+        }
+        // The nodes on the image: (u / s, v / s, distance), NaN where unknown or behind the camera.
+        let nc = c1 - c0 + 1;
+        let nodes = map.nodes();
+        let proj: Vec<[f64; 3]> = (r0..=r1)
+            .flat_map(|r| (c0..=c1).map(move |cc| (r, cc)))
+            .map(|(r, cc)| {
+                let d = nodes[r * cols + cc] as f64;
+                let x = nalgebra::Vector3::new(north0 + r as f64 * cell, east0 + cc as f64 * cell, d) - c;
+                let q = a * x;
+                if d.is_nan() || q.z <= 1e-6 {
+                    [f64::NAN; 3]
+                } else {
+                    [(q.x / q.z - u0) / s, (q.y / q.z - v0) / s, q.z]
+                }
+            })
+            .collect();
+        // Scan-line rasterisation (cost ∝ pixels covered: relief near the camera's own depth projects
+        // into huge triangles); 1/z is affine on the image, so it is what is interpolated.
+        let mut tri = |p: [f64; 3], q: [f64; 3], t: [f64; 3]| {
+            if p.iter().chain(&q).chain(&t).any(|v| v.is_nan()) {
+                return;
+            }
+            let y0 = p[1].min(q[1]).min(t[1]).ceil().max(0.0);
+            let y1 = p[1].max(q[1]).max(t[1]).floor().min((h - 1) as f64);
+            if y0 > y1 {
+                return;
+            }
+            let det = (q[0] - p[0]) * (t[1] - p[1]) - (t[0] - p[0]) * (q[1] - p[1]);
+            if det.abs() < 1e-12 {
+                return;
+            }
+            let inv = [1.0 / p[2], 1.0 / q[2], 1.0 / t[2]];
+            for y in y0 as usize..=y1 as usize {
+                let yf = y as f64;
+                let (mut xl, mut xr) = (f64::INFINITY, f64::NEG_INFINITY);
+                for (a, b) in [(p, q), (q, t), (t, p)] {
+                    if (a[1] <= yf && yf <= b[1]) || (b[1] <= yf && yf <= a[1]) {
+                        let x = if a[1] == b[1] {
+                            xl = xl.min(a[0].min(b[0]));
+                            a[0].max(b[0])
+                        } else {
+                            a[0] + (yf - a[1]) / (b[1] - a[1]) * (b[0] - a[0])
+                        };
+                        xl = xl.min(x);
+                        xr = xr.max(x);
+                    }
+                }
+                let xa = (xl - 1e-9).ceil().max(0.0);
+                let xb = (xr + 1e-9).floor().min((w - 1) as f64);
+                if xa > xb {
+                    continue;
+                }
+                for x in xa as usize..=xb as usize {
+                    let (dx, dy) = (x as f64 - p[0], yf - p[1]);
+                    let b1 = ((dx * (t[1] - p[1]) - (t[0] - p[0]) * dy) / det).clamp(0.0, 1.0);
+                    let b2 = (((q[0] - p[0]) * dy - dx * (q[1] - p[1])) / det).clamp(0.0, 1.0 - b1);
+                    let zz = (1.0 / ((1.0 - b1 - b2) * inv[0] + b1 * inv[1] + b2 * inv[2])) as f32;
+                    let cell = &mut z[y * w + x];
+                    if zz < *cell {
+                        *cell = zz;
+                    }
+                }
+            }
+        };
+        for r in 0..r1 - r0 {
+            for cc in 0..nc - 1 {
+                let k = r * nc + cc;
+                let (p00, p01, p10, p11) = (proj[k], proj[k + 1], proj[k + nc], proj[k + nc + 1]);
+                tri(p00, p01, p10);
+                tri(p01, p11, p10);
+            }
+        }
+        Self { u0, v0, w, h, z }
+    }
+
+    /// Whether the relief hides a point at undistorted pixel (uu, vv), `z` m along the optical axis:
+    /// it lies behind the nearest relief of any of the four buffer samples around it by more than the
+    /// rasterisation's own error (1 % of the distance + 3 mm). Conservative at a silhouette: the far
+    /// side's pixels next to it count as hidden, so that no sample of the near side's edge is taken
+    /// for them while another camera sees them.
+    #[inline]
+    fn hides(&self, uu: f64, vv: f64, z: f64) -> bool {
+        let (gx, gy) = (
+            (uu - self.u0) / DEPTH_BUFFER_STEP,
+            (vv - self.v0) / DEPTH_BUFFER_STEP,
+        );
+        if !(gx >= 0.0 && gy >= 0.0) {
+            return false;
+        }
+        let (x0, y0) = ((gx as usize).min(self.w - 1), (gy as usize).min(self.h - 1));
+        let (x1, y1) = ((x0 + 1).min(self.w - 1), (y0 + 1).min(self.h - 1));
+        let near = self.z[y0 * self.w + x0]
+            .min(self.z[y0 * self.w + x1])
+            .min(self.z[y1 * self.w + x0])
+            .min(self.z[y1 * self.w + x1]) as f64;
+        z > near * 1.01 + 0.003
+    }
+}
+
 /// A compensated log image and its 2× box pyramid.
 struct SourceImage {
     /// Levels kept; `levels[k]` is None when level k was dropped to save memory.
@@ -392,6 +596,8 @@ struct SourceImage {
     /// Per kept level, the fraction of clipped sensor pixels (at or above [`SATURATED_DN`]) pooled like
     /// the intensities; None when the image has no clipped pixel.
     clipped: Option<Vec<Option<Plane>>>,
+    /// The relief as its camera sees it, when the image is ortho-rectified.
+    zbuf: Option<DepthBuffer>,
 }
 
 struct Plane {
@@ -461,7 +667,11 @@ impl SourceImage {
                     .collect(),
             })
         });
-        Self { levels, clipped }
+        Self {
+            levels,
+            clipped,
+            zbuf: None,
+        }
     }
 
     /// Whether the sample at (`u`, `v`) touches a clipped sensor pixel.
@@ -758,21 +968,31 @@ fn composite(
                 let x = x0 + rx;
                 let d = drow.map_or(f32::NAN, |r| r[rx]);
                 let (mut best, mut best_w, mut best_uv) = (usize::MAX, 0.0, (0.0, 0.0));
+                // The best view that the relief hides the pixel from, taken only if no view sees it.
+                let (mut hidden, mut hidden_w, mut hidden_uv) = (usize::MAX, 0.0, (0.0, 0.0));
                 for &k in &row_cands {
                     let v = &views[k];
                     if x < v.bbox[0] || x >= v.bbox[1] {
                         continue;
                     }
-                    if let Some((u, vv)) = cam.view_point(v, x as f64, y as f64, d) {
+                    let src = &cache[&v.index];
+                    if let Some((u, vv, seen)) = cam.view_point(v, src.zbuf.as_ref(), x as f64, y as f64, d) {
                         // A clipped sample says nothing of the scene: any unclipped view wins over it.
                         let mut wt = cam.weight(u, vv);
-                        if cache[&v.index].clipped_at(v.level, u, vv) {
+                        if src.clipped_at(v.level, u, vv) {
                             wt *= 1e-12;
                         }
-                        if wt > best_w {
+                        if !seen {
+                            if wt > hidden_w {
+                                (hidden, hidden_w, hidden_uv) = (k, wt, (u, vv));
+                            }
+                        } else if wt > best_w {
                             (best, best_w, best_uv) = (k, wt, (u, vv));
                         }
                     }
+                }
+                if best == usize::MAX {
+                    (best, best_uv) = (hidden, hidden_uv);
                 }
                 if best != usize::MAX {
                     let v = &views[best];
@@ -804,8 +1024,10 @@ fn sample_view(
     depth: f32,
 ) -> Option<f32> {
     let v = &views[k];
-    cam.view_point(v, x as f64, y as f64, depth)
-        .map(|(u, vv)| cache[&v.index].sample(v.level, u, vv))
+    let src = &cache[&v.index];
+    cam.view_point(v, src.zbuf.as_ref(), x as f64, y as f64, depth)
+        .filter(|p| p.2)
+        .map(|(u, vv, _)| src.sample(v.level, u, vv))
 }
 
 /// The right-hand side `Σ_q g_{p→q} + s·composite_p` of a region.
@@ -841,7 +1063,15 @@ fn gradient_rhs(
             acc += bp - r.value[q];
             n += 1;
         }
-        if n == 0 { 0.0 } else { acc / n as f32 }
+        if n > 0 {
+            acc / n as f32
+        } else if views[la as usize].ortho.is_some() || views[lb as usize].ortho.is_some() {
+            // Across an occlusion's edge neither camera sees the other's side: the step between them is
+            // the scene's own (a rock's rim against the floor behind it), kept as it is.
+            r.value[p] - r.value[q]
+        } else {
+            0.0
+        }
     };
     for y in 0..h {
         for x in 0..w {
@@ -991,6 +1221,12 @@ pub fn blend(
         }
     };
 
+    // The occlusion test's view of the relief, for the images that are ortho-rectified.
+    let zbuf_for = |i: usize| -> Option<DepthBuffer> {
+        let (map, placed) = (relief?, placements[i].camera.as_ref()?);
+        Some(DepthBuffer::build(&cam, placed, map))
+    };
+
     // Pass 1: the flat field (and which images can be read at all).
     let n = placements.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -1042,10 +1278,9 @@ pub fn blend(
         .par_iter()
         .map(|v| {
             let r = load(v.index).map(|img| {
-                (
-                    v.index,
-                    Arc::new(SourceImage::build(&img, &flat, v.level, v.level)),
-                )
+                let mut s = SourceImage::build(&img, &flat, v.level, v.level);
+                s.zbuf = zbuf_for(v.index);
+                (v.index, Arc::new(s))
             });
             progress(
                 "coarse: loading",
@@ -1185,7 +1420,13 @@ pub fn blend(
                 .collect();
             let fresh: Vec<Option<(usize, Arc<SourceImage>)>> = missing
                 .par_iter()
-                .map(|&i| load(i).map(|img| (i, Arc::new(SourceImage::build(&img, &flat, 0, 0)))))
+                .map(|&i| {
+                    load(i).map(|img| {
+                        let mut s = SourceImage::build(&img, &flat, 0, 0);
+                        s.zbuf = zbuf_for(i);
+                        (i, Arc::new(s))
+                    })
+                })
                 .collect();
             cache.extend(fresh.into_iter().flatten());
             let band_views: Vec<usize> = band_views

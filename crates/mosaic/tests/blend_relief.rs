@@ -61,9 +61,15 @@ fn albedo(n: f64, e: f64) -> f64 {
     40.0 + 110.0 * noise(n, e, 0.05, 1) + 70.0 * noise(n, e, 0.02, 2)
 }
 
-/// Ray-casts one image: each pixel's ray (distortion removed) marched down to the first crossing of the
-/// bottom and refined by bisection; 2×2 samples a pixel.
-fn render(cam: &CameraModel, pose: &CameraPose) -> image::GrayImage {
+/// Ray-casts one image: each pixel's ray (distortion removed) marched down from depth `top` (above all of
+/// the bottom) to its first crossing of the bottom `depth` and refined by bisection; 2×2 samples a pixel.
+fn render(
+    cam: &CameraModel,
+    pose: &CameraPose,
+    depth: &dyn Fn(f64, f64) -> f64,
+    albedo: &dyn Fn(f64, f64) -> f64,
+    top: f64,
+) -> image::GrayImage {
     let c = Vector3::from(pose.centre);
     let mut img = image::GrayImage::new(cam.width, cam.height);
     for v in 0..cam.height {
@@ -76,8 +82,7 @@ fn render(cam: &CameraModel, pose: &CameraPose) -> image::GrayImage {
                     let p = c + l * ray;
                     p.z - depth(p.x, p.y)
                 };
-                // Start above the bump's top (9.65 m): nothing is shallower.
-                let (mut a, step) = ((9.6 - c.z) / ray.z, 0.004 / ray.z);
+                let (mut a, step) = (((top - c.z) / ray.z).max(0.0), 0.004 / ray.z);
                 assert!(below(a) < 0.0);
                 while below(a + step) < 0.0 {
                     a += step;
@@ -104,7 +109,7 @@ fn k_inv(cam: &CameraModel) -> Matrix3<f64> {
 }
 
 /// Normalised cross-correlation of `m` at (x + dx, y + dy) with `t` at (x, y) over a (2r+1)² patch.
-fn ncc(m: &[f64], t: &[f64], w: usize, x: usize, y: usize, dx: isize, dy: isize, r: isize) -> f64 {
+fn ncc(m: &[f64], t: &[f64], w: usize, (x, y): (usize, usize), (dx, dy): (isize, isize), r: isize) -> f64 {
     let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut k) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for j in -r..=r {
         for i in -r..=r {
@@ -137,7 +142,7 @@ fn displacements(m: &[f64], t: &[f64], w: usize, h: usize) -> Vec<(usize, usize,
             let (mut best, mut bd) = (f64::MIN, (0, 0));
             for dy in -s..=s {
                 for dx in -s..=s {
-                    let c = ncc(m, t, w, x, y, dx, dy, r);
+                    let c = ncc(m, t, w, (x, y), (dx, dy), r);
                     if c > best {
                         (best, bd) = (c, (dx, dy));
                     }
@@ -154,7 +159,7 @@ fn displacements(m: &[f64], t: &[f64], w: usize, h: usize) -> Vec<(usize, usize,
                     0.0
                 }
             };
-            let c = |dx, dy| ncc(m, t, w, x, y, dx, dy, r);
+            let c = |dx, dy| ncc(m, t, w, (x, y), (dx, dy), r);
             let fx = sub(c(bd.0 - 1, bd.1), best, c(bd.0 + 1, bd.1));
             let fy = sub(c(bd.0, bd.1 - 1), best, c(bd.0, bd.1 + 1));
             out.push((x, y, bd.0 as f64 + fx, bd.1 as f64 + fy));
@@ -176,7 +181,11 @@ fn an_ortho_mosaic_through_the_true_relief_puts_the_texture_where_it_is() {
         CameraPose::from_vehicle(&cam, 0.17, 0.12, CAMERA_DEPTH, -0.04, 0.07, -0.2),
         CameraPose::from_vehicle(&cam, -0.05, 0.24, CAMERA_DEPTH, 0.03, 0.04, 1.7),
     ];
-    let images: Vec<image::GrayImage> = poses.iter().map(|p| render(&cam, p)).collect();
+    // Nothing is shallower than the bump's top (9.65 m).
+    let images: Vec<image::GrayImage> = poses
+        .iter()
+        .map(|p| render(&cam, p, &depth, &albedo, 9.6))
+        .collect();
     let kinv = k_inv(&cam);
     // The plane the images would be laid on without relief: the bottom under each camera, level.
     let placements = |with_camera: bool| -> Vec<ImagePlacement> {
@@ -262,4 +271,93 @@ fn an_ortho_mosaic_through_the_true_relief_puts_the_texture_where_it_is() {
     // The ortho mosaic covers the bump: its top is at least as well covered as the base.
     let (col, row) = ((-0.03f64 + 0.5) / PIXEL_M - 0.5, (0.5 - 0.02f64) / PIXEL_M - 0.5);
     assert!(ortho.labels[row.round() as usize * w + col.round() as usize] != mosaic::blend::NO_LABEL);
+}
+
+#[test]
+fn a_pixel_the_relief_hides_from_the_nearest_camera_comes_from_one_that_sees_it() {
+    let cam = CameraModel { k1: 0.0, ..camera() };
+    // A bright 0.3 m high block, 0.2 m square, on a textured floor; walls one 1 cm cell wide.
+    let map = HeightMap::from_fn(-0.7, -0.7, 0.01, 141, 141, |n, e| {
+        if n.abs() < 0.105 && e.abs() < 0.105 {
+            9.7
+        } else {
+            BASE_DEPTH
+        }
+    })
+    .unwrap();
+    let depth = |n: f64, e: f64| map.depth_at(n, e);
+    let albedo = |n: f64, e: f64| {
+        if n.abs() < 0.1 && e.abs() < 0.1 {
+            230.0
+        } else {
+            40.0 + 110.0 * noise(n, e, 0.05, 1) + 60.0 * noise(n, e, 0.02, 2)
+        }
+    };
+    // A over the block sees past its edge only beyond ~6 cm of floor; B, to the north, sees that strip.
+    let poses = [
+        CameraPose::from_vehicle(&cam, 0.0, 0.0, 9.2, 0.0, 0.0, 0.0),
+        CameraPose::from_vehicle(&cam, 0.36, 0.0, 9.2, 0.0, 0.0, 0.0),
+    ];
+    let images: Vec<image::GrayImage> = poses
+        .iter()
+        .map(|p| render(&cam, p, &depth, &albedo, 9.65))
+        .collect();
+    let kinv = k_inv(&cam);
+    let placements: Vec<ImagePlacement> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| ImagePlacement {
+            file: format!("img{i}.png").into(),
+            time: i as f64,
+            image_to_world: plane_homography(p, BASE_DEPTH, [0.0, 0.0]) * kinv,
+            camera: Some(PlacedCamera {
+                centre: p.centre,
+                r_wc: std::array::from_fn(|k| p.r_wc[(k / 3, k % 3)]),
+            }),
+        })
+        .collect();
+    let (w, h) = (160usize, 200usize);
+    let grid = MosaicGrid::north_up(0.6, -0.4, PIXEL_M, w, h);
+    let config = BlendConfig {
+        compensate_lighting: false,
+        stretch_percentiles: None,
+        ..BlendConfig::default()
+    };
+    let source = MemoryImages(images);
+    let m = blend_to_memory(
+        BlendInputs {
+            placements: &placements,
+            camera: &cam,
+            source: &source,
+            grid: &grid,
+            config: &config,
+            flat_field: None,
+            relief: Some(&map),
+        },
+        &|_, _, _| {},
+    )
+    .unwrap();
+    // The floor strip north of the block that A cannot see: 2–5 cm from the wall, away from the corners.
+    let (mut from_b, mut n, mut err) = (0, 0, 0.0);
+    for k in 0..w * h {
+        let (nn, e) = grid.world((k % w) as f64, (k / w) as f64);
+        if (0.125..0.155).contains(&nn) && e.abs() < 0.08 {
+            n += 1;
+            from_b += usize::from(m.labels[k] == 1);
+            err += ((m.log[k] as f64).exp() - 1.0 - albedo(nn, e)).abs();
+        }
+    }
+    let err = err / n as f64;
+    assert!(n > 100 && from_b == n, "{from_b} of {n} strip pixels from B");
+    assert!(
+        err < 8.0,
+        "strip off the floor's albedo by {err:.1} DN on average"
+    );
+    // A is nearer to the strip's centre: without the occlusion test it would win and paint the block
+    // (230 DN) over the floor; A does win just north of the strip, where it sees the floor again.
+    let (col, row) = (
+        ((0.0f64 + 0.4) / PIXEL_M - 0.5).round() as usize,
+        ((0.6 - 0.17f64) / PIXEL_M - 0.5).round() as usize,
+    );
+    assert_eq!(m.labels[row * w + col], 0);
 }
