@@ -552,7 +552,23 @@ fn run() -> Result<(), String> {
                     r.rotation_deg,
                     r.offset_north_east_m[0],
                     r.offset_north_east_m[1]
-                )
+                );
+                // The RMS is the measure, but a handful of false matches (a patch dominated by the
+                // shading of a rock's flank, which the albedo truth has not, sliding along the edge) rule
+                // it; what the rest of the patches say tells geometry from them.
+                let within: Vec<f64> = r
+                    .patches
+                    .iter()
+                    .map(|p| p.residual_px[0].hypot(p.residual_px[1]))
+                    .filter(|&d| d < 10.0)
+                    .collect();
+                println!(
+                    "{:<20} {} patches within 10 px: RMS {:.2} px ({} beyond)",
+                    "",
+                    within.len(),
+                    (within.iter().map(|d| d * d).sum::<f64>() / within.len().max(1) as f64).sqrt(),
+                    r.patches.len() - within.len()
+                );
             }
             Err(e) => println!("{name:<20} truth check failed: {e}"),
         }

@@ -23,6 +23,13 @@
 //! image: ~1.5 mm where the relief is smooth, which the median of a few points' noise gives; at a rock's
 //! edge the cell's smoothing is the error). Finer cells than the spacing only make holes for the membrane;
 //! coarser ones round the rocks off.
+//!
+//! Use: grid the bundle adjustment's tie points (`[north, east, down]` in {W}) with
+//! `HeightMap::from_points(&points, &HeightMapConfig { cell_m, ..Default::default() })`, give every
+//! placement its [`crate::PlacedCamera`], and pass `relief: Some(&map)` in
+//! [`crate::output::ProductInputs`] (or [`crate::blend::BlendInputs`]). `benches/geometry_floor.rs`
+//! (`--plane dem-truth|dem-sparse`) measures what the demo dive's ortho-mosaic gets from a true and from a
+//! sparse, noisy map.
 
 use crate::poisson::{CellKind, PoissonConfig, PoissonSolver};
 use serde::{Deserialize, Serialize};
@@ -321,7 +328,8 @@ impl HeightMap {
         let east0 = ((e0 - m) / cell).floor() * cell;
         let rows = (((n1 + m - north0) / cell).ceil() as usize + 1).max(2);
         let cols = (((e1 + m - east0) / cell).ceil() as usize + 1).max(2);
-        if (rows as u64) * (cols as u64) > 400_000_000 {
+        // About 40 bytes a cell while gridding.
+        if (rows as u64) * (cols as u64) > 50_000_000 {
             return Err(ReliefError::BadPoints(format!(
                 "{cols} × {rows} cells of {cell} m: the points spread too far for that cell"
             )));
