@@ -36,6 +36,17 @@
 //! the relief's parallax alone leaves 5.2 px; the rest of the estimate's error is where it puts the
 //! cameras (centres 13 mm RMS along the track, 5 mm across, after the best similarity), not the
 //! bending of its homographies nor its headings.
+//!
+//! Ortho-mosaic from the true cameras (same dive copy, 148 images; residual RMS / median / p95 px, patches
+//! matched, RMS of the patches within 10 px): `echo` 4.85 / 1.42 / 5.99, 778, 2.61 (10 beyond);
+//! `dem-truth` 4.69 / 0.38 / 0.80, 1181, 0.47 (9 beyond); `dem-sparse` defaults (1.5 cm ties, 2 mm noise,
+//! 3 % outliers, 2 cm cells; DEM error 4.8 mm RMS, median 0.9, p99 11 mm) 4.85 / 0.46 / 0.93, 1139, 0.56;
+//! 3 cm ties on 4 cm cells (DEM 8.3 mm RMS) 0.60 within 10 px; 5 cm ties and cells (DEM 10 mm) 0.86;
+//! 5 mm noise 0.58; 10 % outliers 0.50. The RMS stays near 4.7 px in every mode because of the
+//! 7–10 patches beyond 10 px: false matches where the shading of a rock's flank (in the images, not in the
+//! albedo truth) dominates the patch and slides it along the rock's rim (looked at: the rim is where the
+//! truth has it). Blend + setup: `echo` 18.2 s CPU, `dem-truth` 24.4 s CPU (process CPU time; 2-core
+//! shared machine).
 
 use inspecsub_mosaic as mosaic;
 use mosaic::blend::{BlendConfig, FileImages};
