@@ -34,13 +34,15 @@
 //! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
 //! two frames saw whole from within the detection's range and the shells in that same coverage, match
 //! radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
-//! `crates/report/tests/targets_multiview.rs`): precision 0.55, recall 0.52 of 190 true shells with the
-//! demo's two scales per octave (0.58 / 0.52 with three, 30 % more CPU; the mosaic's count on the same
-//! dive: 0.43 / 0.40 with a translation per unlinked part). With the
-//! simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`): 0.88 / 0.77 (true poses taken level: 0.83 /
-//! 0.75): what the per-frame detection leaves — of the 211 true shells two frames saw, the detector
-//! found 169 in two frames or more (a recall of 0.80 at most), and clumps of touching shells on the
-//! boulders and in colonies are split or merged. With the estimated poses the error left is in the
+//! `crates/report/tests/targets_multiview.rs`, three scales per octave): precision 0.60, recall 0.53 of
+//! 193 true shells (0.58 / 0.52 before the detector's clutter spread was taken from the annulus's
+//! brighter part and the frames' weak detections dropped, [`FRAME_MIN_STRENGTH`]; the mosaic's count on
+//! the same dive: 0.43 / 0.40 with a translation per unlinked part). With the simulator's true poses
+//! (`TARGETS_MV_TRUTH_POSES=1`): 0.89 / 0.81 of 207 (0.82 / 0.75 before): what the per-frame detection
+//! leaves — of the 211 true shells two frames saw, the detector found 177 in two frames or more, most
+//! of the others lie in the shadow a boulder casts from the lights, or are split by their light bands
+//! into pieces, and clumps of touching shells on the boulders and in colonies are split or merged.
+//! With the estimated poses the error left is in the
 //! frames registration does not tie (the descent, the lane ends over the boulders: 4–5 cm along the
 //! track, against ±4 mm elsewhere).
 
@@ -176,8 +178,17 @@ pub struct Frame {
 /// Ranges from the camera (m) of the detection bands: a shell's length in pixels is `L·f/range`.
 pub const RANGE_BANDS: [[f64; 2]; 2] = [[0.28, 0.75], [0.09, 0.3]];
 
+/// Weakest detection ([`Detection::strength`]) a frame keeps. The raw frames' texture (streaks of the
+/// rock, grain of the silt) passes the detector's separate contrast, signal-to-clutter and outline tests
+/// barely, each on its own margin; a shell passes most of them well. On the demo dive's frames, against the
+/// projected truth: the detections 1.5 shell lengths or more from any true shell have a median strength
+/// of 0.04, those on a shell 0.38 (9 in 10 above 0.09); 0.06 drops four in five of the former and
+/// 2.5 % of the latter.
+pub const FRAME_MIN_STRENGTH: f64 = 0.06;
+
 /// Runs the detector on a raw grey frame in each band of ranges from the camera (m) and turns the
-/// detections into rays; the same shell found in two bands is kept once (the stronger).
+/// detections into rays; the same shell found in two bands is kept once (the stronger). Detections
+/// weaker than [`FRAME_MIN_STRENGTH`] are dropped.
 pub fn detect_in_frame(
     gray: &[f32],
     camera: &CameraModel,
@@ -213,7 +224,9 @@ pub fn detect_in_frame(
             metres_per_pixel: mpp,
         };
         for d in detect(&r, &bcfg)? {
-            all.push((d, mpp));
+            if d.strength() >= FRAME_MIN_STRENGTH {
+                all.push((d, mpp));
+            }
         }
     }
     // One per shell: strongest first, a detection whose centre lies inside a kept one's ellipse (or the

@@ -1191,7 +1191,11 @@ fn measure(
     // from the ring to the core is (d_core − d_ring) / (1 − d_ring), whatever the background B.
     let background = quantile(&scratch.ring, 0.3);
     let unit = (1.0 - background).max(0.05);
-    let spread = ((quantile(&scratch.ring, 0.5) - quantile(&scratch.ring, 0.16)) / unit).max(SPREAD_FLOOR);
+    // The texture's spread from the annulus's brighter part (its 10–30 % quantiles: 0.76 σ apart for a
+    // Gaussian texture): the shells of a colony and their dark halos, which may fill most of the annulus,
+    // lie above it and do not count as clutter.
+    let spread =
+        ((quantile(&scratch.ring, 0.3) - quantile(&scratch.ring, 0.1)) / 0.76 / unit).max(SPREAD_FLOOR);
     let contrast = (core_sum / core_n as f64 - background) / unit;
     // The band's median: neighbours touching less than half the outline do not blunt it.
     scratch.band.sort_by(f32::total_cmp);

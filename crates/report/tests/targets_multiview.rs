@@ -58,6 +58,14 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
             got
         }
     };
+    let mut frames = frames;
+    // `TARGETS_MV_MIN_STRENGTH=S`: detections (of a cache, say) weaker than S dropped.
+    if let Ok(v) = std::env::var("TARGETS_MV_MIN_STRENGTH") {
+        let m: f64 = v.parse().unwrap();
+        for f in &mut frames {
+            f.detections.retain(|d| d.strength >= m);
+        }
+    }
     let nd: usize = frames.iter().map(|f| f.detections.len()).sum();
     println!(
         "{} frames, {nd} detections, {:.1} s",
@@ -66,7 +74,6 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     );
     // `TARGETS_MV_TRUTH_POSES=1`: the frames at the simulator's true poses (yaw and position, level), to
     // separate the method's own error from the navigation's.
-    let mut frames = frames;
     if std::env::var("TARGETS_MV_TRUTH_POSES").is_ok() {
         let truth = read_truth_track(&dive).unwrap().expect("the dive has truth");
         let level = std::env::var("TARGETS_MV_LEVEL").is_ok();
@@ -264,9 +271,45 @@ fn diagnose(dive: &std::path::Path, camera: &CameraModel, frames: &[Frame]) {
         .collect();
     let mut miss_by: std::collections::BTreeMap<(&str, usize), [usize; 2]> = Default::default();
     let mut visible = vec![0usize; truth.len()];
+    // `TARGETS_MV_DUMP=FILE`: per frame, the projected true shells and the detections (one JSON line a
+    // frame), to look at the misses in the images.
+    let mut dump = String::new();
     for fr in frames {
         let c = fr.pose.camera_centre(camera);
         let mut used = vec![false; fr.detections.len()];
+        if std::env::var("TARGETS_MV_DUMP").is_ok() {
+            let proj: Vec<serde_json::Value> = truth
+                .iter()
+                .enumerate()
+                .filter_map(|(ti, t)| {
+                    let (xn, yn) = fr.pose.project(camera, *t)?;
+                    let (u, v) = camera.project_normalised(xn, yn);
+                    let range =
+                        ((t[0] - c[0]).powi(2) + (t[1] - c[1]).powi(2) + (t[2] - c[2]).powi(2)).sqrt();
+                    (u > -20.0
+                        && v > -20.0
+                        && u < camera.width as f64 + 20.0
+                        && v < camera.height as f64 + 20.0)
+                        .then(|| serde_json::json!([ti, u, v, range, truth_d[ti]]))
+                })
+                .collect();
+            let dets: Vec<serde_json::Value> = fr
+                .detections
+                .iter()
+                .map(|d| {
+                    serde_json::json!([
+                        d.pixel[0],
+                        d.pixel[1],
+                        d.angular_length,
+                        d.axis_rad,
+                        d.aspect,
+                        d.strength
+                    ])
+                })
+                .collect();
+            dump.push_str(&serde_json::json!({"time": fr.pose.time, "truth": proj, "det": dets}).to_string());
+            dump.push('\n');
+        }
         for (ti, t) in truth.iter().enumerate() {
             let Some((xn, yn)) = fr.pose.project(camera, *t) else {
                 continue;
@@ -329,6 +372,9 @@ fn diagnose(dive: &std::path::Path, camera: &CameraModel, frames: &[Frame]) {
             }
         }
         fp += used.iter().filter(|u| !**u).count();
+    }
+    if let Ok(path) = std::env::var("TARGETS_MV_DUMP") {
+        std::fs::write(path, dump).unwrap();
     }
     miss.sort_by(f64::total_cmp);
     let q = |x: f64| {
