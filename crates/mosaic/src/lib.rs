@@ -11,6 +11,7 @@ use std::path::PathBuf;
 // Registration half (§5.1–5.4).
 pub mod align;
 pub mod blend;
+pub mod bundle;
 pub mod direct;
 pub mod features;
 pub mod geotiff;

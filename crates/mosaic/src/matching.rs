@@ -62,11 +62,6 @@ const BLOCK: usize = 256;
 
 /// Matches A's features to B's.
 pub fn match_features(a: &FeatureSet, b: &FeatureSet, gate: Option<&Gate>, cfg: &MatchConfig) -> Vec<Match> {
-    let (na, nb) = (a.len(), b.len());
-    if na == 0 || nb == 0 || a.descriptors.len() != na || b.descriptors.len() != nb {
-        return Vec::new();
-    }
-    let ratio2 = cfg.ratio * cfg.ratio;
     let predicted: Vec<[f64; 2]> = match gate {
         Some(g) => a
             .keypoints
@@ -79,6 +74,28 @@ pub fn match_features(a: &FeatureSet, b: &FeatureSet, gate: Option<&Gate>, cfg: 
     let back: Option<Vec<[f64; 2]>> = gate
         .and_then(|g| g.homography.try_inverse())
         .map(|h| b.keypoints.iter().map(|k| apply(&h, [k.x, k.y])).collect());
+    let near = |p: [f64; 2], k: &crate::features::Keypoint| (p[0] - k.x).powi(2) + (p[1] - k.y).powi(2) < r2;
+    match_features_where(a, b, cfg, |ia, ib| {
+        let fwd = gate.is_none() || near(predicted[ia], &b.keypoints[ib]);
+        let back = back.as_ref().is_none_or(|pb| near(pb[ib], &a.keypoints[ia]));
+        (fwd, back)
+    })
+}
+
+/// Matches A's features to B's where `allowed(a, b)` says which candidates each direction may consider:
+/// `(A's nearest may be b, B's nearest may be a)`. [`match_features`] is this with a homography gate; the
+/// bundle adjustment gates by the epipolar segment, where a homography cannot predict relief.
+pub fn match_features_where(
+    a: &FeatureSet,
+    b: &FeatureSet,
+    cfg: &MatchConfig,
+    allowed: impl Fn(usize, usize) -> (bool, bool),
+) -> Vec<Match> {
+    let (na, nb) = (a.len(), b.len());
+    if na == 0 || nb == 0 || a.descriptors.len() != na || b.descriptors.len() != nb {
+        return Vec::new();
+    }
+    let ratio2 = cfg.ratio * cfg.ratio;
     let sq_norm = |d: &Descriptor| d.iter().map(|v| v * v).sum::<f32>();
     let (a2, b2): (Vec<f32>, Vec<f32>) = (
         a.descriptors.iter().map(sq_norm).collect(),
@@ -103,10 +120,7 @@ pub fn match_features(a: &FeatureSet, b: &FeatureSet, gate: Option<&Gate>, cfg: 
                     continue;
                 }
                 let d2 = (a2[ia] + b2[k] - 2.0 * col[k]).max(0.0);
-                let fwd_ok = gate.is_none() || {
-                    let p = predicted[ia];
-                    (p[0] - kb.x).powi(2) + (p[1] - kb.y).powi(2) < r2
-                };
+                let (fwd_ok, back_ok) = allowed(ia, k);
                 if fwd_ok {
                     if d2 < best {
                         second = best;
@@ -116,10 +130,6 @@ pub fn match_features(a: &FeatureSet, b: &FeatureSet, gate: Option<&Gate>, cfg: 
                         second = d2;
                     }
                 }
-                let back_ok = back.as_ref().is_none_or(|pb| {
-                    let p = pb[k];
-                    (p[0] - ka.x).powi(2) + (p[1] - ka.y).powi(2) < r2
-                });
                 if back_ok && d2 < col_best[k].0 {
                     col_best[k] = (d2, ia);
                 }

@@ -9,6 +9,7 @@
 //! together; all the pixels decide *where*.
 
 use crate::align::{AlignConfig, NavPrior, PairConstraint, align};
+use crate::bundle::{BundleCamera, BundleConfig, BundleInput, BundleStats, TiePoint, bundle_adjust};
 use crate::direct::{DirectConfig, DirectPyramid, ShiftSearchConfig, refine_direct_pyramids, search_shift};
 use crate::features::{
     FeatureDetector, FeatureSet, GrayImage, NormaliseConfig, Surf, SurfConfig, Undistorter, load_gray,
@@ -117,6 +118,8 @@ pub struct RegisterConfig {
     pub max_points_per_pair: usize,
     /// Global alignment.
     pub align: AlignConfig,
+    /// The bundle adjustment after the planar alignment: 3D cameras and tie points.
+    pub bundle: BundleConfig,
     /// Where features are cached (e.g. `DIVE/mosaic-cache`); `None` keeps them in memory only.
     pub cache_dir: Option<PathBuf>,
     /// Seed of RANSAC's sampler.
@@ -148,6 +151,7 @@ impl Default for RegisterConfig {
             max_loop_iterations: 5,
             max_points_per_pair: 150,
             align: AlignConfig::default(),
+            bundle: BundleConfig::default(),
             cache_dir: None,
             seed: 0x5eed,
         }
@@ -211,6 +215,9 @@ pub struct RegistrationStats {
     pub prior_rms: f64,
     /// Images placed by the navigation alone (no accepted pair), indices into the placements.
     pub unconstrained: Vec<usize>,
+    /// The bundle adjustment's, when it ran.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bundle: Option<BundleStats>,
 }
 
 /// The result: placements for the blender, the pair graph and statistics for `mosaic.json`.
@@ -224,6 +231,10 @@ pub struct Registration {
     pub skipped: Vec<SkippedImage>,
     /// Statistics.
     pub stats: RegistrationStats,
+    /// The bundle adjustment's tie points on the bottom ({W}, north, east, down), for the height map;
+    /// not written to `mosaic.json`.
+    #[serde(skip)]
+    pub tie_points: Vec<TiePoint>,
 }
 
 impl Registration {
@@ -1042,7 +1053,7 @@ pub fn register(
         constrained[a.i] = true;
         constrained[a.j] = true;
     }
-    let placements = (0..n)
+    let mut placements: Vec<ImagePlacement> = (0..n)
         .map(|i| ImagePlacement {
             file: st.poses[i].file.clone(),
             time: st.poses[i].time,
@@ -1050,6 +1061,24 @@ pub fn register(
             camera: None,
         })
         .collect();
+    let mut bundle = None;
+    let mut tie_points = Vec::new();
+    if cfg.bundle.enabled && n >= 2 {
+        let mut pairs: Vec<(usize, usize)> = tried.iter().copied().collect();
+        pairs.sort_unstable();
+        let res = bundle_from_state(&st, camera, pairs, cfg)?;
+        for (i, p) in placements.iter_mut().enumerate() {
+            let pose = res.camera(i, camera);
+            let (depth, slope) = crate::bundle::image_plane(&res, i, &pose, &st.k, st.poses[i].altitude_m);
+            p.image_to_world = crate::pose::plane_homography(&pose, depth, slope) * k_inv;
+            p.camera = Some(crate::PlacedCamera {
+                centre: pose.centre,
+                r_wc: std::array::from_fn(|k| pose.r_wc[(k / 3, k % 3)]),
+            });
+        }
+        bundle = Some(res.stats.clone());
+        tie_points = res.points;
+    }
     let pairs = accepted
         .iter()
         .zip(&result.pair_rms_px)
@@ -1079,8 +1108,74 @@ pub fn register(
             max_px: result.max_px,
             prior_rms: result.prior_rms,
             unconstrained: (0..n).filter(|&i| !constrained[i]).collect(),
+            bundle,
         },
+        tie_points,
     })
+}
+
+/// The bundle adjustment started from the planar alignment: each camera's horizontal position and heading
+/// from its placement (the image centre's ray meets the plane under the camera), depth, roll and pitch
+/// from the navigation; the navigation's values as priors.
+fn bundle_from_state(
+    st: &State<'_>,
+    camera: &types::CameraModel,
+    pairs: Vec<(usize, usize)>,
+    cfg: &RegisterConfig,
+) -> Result<crate::bundle::BundleResult, MosaicError> {
+    let b = &cfg.bundle;
+    let offset = nalgebra::Vector3::from(camera.offset_m);
+    let cameras: Vec<BundleCamera> = st
+        .poses
+        .iter()
+        .zip(&st.current)
+        .map(|(p, h)| {
+            let h = h / h[(2, 2)];
+            // nav_similarity's form: [[−a s, −a c, n], [a c, −a s, e]].
+            let yaw = (-(h[(0, 0)] + h[(1, 1)])).atan2(h[(1, 0)] - h[(0, 1)]);
+            let [roll, pitch] = p.roll_pitch_rad;
+            let r_wv = crate::pose::vehicle_rotation(roll, pitch, yaw);
+            let lever = r_wv * offset;
+            let (depth, sigma_depth) = if p.depth_m.is_finite() {
+                let s = if p.sigma_depth.is_finite() {
+                    p.sigma_depth
+                } else {
+                    0.0
+                };
+                (p.depth_m, s.max(b.sigma_depth_min_m))
+            } else {
+                // No depth: the bottom under the camera at depth 0, loosely.
+                (-p.altitude_m - lever.z, 0.05)
+            };
+            let position = [h[(0, 2)] - lever.x, h[(1, 2)] - lever.y, depth];
+            BundleCamera {
+                position,
+                attitude: [roll, pitch, yaw],
+                prior_position: [p.north, p.east, depth],
+                sigma_position: [
+                    p.sigma_north.max(b.sigma_position_min_m),
+                    p.sigma_east.max(b.sigma_position_min_m),
+                    sigma_depth,
+                ],
+                prior_attitude: [roll, pitch, p.yaw_rad],
+                sigma_attitude: [
+                    b.sigma_tilt_rad,
+                    b.sigma_tilt_rad,
+                    p.sigma_yaw.max(b.sigma_yaw_min_rad),
+                ],
+                altitude_m: p.altitude_m,
+            }
+        })
+        .collect();
+    let input = BundleInput {
+        features: st.images.iter().map(|im| &im.features).collect(),
+        k: st.k,
+        camera,
+        cameras,
+        pairs,
+        seed: cfg.seed,
+    };
+    bundle_adjust(&input, b).map_err(MosaicError::Alignment)
 }
 
 fn run_alignment(

@@ -1,0 +1,1302 @@
+//! Bundle adjustment: the cameras in 3D and the bottom's tie points, from the images' features.
+//!
+//! Why beyond the paper's §5.3: eq. 13 aligns images by homographies, i.e. it treats the bottom as a
+//! plane. Over the Mequinenza boulders (0.3–0.5 m of relief seen from 0.45 m) a feature's position in
+//! two images depends on its height as much as on the baseline between them, and one pair cannot tell
+//! the two apart: the planar alignment puts the cameras 13 mm RMS off along the track, and the frames
+//! over boulder tops, whose content moves with a parallax no homography explains, are not linked at
+//! all. Here every camera has a 3D pose and every tie point a 3D position, and each observation is a
+//! central projection whatever the relief (Triggs et al., "Bundle adjustment — a modern synthesis").
+//!
+//! Method:
+//! 1. **Matches** for every pair the registration tried (consecutive, and every footprint overlap the
+//!    navigation or the alignment predicted): nearest neighbours with the ratio and mutual checks, gated
+//!    by the *epipolar segment*: a feature of A may match only features of B near the projection of its
+//!    ray between [`BundleConfig::min_range_m`] and `max_range_factor` × the altitude (a homography gate
+//!    cannot predict relief).
+//! 2. **Verification** by RANSAC ([`crate::ransac`]) on the epipolar constraint with the cameras'
+//!    rotations from the current estimate: two matches give the baseline's direction (t ⟂ r_a × r_b for
+//!    both), every match its distance from its epipolar line in pixels. The direction must stay within
+//!    [`BundleConfig::max_baseline_angle_deg`] of the current estimate's. Small errors of the rotations
+//!    are left to the adjustment: the threshold covers them.
+//! 3. **Tracks**: the verified matches joined by union–find; a track that sees one image twice is
+//!    dropped. Each is triangulated (least-squares point of its rays) and kept when in front of its
+//!    cameras and near its observations.
+//! 4. **Adjustment**: Levenberg–Marquardt over the vehicles' poses (north, east, down, roll, pitch, yaw;
+//!    the camera is rigidly mounted, [`types::CameraModel::offset_m`]) and the points, with the
+//!    reprojection error in pixels under a Huber loss, and priors: the navigation's position (weak,
+//!    absolute), its depth (the pressure sensor: tight), its heading, roll and pitch about level (or the
+//!    navigation's, when it has them), consecutive displacements held to the navigation's relative error,
+//!    and each camera's echosounder range to the tie point nearest its optical axis (what fixes the
+//!    scale). The points are eliminated (Schur complement) and the reduced camera system, sparse by the
+//!    covisibility graph, is solved by faer's sparse Cholesky: the cost of a step grows with the number of
+//!    images and observations, not its square. Observations off by more than
+//!    [`BundleConfig::outlier_px`] are dropped and the adjustment run again.
+
+use crate::features::FeatureSet;
+use crate::matching::{MatchConfig, match_features_where};
+use crate::pose::{CameraPose, camera_to_vehicle, vehicle_rotation};
+use crate::ransac::{Estimator, InlierCount, RansacConfig, UniformSampler, ransac};
+use faer::Side;
+use faer::sparse::{SparseColMat, Triplet};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+type M23 = SMatrix<f64, 2, 3>;
+type M26 = SMatrix<f64, 2, 6>;
+type M63 = SMatrix<f64, 6, 3>;
+/// d(centre)/dq and d(rotation)/dq of one camera, per parameter.
+type CameraDerivatives = ([Vector3<f64>; 6], [Matrix3<f64>; 6]);
+/// A pair and its verified matches (feature of i, feature of j).
+type PairMatches = ((usize, usize), Vec<(u32, u32)>);
+
+/// Parameters of the bundle adjustment; one TOML section `[register.bundle]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BundleConfig {
+    /// Run it (off: the placements are the planar alignment's, as the paper's).
+    pub enabled: bool,
+    /// Matching (ratio, mutual check).
+    pub matching: MatchConfig,
+    /// Half-width of the epipolar band a match must fall in, pixels (covers the rotations' error).
+    pub gate_px: f64,
+    /// Nearest point along a ray considered, m from the camera along its optical axis.
+    pub min_range_m: f64,
+    /// Farthest point along a ray considered, × the camera's altitude.
+    pub max_range_factor: f64,
+    /// Distance from the epipolar line of a RANSAC inlier, pixels: loose, as the rotations are the current
+    /// estimate's.
+    pub ransac_threshold_px: f64,
+    /// The same in the second pass, matched with the first pass's adjusted cameras, pixels.
+    pub second_pass_threshold_px: f64,
+    /// Matching passes (each followed by an adjustment): the second matches with the first's cameras.
+    pub passes: usize,
+    /// RANSAC iterations, at most.
+    pub ransac_max_iterations: usize,
+    /// The verified baseline direction may differ from the current estimate's by this much, degrees.
+    pub max_baseline_angle_deg: f64,
+    /// Pairs whose cameras are closer than this are not matched (no parallax to triangulate), m.
+    pub min_baseline_m: f64,
+    /// A pair contributes only with this many verified matches.
+    pub min_pair_inliers: usize,
+    /// Standard deviation of a feature's position, pixels.
+    pub sigma_px: f64,
+    /// Huber threshold of the reprojection error, in units of `sigma_px`.
+    pub huber: f64,
+    /// Prior standard deviation of roll and pitch about the navigation's (level when it has none), rad.
+    pub sigma_tilt_rad: f64,
+    /// Smallest standard deviation of the depth prior, m.
+    pub sigma_depth_min_m: f64,
+    /// Smallest standard deviation of the absolute horizontal prior, m.
+    pub sigma_position_min_m: f64,
+    /// Smallest standard deviation of the heading prior, rad.
+    pub sigma_yaw_min_rad: f64,
+    /// Consecutive displacement: standard deviation per metre travelled (relative).
+    pub odometry_sigma_rel: f64,
+    /// Consecutive displacement: smallest standard deviation, m.
+    pub odometry_sigma_min_m: f64,
+    /// Standard deviation of an echosounder range against the tie point nearest the optical axis, m.
+    pub sigma_altitude_m: f64,
+    /// That tie point must lie within this distance of the principal point, pixels.
+    pub altitude_point_radius_px: f64,
+    /// Observations off by more than this after an adjustment are dropped, pixels.
+    pub outlier_px: f64,
+    /// Adjustments (each followed by the outlier rejection), at most.
+    pub rounds: usize,
+    /// Levenberg–Marquardt iterations per adjustment, at most.
+    pub max_iterations: usize,
+    /// Stop when the relative cost decrease falls below this.
+    pub tolerance: f64,
+}
+
+impl Default for BundleConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            matching: MatchConfig::default(),
+            gate_px: 30.0,
+            min_range_m: 0.05,
+            max_range_factor: 2.5,
+            ransac_threshold_px: 4.0,
+            second_pass_threshold_px: 3.0,
+            passes: 2,
+            ransac_max_iterations: 500,
+            max_baseline_angle_deg: 30.0,
+            min_baseline_m: 0.01,
+            min_pair_inliers: 12,
+            sigma_px: 1.0,
+            huber: 2.0,
+            sigma_tilt_rad: 0.5f64.to_radians(),
+            sigma_depth_min_m: 0.005,
+            sigma_position_min_m: 0.01,
+            sigma_yaw_min_rad: 0.2f64.to_radians(),
+            odometry_sigma_rel: 0.02,
+            odometry_sigma_min_m: 0.004,
+            sigma_altitude_m: 0.02,
+            altitude_point_radius_px: 60.0,
+            outlier_px: 3.0,
+            rounds: 3,
+            max_iterations: 100,
+            tolerance: 1e-7,
+        }
+    }
+}
+
+/// One image's vehicle pose as the adjustment starts, and the navigation's prior on it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BundleCamera {
+    /// Initial vehicle position, north, east, down, m.
+    pub position: [f64; 3],
+    /// Initial roll, pitch, yaw, rad.
+    pub attitude: [f64; 3],
+    /// The navigation's position, m (consecutive differences are the odometry).
+    pub prior_position: [f64; 3],
+    /// Its standard deviations, m.
+    pub sigma_position: [f64; 3],
+    /// The navigation's roll, pitch, yaw, rad.
+    pub prior_attitude: [f64; 3],
+    /// Their standard deviations, rad.
+    pub sigma_attitude: [f64; 3],
+    /// The camera's range to the bottom along its optical axis (echosounder), m; NaN when unknown.
+    pub altitude_m: f64,
+}
+
+/// Everything the adjustment needs.
+pub struct BundleInput<'a> {
+    /// Each image's features, in undistorted pixels.
+    pub features: Vec<&'a FeatureSet>,
+    /// Normalised camera coordinates → undistorted pixels.
+    pub k: Matrix3<f64>,
+    /// The camera's mounting ({V}, m).
+    pub camera: &'a types::CameraModel,
+    /// Per image, the starting pose and priors.
+    pub cameras: Vec<BundleCamera>,
+    /// Image pairs to match (i < j).
+    pub pairs: Vec<(usize, usize)>,
+    /// RANSAC seed.
+    pub seed: u64,
+}
+
+/// A triangulated bottom point.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TiePoint {
+    /// North, east, down, m.
+    pub position: [f64; 3],
+    /// Images that see it.
+    pub views: u32,
+    /// Its observations' RMS reprojection error, pixels.
+    pub rms_px: f32,
+}
+
+/// What the adjustment did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct BundleStats {
+    /// Pairs matched.
+    pub pairs_matched: usize,
+    /// Pairs with enough verified matches.
+    pub pairs_verified: usize,
+    /// Verified matches.
+    pub matches: usize,
+    /// Points kept at the end.
+    pub points: usize,
+    /// Observations kept at the end.
+    pub observations: usize,
+    /// Images that observe at least one point.
+    pub cameras_tied: usize,
+    /// RMS reprojection error before the first adjustment, pixels.
+    pub rms_px_initial: f64,
+    /// RMS reprojection error at the end, pixels.
+    pub rms_px: f64,
+    /// Levenberg–Marquardt iterations, all rounds.
+    pub iterations: usize,
+    /// Observations dropped as outliers.
+    pub outliers: usize,
+}
+
+/// The adjusted poses and points.
+#[derive(Debug, Clone)]
+pub struct BundleResult {
+    /// Vehicle positions, north, east, down, m.
+    pub positions: Vec<[f64; 3]>,
+    /// Vehicle roll, pitch, yaw, rad.
+    pub attitudes: Vec<[f64; 3]>,
+    /// The points.
+    pub points: Vec<TiePoint>,
+    /// For each image, the indices of the points it observes.
+    pub observed: Vec<Vec<u32>>,
+    /// Statistics.
+    pub stats: BundleStats,
+}
+
+impl BundleResult {
+    /// Image `i`'s camera.
+    pub fn camera(&self, i: usize, camera: &types::CameraModel) -> CameraPose {
+        let (p, a) = (self.positions[i], self.attitudes[i]);
+        CameraPose::from_vehicle(camera, p[0], p[1], p[2], a[0], a[1], a[2])
+    }
+}
+
+/// One camera's centre and rotation (camera → {W}) from its 6 parameters.
+fn camera_of(q: &Vector6<f64>, offset: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+    let r_wv = vehicle_rotation(q[3], q[4], q[5]);
+    (
+        Vector3::new(q[0], q[1], q[2]) + r_wv * offset,
+        r_wv * camera_to_vehicle(),
+    )
+}
+
+/// The plane an image is best placed on after the adjustment: (depth under the camera centre, slope
+/// (∂depth/∂north, ∂depth/∂east)), fitted to the tie points it sees, weighted like the blend (falling with
+/// the distance from the image centre, where the mosaic takes most of its pixels) and robustly (Huber at
+/// 1 cm); with fewer than 12 points, the level plane at the echosounder's range.
+pub fn image_plane(
+    res: &BundleResult,
+    i: usize,
+    pose: &CameraPose,
+    k: &Matrix3<f64>,
+    altitude_m: f64,
+) -> (f64, [f64; 2]) {
+    let c = Vector3::from(pose.centre);
+    let echo = (c.z + altitude_m, [0.0, 0.0]);
+    let (cx, cy) = (k[(0, 2)], k[(1, 2)]);
+    let rmax = cx.hypot(cy);
+    let pts: Vec<(Vector3<f64>, f64)> = res.observed[i]
+        .iter()
+        .filter_map(|&p| {
+            let x = Vector3::from(res.points[p as usize].position);
+            let xc = to_camera(&c, &pose.r_wc, &x)?;
+            let uv = pixel(k, &xc);
+            let w = (1.0 - (uv[0] - cx).hypot(uv[1] - cy) / rmax).max(0.0).powi(2);
+            (w > 0.0).then_some((x - c, w))
+        })
+        .collect();
+    if pts.len() < 12 {
+        return echo;
+    }
+    let mut sol = Vector3::new(echo.0 - c.z, 0.0, 0.0);
+    for _ in 0..5 {
+        let mut a = Matrix3::zeros();
+        let mut b = Vector3::zeros();
+        for (d, w) in &pts {
+            let row = Vector3::new(1.0, d.x, d.y);
+            let r = d.z - row.dot(&sol);
+            let w = w * huber(r / 0.01, 1.0).0;
+            a += w * row * row.transpose();
+            b += w * d.z * row;
+        }
+        let Some(s) = a.cholesky().map(|ch| ch.solve(&b)) else {
+            return echo;
+        };
+        sol = s;
+    }
+    if !sol.iter().all(|v| v.is_finite()) || sol[0] <= 0.0 {
+        return echo;
+    }
+    (c.z + sol[0], [sol[1].clamp(-1.0, 1.0), sol[2].clamp(-1.0, 1.0)])
+}
+
+/// Camera coordinates of `x`, or None behind the camera.
+fn to_camera(c: &Vector3<f64>, r: &Matrix3<f64>, x: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let xc = r.transpose() * (x - c);
+    (xc.z > 1e-6).then_some(xc)
+}
+
+fn pixel(k: &Matrix3<f64>, xc: &Vector3<f64>) -> [f64; 2] {
+    [
+        k[(0, 0)] * xc.x / xc.z + k[(0, 2)],
+        k[(1, 1)] * xc.y / xc.z + k[(1, 2)],
+    ]
+}
+
+/// Squared distance from `p` to the segment `s`.
+fn segment_dist_sq(p: [f64; 2], s: &[[f64; 2]; 2]) -> f64 {
+    let (d0, d1) = (s[1][0] - s[0][0], s[1][1] - s[0][1]);
+    let (e0, e1) = (p[0] - s[0][0], p[1] - s[0][1]);
+    let l2 = d0 * d0 + d1 * d1;
+    let t = if l2 > 0.0 {
+        ((e0 * d0 + e1 * d1) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (e0 - t * d0).powi(2) + (e1 - t * d1).powi(2)
+}
+
+/// The baseline's direction from two matches; residuals are distances from the epipolar line, px².
+struct BaselineEstimator {
+    /// The current estimate's baseline direction (unit), to fix the sign and bound the angle.
+    t0: Vector3<f64>,
+    cos_max: f64,
+    /// Camera B's rotation (camera → {W}).
+    r_b: Matrix3<f64>,
+    focal: f64,
+}
+
+/// A match as two rays in {W} (not normalised) and B's normalised image point.
+struct RayPair {
+    ra: Vector3<f64>,
+    rb: Vector3<f64>,
+    xb: Vector3<f64>,
+}
+
+impl Estimator for BaselineEstimator {
+    type Model = Vector3<f64>;
+    type Datum = RayPair;
+    const SAMPLE_SIZE: usize = 2;
+
+    fn fit(&self, data: &[RayPair], sample: &[usize]) -> Option<Vector3<f64>> {
+        let n = |d: &RayPair| d.ra.cross(&d.rb);
+        let t = n(&data[sample[0]]).cross(&n(&data[sample[1]]));
+        let t = t.try_normalize(1e-12)?;
+        let t = if t.dot(&self.t0) < 0.0 { -t } else { t };
+        (t.dot(&self.t0) >= self.cos_max).then_some(t)
+    }
+
+    fn residuals(&self, t: &Vector3<f64>, data: &[RayPair], out: &mut [f64]) {
+        for (o, d) in out.iter_mut().zip(data) {
+            let nb = self.r_b.transpose() * t.cross(&d.ra);
+            let den = nb.x.hypot(nb.y);
+            *o = if den > 1e-15 {
+                (self.focal * nb.dot(&d.xb) / den).powi(2)
+            } else {
+                f64::INFINITY
+            };
+        }
+    }
+}
+
+/// The verified matches of one pair: (feature of i, feature of j).
+fn match_pair(
+    inp: &BundleInput<'_>,
+    cams: &[(Vector3<f64>, Matrix3<f64>)],
+    (i, j): (usize, usize),
+    threshold_px: f64,
+    cfg: &BundleConfig,
+) -> Vec<(u32, u32)> {
+    let ((ci, ri), (cj, rj)) = (cams[i], cams[j]);
+    let base = cj - ci;
+    if base.norm() < cfg.min_baseline_m {
+        return Vec::new();
+    }
+    let k_inv = inp.k.try_inverse().unwrap_or_else(Matrix3::identity);
+    let (fa, fb) = (inp.features[i], inp.features[j]);
+    let norm = |u: f64, v: f64| k_inv * Vector3::new(u, v, 1.0);
+    let zmax = |a: f64| cfg.max_range_factor * if a.is_finite() { a } else { 1.0 };
+    // Each feature's epipolar segment in the other image.
+    let segments = |f: &FeatureSet, (c0, r0): (Vector3<f64>, Matrix3<f64>), (c1, r1), z1: f64| {
+        f.keypoints
+            .iter()
+            .map(|kp| {
+                let d = r0 * norm(kp.x, kp.y);
+                let ends = [cfg.min_range_m, z1]
+                    .map(|z| to_camera(&c1, &r1, &(c0 + z * d)).map(|xc| pixel(&inp.k, &xc)));
+                match ends {
+                    [Some(a), Some(b)] => Some([a, b]),
+                    _ => None,
+                }
+            })
+            .collect::<Vec<_>>()
+    };
+    let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m));
+    let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m));
+    let r2 = cfg.gate_px * cfg.gate_px;
+    let near = |s: &Option<[[f64; 2]; 2]>, k: &crate::features::Keypoint| {
+        s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
+    };
+    let matches = match_features_where(fa, fb, &cfg.matching, |ia, ib| {
+        (
+            near(&seg_a[ia], &fb.keypoints[ib]),
+            near(&seg_b[ib], &fa.keypoints[ia]),
+        )
+    });
+    if matches.len() < cfg.min_pair_inliers {
+        return Vec::new();
+    }
+    let data: Vec<RayPair> = matches
+        .iter()
+        .map(|m| {
+            let (ka, kb) = (&fa.keypoints[m.a], &fb.keypoints[m.b]);
+            let xb = norm(kb.x, kb.y);
+            RayPair {
+                ra: ri * norm(ka.x, ka.y),
+                rb: rj * xb,
+                xb,
+            }
+        })
+        .collect();
+    let est = BaselineEstimator {
+        t0: base.normalize(),
+        cos_max: cfg.max_baseline_angle_deg.to_radians().cos(),
+        r_b: rj,
+        focal: 0.5 * (inp.k[(0, 0)] + inp.k[(1, 1)]),
+    };
+    let consensus = InlierCount {
+        threshold_sq: threshold_px.powi(2),
+    };
+    let rc = RansacConfig {
+        max_iterations: cfg.ransac_max_iterations,
+        min_iterations: 30,
+        confidence: 0.999,
+    };
+    let mut sampler = UniformSampler::new(inp.seed ^ ((i as u64) << 32 | j as u64));
+    let Some(res) = ransac(&est, &consensus, &mut sampler, &data, &rc) else {
+        return Vec::new();
+    };
+    if res.inlier_count < cfg.min_pair_inliers {
+        return Vec::new();
+    }
+    let inl = res.inliers;
+    matches
+        .iter()
+        .zip(&inl)
+        .filter(|(_, ok)| **ok)
+        .map(|(m, _)| (m.a as u32, m.b as u32))
+        .collect()
+}
+
+fn find(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let p = parent[x as usize];
+        parent[x as usize] = parent[p as usize];
+        x = p;
+    }
+    x
+}
+
+/// One observation: camera, point, undistorted pixel.
+#[derive(Debug, Clone, Copy)]
+struct Obs {
+    cam: u32,
+    point: u32,
+    uv: [f64; 2],
+}
+
+/// The echosounder range of one camera against one point.
+#[derive(Debug, Clone, Copy)]
+struct RangeObs {
+    cam: u32,
+    point: u32,
+    range: f64,
+}
+
+/// Least-squares point of rays (centre, direction); None when ill-conditioned.
+fn triangulate(rays: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Vector3<f64>> {
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for (c, d) in rays {
+        let d = d.normalize();
+        let m = Matrix3::identity() - d * d.transpose();
+        a += m;
+        b += m * c;
+    }
+    let eig = a.symmetric_eigenvalues();
+    if eig.min() < 1e-6 * rays.len() as f64 {
+        return None;
+    }
+    a.cholesky().map(|ch| ch.solve(&b))
+}
+
+/// The problem's state: parameters and fixed data.
+struct Problem<'a> {
+    inp: &'a BundleInput<'a>,
+    offset: Vector3<f64>,
+    obs: Vec<Obs>,
+    ranges: Vec<RangeObs>,
+    /// (i, j = i + 1, σ) of each odometry term.
+    odometry: Vec<(usize, usize, f64)>,
+    cfg: &'a BundleConfig,
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// Huber weight and cost of a residual in σ units.
+fn huber(r: f64, k: f64) -> (f64, f64) {
+    let a = r.abs();
+    if a <= k {
+        (1.0, r * r)
+    } else {
+        (k / a, 2.0 * k * a - k * k)
+    }
+}
+
+impl Problem<'_> {
+    fn prior_residuals(&self, i: usize, q: &Vector6<f64>) -> Vector6<f64> {
+        let c = &self.inp.cameras[i];
+        let mut r = Vector6::zeros();
+        for k in 0..3 {
+            r[k] = (q[k] - c.prior_position[k]) / c.sigma_position[k];
+            r[3 + k] = wrap(q[3 + k] - c.prior_attitude[k]) / c.sigma_attitude[k];
+        }
+        r
+    }
+
+    fn cost(&self, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> f64 {
+        let cams: Vec<_> = q.iter().map(|q| camera_of(q, &self.offset)).collect();
+        let s = self.cfg.sigma_px;
+        let per_obs: Vec<f64> = self
+            .obs
+            .par_iter()
+            .map(|o| {
+                let (c, r) = &cams[o.cam as usize];
+                match to_camera(c, r, &x[o.point as usize]) {
+                    Some(xc) => {
+                        let p = pixel(&self.inp.k, &xc);
+                        huber((p[0] - o.uv[0]) / s, self.cfg.huber).1
+                            + huber((p[1] - o.uv[1]) / s, self.cfg.huber).1
+                    }
+                    None => 1e6,
+                }
+            })
+            .collect();
+        // Summed in order: a parallel reduction's tree (and its rounding) depends on the scheduling.
+        let mut cost: f64 = per_obs.iter().sum();
+        for (i, qi) in q.iter().enumerate() {
+            cost += self.prior_residuals(i, qi).norm_squared();
+        }
+        for &(i, j, sig) in &self.odometry {
+            let (pi, pj) = (
+                &self.inp.cameras[i].prior_position,
+                &self.inp.cameras[j].prior_position,
+            );
+            for k in 0..2 {
+                cost += (((q[j][k] - q[i][k]) - (pj[k] - pi[k])) / sig).powi(2);
+            }
+        }
+        for ro in &self.ranges {
+            let (c, r) = &cams[ro.cam as usize];
+            let z = (r.transpose() * (x[ro.point as usize] - c)).z;
+            cost += huber((z - ro.range) / self.cfg.sigma_altitude_m, self.cfg.huber).1;
+        }
+        cost
+    }
+
+    /// Rounds of Levenberg–Marquardt, each followed by dropping the outliers; returns the iterations.
+    fn adjust(
+        &mut self,
+        q: &mut [Vector6<f64>],
+        x: &mut Vec<Vector3<f64>>,
+        stats: &mut BundleStats,
+    ) -> Result<usize, String> {
+        let cfg = self.cfg;
+        let mut iterations = 0;
+        for round in 0..cfg.rounds.max(1) {
+            self.ranges = range_terms(self);
+            iterations += self.solve(q, x)?;
+            if round + 1 == cfg.rounds.max(1) {
+                break;
+            }
+            // Drop the outliers, then the points left with fewer than two views.
+            let (_, errs) = rms(self, q, x);
+            let before = self.obs.len();
+            let keep: Vec<Obs> = self
+                .obs
+                .iter()
+                .zip(&errs)
+                .filter(|(_, e)| **e <= cfg.outlier_px)
+                .map(|(o, _)| *o)
+                .collect();
+            stats.outliers += before - keep.len();
+            let (xs, os) = compact(x, keep);
+            *x = xs;
+            self.obs = os;
+            if before == self.obs.len() {
+                break;
+            }
+        }
+        Ok(iterations)
+    }
+
+    /// Levenberg–Marquardt; returns the iterations taken.
+    fn solve(&self, q: &mut [Vector6<f64>], x: &mut [Vector3<f64>]) -> Result<usize, String> {
+        let n = q.len();
+        let cfg = self.cfg;
+        let mut lambda = 1e-3;
+        let mut cost = self.cost(q, x);
+        let mut iterations = 0;
+        for _ in 0..cfg.max_iterations {
+            iterations += 1;
+            let lin = self.linearise(q, x);
+            let mut accepted = false;
+            for _ in 0..8 {
+                match self.step(&lin, lambda, n) {
+                    Some((dq, dx)) => {
+                        let qn: Vec<Vector6<f64>> = q.iter().zip(&dq).map(|(a, b)| a + b).collect();
+                        let xn: Vec<Vector3<f64>> = x.iter().zip(&dx).map(|(a, b)| a + b).collect();
+                        let c1 = self.cost(&qn, &xn);
+                        if c1 < cost {
+                            let rel = (cost - c1) / cost.max(1e-300);
+                            q.copy_from_slice(&qn);
+                            x.copy_from_slice(&xn);
+                            cost = c1;
+                            lambda = (lambda * 0.3).max(1e-9);
+                            accepted = rel > cfg.tolerance;
+                            break;
+                        }
+                        lambda *= 10.0;
+                    }
+                    None => lambda *= 10.0,
+                }
+            }
+            if !accepted {
+                break;
+            }
+        }
+        Ok(iterations)
+    }
+
+    fn linearise(&self, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Linearised {
+        let n = q.len();
+        let off = self.offset;
+        let cams: Vec<_> = q.iter().map(|q| camera_of(q, &off)).collect();
+        // d(centre)/dq and d(R)/dq per camera, by central differences (exact to ~1e-10).
+        let derivs: Vec<CameraDerivatives> = q
+            .iter()
+            .map(|qi| {
+                let h = 1e-6;
+                let mut dc = [Vector3::zeros(); 6];
+                let mut dr = [Matrix3::zeros(); 6];
+                for k in 0..6 {
+                    let (mut a, mut b) = (*qi, *qi);
+                    a[k] += h;
+                    b[k] -= h;
+                    let ((ca, ra), (cb, rb)) = (camera_of(&a, &off), camera_of(&b, &off));
+                    dc[k] = (ca - cb) / (2.0 * h);
+                    dr[k] = (ra - rb) / (2.0 * h);
+                }
+                (dc, dr)
+            })
+            .collect();
+        let s2 = 1.0 / (self.cfg.sigma_px * self.cfg.sigma_px);
+        let (fx, fy) = (self.inp.k[(0, 0)], self.inp.k[(1, 1)]);
+        let obs: Vec<ObsLin> = self
+            .obs
+            .par_iter()
+            .map(|o| {
+                let (c, r) = &cams[o.cam as usize];
+                let xp = x[o.point as usize];
+                let d = xp - c;
+                let xc = r.transpose() * d;
+                if xc.z <= 1e-6 {
+                    return ObsLin::default();
+                }
+                let p = pixel(&self.inp.k, &xc);
+                let res = [p[0] - o.uv[0], p[1] - o.uv[1]];
+                let w: [f64; 2] =
+                    std::array::from_fn(|a| s2 * huber(res[a] * self.cfg.sigma_px.recip(), self.cfg.huber).0);
+                let jp = M23::new(
+                    fx / xc.z,
+                    0.0,
+                    -fx * xc.x / (xc.z * xc.z),
+                    0.0,
+                    fy / xc.z,
+                    -fy * xc.y / (xc.z * xc.z),
+                );
+                let (dc, dr) = &derivs[o.cam as usize];
+                let mut jc = M26::zeros();
+                for k in 0..6 {
+                    let dxc = dr[k].transpose() * d - r.transpose() * dc[k];
+                    jc.set_column(k, &(jp * dxc));
+                }
+                let jx = jp * r.transpose();
+                ObsLin { jc, jx, r: res, w }
+            })
+            .collect();
+        // Priors and odometry on the cameras.
+        let mut u = vec![Matrix6::zeros(); n];
+        let mut gc = vec![Vector6::zeros(); n];
+        for (i, qi) in q.iter().enumerate() {
+            let c = &self.inp.cameras[i];
+            let r = self.prior_residuals(i, qi);
+            for k in 0..6 {
+                let s = if k < 3 {
+                    c.sigma_position[k]
+                } else {
+                    c.sigma_attitude[k - 3]
+                };
+                u[i][(k, k)] += 1.0 / (s * s);
+                gc[i][k] += r[k] / s;
+            }
+        }
+        let mut cross: HashMap<(usize, usize), Matrix6<f64>> = HashMap::new();
+        for &(i, j, sig) in &self.odometry {
+            let (pi, pj) = (
+                &self.inp.cameras[i].prior_position,
+                &self.inp.cameras[j].prior_position,
+            );
+            let w = 1.0 / (sig * sig);
+            for k in 0..2 {
+                let r = (q[j][k] - q[i][k]) - (pj[k] - pi[k]);
+                u[i][(k, k)] += w;
+                u[j][(k, k)] += w;
+                gc[i][k] -= w * r;
+                gc[j][k] += w * r;
+                cross.entry((j, i)).or_insert_with(Matrix6::zeros)[(k, k)] -= w;
+            }
+        }
+        // Echosounder ranges: z of the point in the camera frame.
+        let mut ranges = Vec::with_capacity(self.ranges.len());
+        for ro in &self.ranges {
+            let (ci, (c, r)) = (ro.cam as usize, &cams[ro.cam as usize]);
+            let d = x[ro.point as usize] - c;
+            let z = (r.transpose() * d).z;
+            let res = z - ro.range;
+            let sa = self.cfg.sigma_altitude_m;
+            let w = huber(res / sa, self.cfg.huber).0 / (sa * sa);
+            let (dc, dr) = &derivs[ci];
+            let jc = Vector6::from_fn(|k, _| (dr[k].transpose() * d - r.transpose() * dc[k]).z);
+            let jx: Vector3<f64> = r.transpose().row(2).transpose();
+            ranges.push((jc, jx, res, w));
+        }
+        // Accumulate the normal equations (undamped); the damping is the step's.
+        let m = x.len();
+        let mut v = vec![Matrix3::zeros(); m];
+        let mut gp = vec![Vector3::zeros(); m];
+        let mut couplings: Vec<Vec<(usize, M63)>> = vec![Vec::new(); m];
+        for (o, l) in self.obs.iter().zip(&obs) {
+            let (c, p) = (o.cam as usize, o.point as usize);
+            let mut wb = M63::zeros();
+            for a in 0..2 {
+                let (jc, jx) = (lin_row6(&l.jc, a), lin_row3(&l.jx, a));
+                u[c] += l.w[a] * jc * jc.transpose();
+                gc[c] += l.w[a] * l.r[a] * jc;
+                v[p] += l.w[a] * jx * jx.transpose();
+                gp[p] += l.w[a] * l.r[a] * jx;
+                wb += l.w[a] * jc * jx.transpose();
+            }
+            add_coupling(&mut couplings[p], c, wb);
+        }
+        // Ranges couple a camera and a point like an observation.
+        for (ro, (jc, jx, r, w)) in self.ranges.iter().zip(&ranges) {
+            let (c, p) = (ro.cam as usize, ro.point as usize);
+            u[c] += *w * jc * jc.transpose();
+            gc[c] += *w * *r * jc;
+            v[p] += *w * jx * jx.transpose();
+            gp[p] += *w * *r * jx;
+            add_coupling(&mut couplings[p], c, *w * jc * jx.transpose());
+        }
+        Linearised {
+            u,
+            gc,
+            v,
+            gp,
+            couplings,
+            cross,
+        }
+    }
+
+    /// One damped Gauss–Newton step (points eliminated).
+    #[allow(clippy::type_complexity)]
+    fn step(
+        &self,
+        lin: &Linearised,
+        lambda: f64,
+        n: usize,
+    ) -> Option<(Vec<Vector6<f64>>, Vec<Vector3<f64>>)> {
+        let (mut u, gc, mut v, gp) = (lin.u.clone(), &lin.gc, lin.v.clone(), &lin.gp);
+        let m = v.len();
+        for ui in &mut u {
+            for k in 0..6 {
+                ui[(k, k)] = ui[(k, k)] * (1.0 + lambda) + 1e-12;
+            }
+        }
+        let mut v_inv = Vec::with_capacity(m);
+        for vp in &mut v {
+            for k in 0..3 {
+                vp[(k, k)] = vp[(k, k)] * (1.0 + lambda) + 1e-12;
+            }
+            v_inv.push(vp.try_inverse()?);
+        }
+        let per_point = &lin.couplings;
+        // Reduced camera system S δc = rhs.
+        let mut s: HashMap<(usize, usize), Matrix6<f64>> = lin.cross.clone();
+        let mut rhs: Vec<Vector6<f64>> = gc.iter().map(|g| -g).collect();
+        for (p, cw) in per_point.iter().enumerate() {
+            let vi = &v_inv[p];
+            for (a, wa) in cw {
+                let wv = wa * vi;
+                rhs[*a] += wv * gp[p];
+                for (b, wb) in cw {
+                    if b <= a {
+                        *s.entry((*a, *b)).or_insert_with(Matrix6::zeros) -= wv * wb.transpose();
+                    }
+                }
+            }
+        }
+        for (i, ui) in u.iter().enumerate() {
+            *s.entry((i, i)).or_insert_with(Matrix6::zeros) += ui;
+        }
+        let dim = 6 * n;
+        let mut triplets = Vec::with_capacity(36 * s.len());
+        let mut keys: Vec<_> = s.keys().copied().collect();
+        keys.sort_unstable();
+        for (a, b) in keys {
+            let blk = &s[&(a, b)];
+            for r in 0..6 {
+                for c in 0..6 {
+                    if a != b || c <= r {
+                        triplets.push(Triplet::new(6 * a + r, 6 * b + c, blk[(r, c)]));
+                    }
+                }
+            }
+        }
+        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &triplets).ok()?;
+        let llt = mat.sp_cholesky(Side::Lower).ok()?;
+        use faer::linalg::solvers::Solve;
+        let b = faer::Col::<f64>::from_fn(dim, |k| rhs[k / 6][k % 6]);
+        let sol = llt.solve(&b);
+        let dq: Vec<Vector6<f64>> = (0..n).map(|i| Vector6::from_fn(|k, _| sol[6 * i + k])).collect();
+        if dq.iter().any(|d| !d.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        let dx: Vec<Vector3<f64>> = per_point
+            .iter()
+            .enumerate()
+            .map(|(p, cw)| {
+                let mut b = -gp[p];
+                for (c, w) in cw {
+                    b -= w.transpose() * dq[*c];
+                }
+                v_inv[p] * b
+            })
+            .collect();
+        Some((dq, dx))
+    }
+}
+
+fn lin_row6(j: &M26, a: usize) -> Vector6<f64> {
+    j.row(a).transpose()
+}
+
+fn lin_row3(j: &M23, a: usize) -> Vector3<f64> {
+    j.row(a).transpose()
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct ObsLin {
+    jc: M26,
+    jx: M23,
+    r: [f64; 2],
+    w: [f64; 2],
+}
+
+struct Linearised {
+    u: Vec<Matrix6<f64>>,
+    gc: Vec<Vector6<f64>>,
+    cross: HashMap<(usize, usize), Matrix6<f64>>,
+    v: Vec<Matrix3<f64>>,
+    gp: Vec<Vector3<f64>>,
+    /// Per point, its cameras and their W = Jcᵀ w Jx blocks.
+    couplings: Vec<Vec<(usize, M63)>>,
+}
+
+fn add_coupling(list: &mut Vec<(usize, M63)>, cam: usize, w: M63) {
+    match list.iter_mut().find(|(c, _)| *c == cam) {
+        Some(e) => e.1 += w,
+        None => list.push((cam, w)),
+    }
+}
+
+/// Matches every pair, verifies, joins the matches into tracks and triangulates them with `cams`.
+fn tracks(
+    inp: &BundleInput<'_>,
+    cams: &[(Vector3<f64>, Matrix3<f64>)],
+    threshold_px: f64,
+    cfg: &BundleConfig,
+    stats: &mut BundleStats,
+) -> (Vec<Vector3<f64>>, Vec<Obs>) {
+    let n = inp.cameras.len();
+    // 1–2: verified matches per pair.
+    let verified: Vec<PairMatches> = inp
+        .pairs
+        .par_iter()
+        .filter(|(i, j)| i < j && *j < n)
+        .map(|&(i, j)| ((i, j), match_pair(inp, cams, (i, j), threshold_px, cfg)))
+        .collect();
+    stats.pairs_matched = verified.len();
+    stats.pairs_verified = 0;
+    stats.matches = 0;
+    // 3: tracks.
+    let mut base = vec![0u32; n + 1];
+    for i in 0..n {
+        base[i + 1] = base[i] + inp.features[i].len() as u32;
+    }
+    let mut parent: Vec<u32> = (0..base[n]).collect();
+    for ((i, j), ms) in &verified {
+        if ms.is_empty() {
+            continue;
+        }
+        stats.pairs_verified += 1;
+        stats.matches += ms.len();
+        for &(a, b) in ms {
+            let (ra, rb) = (find(&mut parent, base[*i] + a), find(&mut parent, base[*j] + b));
+            if ra != rb {
+                parent[ra.max(rb) as usize] = ra.min(rb);
+            }
+        }
+    }
+    let mut used = vec![false; base[n] as usize];
+    for ((i, j), ms) in &verified {
+        for &(a, b) in ms {
+            used[(base[*i] + a) as usize] = true;
+            used[(base[*j] + b) as usize] = true;
+        }
+    }
+    let mut groups: HashMap<u32, Vec<(u32, u32)>> = HashMap::new();
+    for (i, (b, set)) in base.iter().zip(&inp.features).enumerate() {
+        for f in 0..set.len() as u32 {
+            let id = b + f;
+            if used[id as usize] {
+                let root = find(&mut parent, id);
+                groups.entry(root).or_default().push((i as u32, f));
+            }
+        }
+    }
+    let mut roots: Vec<u32> = groups.keys().copied().collect();
+    roots.sort_unstable();
+    let k_inv = inp.k.try_inverse().unwrap_or_else(Matrix3::identity);
+    let mut points = Vec::new();
+    let mut obs = Vec::new();
+    for root in roots {
+        let g = &groups[&root];
+        if g.len() < 2 || g.windows(2).any(|w| w[0].0 == w[1].0) {
+            continue; // one image twice: an ambiguous track
+        }
+        let uv: Vec<[f64; 2]> = g
+            .iter()
+            .map(|&(i, f)| {
+                let kp = &inp.features[i as usize].keypoints[f as usize];
+                [kp.x, kp.y]
+            })
+            .collect();
+        let rays: Vec<_> = g
+            .iter()
+            .zip(&uv)
+            .map(|(&(i, _), p)| {
+                let (c, r) = cams[i as usize];
+                (c, r * (k_inv * Vector3::new(p[0], p[1], 1.0)))
+            })
+            .collect();
+        let Some(x) = triangulate(&rays) else { continue };
+        // In front of every camera and not absurdly far from its observations (the starting poses may be
+        // centimetres off: the adjustment and its outlier rounds judge the rest).
+        let ok = g.iter().zip(&uv).all(|(&(i, _), p)| {
+            let (c, r) = &cams[i as usize];
+            to_camera(c, r, &x).is_some_and(|xc| {
+                let q = pixel(&inp.k, &xc);
+                xc.z > 0.5 * cfg.min_range_m && (q[0] - p[0]).hypot(q[1] - p[1]) < 4.0 * cfg.gate_px
+            })
+        });
+        if !ok {
+            continue;
+        }
+        let pid = points.len() as u32;
+        points.push(x);
+        for (&(i, _), p) in g.iter().zip(&uv) {
+            obs.push(Obs {
+                cam: i,
+                point: pid,
+                uv: *p,
+            });
+        }
+    }
+    (points, obs)
+}
+
+/// Runs the bundle adjustment.
+pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<BundleResult, String> {
+    let n = inp.cameras.len();
+    if inp.features.len() != n {
+        return Err(format!("{} feature sets for {n} cameras", inp.features.len()));
+    }
+    let offset = Vector3::from(inp.camera.offset_m);
+    let q0: Vec<Vector6<f64>> = inp
+        .cameras
+        .iter()
+        .map(|c| {
+            let (p, a) = (c.position, c.attitude);
+            Vector6::new(p[0], p[1], p[2], a[0], a[1], a[2])
+        })
+        .collect();
+    let mut stats = BundleStats::default();
+    let odometry: Vec<(usize, usize, f64)> = (1..n)
+        .map(|j| {
+            let (a, b) = (&inp.cameras[j - 1].prior_position, &inp.cameras[j].prior_position);
+            let dist = (b[0] - a[0]).hypot(b[1] - a[1]);
+            (
+                j - 1,
+                j,
+                (cfg.odometry_sigma_rel * dist).max(cfg.odometry_sigma_min_m),
+            )
+        })
+        .collect();
+    let mut q = q0;
+    let mut prob = Problem {
+        inp,
+        offset,
+        obs: Vec::new(),
+        ranges: Vec::new(),
+        odometry,
+        cfg,
+    };
+    let mut x = Vec::new();
+    for pass in 0..cfg.passes.max(1) {
+        let cams: Vec<_> = q.iter().map(|q| camera_of(q, &offset)).collect();
+        let threshold = if pass == 0 {
+            cfg.ransac_threshold_px
+        } else {
+            cfg.second_pass_threshold_px
+        };
+        let (points, obs) = tracks(inp, &cams, threshold, cfg, &mut stats);
+        x = points;
+        prob.obs = obs;
+        if pass == 0 {
+            stats.rms_px_initial = rms(&prob, &q, &x).0;
+        }
+        stats.iterations += prob.adjust(&mut q, &mut x, &mut stats)?;
+    }
+    let (rms_px, errs) = rms(&prob, &q, &x);
+    stats.rms_px = rms_px;
+    stats.points = x.len();
+    stats.observations = prob.obs.len();
+    let mut observed: Vec<Vec<u32>> = vec![Vec::new(); n];
+    let mut sq = vec![(0.0f64, 0u32); x.len()];
+    for (o, e) in prob.obs.iter().zip(&errs) {
+        observed[o.cam as usize].push(o.point);
+        sq[o.point as usize].0 += e * e;
+        sq[o.point as usize].1 += 1;
+    }
+    stats.cameras_tied = observed.iter().filter(|v| !v.is_empty()).count();
+    Ok(BundleResult {
+        positions: q.iter().map(|q| [q[0], q[1], q[2]]).collect(),
+        attitudes: q.iter().map(|q| [q[3], q[4], q[5]]).collect(),
+        points: x
+            .iter()
+            .zip(&sq)
+            .map(|(p, &(s, c))| TiePoint {
+                position: [p.x, p.y, p.z],
+                views: c,
+                rms_px: (s / c.max(1) as f64).sqrt() as f32,
+            })
+            .collect(),
+        observed,
+        stats,
+    })
+}
+
+/// RMS reprojection error and each observation's error, pixels.
+fn rms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> (f64, Vec<f64>) {
+    let cams: Vec<_> = q.iter().map(|q| camera_of(q, &prob.offset)).collect();
+    let errs: Vec<f64> = prob
+        .obs
+        .iter()
+        .map(|o| {
+            let (c, r) = &cams[o.cam as usize];
+            to_camera(c, r, &x[o.point as usize]).map_or(f64::INFINITY, |xc| {
+                let p = pixel(&prob.inp.k, &xc);
+                (p[0] - o.uv[0]).hypot(p[1] - o.uv[1])
+            })
+        })
+        .collect();
+    let fin: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
+    let r = (fin.iter().map(|e| e * e).sum::<f64>() / fin.len().max(1) as f64).sqrt();
+    (r, errs)
+}
+
+/// Keeps the points with two or more observations, renumbered.
+fn compact(x: &[Vector3<f64>], obs: Vec<Obs>) -> (Vec<Vector3<f64>>, Vec<Obs>) {
+    let mut count = vec![0u32; x.len()];
+    for o in &obs {
+        count[o.point as usize] += 1;
+    }
+    let mut map = vec![u32::MAX; x.len()];
+    let mut xs = Vec::new();
+    for (p, &c) in count.iter().enumerate() {
+        if c >= 2 {
+            map[p] = xs.len() as u32;
+            xs.push(x[p]);
+        }
+    }
+    let os = obs
+        .into_iter()
+        .filter(|o| map[o.point as usize] != u32::MAX)
+        .map(|o| Obs {
+            point: map[o.point as usize],
+            ..o
+        })
+        .collect();
+    (xs, os)
+}
+
+/// For each camera with a sounding, the point it observes nearest its principal point (within the
+/// radius): the echosounder's range is that point's depth along the optical axis.
+fn range_terms(prob: &Problem<'_>) -> Vec<RangeObs> {
+    let (cx, cy) = (prob.inp.k[(0, 2)], prob.inp.k[(1, 2)]);
+    let r2 = prob.cfg.altitude_point_radius_px.powi(2);
+    let mut best: HashMap<u32, (f64, u32)> = HashMap::new();
+    for o in &prob.obs {
+        let d2 = (o.uv[0] - cx).powi(2) + (o.uv[1] - cy).powi(2);
+        if d2 > r2 || !prob.inp.cameras[o.cam as usize].altitude_m.is_finite() {
+            continue;
+        }
+        let e = best.entry(o.cam).or_insert((f64::INFINITY, 0));
+        if d2 < e.0 {
+            *e = (d2, o.point);
+        }
+    }
+    let mut v: Vec<RangeObs> = best
+        .into_iter()
+        .map(|(cam, (_, point))| RangeObs {
+            cam,
+            point,
+            range: prob.inp.cameras[cam as usize].altitude_m,
+        })
+        .collect();
+    v.sort_unstable_by_key(|r| r.cam);
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::{FeatureSet, Keypoint};
+
+    /// Cameras over a bumpy bottom (a 0.25 m bump seen from 0.45 m) seeing a lattice of points with unique
+    /// descriptors, started 2 cm off along the track and level (they are tilted by up to 0.6°): the
+    /// adjustment must recover the baselines and put the points on the bottom.
+    #[test]
+    fn the_adjustment_recovers_cameras_over_relief() {
+        let camera = types::CameraModel::ictineu_downward();
+        let k = crate::register::camera_matrix(&camera);
+        let bottom = |n: f64, e: f64| 10.0 - 0.25 * (-((n - 0.3).powi(2) + e * e) / 0.02).exp();
+        // A 0.02 m lattice of bottom points, each with its own descriptor.
+        let mut world = Vec::new();
+        for a in -40..=60 {
+            for b in -45..=45 {
+                let (n, e) = (a as f64 * 0.02 + 0.003 * (b % 3) as f64, b as f64 * 0.02);
+                world.push(Vector3::new(n, e, bottom(n, e)));
+            }
+        }
+        let desc = |p: usize| {
+            let mut d = [0f32; 64];
+            let mut s = p as u64 * 2654435761 + 12345;
+            for v in d.iter_mut() {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                *v = (s % 1000) as f32 / 1000.0 - 0.5;
+            }
+            d
+        };
+        // Two lanes 0.3 m apart, the second flown back.
+        let truth: Vec<[f64; 3]> = (0..16)
+            .map(|i| {
+                let (lane, k) = (i / 8, i % 8);
+                let n = if lane == 0 { k } else { 7 - k } as f64 * 0.1;
+                [n, lane as f64 * 0.3 - 0.15, 9.3]
+            })
+            .collect();
+        let att = |i: usize| [0.01 * (i as f64).sin(), 0.008 * (i as f64).cos(), 0.02];
+        let mut sets = Vec::new();
+        for (i, t) in truth.iter().enumerate() {
+            let a = att(i);
+            let cam = CameraPose::from_vehicle(&camera, t[0], t[1], t[2], a[0], a[1], a[2]);
+            let (c, r) = (Vector3::from(cam.centre), cam.r_wc);
+            let mut set = FeatureSet::default();
+            for (p, w) in world.iter().enumerate() {
+                if let Some(xc) = to_camera(&c, &r, w) {
+                    let uv = pixel(&k, &xc);
+                    if uv[0] > 0.0
+                        && uv[1] > 0.0
+                        && uv[0] < camera.width as f64
+                        && uv[1] < camera.height as f64
+                    {
+                        set.keypoints.push(Keypoint {
+                            x: uv[0],
+                            y: uv[1],
+                            scale: 2.0,
+                            orientation_rad: 0.0,
+                            response: 1.0,
+                            laplacian_positive: true,
+                        });
+                        set.descriptors.push(desc(p));
+                    }
+                }
+            }
+            sets.push(set);
+        }
+        let cams: Vec<BundleCamera> = truth
+            .iter()
+            .enumerate()
+            .map(|(i, t)| BundleCamera {
+                // Starts off by up to 2 cm along the track and level.
+                position: [t[0] + 0.02 * ((i % 3) as f64 - 1.0), t[1] + 0.005, t[2]],
+                attitude: [0.0, 0.0, 0.02],
+                prior_position: [t[0] + 0.02 * ((i % 3) as f64 - 1.0), t[1] + 0.005, t[2]],
+                sigma_position: [0.05, 0.05, 0.005],
+                prior_attitude: [0.0, 0.0, 0.02],
+                sigma_attitude: [0.03, 0.03, 0.01],
+                // The echosounder: the range to the bottom under the camera.
+                altitude_m: bottom(t[0], t[1]) - t[2] - camera.offset_m[2],
+            })
+            .collect();
+        let input = BundleInput {
+            features: sets.iter().collect(),
+            k,
+            camera: &camera,
+            cameras: cams,
+            pairs: (0..16)
+                .flat_map(|i| (i + 1..16).map(move |j| (i, j)))
+                .filter(|&(i, j)| (truth[i][0] - truth[j][0]).hypot(truth[i][1] - truth[j][1]) < 0.35)
+                .collect(),
+            seed: 1,
+        };
+        let cfg = BundleConfig {
+            odometry_sigma_min_m: 0.05,
+            // Exact soundings in this test; over the bump's slopes only a point close to the axis has the
+            // nadir's range.
+            sigma_altitude_m: 0.002,
+            altitude_point_radius_px: 20.0,
+            // This scene's cameras tilt by up to 0.6°.
+            sigma_tilt_rad: 2f64.to_radians(),
+            ..BundleConfig::default()
+        };
+        let res = bundle_adjust(&input, &cfg).unwrap();
+        assert!(res.stats.points > 500, "{:?}", res.stats);
+        // Noise-free observations; the priors, 2 cm off on purpose, leave a few hundredths of a pixel.
+        assert!(res.stats.rms_px < 0.1, "{:?}", res.stats);
+        // The reconstruction's relative geometry: consecutive baselines to a millimetre.
+        for i in 1..16 {
+            let d = |v: &[[f64; 3]], i: usize| Vector3::from(v[i]) - Vector3::from(v[i - 1]);
+            let err = (d(&res.positions, i) - d(&truth, i)).norm();
+            assert!(err < 1e-3, "baseline {i}: {err} m; {:?}", res.stats);
+        }
+        // Points on the bump lie on the true bottom, once the gauge is removed: the priors started 5 mm
+        // east and up to 2 cm along the track of the truth, so the whole reconstruction may sit off by a
+        // translation (the cameras' mean offset).
+        let shift = truth
+            .iter()
+            .zip(&res.positions)
+            .map(|(t, p)| Vector3::from(*p) - Vector3::from(*t))
+            .sum::<Vector3<f64>>()
+            / truth.len() as f64;
+        let mut errs: Vec<f64> = res
+            .points
+            .iter()
+            .map(|p| {
+                let q = Vector3::from(p.position) - shift;
+                (q.z - bottom(q.x, q.y)).abs()
+            })
+            .collect();
+        errs.sort_by(f64::total_cmp);
+        let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+        let p99 = errs[errs.len() * 99 / 100];
+        assert!(
+            rms < 2e-3 && p99 < 3e-3,
+            "rms {rms}, p99 {p99}, max {}",
+            errs[errs.len() - 1]
+        );
+    }
+}
