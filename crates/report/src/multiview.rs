@@ -19,7 +19,8 @@
 //!    best first, into tracks of one detection per frame at most, every ray of a track within the
 //!    tolerance of the track's least-squares point.
 //! 3. **Placement**: the track's point minimises the squared distances to its rays; tracks whose points
-//!    are closer than half a shell are one shell (a track split by a missed detection).
+//!    are closer horizontally than half the longer shell are one shell (a shell split into pieces by its
+//!    light bands, a track split by a missed detection).
 //! 4. **Poses** ([`refine_poses`]): the smoothed navigation is right to decimetres absolutely and to
 //!    about 4 mm horizontally (1 cm with depth) between frames a second apart, and its error drifts by
 //!    2–5 cm from lane to lane — a shell is 1–3 cm long; it gives no roll or pitch, and the vehicle
@@ -34,14 +35,15 @@
 //! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
 //! two frames saw whole from within the detection's range and the shells in that same coverage, match
 //! radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
-//! `crates/report/tests/targets_multiview.rs`, three scales per octave): precision 0.60, recall 0.53 of
+//! `crates/report/tests/targets_multiview.rs`, three scales per octave): precision 0.64, recall 0.53 of
 //! 193 true shells (0.58 / 0.52 before the detector's clutter spread was taken from the annulus's
-//! brighter part and the frames' weak detections dropped, [`FRAME_MIN_STRENGTH`]; the mosaic's count on
-//! the same dive: 0.43 / 0.40 with a translation per unlinked part). With the simulator's true poses
-//! (`TARGETS_MV_TRUTH_POSES=1`): 0.89 / 0.81 of 207 (0.82 / 0.75 before): what the per-frame detection
-//! leaves — of the 211 true shells two frames saw, the detector found 177 in two frames or more, most
-//! of the others lie in the shadow a boulder casts from the lights, or are split by their light bands
-//! into pieces, and clumps of touching shells on the boulders and in colonies are split or merged.
+//! brighter part, the frames' weak detections dropped ([`FRAME_MIN_STRENGTH`], [`FRAME_MIN_SNR`]) and
+//! tracks merged horizontally; the mosaic's count on the same dive: 0.43 / 0.40 with a translation per
+//! unlinked part). With the simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`): 0.92 / 0.83 of 207
+//! (0.82 / 0.75 before): what the per-frame detection leaves — of the 211 true shells two frames saw,
+//! the detector found 179 in two frames or more; most of the others lie in the shadow a boulder casts
+//! from the lights, or are split by their light bands into pieces, and clumps of touching shells on the
+//! boulders and in colonies are split or merged.
 //! With the estimated poses the error left is in the
 //! frames registration does not tie (the descent, the lane ends over the boulders: 4–5 cm along the
 //! track, against ±4 mm elsewhere).
@@ -186,6 +188,11 @@ pub const RANGE_BANDS: [[f64; 2]; 2] = [[0.28, 0.75], [0.09, 0.3]];
 /// 2.5 % of the latter.
 pub const FRAME_MIN_STRENGTH: f64 = 0.06;
 
+/// Largest signal-to-clutter floor ([`TargetConfig::min_snr`]) of the frames' detection: in the frames
+/// the strength floor ([`FRAME_MIN_STRENGTH`]) and a second view weed out the texture, while a shell in a
+/// colony, its annulus busy with its neighbours, often measures 3–3.5.
+pub const FRAME_MIN_SNR: f64 = 3.0;
+
 /// Runs the detector on a raw grey frame in each band of ranges from the camera (m) and turns the
 /// detections into rays; the same shell found in two bands is kept once (the stronger). Detections
 /// weaker than [`FRAME_MIN_STRENGTH`] are dropped.
@@ -214,6 +221,7 @@ pub fn detect_in_frame(
             min_diameter_m: cfg.min_diameter_m * mid / band[1],
             max_diameter_m: cfg.max_diameter_m * mid / band[0],
             fit_near_scale: true,
+            min_snr: cfg.min_snr.min(FRAME_MIN_SNR),
             ..cfg.clone()
         };
         let r = Raster {
@@ -824,8 +832,11 @@ fn associate(frames: &[Frame], centres: &[V3], tol: f64, cfg: &MultiViewConfig) 
         .collect()
 }
 
-/// Shells of the tracks seen by enough frames, placed by their rays; tracks closer than half a shell
-/// are one shell.
+/// Shells of the tracks seen by enough frames, placed by their rays; tracks whose points are closer
+/// horizontally than half the longer one's length are one shell (the pieces of a shell its light bands
+/// split, or a track split by a missed detection): two shells lying on the bottom do not cover half of
+/// each other, and a track's depth, along the rays, is several times less certain than its place across
+/// them (frames 0.1 m apart at 0.45 m), so it is not compared.
 fn shells_of(
     frames: &[Frame],
     centres: &[V3],
@@ -867,10 +878,10 @@ fn shells_of(
     shells.sort_by(|a, b| b.views.cmp(&a.views).then(b.strength.total_cmp(&a.strength)));
     let mut out: Vec<Shell> = Vec::new();
     for s in shells {
-        if out
-            .iter()
-            .any(|k| norm(sub(k.position, s.position)) < 0.5 * k.length_m.min(s.length_m))
-        {
+        if out.iter().any(|k| {
+            (k.position[0] - s.position[0]).hypot(k.position[1] - s.position[1])
+                < 0.5 * k.length_m.max(s.length_m)
+        }) {
             continue;
         }
         out.push(s);

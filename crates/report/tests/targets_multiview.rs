@@ -7,6 +7,8 @@
 //! Knobs for the study: `TARGETS_MV_CACHE=FILE` keeps the detections, `TARGETS_MV_TRUTH_POSES=1` puts the
 //! frames at the simulator's poses (`TARGETS_MV_LEVEL=1`: taken level), `TARGETS_MV_DIAG=1` scores the
 //! per-frame detections against the projected truth and lists the misses and false shells,
+//! `TARGETS_MV_DUMP=FILE` (with `TARGETS_MV_DIAG=1`) writes each frame's projected true shells and
+//! detections as a JSON line, `TARGETS_MV_MIN_STRENGTH=S` drops the detections weaker than S,
 //! `TARGETS_MV_POSE_DIAG=1` the refined poses' error, `TARGETS_MV_RUN_DIVE=1` times `run_dive`, `MV_*`
 //! the configuration.
 
@@ -213,8 +215,8 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     if std::env::var("TARGETS_MV_DIAG").is_ok() {
         diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range);
     }
-    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.55 / 0.52 (its mosaic
-    // count 0.43 / 0.40; with true poses 0.88 / 0.77). The test guards the gain: at least the mosaic
+    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.64 / 0.53 (its mosaic
+    // count 0.43 / 0.40; with true poses 0.92 / 0.83). The test guards the gain: at least the mosaic
     // count's precision and recall on the same dive (its `targets-score.json`).
     assert!(
         ev.truth_in_coverage >= 30,
