@@ -52,6 +52,10 @@ pub struct MosaicArgs {
     /// is kept only when it has at least a fifth of the largest group's images.
     #[arg(long)]
     pub keep_unlinked: bool,
+    /// Adjust the cameras in 3D with the bottom's tie points (bundle adjustment) and ortho-rectify every
+    /// image on the height map of those points instead of a plane. Experimental: see `docs/mosaic-inputs.md`.
+    #[arg(long)]
+    pub bundle: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -87,7 +91,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
             .build_global()
             .context("--threads")?;
     }
-    let config: PipelineConfig = match &args.config {
+    let mut config: PipelineConfig = match &args.config {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             toml::from_str(&text).with_context(|| format!("{}", p.display()))?
@@ -116,6 +120,9 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     }
     eprintln!("{} images with navigation", inputs.poses.len());
 
+    if args.bundle {
+        config.register.bundle.enabled = true;
+    }
     let bars = Bars::default();
     let registration = mosaic::register(
         &inputs.poses,
@@ -134,8 +141,21 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         registration.stats.rms_px,
         registration.stats.loop_iterations
     );
+    let relief = match registration.stats.bundle.as_ref() {
+        Some(b) if !registration.tie_points.is_empty() => {
+            eprintln!(
+                "bundle adjustment: {} tie points in {} images, RMS {:.2} px",
+                b.points, b.cameras_tied, b.rms_px
+            );
+            let pts: Vec<[f64; 3]> = registration.tie_points.iter().map(|p| p.position).collect();
+            let (map, _) = mosaic::relief::HeightMap::from_points(&pts, &Default::default())
+                .context("height map of the tie points")?;
+            Some(map)
+        }
+        _ => None,
+    };
     let mut placements = registration.placements.clone();
-    if !args.keep_unlinked {
+    if !args.keep_unlinked && relief.is_none() {
         let part = registration.linked_parts();
         let mut size: HashMap<usize, usize> = HashMap::new();
         for &k in &part {
@@ -182,7 +202,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
             grid: &grid,
             blend: &config.blend,
             output: &config.output,
-            relief: None,
+            relief: relief.as_ref(),
         },
         &out,
         &|stage, done, total| bars.update(stage, done, total),
@@ -788,6 +808,7 @@ mod tests {
             threads: None,
             max_megapixels: 100,
             keep_unlinked: false,
+            bundle: false,
         })
         .unwrap();
         assert!(out.with_extension("png").is_file() && out.with_extension("json").is_file());

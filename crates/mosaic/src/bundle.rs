@@ -79,6 +79,8 @@ pub struct BundleConfig {
     pub max_baseline_angle_deg: f64,
     /// Pairs whose cameras are closer than this are not matched (no parallax to triangulate), m.
     pub min_baseline_m: f64,
+    /// A track is triangulated only when two of its rays meet at this angle or more, degrees.
+    pub min_triangulation_angle_deg: f64,
     /// A pair contributes only with this many verified matches.
     pub min_pair_inliers: usize,
     /// Standard deviation of a feature's position, pixels.
@@ -125,6 +127,7 @@ impl Default for BundleConfig {
             ransac_max_iterations: 500,
             max_baseline_angle_deg: 30.0,
             min_baseline_m: 0.01,
+            min_triangulation_angle_deg: 2.0,
             min_pair_inliers: 12,
             sigma_px: 1.0,
             huber: 2.0,
@@ -979,6 +982,14 @@ fn tracks(
                 (c, r * (k_inv * Vector3::new(p[0], p[1], 1.0)))
             })
             .collect();
+        // Rays nearly parallel give a point whose depth the adjustment cannot hold.
+        let angle = rays
+            .iter()
+            .flat_map(|a| rays.iter().map(move |b| a.1.angle(&b.1)))
+            .fold(0.0, f64::max);
+        if angle < cfg.min_triangulation_angle_deg.to_radians() {
+            continue;
+        }
         let Some(x) = triangulate(&rays) else { continue };
         // In front of every camera and not absurdly far from its observations (the starting poses may be
         // centimetres off: the adjustment and its outlier rounds judge the rest).
@@ -986,7 +997,11 @@ fn tracks(
             let (c, r) = &cams[i as usize];
             to_camera(c, r, &x).is_some_and(|xc| {
                 let q = pixel(&inp.k, &xc);
-                xc.z > 0.5 * cfg.min_range_m && (q[0] - p[0]).hypot(q[1] - p[1]) < 4.0 * cfg.gate_px
+                let alt = inp.cameras[i as usize].altitude_m;
+                let far = cfg.max_range_factor * if alt.is_finite() { alt } else { 1.0 };
+                xc.z > 0.5 * cfg.min_range_m
+                    && xc.z < far
+                    && (q[0] - p[0]).hypot(q[1] - p[1]) < 4.0 * cfg.gate_px
             })
         });
         if !ok {
