@@ -209,12 +209,7 @@ fn height_map(
     let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
     let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
     let (mut n0, mut n1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (c, r) in [
-        (0.0, 0.0),
-        (grid.width as f64, 0.0),
-        (0.0, grid.height as f64),
-        (grid.width as f64, grid.height as f64),
-    ] {
+    for (c, r) in corners(grid.width as f64, grid.height as f64) {
         let (n, e) = grid.world(c - 0.5, r - 0.5);
         (n0, n1, e0, e1) = (n0.min(n), n1.max(n), e0.min(e), e1.max(e));
     }
@@ -245,12 +240,7 @@ fn height_map(
         .filter_map(|p| {
             let hi = p.image_to_world.try_inverse()?;
             let (mut a, mut b, mut c, mut d) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-            for (u, v) in [
-                (0.0, 0.0),
-                (camera.width as f64, 0.0),
-                (0.0, camera.height as f64),
-                (camera.width as f64, camera.height as f64),
-            ] {
+            for (u, v) in corners(camera.width as f64, camera.height as f64) {
                 let q = apply(&p.image_to_world, [u, v]);
                 (a, b, c, d) = (a.min(q[0]), b.max(q[0]), c.min(q[1]), d.max(q[1]));
             }
@@ -600,4 +590,9 @@ fn main() {
         eprintln!("geometry_floor: {e}");
         std::process::exit(1);
     }
+}
+
+/// The four corners of a `w` × `h` rectangle at the origin.
+fn corners(w: f64, h: f64) -> [(f64, f64); 4] {
+    [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
 }

@@ -707,18 +707,7 @@ fn views_for(
         .try_inverse()
         .ok_or_else(|| BlendError::BadInput("the mosaic grid's pixel-to-world map is singular".into()))?;
     let mut views = Vec::new();
-    let camera_model = |u: f64, v: f64| {
-        // Undistort a border pixel by fixed-point iteration (same as CameraModel::unproject_normalised).
-        let (xd, yd) = ((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy);
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..30 {
-            let r2 = x * x + y * y;
-            let d = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2;
-            x = xd / d;
-            y = yd / d;
-        }
-        (cam.cx + cam.fx * x, cam.cy + cam.fy * y)
-    };
+    let camera_model = |u: f64, v: f64| cam.undistort(u, v);
     for (index, p) in placements.iter().enumerate() {
         if !usable[index] {
             continue;
