@@ -37,7 +37,7 @@
 //! radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
 //! `crates/report/tests/targets_multiview.rs`, three scales per octave): precision 0.64, recall 0.53 of
 //! 193 true shells (0.58 / 0.52 before the detector's clutter spread was taken from the annulus's
-//! brighter part, the frames' weak detections dropped ([`FRAME_MIN_STRENGTH`], [`FRAME_MIN_SNR`]) and
+//! brighter part ([`TargetConfig::clutter_from_bright_side`]), the frames' weak detections dropped ([`FRAME_MIN_STRENGTH`], [`FRAME_MIN_SNR`]) and
 //! tracks merged horizontally; the mosaic's count on the same dive: 0.43 / 0.40 with a translation per
 //! unlinked part). With the simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`): 0.92 / 0.83 of 207
 //! (0.82 / 0.75 before): what the per-frame detection leaves — of the 211 true shells two frames saw,
@@ -222,6 +222,7 @@ pub fn detect_in_frame(
             max_diameter_m: cfg.max_diameter_m * mid / band[0],
             fit_near_scale: true,
             min_snr: cfg.min_snr.min(FRAME_MIN_SNR),
+            clutter_from_bright_side: true,
             ..cfg.clone()
         };
         let r = Raster {

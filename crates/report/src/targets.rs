@@ -73,6 +73,13 @@ pub struct TargetConfig {
     /// frame's (a shell 0.15–0.75 m from the camera); off by default, the mosaic's count fits the whole
     /// range.
     pub fit_near_scale: bool,
+    /// Measure the texture's spread (the signal-to-clutter ratio's unit) on the annulus's brighter part,
+    /// its 10–30 % quantiles, instead of its 16–50 % ones: the shells of a colony and their dark halos,
+    /// which may fill most of a shell's annulus, then do not count as clutter, but more texture passes.
+    /// On in the multiview count's frames (where a strength floor and a second view weed the texture
+    /// out: on the demo dive, recall at true poses 0.75 → 0.83); off by default, for the mosaic's count,
+    /// whose one view keeps it (on the demo dive's mosaic it would double the false shells).
+    pub clutter_from_bright_side: bool,
 }
 
 impl Default for TargetConfig {
@@ -85,6 +92,7 @@ impl Default for TargetConfig {
             max_elongation: 4.0,
             scales_per_octave: 3,
             fit_near_scale: false,
+            clutter_from_bright_side: false,
         }
     }
 }
@@ -941,7 +949,7 @@ fn verify(
             return None; // the best outline is outside the shell size range
         }
         let (a, b) = (all_axes[ia], all_axes[ia] / ASPECTS[k]);
-        let m = measure(t, cx, cy, (sn, cs), a, b, scratch)?;
+        let m = measure(t, cx, cy, (sn, cs), a, b, cfg.clutter_from_bright_side, scratch)?;
         let moved = (m.centroid[0] - cx).hypot(m.centroid[1] - cy);
         if moved > 0.25 * b {
             (cx, cy) = (m.centroid[0], m.centroid[1]);
@@ -1106,6 +1114,7 @@ impl Measure {
 /// Contrast of the core against the surrounding annulus, outline sharpness and centroid for the
 /// ellipse of semi-axes (a, b) at (cx, cy); `None` when the shell or too much of its surroundings is
 /// not covered.
+#[allow(clippy::too_many_arguments)]
 fn measure(
     t: &TileView,
     cx: f64,
@@ -1113,6 +1122,7 @@ fn measure(
     (sn, cs): (f64, f64),
     a: f64,
     b: f64,
+    bright_side: bool,
     scratch: &mut Scratch,
 ) -> Option<Measure> {
     let w = t.w;
@@ -1191,11 +1201,14 @@ fn measure(
     // from the ring to the core is (d_core − d_ring) / (1 − d_ring), whatever the background B.
     let background = quantile(&scratch.ring, 0.3);
     let unit = (1.0 - background).max(0.05);
-    // The texture's spread from the annulus's brighter part (its 10–30 % quantiles: 0.76 σ apart for a
-    // Gaussian texture): the shells of a colony and their dark halos, which may fill most of the annulus,
-    // lie above it and do not count as clutter.
-    let spread =
-        ((quantile(&scratch.ring, 0.3) - quantile(&scratch.ring, 0.1)) / 0.76 / unit).max(SPREAD_FLOOR);
+    // The texture's spread: 1 σ of a Gaussian texture from the 16–50 % quantiles, or from the brighter
+    // part, 10–30 % (0.76 σ apart), above which the shells of a colony and their dark halos lie.
+    let spread = if bright_side {
+        (quantile(&scratch.ring, 0.3) - quantile(&scratch.ring, 0.1)) / 0.76
+    } else {
+        quantile(&scratch.ring, 0.5) - quantile(&scratch.ring, 0.16)
+    };
+    let spread = (spread / unit).max(SPREAD_FLOOR);
     let contrast = (core_sum / core_n as f64 - background) / unit;
     // The band's median: neighbours touching less than half the outline do not blunt it.
     scratch.band.sort_by(f32::total_cmp);
