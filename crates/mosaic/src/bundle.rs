@@ -56,7 +56,7 @@ type PairMatches = ((usize, usize), Vec<(u32, u32)>);
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct BundleConfig {
-    /// Run it (off: the placements are the planar alignment's, as the paper's).
+    /// Run it (off: the placements are the planar alignment's, as the paper's, and the blend is planar).
     pub enabled: bool,
     /// Matching (ratio, mutual check).
     pub matching: MatchConfig,
@@ -116,7 +116,7 @@ pub struct BundleConfig {
 impl Default for BundleConfig {
     fn default() -> Self {
         Self {
-            enabled: false,
+            enabled: true,
             matching: MatchConfig::default(),
             gate_px: 30.0,
             min_range_m: 0.05,
@@ -1072,6 +1072,19 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         }
         stats.iterations += prob.adjust(&mut q, &mut x, &mut stats)?;
     }
+    // The last round's outliers, and the points that drifted out of sight, leave the result.
+    let (_, errs) = rms(&prob, &q, &x);
+    let keep: Vec<Obs> = prob
+        .obs
+        .iter()
+        .zip(&errs)
+        .filter(|(_, e)| **e <= cfg.outlier_px)
+        .map(|(o, _)| *o)
+        .collect();
+    stats.outliers += prob.obs.len() - keep.len();
+    let (xs, os) = compact(&x, keep);
+    x = xs;
+    prob.obs = os;
     let (rms_px, errs) = rms(&prob, &q, &x);
     stats.rms_px = rms_px;
     stats.points = x.len();
@@ -1109,10 +1122,15 @@ fn rms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> (f64, Vec<
         .iter()
         .map(|o| {
             let (c, r) = &cams[o.cam as usize];
-            to_camera(c, r, &x[o.point as usize]).map_or(f64::INFINITY, |xc| {
-                let p = pixel(&prob.inp.k, &xc);
-                (p[0] - o.uv[0]).hypot(p[1] - o.uv[1])
-            })
+            let alt = prob.inp.cameras[o.cam as usize].altitude_m;
+            let far = prob.cfg.max_range_factor * if alt.is_finite() { alt } else { 1.0 };
+            // A point that left the range a camera can see counts as lost.
+            to_camera(c, r, &x[o.point as usize])
+                .filter(|xc| xc.z > 0.5 * prob.cfg.min_range_m && xc.z < far)
+                .map_or(f64::INFINITY, |xc| {
+                    let p = pixel(&prob.inp.k, &xc);
+                    (p[0] - o.uv[0]).hypot(p[1] - o.uv[1])
+                })
         })
         .collect();
     let fin: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();

@@ -50,7 +50,7 @@ pub struct PoseInput {
     /// Standard deviation of yaw, radians.
     pub sigma_yaw: f64,
     /// Vehicle depth in {W} (down), m, from the pressure sensor through the navigation; NaN when unknown
-    /// (the bundle adjustment then takes it from the altitude over the mean bottom).
+    /// (no bundle adjustment then: the mosaic is planar).
     #[serde(default = "f64_nan")]
     pub depth_m: f64,
     /// Standard deviation of the depth, m.
@@ -1063,7 +1063,9 @@ pub fn register(
         .collect();
     let mut bundle = None;
     let mut tie_points = Vec::new();
-    if cfg.bundle.enabled && n >= 2 {
+    // The adjustment needs the navigation's depth (the pressure sensor): without it the cameras' heights,
+    // hence the relief, are not observable apart from the tie points themselves.
+    if cfg.bundle.enabled && n >= 2 && st.poses.iter().all(|p| p.depth_m.is_finite()) {
         let mut pairs: Vec<(usize, usize)> = tried.iter().copied().collect();
         pairs.sort_unstable();
         let res = bundle_from_state(&st, camera, pairs, cfg)?;
@@ -1114,9 +1116,11 @@ pub fn register(
     })
 }
 
-/// The bundle adjustment started from the planar alignment: each camera's horizontal position and heading
-/// from its placement (the image centre's ray meets the plane under the camera), depth, roll and pitch
-/// from the navigation; the navigation's values as priors.
+/// The bundle adjustment started from the navigation (position, heading, depth; roll and pitch when it
+/// has them, else level), which is also its prior. Not from the planar alignment: its cameras carry the
+/// relief's parallax (centimetres along the track over the boulders), and started there the epipolar
+/// check verified 317 of the demo dive's 908 pairs against 545 from the navigation, and the cameras
+/// ended 2.7 / 3.8 cm RMS off the truth north / east instead of 1.4 / 1.1 cm.
 fn bundle_from_state(
     st: &State<'_>,
     camera: &types::CameraModel,
@@ -1124,30 +1128,19 @@ fn bundle_from_state(
     cfg: &RegisterConfig,
 ) -> Result<crate::bundle::BundleResult, MosaicError> {
     let b = &cfg.bundle;
-    let offset = nalgebra::Vector3::from(camera.offset_m);
     let cameras: Vec<BundleCamera> = st
         .poses
         .iter()
-        .zip(&st.current)
-        .map(|(p, h)| {
-            let h = h / h[(2, 2)];
-            // nav_similarity's form: [[−a s, −a c, n], [a c, −a s, e]].
-            let yaw = (-(h[(0, 0)] + h[(1, 1)])).atan2(h[(1, 0)] - h[(0, 1)]);
+        .map(|p| {
             let [roll, pitch] = p.roll_pitch_rad;
-            let r_wv = crate::pose::vehicle_rotation(roll, pitch, yaw);
-            let lever = r_wv * offset;
-            let (depth, sigma_depth) = if p.depth_m.is_finite() {
-                let s = if p.sigma_depth.is_finite() {
-                    p.sigma_depth
-                } else {
-                    0.0
-                };
-                (p.depth_m, s.max(b.sigma_depth_min_m))
+            let yaw = p.yaw_rad;
+            let s = if p.sigma_depth.is_finite() {
+                p.sigma_depth
             } else {
-                // No depth: the bottom under the camera at depth 0, loosely.
-                (-p.altitude_m - lever.z, 0.05)
+                0.0
             };
-            let position = [h[(0, 2)] - lever.x, h[(1, 2)] - lever.y, depth];
+            let (depth, sigma_depth) = (p.depth_m, s.max(b.sigma_depth_min_m));
+            let position = [p.north, p.east, depth];
             BundleCamera {
                 position,
                 attitude: [roll, pitch, yaw],
