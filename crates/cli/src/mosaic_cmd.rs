@@ -52,10 +52,11 @@ pub struct MosaicArgs {
     /// is kept only when it has at least a fifth of the largest group's images.
     #[arg(long)]
     pub keep_unlinked: bool,
-    /// Adjust the cameras in 3D with the bottom's tie points (bundle adjustment) and ortho-rectify every
-    /// image on the height map of those points instead of a plane. Experimental: see `docs/mosaic-inputs.md`.
+    /// The paper's planar mosaic: no bundle adjustment, every image placed on a plane by the global
+    /// alignment. By default, when the navigation has depth, the cameras are adjusted in 3D with the
+    /// bottom's tie points and every image is ortho-rectified on their height map (`docs/mosaic-inputs.md`).
     #[arg(long)]
-    pub bundle: bool,
+    pub planar: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -120,8 +121,8 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     }
     eprintln!("{} images with navigation", inputs.poses.len());
 
-    if args.bundle {
-        config.register.bundle.enabled = true;
+    if args.planar {
+        config.register.bundle.enabled = false;
     }
     let bars = Bars::default();
     let registration = mosaic::register(
@@ -808,7 +809,7 @@ mod tests {
             threads: None,
             max_megapixels: 100,
             keep_unlinked: false,
-            bundle: false,
+            planar: false,
         })
         .unwrap();
         assert!(out.with_extension("png").is_file() && out.with_extension("json").is_file());
