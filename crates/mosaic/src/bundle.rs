@@ -32,6 +32,16 @@
 //!    covisibility graph, is solved by faer's sparse Cholesky: the cost of a step grows with the number of
 //!    images and observations, not its square. Observations off by more than
 //!    [`BundleConfig::outlier_px`] are dropped and the adjustment run again.
+//! 5. **Two passes**: the first matches with the starting cameras (the navigation's: the planar
+//!    alignment's carry the relief's parallax, and started there the epipolar check verified 317 of the
+//!    demo dive's 908 pairs, against 545), the second again with the adjusted ones.
+//!
+//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 545 pairs verified,
+//! 26,319 tie points, 0.36 px RMS; the cameras 1.4 / 1.1 cm RMS north / east off the simulator's truth
+//! after the best translation (the smoothed navigation: 2.9 / 4.4 cm; started from the true poses it holds
+//! 1.3 / 0.7 cm), and the ortho-mosaic on their height map 5.7 px RMS against the truth orthophoto (the
+//! planar mosaic 14.7 px). On the flat, faint clear preset it gives nothing: 10.8 px against 9.6 px planar.
+//! What is left: the scale along a lane is held only by the echosounder and the odometry.
 
 use crate::features::FeatureSet;
 use crate::matching::{MatchConfig, match_features_where};
@@ -591,25 +601,35 @@ impl Problem<'_> {
             if round + 1 == cfg.rounds.max(1) {
                 break;
             }
-            // Drop the outliers, then the points left with fewer than two views.
-            let (_, errs) = rms(self, q, x);
-            let before = self.obs.len();
-            let keep: Vec<Obs> = self
-                .obs
-                .iter()
-                .zip(&errs)
-                .filter(|(_, e)| **e <= cfg.outlier_px)
-                .map(|(o, _)| *o)
-                .collect();
-            stats.outliers += before - keep.len();
-            let (xs, os) = compact(x, keep);
-            *x = xs;
-            self.obs = os;
-            if before == self.obs.len() {
+            if self.drop_outliers(q, x, stats) == 0 {
                 break;
             }
         }
         Ok(iterations)
+    }
+
+    /// Drops the observations off by more than the outlier threshold (or out of their camera's sight),
+    /// then the points left with fewer than two views; returns the observations dropped.
+    fn drop_outliers(
+        &mut self,
+        q: &[Vector6<f64>],
+        x: &mut Vec<Vector3<f64>>,
+        stats: &mut BundleStats,
+    ) -> usize {
+        let (_, errs) = rms(self, q, x);
+        let before = self.obs.len();
+        let keep: Vec<Obs> = self
+            .obs
+            .iter()
+            .zip(&errs)
+            .filter(|(_, e)| **e <= self.cfg.outlier_px)
+            .map(|(o, _)| *o)
+            .collect();
+        stats.outliers += before - keep.len();
+        let (xs, os) = compact(x, keep);
+        *x = xs;
+        self.obs = os;
+        before - self.obs.len()
     }
 
     /// Levenberg–Marquardt; returns the iterations taken.
@@ -1073,18 +1093,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         stats.iterations += prob.adjust(&mut q, &mut x, &mut stats)?;
     }
     // The last round's outliers, and the points that drifted out of sight, leave the result.
-    let (_, errs) = rms(&prob, &q, &x);
-    let keep: Vec<Obs> = prob
-        .obs
-        .iter()
-        .zip(&errs)
-        .filter(|(_, e)| **e <= cfg.outlier_px)
-        .map(|(o, _)| *o)
-        .collect();
-    stats.outliers += prob.obs.len() - keep.len();
-    let (xs, os) = compact(&x, keep);
-    x = xs;
-    prob.obs = os;
+    prob.drop_outliers(&q, &mut x, &mut stats);
     let (rms_px, errs) = rms(&prob, &q, &x);
     stats.rms_px = rms_px;
     stats.points = x.len();
