@@ -581,18 +581,22 @@ pub fn with_adjusted_cameras(
             let Some((_, c)) = by_time.get(k).filter(|(t, _)| (t - f.pose.time).abs() < 1e-6) else {
                 return f;
             };
-            // {V} → {W} = (camera → {W}) · ({V} → camera); camera x = {V} +y, y = {V} −x, z = {V} +z.
-            let rc: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| c.r_wc[3 * i + j]));
-            let r_wv: [[f64; 3]; 3] = std::array::from_fn(|i| [-rc[i][1], rc[i][0], rc[i][2]]);
-            let lever = mul(&r_wv, camera.offset_m);
-            let position = sub(c.centre, lever);
-            // The rotation taking the frame's present attitude to the adjusted one, as a vector in {W}.
-            let r0 = f.pose.rot();
-            let m = nalgebra::Matrix3::from_fn(|i, j| (0..3).map(|k| r_wv[i][k] * r0[j][k]).sum::<f64>());
-            let w = nalgebra::Rotation3::from_matrix(&m).scaled_axis();
-            corrected(&f, sub(position, f.pose.position), [w.x, w.y, w.z])
+            at_camera(&f, c, camera)
         })
         .collect()
+}
+
+/// `frame` moved to the camera `c` (its rays turned with it): the vehicle's pose is the camera's less
+/// its mounting ([`mosaic::pose::camera_to_vehicle`], [`CameraModel::offset_m`]).
+fn at_camera(frame: &Frame, c: &mosaic::PlacedCamera, camera: &CameraModel) -> Frame {
+    let r_wv = nalgebra::Matrix3::from_row_slice(&c.r_wc) * mosaic::pose::camera_to_vehicle().transpose();
+    let lever = r_wv * nalgebra::Vector3::from(camera.offset_m);
+    let position = sub(c.centre, [lever.x, lever.y, lever.z]);
+    // The rotation taking the frame's present attitude to the adjusted one, as a vector in {W}.
+    let r0 = frame.pose.rot();
+    let m = r_wv * nalgebra::Matrix3::from_fn(|i, j| r0[j][i]);
+    let w = nalgebra::Rotation3::from_matrix(&m).scaled_axis();
+    corrected(frame, sub(position, frame.pose.position), [w.x, w.y, w.z])
 }
 
 /// The frames' poses that best explain the ties (every ray through its tie's point), tied to the
@@ -1314,6 +1318,55 @@ pub fn run_dive(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_moved_to_an_adjusted_camera_takes_its_pose_and_turns_its_rays() {
+        let cam = CameraModel::ictineu_downward();
+        let nav = FramePose::level(3.0, [1.0, 2.0, 20.0], 0.7);
+        let truth = FramePose {
+            time: 3.0,
+            position: [1.02, 1.99, 20.01],
+            yaw: 0.71,
+            pitch: 0.015,
+            roll: -0.01,
+        };
+        // A shell seen by the true camera; its ray as the detector drew it at the navigation's pose.
+        let p = [1.1, 2.05, 20.6];
+        let (xn, yn) = truth.project(&cam, p).unwrap();
+        let frame = Frame {
+            pose: nav,
+            detections: vec![FrameDetection {
+                pixel: [0.0, 0.0],
+                ray: nav.ray(xn, yn),
+                angular_length: 0.03,
+                axis_rad: 0.0,
+                aspect: 1.0,
+                strength: 1.0,
+            }],
+        };
+        let c = mosaic::pose::CameraPose::from_vehicle(
+            &cam,
+            truth.position[0],
+            truth.position[1],
+            truth.position[2],
+            truth.roll,
+            truth.pitch,
+            truth.yaw,
+        );
+        let placed = mosaic::PlacedCamera {
+            centre: c.centre,
+            r_wc: std::array::from_fn(|k| c.r_wc[(k / 3, k % 3)]),
+        };
+        let moved = at_camera(&frame, &placed, &cam);
+        let q = moved.pose;
+        assert!(norm(sub(q.position, truth.position)) < 1e-9, "{q:?}");
+        for (a, b) in [(q.yaw, truth.yaw), (q.pitch, truth.pitch), (q.roll, truth.roll)] {
+            assert!((a - b).abs() < 1e-9, "{q:?}");
+        }
+        // The turned ray passes through the shell from the true camera centre.
+        let (d, s) = ray_distance(p, q.camera_centre(&cam), moved.detections[0].ray);
+        assert!(d < 1e-9 && s > 0.0, "{d} {s}");
+    }
 
     #[test]
     fn rays_and_projection_agree() {
