@@ -47,6 +47,11 @@
 //! albedo truth) dominates the patch and slides it along the rock's rim (looked at: the rim is where the
 //! truth has it). Blend + setup: `echo` 18.2 s CPU, `dem-truth` 24.4 s CPU (process CPU time; 2-core
 //! shared machine).
+//!
+//! Those figures are raw. The truth check now rejects such false matches by the normalised median test
+//! before it fits the similarity ([`mosaic::truth_check::median_test`]) and prints both: on the 180-image
+//! demo dive, `dem-truth` 0.11 px validated, median 0.03, p95 0.23 (raw 4.08 px; 13 of 1333 patches
+//! rejected), the estimated mosaic 4.44 px validated (raw 5.67 px; 29 of 1074 rejected).
 
 use inspecsub_mosaic as mosaic;
 use mosaic::blend::{BlendConfig, FileImages};
@@ -541,7 +546,8 @@ fn run() -> Result<(), String> {
                     let _ = std::fs::write(&js, text);
                 }
                 println!(
-                    "{name:<20} residual RMS {:.2} px ({:.2} mm), median {:.2}, p95 {:.2}; {} of {} patches; \
+                    "{name:<20} residual RMS {:.2} px ({:.2} mm), median {:.2}, p95 {:.2}; {} of {} patches, \
+                 {} rejected by the median test (raw RMS {:.2} px, p95 {:.2}); \
                  scale {:+.4}, rotation {:+.3}°, offset N {:+.4} E {:+.4} m",
                     r.residual_rms_px,
                     r.residual_rms_px * r.mosaic_pixel_m * 1e3,
@@ -549,6 +555,9 @@ fn run() -> Result<(), String> {
                     r.residual_p95_px,
                     r.patches_used,
                     r.patches_tried,
+                    r.patches_rejected,
+                    r.residual_rms_raw_px,
+                    r.residual_p95_raw_px,
                     r.scale_error,
                     r.rotation_deg,
                     r.offset_north_east_m[0],

@@ -1,13 +1,14 @@
 //! The issue's "Mosaic geometry" measure on a dive folder:
 //!
 //! `cargo bench -p inspecsub-mosaic --bench geometry_truth -- DIVE [--mosaic FILE.tif] [--patch PX] [--step PX]
-//! [--search M] [--json FILE]`
+//! [--search M] [--median-threshold R] [--median-epsilon PX] [--median-passes N] [--json FILE]`
 //!
 //! Reads `DIVE/mosaic.tif` (or `--mosaic`), the truth orthophoto `DIVE/truth/orthophoto_utm.tif` (both GeoTIFFs in the
 //! same UTM zone) and `DIVE/nav.csv` (`std_x`, `std_y`: the navigation's σ north/east over the span of the
 //! mosaic's images, from `DIVE/mosaic.json`), runs [`mosaic::truth_check::truth_check`] and prints the
-//! residual displacement RMS after the best similarity (mosaic pixels) and the absolute offset against the
-//! navigation's σ, with the wall and process CPU time of the measurement.
+//! residual displacement RMS after the best similarity (mosaic pixels) of the patches that pass the
+//! normalised median test, the same over all the measured patches (raw) and the rejected count, and the
+//! absolute offset against the navigation's σ, with the wall and process CPU time of the measurement.
 
 use inspecsub_mosaic as mosaic;
 use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
@@ -70,6 +71,21 @@ fn run() -> Result<(), String> {
             "--patch" => cfg.patch_px = val("--patch")?.parse().map_err(|e| format!("--patch: {e}"))?,
             "--step" => cfg.step_px = val("--step")?.parse().map_err(|e| format!("--step: {e}"))?,
             "--search" => cfg.search_m = val("--search")?.parse().map_err(|e| format!("--search: {e}"))?,
+            "--median-threshold" => {
+                cfg.median_threshold = val("--median-threshold")?
+                    .parse()
+                    .map_err(|e| format!("--median-threshold: {e}"))?
+            }
+            "--median-epsilon" => {
+                cfg.median_epsilon_px = val("--median-epsilon")?
+                    .parse()
+                    .map_err(|e| format!("--median-epsilon: {e}"))?
+            }
+            "--median-passes" => {
+                cfg.median_passes = val("--median-passes")?
+                    .parse()
+                    .map_err(|e| format!("--median-passes: {e}"))?
+            }
             "--mosaic" => mosaic_tif = Some(PathBuf::from(val("--mosaic")?)),
             "--json" => json_out = Some(PathBuf::from(val("--json")?)),
             s if s.starts_with('-') => return Err(format!("unknown option {s}")),
@@ -77,7 +93,8 @@ fn run() -> Result<(), String> {
         }
     }
     let dive = dive.ok_or(
-        "usage: geometry_truth DIVE [--mosaic FILE.tif] [--patch PX] [--step PX] [--search M] [--json FILE]",
+        "usage: geometry_truth DIVE [--mosaic FILE.tif] [--patch PX] [--step PX] [--search M] \
+         [--median-threshold R] [--median-epsilon PX] [--median-passes N] [--json FILE]",
     )?;
     let (w0, c0) = (Instant::now(), cpu_s());
     let mosaic_tif = mosaic_tif.unwrap_or_else(|| dive.join("mosaic.tif"));
@@ -100,8 +117,16 @@ fn run() -> Result<(), String> {
         t.pixel_size_m * 1e3
     );
     println!(
-        "patches: {} used of {} covered ({} px, step {} px)",
-        r.patches_used, r.patches_tried, cfg.patch_px, cfg.step_px
+        "patches: {} used of {} covered ({} px, step {} px); normalised median test: {} rejected, {} untested \
+         (threshold {}, ε {} px)",
+        r.patches_used,
+        r.patches_tried,
+        cfg.patch_px,
+        cfg.step_px,
+        r.patches_rejected,
+        r.patches_untested,
+        cfg.median_threshold,
+        cfg.median_epsilon_px
     );
     if r.patches_used * 5 < r.patches_tried {
         println!(
@@ -111,12 +136,18 @@ fn run() -> Result<(), String> {
         );
     }
     println!(
-        "residual after the best similarity: RMS {:.2} px ({:.2} mm), median {:.2} px, p95 {:.2} px, max {:.2} px",
+        "residual after the best similarity, {} validated patches: RMS {:.2} px ({:.2} mm), median {:.2} px, \
+         p95 {:.2} px, max {:.2} px",
+        r.patches_used - r.patches_rejected,
         r.residual_rms_px,
         r.residual_rms_px * r.mosaic_pixel_m * 1e3,
         r.residual_median_px,
         r.residual_p95_px,
         r.residual_max_px
+    );
+    println!(
+        "  all {} measured patches (raw, same similarity): RMS {:.2} px, p95 {:.2} px, max {:.2} px",
+        r.patches_used, r.residual_rms_raw_px, r.residual_p95_raw_px, r.residual_max_raw_px
     );
     println!(
         "similarity: scale error {:+.4}, rotation {:+.3}°",

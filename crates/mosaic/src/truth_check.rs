@@ -12,6 +12,21 @@
 //! correlation peak is high, inside the searched window and clearly above any other local peak: a wrong
 //! match would otherwise read as geometric error.
 //!
+//! Validation: the false matches that pass the peak tests anyway (about 1% of the patches on the demo dive: a
+//! rock flank's shading, absent from the albedo truth, slides a patch tens of pixels along the rock's rim)
+//! would rule an RMS. Before the similarity is fitted, the displacement field (less a global similarity
+//! fitted to the matches that agree with the coarse search) goes through the normalised median test of
+//! particle-image velocimetry ([`median_test`], Westerweel & Scarano 2005): a patch that disagrees with its
+//! grid neighbours' median by more than `median_threshold` times their own spread (+ `median_epsilon_px`) is
+//! rejected; an error shared by a region of patches, as a misplaced image's is, survives (but for the
+//! region's corners). The similarity and `residual_rms_px`, `residual_median_px`, `residual_p95_px`,
+//! `residual_max_px` and the offset use the validated patches only; `residual_rms_raw_px` (and `_p95_raw_`,
+//! `_max_raw_`) are the same residuals over all the measured patches, after the same similarity, and
+//! `patches_rejected` says how many were left out, so nothing is hidden. On the demo dive (180 images, 0.7
+//! mm/px) the mosaic built from the true cameras onto the true relief reads 0.11 px RMS validated, 4.08 px
+//! raw (13 of 1333 patches rejected); the estimated mosaic 4.44 px validated, 5.67 raw (29 of 1074 rejected;
+//! 4.78 px with a threshold of 3).
+//!
 //! Limits: the simulator's truth is *albedo*, the mosaic shows albedo under the vehicle's lamps and the
 //! relief's shading (ripples, rock faces), so only patches whose texture is albedo (stains, shells, rock
 //! outlines) pass the peak tests — about half the covered patches on the Mequinenza demo, a seventh on the
@@ -198,6 +213,24 @@ pub struct TruthCheckConfig {
     pub min_margin: f64,
     /// Lowest standard deviation of a mosaic patch, grey levels (texture).
     pub min_std: f64,
+    /// Normalised median test (see [`median_test`]): a patch is rejected when its normalised residual
+    /// exceeds this (Westerweel & Scarano 2005 use 2).
+    pub median_threshold: f64,
+    /// The test's ε, mosaic pixels: the variation from patch to patch that never counts as disagreement
+    /// (a patch is rejected only beyond `median_threshold · (r_m + ε)`, at least 1 px by default).
+    /// Westerweel & Scarano (2005) take 0.1 px, the noise of a PIV correlation peak; a mosaic's genuine
+    /// field varies more between patches 96 px apart (the relief's parallax, a distortion's curvature,
+    /// one-sided neighbourhoods at the coverage's edge): with 0.1 px, the test rejected 8 of 182 patches
+    /// of a known smooth 2.5 px distortion, at its extremes (`tests/truth_check.rs`), and 36 of 1333
+    /// patches of the demo dive's true-pose ortho-mosaic where about 12 are false; 0.5 px rejects none of
+    /// the first and 13 of the second.
+    pub median_epsilon_px: f64,
+    /// Fewest measured neighbours a patch is tested against: its 8 grid neighbours when that many are
+    /// measured, else its 24 in the 5 × 5 block; a patch with fewer still is not tested and kept.
+    pub median_min_neighbours: usize,
+    /// Most passes of the test (1: the paper's single pass; each further pass re-tests the kept patches
+    /// against their kept neighbours only; passes stop early when one rejects nothing).
+    pub median_passes: usize,
 }
 
 impl Default for TruthCheckConfig {
@@ -210,6 +243,10 @@ impl Default for TruthCheckConfig {
             min_ncc: 0.6,
             min_margin: 0.1,
             min_std: 4.0,
+            median_threshold: 2.0,
+            median_epsilon_px: 0.5,
+            median_min_neighbours: 3,
+            median_passes: 2,
         }
     }
 }
@@ -226,6 +263,13 @@ pub struct PatchDisplacement {
     pub residual_px: [f64; 2],
     /// Correlation at the peak.
     pub ncc: f64,
+    /// The normalised median test's residual ([`median_test`]); `None` when the patch had too few measured
+    /// neighbours to be tested.
+    #[serde(default)]
+    pub median_residual: Option<f64>,
+    /// Rejected by the normalised median test: left out of the similarity and of the validated figures.
+    #[serde(default)]
+    pub rejected: bool,
 }
 
 /// The result.
@@ -235,19 +279,38 @@ pub struct TruthCheck {
     pub mosaic_pixel_m: f64,
     /// Patches tried (fully covered by both rasters).
     pub patches_tried: usize,
-    /// Patches measured (textured, clear peak).
+    /// Patches measured (textured, clear peak), validated or not.
     pub patches_used: usize,
-    /// The measured patches.
+    /// Of `patches_used`, those rejected by the normalised median test ([`median_test`]): left out of the
+    /// similarity and of every figure below but the `_raw` ones. The validated patches are
+    /// `patches_used − patches_rejected`.
+    #[serde(default)]
+    pub patches_rejected: usize,
+    /// Of the validated patches, those with too few measured neighbours to be tested (kept).
+    #[serde(default)]
+    pub patches_untested: usize,
+    /// The measured patches, rejected ones included (flagged).
     pub patches: Vec<PatchDisplacement>,
-    /// RMS of the residual displacement after the best similarity, mosaic pixels (the issue's measure).
+    /// RMS of the residual displacement of the validated patches after the best similarity fitted to them,
+    /// mosaic pixels (the issue's measure).
     pub residual_rms_px: f64,
-    /// Median residual length, mosaic pixels.
+    /// Median residual length of the validated patches, mosaic pixels.
     pub residual_median_px: f64,
-    /// 95th percentile of the residual length, mosaic pixels.
+    /// 95th percentile of the residual length of the validated patches, mosaic pixels.
     pub residual_p95_px: f64,
-    /// Largest residual length, mosaic pixels.
+    /// Largest residual length of the validated patches, mosaic pixels.
     pub residual_max_px: f64,
-    /// The mosaic's position minus the truth's, (north, east), m, at the patches' centroid.
+    /// RMS of the residual displacement of all the measured patches, rejected ones included, after the same
+    /// similarity (fitted to the validated ones), mosaic pixels: the figure without the median test.
+    #[serde(default)]
+    pub residual_rms_raw_px: f64,
+    /// 95th percentile of the residual length of all the measured patches, mosaic pixels.
+    #[serde(default)]
+    pub residual_p95_raw_px: f64,
+    /// Largest residual length of all the measured patches, mosaic pixels.
+    #[serde(default)]
+    pub residual_max_raw_px: f64,
+    /// The mosaic's position minus the truth's, (north, east), m, at the validated patches' centroid.
     pub offset_north_east_m: [f64; 2],
     /// The similarity's scale minus 1 (mosaic too small when positive: truth = scale · mosaic).
     pub scale_error: f64,
@@ -364,6 +427,9 @@ struct Peak {
     margin: f64,
     std: f64,
 }
+
+/// A fine patch's peak, its centre (level-0 pixels) and its (column, row) on the patch grid.
+type Found = (Peak, [f64; 2], [i64; 2]);
 
 /// Exhaustive NCC search of the `n × n` mosaic patch centred at `c` (level pixels) over integer shifts
 /// `pred ± radius` in the truth; subpixel by a parabola per axis. `None` when the patch is not fully
@@ -564,6 +630,117 @@ fn consensus_similarity(matches: &[([f64; 2], [f64; 2])], tol: f64) -> [f64; 4] 
     }
 }
 
+/// The median of `v` (the mean of the two middle values when their number is even); `v` is reordered.
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The outcome of [`median_test`], one entry per vector.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MedianTest {
+    /// The normalised residual of the vector's last test (the one that rejected it, for a rejected
+    /// vector); `None` when it had too few measured neighbours to be tested.
+    pub residual: Vec<Option<f64>>,
+    /// Rejected as an outlier.
+    pub rejected: Vec<bool>,
+    /// Passes run (the last one rejected nothing).
+    pub passes: usize,
+}
+
+/// The normalised median test of a displacement field (Westerweel & Scarano 2005, "Universal outlier
+/// detection for PIV data", Exp. Fluids 39:1096): `cells[k]` is vector `k`'s (column, row) on the patch
+/// grid, `d[k]` its displacement, px.
+///
+/// A vector's neighbours are the measured vectors among its 8 grid neighbours, or among the 24 of its
+/// 5 × 5 block when fewer than `cfg.median_min_neighbours` of the 8 are measured; with fewer still it is not
+/// tested, and kept. With `m` the neighbours' component-wise median and `r_m` the median of their distances
+/// `|d_i − m|`, its normalised residual is `|d − m| / (r_m + ε)` (`ε` = `cfg.median_epsilon_px`), and it is
+/// rejected above `cfg.median_threshold`. Lengths are Euclidean (the paper writes the test per component;
+/// the length form does not depend on the axes). The test is repeated, up to `cfg.median_passes` passes in
+/// all, on the vectors still kept, each against its kept neighbours only, until a pass rejects nothing:
+/// two or three neighbouring false matches that slid the same way along one rock rim are each other's
+/// majority in the first pass, not once their rejected neighbours are gone (the true-pose ortho-mosaic of
+/// the demo dive: one pass leaves a 39 px match, two leave none over 1.6 px). More passes peel regions of
+/// genuine but steeply varying error (the estimated mosaic's worst region loses patches at each pass),
+/// hence the default of 2.
+///
+/// A false match differs from its neighbours and is rejected; an error shared by a region of patches (a
+/// misplaced image covers some 6 × 8 of them) is its own neighbours' median and survives, but for the
+/// region's corners, whose 8 neighbours are mostly outside it (and any region of fewer than about 3 × 3
+/// patches). A smooth field's gradient widens `r_m`: remove the global similarity from `d` first.
+pub fn median_test(cells: &[[i64; 2]], d: &[[f64; 2]], cfg: &TruthCheckConfig) -> MedianTest {
+    let at: std::collections::HashMap<[i64; 2], usize> =
+        cells.iter().enumerate().map(|(k, &c)| (c, k)).collect();
+    let min_n = cfg.median_min_neighbours.max(1);
+    let mut residual = vec![None; cells.len()];
+    let mut rejected = vec![false; cells.len()];
+    let mut passes = 0;
+    loop {
+        passes += 1;
+        let kept_neighbours = |c: [i64; 2], reach: i64| -> Vec<usize> {
+            let mut out = Vec::new();
+            for dy in -reach..=reach {
+                for dx in -reach..=reach {
+                    if (dx, dy) != (0, 0)
+                        && let Some(&k) = at.get(&[c[0] + dx, c[1] + dy])
+                        && !rejected[k]
+                    {
+                        out.push(k);
+                    }
+                }
+            }
+            out
+        };
+        let tested: Vec<(usize, Option<f64>)> = (0..cells.len())
+            .filter(|&k| !rejected[k])
+            .map(|k| {
+                let mut nb = kept_neighbours(cells[k], 1);
+                if nb.len() < min_n {
+                    nb = kept_neighbours(cells[k], 2);
+                }
+                if nb.len() < min_n {
+                    return (k, None);
+                }
+                let mut xs: Vec<f64> = nb.iter().map(|&i| d[i][0]).collect();
+                let mut ys: Vec<f64> = nb.iter().map(|&i| d[i][1]).collect();
+                let m = [median(&mut xs), median(&mut ys)];
+                let mut rs: Vec<f64> = nb
+                    .iter()
+                    .map(|&i| (d[i][0] - m[0]).hypot(d[i][1] - m[1]))
+                    .collect();
+                let rm = median(&mut rs);
+                (
+                    k,
+                    Some((d[k][0] - m[0]).hypot(d[k][1] - m[1]) / (rm + cfg.median_epsilon_px)),
+                )
+            })
+            .collect();
+        let mut any = false;
+        for (k, r) in tested {
+            residual[k] = r;
+            // A NaN residual (a NaN displacement) is rejected too.
+            if r.is_some_and(|r| r > cfg.median_threshold || r.is_nan()) {
+                rejected[k] = true;
+                any = true;
+            }
+        }
+        if !any || passes >= cfg.median_passes {
+            break;
+        }
+    }
+    MedianTest {
+        residual,
+        rejected,
+        passes,
+    }
+}
+
 /// Resamples `truth` onto `mosaic`'s grid (bilinear, after a box prefilter when the truth is much finer),
 /// through both georeferences.
 pub fn resample_onto(truth: &GeoRaster, mosaic: &GeoRaster) -> (Vec<f32>, Vec<bool>) {
@@ -600,6 +777,12 @@ pub fn truth_check(
         return Err(MosaicError::BadInput(format!(
             "truth check: patch_px {} (≥ 8) and step_px {} (> 0)",
             cfg.patch_px, cfg.step_px
+        )));
+    }
+    if !(cfg.median_threshold > 0.0 && cfg.median_epsilon_px > 0.0) {
+        return Err(MosaicError::BadInput(format!(
+            "truth check: median_threshold {} and median_epsilon_px {} must be positive",
+            cfg.median_threshold, cfg.median_epsilon_px
         )));
     }
     let (tv, tok) = resample_onto(truth, mosaic);
@@ -693,20 +876,29 @@ pub fn truth_check(
 
     // Fine: every patch of the level-0 grid, seeded by its nearest coarse patch, refined level by level.
     let mut centres = Vec::new();
+    let mut cells = Vec::new();
     let half = cfg.patch_px as f64 / 2.0;
     let mut y = half;
-    while y + half <= mosaic.height as f64 {
+    for row in 0i64.. {
+        if y + half > mosaic.height as f64 {
+            break;
+        }
         let mut x = half;
-        while x + half <= mosaic.width as f64 {
+        for col in 0i64.. {
+            if x + half > mosaic.width as f64 {
+                break;
+            }
             centres.push([x, y]);
+            cells.push([col, row]);
             x += cfg.step_px as f64;
         }
         y += cfg.step_px as f64;
     }
     let near_r2 = (cn as f64 * f_top).powi(2);
-    let results: Vec<Option<(Peak, [f64; 2])>> = centres
+    let results: Vec<Option<Found>> = centres
         .par_iter()
-        .map(|&c| {
+        .zip(&cells)
+        .map(|(&c, &cell)| {
             let s = apply_similarity(&sim, c);
             let mut pred = [s[0] - c[0], s[1] - c[1]];
             let mut bestd2 = near_r2;
@@ -726,7 +918,8 @@ pub fn truth_check(
                 }
             }
             let p = search(&levels[0], c, cfg.patch_px, pred, 3)?;
-            (p.ncc >= cfg.min_ncc && p.margin >= cfg.min_margin && p.std >= cfg.min_std).then_some((p, c))
+            (p.ncc >= cfg.min_ncc && p.margin >= cfg.min_margin && p.std >= cfg.min_std)
+                .then_some((p, c, cell))
         })
         .collect();
     let patches_tried = centres
@@ -739,49 +932,111 @@ pub fn truth_check(
             })
         })
         .count();
-    let found: Vec<(Peak, [f64; 2])> = results.into_iter().flatten().collect();
+    let found: Vec<Found> = results.into_iter().flatten().collect();
     if found.len() < 3 {
         return Err(MosaicError::BadInput(format!(
             "truth check: only {} textured patches with a clear correlation peak",
             found.len()
         )));
     }
-    let p: Vec<[f64; 2]> = found.iter().map(|(_, c)| *c).collect();
+    // Validation before the fit: the normalised median test on the field less a global similarity, so that
+    // what is left varies little from patch to patch. The coarse consensus similarity is robust to false
+    // matches but only as fine as the coarse level (its scale off by 0.3% on the demo dive: 0.25 px of
+    // gradient per patch); refitted to the fine patches that agree with it as the coarse seeds do.
     let q: Vec<[f64; 2]> = found
         .iter()
-        .map(|(pk, c)| [c[0] + pk.d[0], c[1] + pk.d[1]])
+        .map(|(pk, c, _)| [c[0] + pk.d[0], c[1] + pk.d[1]])
         .collect();
-    let [a, b, tx, ty] = fit_similarity(&p, &q);
+    let agree: Vec<usize> = (0..found.len())
+        .filter(|&k| {
+            let s = apply_similarity(&sim, found[k].1);
+            (q[k][0] - s[0]).hypot(q[k][1] - s[1]) <= tol
+        })
+        .collect();
+    let detrend = if agree.len() >= 3 {
+        let pa: Vec<[f64; 2]> = agree.iter().map(|&k| found[k].1).collect();
+        let qa: Vec<[f64; 2]> = agree.iter().map(|&k| q[k]).collect();
+        fit_similarity(&pa, &qa)
+    } else {
+        sim
+    };
+    let field: Vec<[f64; 2]> = found
+        .iter()
+        .zip(&q)
+        .map(|((_, c, _), qq)| {
+            let s = apply_similarity(&detrend, *c);
+            [qq[0] - s[0], qq[1] - s[1]]
+        })
+        .collect();
+    let found_cells: Vec<[i64; 2]> = found.iter().map(|f| f.2).collect();
+    let MedianTest {
+        residual: tests,
+        rejected,
+        passes,
+    } = median_test(&found_cells, &field, cfg);
+    let kept: Vec<usize> = (0..found.len()).filter(|&k| !rejected[k]).collect();
+    if std::env::var_os("TRUTH_CHECK_DEBUG").is_some() {
+        eprintln!(
+            "median test: {} of {} rejected in {passes} passes",
+            found.len() - kept.len(),
+            found.len()
+        );
+    }
+    if kept.len() < 3 {
+        return Err(MosaicError::BadInput(format!(
+            "truth check: only {} of {} measured patches pass the normalised median test",
+            kept.len(),
+            found.len()
+        )));
+    }
+    let p_kept: Vec<[f64; 2]> = kept.iter().map(|&k| found[k].1).collect();
+    let q_kept: Vec<[f64; 2]> = kept.iter().map(|&k| q[k]).collect();
+    let [a, b, tx, ty] = fit_similarity(&p_kept, &q_kept);
     let mut patches = Vec::with_capacity(found.len());
-    let mut lens = Vec::with_capacity(found.len());
-    let mut s2 = 0.0;
-    for ((pk, c), qq) in found.iter().zip(&q) {
+    for (k, ((pk, c, _), qq)) in found.iter().zip(&q).enumerate() {
         let s = [a * c[0] - b * c[1] + tx, b * c[0] + a * c[1] + ty];
-        let r = [qq[0] - s[0], qq[1] - s[1]];
-        s2 += r[0] * r[0] + r[1] * r[1];
-        lens.push(r[0].hypot(r[1]));
         patches.push(PatchDisplacement {
             at_px: *c,
             d_px: pk.d,
-            residual_px: r,
+            residual_px: [qq[0] - s[0], qq[1] - s[1]],
             ncc: pk.ncc,
+            median_residual: tests[k],
+            rejected: rejected[k],
         });
     }
-    lens.sort_by(f64::total_cmp);
-    let pct = |f: f64| lens[((lens.len() - 1) as f64 * f).round() as usize];
-    let n = found.len() as f64;
-    let mean_d = found
-        .iter()
-        .fold([0.0, 0.0], |s, (pk, _)| [s[0] + pk.d[0] / n, s[1] + pk.d[1] / n]);
+    // (RMS, median, p95, max) of the residual lengths of the patches `keep` selects.
+    let stats = |keep: &dyn Fn(&PatchDisplacement) -> bool| {
+        let mut lens: Vec<f64> = patches
+            .iter()
+            .filter(|p| keep(p))
+            .map(|p| p.residual_px[0].hypot(p.residual_px[1]))
+            .collect();
+        lens.sort_by(f64::total_cmp);
+        let pct = |f: f64| lens[((lens.len() - 1) as f64 * f).round() as usize];
+        let rms = (lens.iter().map(|l| l * l).sum::<f64>() / lens.len() as f64).sqrt();
+        [rms, pct(0.5), pct(0.95), lens[lens.len() - 1]]
+    };
+    let [rms, med, p95, max] = stats(&|p| !p.rejected);
+    let [rms_raw, _, p95_raw, max_raw] = stats(&|_| true);
+    let n = kept.len() as f64;
+    let mean_d = kept.iter().fold([0.0, 0.0], |s, &k| {
+        [s[0] + found[k].0.d[0] / n, s[1] + found[k].0.d[1] / n]
+    });
+    let patches_rejected = found.len() - kept.len();
     Ok(TruthCheck {
         mosaic_pixel_m: px_m,
         patches_tried,
         patches_used: found.len(),
+        patches_rejected,
+        patches_untested: tests.iter().filter(|t| t.is_none()).count(),
         patches,
-        residual_rms_px: (s2 / n).sqrt(),
-        residual_median_px: pct(0.5),
-        residual_p95_px: pct(0.95),
-        residual_max_px: lens[lens.len() - 1],
+        residual_rms_px: rms,
+        residual_median_px: med,
+        residual_p95_px: p95,
+        residual_max_px: max,
+        residual_rms_raw_px: rms_raw,
+        residual_p95_raw_px: p95_raw,
+        residual_max_raw_px: max_raw,
         // The mosaic shows at x what truly lies at x + d: the mosaic is displaced by −d (rows run south).
         offset_north_east_m: [mean_d[1] * px_m, -mean_d[0] * px_m],
         scale_error: a.hypot(b) - 1.0,

@@ -102,6 +102,11 @@ fn a_mosaic_warped_from_the_truth_gives_back_the_known_distortion_and_offset() {
         ..TruthCheckConfig::default()
     };
     let r = truth_check(&mosaic, &truth, &cfg).unwrap();
+    // A smooth distortion is geometry, not false matches: the median test leaves every patch in (with the
+    // PIV ε of 0.1 px it rejected 8 of these, at the field's extremes).
+    assert_eq!(r.patches_rejected, 0, "{} rejected", r.patches_rejected);
+    assert!(r.patches.iter().all(|p| !p.rejected));
+    assert!((r.residual_rms_raw_px - r.residual_rms_px).abs() < 1e-12);
     assert!(
         r.patches_used as f64 >= 0.9 * r.patches_tried as f64,
         "{} of {}",
@@ -258,4 +263,310 @@ fn a_geotiff_written_by_the_mosaic_reads_back_with_its_georeference_and_coverage
     let err = read_geotiff(&dir.join("none.tif")).unwrap_err().to_string();
     assert!(err.contains("none.tif"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// What is left of `q ≈ s(p)` after its own least-squares similarity `s`, per point.
+fn similarity_residuals(p: &[[f64; 2]], q: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let n = p.len() as f64;
+    let mp = p.iter().fold([0.0; 2], |s, v| [s[0] + v[0] / n, s[1] + v[1] / n]);
+    let mq = q.iter().fold([0.0; 2], |s, v| [s[0] + v[0] / n, s[1] + v[1] / n]);
+    let (mut sa, mut sb, mut den) = (0.0, 0.0, 0.0);
+    for (a, b) in p.iter().zip(q) {
+        let (x, y, u, v) = (a[0] - mp[0], a[1] - mp[1], b[0] - mq[0], b[1] - mq[1]);
+        sa += x * u + y * v;
+        sb += x * v - y * u;
+        den += x * x + y * y;
+    }
+    let (a, b) = (sa / den, sb / den);
+    p.iter()
+        .zip(q)
+        .map(|(v, w)| {
+            let (x, y) = (v[0] - mp[0], v[1] - mp[1]);
+            [w[0] - mq[0] - (a * x - b * y), w[1] - mq[1] - (b * x + a * y)]
+        })
+        .collect()
+}
+
+/// Grid cells `count` isolated ones: at least `gap` cells apart from each other, off the grid's outer ring,
+/// and outside `avoid` (column range, row range) grown by one cell.
+fn isolated_cells(
+    cols: i64,
+    rows: i64,
+    count: usize,
+    gap: i64,
+    avoid: ([i64; 2], [i64; 2]),
+    seed: u64,
+) -> Vec<[i64; 2]> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut out: Vec<[i64; 2]> = Vec::new();
+    while out.len() < count {
+        let c = [rng.random_range(1..cols - 1), rng.random_range(1..rows - 1)];
+        let near_block =
+            c[0] >= avoid.0[0] - 1 && c[0] <= avoid.0[1] && c[1] >= avoid.1[0] - 1 && c[1] <= avoid.1[1];
+        if !near_block
+            && out
+                .iter()
+                .all(|o| (o[0] - c[0]).abs().max((o[1] - c[1]).abs()) >= gap)
+        {
+            out.push(c);
+        }
+    }
+    out
+}
+
+#[test]
+fn the_median_test_rejects_isolated_wild_vectors_and_keeps_a_coherent_block() {
+    use inspecsub_mosaic::truth_check::median_test;
+    // A 30 × 40 patch grid (96 px apart) with a tenth of the patches unmeasured; the field: a similarity
+    // (scale +0.3%, 0.1°, a translation), 0.1 px of noise, a misplaced image (+3, −2 px over 6 × 8 patches),
+    // and 2% isolated wild vectors (3 to 50 px off).
+    let (cols, rows) = (30i64, 40i64);
+    let block = ([10i64, 16i64], [12i64, 20i64]);
+    let in_block =
+        |c: [i64; 2]| (block.0[0]..block.0[1]).contains(&c[0]) && (block.1[0]..block.1[1]).contains(&c[1]);
+    let wild = isolated_cells(cols, rows, 24, 3, block, 11);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (a, b) = (
+        1.003 * 0.1f64.to_radians().cos() - 1.0,
+        1.003 * 0.1f64.to_radians().sin(),
+    );
+    let (mut cells, mut d, mut kinds) = (Vec::new(), Vec::new(), Vec::new());
+    for row in 0..rows {
+        for col in 0..cols {
+            let c = [col, row];
+            let is_wild = wild.contains(&c);
+            if !is_wild && !in_block(c) && rng.random_range(0.0..1.0) < 0.1 {
+                continue;
+            }
+            let (x, y) = (48.0 + 96.0 * col as f64, 48.0 + 96.0 * row as f64);
+            let mut v = [
+                a * x - b * y + 40.0 + rng.random_range(-0.17..0.17),
+                b * x + a * y - 25.0 + rng.random_range(-0.17..0.17),
+            ];
+            if in_block(c) {
+                v = [v[0] + 3.0, v[1] - 2.0];
+            }
+            if is_wild {
+                let (len, ang) = (
+                    rng.random_range(3.0..50.0),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                );
+                v = [v[0] + len * ang.cos(), v[1] + len * ang.sin()];
+            }
+            cells.push(c);
+            d.push(v);
+            kinds.push((is_wild, in_block(c)));
+        }
+    }
+    let cfg = TruthCheckConfig::default();
+    let t = median_test(&cells, &d, &cfg);
+    assert_eq!(t.rejected.len(), cells.len());
+    for (k, &(is_wild, _)) in kinds.iter().enumerate() {
+        if is_wild {
+            assert!(
+                t.rejected[k],
+                "wild vector at {:?} kept: residual {:?}",
+                cells[k], t.residual[k]
+            );
+        }
+    }
+    let block_kept = (0..cells.len()).filter(|&k| kinds[k].1 && !t.rejected[k]).count();
+    // All of the block but, at most, its four corners (whose neighbours are mostly outside it).
+    assert!(block_kept >= 48 - 4, "{block_kept} of 48 block patches kept");
+    let others = (0..cells.len()).filter(|&k| !kinds[k].0 && !kinds[k].1);
+    let (n_other, rejected_other) = others.fold((0, 0), |(n, r), k| (n + 1, r + usize::from(t.rejected[k])));
+    assert!(
+        rejected_other * 100 <= n_other,
+        "{rejected_other} of {n_other} good vectors rejected"
+    );
+    // The test can see: with no margin at all it rejects most of the field.
+    let strict = TruthCheckConfig {
+        median_threshold: 1e-3,
+        median_epsilon_px: 1e-3,
+        ..TruthCheckConfig::default()
+    };
+    let s = median_test(&cells, &d, &strict);
+    assert!(s.rejected.iter().filter(|&&r| r).count() > cells.len() / 2);
+}
+
+#[test]
+fn false_matches_are_rejected_and_a_misplaced_image_still_shows_in_the_residual() {
+    // Truth: 1 mm/px, 2 m square. Mosaic: 0.7 mm/px, 20 × 20 patches of 96 px, warped from the truth by a
+    // similarity and a mild smooth field, with (a) a misplaced image: 6 × 8 patches showing the truth
+    // 3 px east and 2 px north of where they should, and (b) 8 isolated patches (2%) pasted from 8 to 12 px
+    // away, which the correlation matches there: false matches with a perfect peak.
+    let (tw, th) = (2000usize, 2000usize);
+    let truth = GeoRaster {
+        width: tw,
+        height: th,
+        gray: texture(tw, th, 3),
+        valid: vec![true; tw * th],
+        origin_easting_m: 300_000.0,
+        origin_northing_m: 4_500_002.0,
+        pixel_size_m: 0.001,
+        epsg: Some(32631),
+    };
+    let (mw, mh, px) = (1920usize, 1920usize, 0.0007);
+    let (me0, mn0) = (300_000.33, 4_500_001.67);
+    let centre = [me0 + mw as f64 * px / 2.0, mn0 - mh as f64 * px / 2.0];
+    let warp = Warp {
+        scale: 1.004,
+        rot: 0.3f64.to_radians(),
+        shift: [0.021, -0.017],
+        amp: 0.5 * px,
+        wavelength: 0.9,
+    };
+    let block = ([4i64, 10i64], [6i64, 14i64]);
+    let in_block =
+        |c: [i64; 2]| (block.0[0]..block.0[1]).contains(&c[0]) && (block.1[0]..block.1[1]).contains(&c[1]);
+    let pasted = isolated_cells(20, 20, 8, 3, block, 23);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let paste_offsets: Vec<[f64; 2]> = pasted
+        .iter()
+        .map(|_| {
+            let (len, ang) = (
+                rng.random_range(8.0..12.0),
+                rng.random_range(0.0..std::f64::consts::TAU),
+            );
+            [len * ang.cos(), len * ang.sin()]
+        })
+        .collect();
+    // The extra offset, mosaic px (column, row), of the truth a mosaic pixel shows: what the geometry is
+    // (the block) and what the content is (a pasted patch).
+    let geometry_px = |cell: [i64; 2]| if in_block(cell) { [3.0, -2.0] } else { [0.0, 0.0] };
+    let content_px = |cell: [i64; 2]| {
+        let g = geometry_px(cell);
+        match pasted.iter().position(|&p| p == cell) {
+            Some(k) => [g[0] + paste_offsets[k][0], g[1] + paste_offsets[k][1]],
+            None => g,
+        }
+    };
+    let mut gray = vec![0.0f32; mw * mh];
+    let mut valid = vec![false; mw * mh];
+    for r in 0..mh {
+        for c in 0..mw {
+            let o = content_px([(c / 96) as i64, (r / 96) as i64]);
+            let (e, n) = (
+                me0 + (c as f64 + 0.5 + o[0]) * px,
+                mn0 - (r as f64 + 0.5 + o[1]) * px,
+            );
+            let q = warp.truth_point(centre, e, n);
+            let (tc, tr) = truth.pixel_of(q[0], q[1]);
+            if let Some(g) = truth.sample(tc, tr) {
+                gray[r * mw + c] = g;
+                valid[r * mw + c] = true;
+            }
+        }
+    }
+    let mosaic = GeoRaster {
+        width: mw,
+        height: mh,
+        gray,
+        valid,
+        origin_easting_m: me0,
+        origin_northing_m: mn0,
+        pixel_size_m: px,
+        epsg: Some(32631),
+    };
+    let cfg = TruthCheckConfig {
+        search_m: 0.15,
+        ..TruthCheckConfig::default()
+    };
+    let r = truth_check(&mosaic, &truth, &cfg).unwrap();
+    assert!(
+        r.patches_used >= 340,
+        "{} of {} patches",
+        r.patches_used,
+        r.patches_tried
+    );
+    let cell_of = |p: &[f64; 2]| {
+        [
+            ((p[0] - 48.0) / 96.0).round() as i64,
+            ((p[1] - 48.0) / 96.0).round() as i64,
+        ]
+    };
+    // The true displacement of each measured patch (the geometry, not the pasted content).
+    let true_d: Vec<[f64; 2]> = r
+        .patches
+        .iter()
+        .map(|p| {
+            let g = geometry_px(cell_of(&p.at_px));
+            let (e, n) = mosaic.point_of(p.at_px[0] + g[0], p.at_px[1] + g[1]);
+            let q = warp.truth_point(centre, e, n);
+            let (c, rr) = mosaic.pixel_of(q[0], q[1]);
+            [c - p.at_px[0], rr - p.at_px[1]]
+        })
+        .collect();
+    let (mut wild_seen, mut block_seen, mut block_kept) = (0, 0, 0);
+    for (p, d) in r.patches.iter().zip(&true_d) {
+        let cell = cell_of(&p.at_px);
+        let err = (p.d_px[0] - d[0]).hypot(p.d_px[1] - d[1]);
+        if pasted.contains(&cell) {
+            if err > 4.0 {
+                wild_seen += 1;
+                assert!(
+                    p.rejected,
+                    "false match at {cell:?} ({err:.1} px off) kept: {:?}",
+                    p.median_residual
+                );
+            }
+            continue;
+        }
+        assert!(err < 0.35, "patch {cell:?}: measured {:?}, true {d:?}", p.d_px);
+        if in_block(cell) {
+            block_seen += 1;
+            block_kept += usize::from(!p.rejected);
+        } else {
+            assert!(
+                !p.rejected,
+                "good patch {cell:?} rejected: {:?}",
+                p.median_residual
+            );
+        }
+    }
+    // The pasted patches are measured where they were pasted from (else this test tests nothing).
+    assert!(
+        wild_seen >= 6,
+        "{wild_seen} of 8 pasted patches read as false matches"
+    );
+    assert!(
+        block_seen >= 44 && block_kept + 4 >= block_seen,
+        "{block_kept} of {block_seen} block patches kept"
+    );
+    assert_eq!(
+        r.patches_rejected,
+        r.patches.iter().filter(|p| p.rejected).count()
+    );
+    // The validated figure is the misplaced image's: the true field over the validated patches less its own
+    // best similarity.
+    let kept: Vec<usize> = (0..r.patches.len()).filter(|&k| !r.patches[k].rejected).collect();
+    let pts: Vec<[f64; 2]> = kept.iter().map(|&k| r.patches[k].at_px).collect();
+    let q: Vec<[f64; 2]> = kept
+        .iter()
+        .map(|&k| {
+            let (at, d) = (r.patches[k].at_px, true_d[k]);
+            [at[0] + d[0], at[1] + d[1]]
+        })
+        .collect();
+    let res = similarity_residuals(&pts, &q);
+    let true_rms = (res.iter().map(|v| v[0] * v[0] + v[1] * v[1]).sum::<f64>() / res.len() as f64).sqrt();
+    assert!(true_rms > 0.9, "the misplaced image leaves {true_rms} px");
+    assert!(
+        (r.residual_rms_px - true_rms).abs() < 0.1,
+        "validated {} px, true {true_rms} px",
+        r.residual_rms_px
+    );
+    // The raw figure keeps the false matches: they rule it.
+    assert!(
+        r.residual_rms_raw_px > r.residual_rms_px + 0.5,
+        "raw {} px, validated {} px",
+        r.residual_rms_raw_px,
+        r.residual_rms_px
+    );
+    assert!(
+        r.residual_max_raw_px > 7.0 && r.residual_max_px < 6.0,
+        "{} {}",
+        r.residual_max_raw_px,
+        r.residual_max_px
+    );
 }

@@ -110,8 +110,16 @@ fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
                 .map(String::from)
                 .to_vec(),
                 rows: vec![vec![
-                    format!("{} of {}", c.patches_used, c.patches_tried),
-                    format!("{:.1} px ({:.1} mm)", c.residual_rms_px, c.residual_rms_px * mm),
+                    format!(
+                        "{} of {} ({} rejected by the median test)",
+                        c.patches_used, c.patches_tried, c.patches_rejected
+                    ),
+                    format!(
+                        "{:.1} px ({:.1} mm); raw {:.1} px",
+                        c.residual_rms_px,
+                        c.residual_rms_px * mm,
+                        c.residual_rms_raw_px
+                    ),
                     format!("{:.1} px", c.residual_median_px),
                     format!("{:.1} px", c.residual_p95_px),
                     format!("{:+.2}%", 100.0 * c.scale_error),
@@ -125,9 +133,12 @@ fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
             d.summary.push((
                 key.into(),
                 format!(
-                    "{:.1} px RMS ({:.1} mm), offset {:.3} m",
+                    "{:.1} px RMS ({:.1} mm; raw {:.1} px, {} of {} patches rejected), offset {:.3} m",
                     c.residual_rms_px,
                     c.residual_rms_px * mm,
+                    c.residual_rms_raw_px,
+                    c.patches_rejected,
+                    c.patches_used,
                     c.offset_north_east_m[0].hypot(c.offset_north_east_m[1])
                 ),
             ));
