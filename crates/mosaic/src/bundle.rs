@@ -27,8 +27,10 @@
 //!    reprojection error in pixels under a Huber loss, and priors: the navigation's position (weak,
 //!    absolute), its depth (the pressure sensor: tight), its heading, roll and pitch about level (or the
 //!    navigation's, when it has them), consecutive displacements held to the navigation's relative error,
-//!    and each camera's echosounder range to the tie point nearest its optical axis (what fixes the
-//!    scale). The points are eliminated (Schur complement) and the reduced camera system, sparse by the
+//!    and each camera's echosounder range to its first return, the nearest bottom inside its beam, found
+//!    on a quadric fitted to the tie points around the beam (what fixes the scale: over boulders the
+//!    nearest tie point, or the range on the axis, reads centimetres long). The points are eliminated
+//!    (Schur complement) and the reduced camera system, sparse by the
 //!    covisibility graph, is solved by faer's sparse Cholesky: the cost of a step grows with the number of
 //!    images and observations, not its square. Observations off by more than
 //!    [`BundleConfig::outlier_px`] are dropped and the adjustment run again.
@@ -109,10 +111,14 @@ pub struct BundleConfig {
     pub odometry_sigma_rel: f64,
     /// Consecutive displacement: smallest standard deviation, m.
     pub odometry_sigma_min_m: f64,
-    /// Standard deviation of an echosounder range against the tie point nearest the optical axis, m.
+    /// Standard deviation of an echosounder range against its first return among the tie points, m.
     pub sigma_altitude_m: f64,
-    /// That tie point must lie within this distance of the principal point, pixels.
-    pub altitude_point_radius_px: f64,
+    /// The echosounder's full beam width, degrees: it reports the nearest bottom inside this cone about
+    /// the vehicle's z axis (the first return), which over relief is shorter than the range on its axis.
+    /// Default 10 (the usual 200 kHz transducers: 6–11°).
+    pub echosounder_beam_deg: f64,
+    /// The echosounder's transducer in {V}, m (default: the vehicle's origin).
+    pub echosounder_offset_m: [f64; 3],
     /// Observations off by more than this after an adjustment are dropped, pixels.
     pub outlier_px: f64,
     /// Adjustments (each followed by the outlier rejection), at most.
@@ -148,7 +154,8 @@ impl Default for BundleConfig {
             odometry_sigma_rel: 0.02,
             odometry_sigma_min_m: 0.004,
             sigma_altitude_m: 0.02,
-            altitude_point_radius_px: 60.0,
+            echosounder_beam_deg: 10.0,
+            echosounder_offset_m: [0.0; 3],
             outlier_px: 3.0,
             rounds: 3,
             max_iterations: 100,
@@ -172,7 +179,9 @@ pub struct BundleCamera {
     pub prior_attitude: [f64; 3],
     /// Their standard deviations, rad.
     pub sigma_attitude: [f64; 3],
-    /// The camera's range to the bottom along its optical axis (echosounder), m; NaN when unknown.
+    /// The echosounder's range less the camera's mounting depth below the transducer
+    /// (`offset_m` z − `echosounder_offset_m` z): the camera's altitude over a level bottom, m; NaN when
+    /// unknown. The adjustment compares the range with the nearest tie point inside the beam.
     pub altitude_m: f64,
 }
 
@@ -485,11 +494,12 @@ struct Obs {
     uv: [f64; 2],
 }
 
-/// The echosounder range of one camera against one point.
+/// The echosounder range of one camera against one point: the point's distance from the transducer.
 #[derive(Debug, Clone, Copy)]
 struct RangeObs {
     cam: u32,
     point: u32,
+    /// The measured slant range from the transducer, m.
     range: f64,
 }
 
@@ -514,6 +524,8 @@ fn triangulate(rays: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Vector3<f64>> {
 struct Problem<'a> {
     inp: &'a BundleInput<'a>,
     offset: Vector3<f64>,
+    /// The echosounder's transducer in the camera frame, m.
+    echo: Vector3<f64>,
     obs: Vec<Obs>,
     ranges: Vec<RangeObs>,
     /// (i, j = i + 1, σ) of each odometry term.
@@ -536,6 +548,15 @@ fn huber(r: f64, k: f64) -> (f64, f64) {
 }
 
 impl Problem<'_> {
+    /// The navigation's displacement from camera i to j (north, east), m.
+    fn odometry_step(&self, i: usize, j: usize) -> [f64; 2] {
+        let (pi, pj) = (
+            &self.inp.cameras[i].prior_position,
+            &self.inp.cameras[j].prior_position,
+        );
+        [pj[0] - pi[0], pj[1] - pi[1]]
+    }
+
     fn prior_residuals(&self, i: usize, q: &Vector6<f64>) -> Vector6<f64> {
         let c = &self.inp.cameras[i];
         let mut r = Vector6::zeros();
@@ -570,18 +591,15 @@ impl Problem<'_> {
             cost += self.prior_residuals(i, qi).norm_squared();
         }
         for &(i, j, sig) in &self.odometry {
-            let (pi, pj) = (
-                &self.inp.cameras[i].prior_position,
-                &self.inp.cameras[j].prior_position,
-            );
+            let d = self.odometry_step(i, j);
             for k in 0..2 {
-                cost += (((q[j][k] - q[i][k]) - (pj[k] - pi[k])) / sig).powi(2);
+                cost += (((q[j][k] - q[i][k]) - d[k]) / sig).powi(2);
             }
         }
         for ro in &self.ranges {
             let (c, r) = &cams[ro.cam as usize];
-            let z = (r.transpose() * (x[ro.point as usize] - c)).z;
-            cost += huber((z - ro.range) / self.cfg.sigma_altitude_m, self.cfg.huber).1;
+            let s = (r.transpose() * (x[ro.point as usize] - c) - self.echo).norm();
+            cost += huber((s - ro.range) / self.cfg.sigma_altitude_m, self.cfg.huber).1;
         }
         cost
     }
@@ -596,7 +614,7 @@ impl Problem<'_> {
         let cfg = self.cfg;
         let mut iterations = 0;
         for round in 0..cfg.rounds.max(1) {
-            self.ranges = range_terms(self);
+            self.ranges = range_terms(self, q, x);
             iterations += self.solve(q, x)?;
             if round + 1 == cfg.rounds.max(1) {
                 break;
@@ -745,13 +763,10 @@ impl Problem<'_> {
         }
         let mut cross: HashMap<(usize, usize), Matrix6<f64>> = HashMap::new();
         for &(i, j, sig) in &self.odometry {
-            let (pi, pj) = (
-                &self.inp.cameras[i].prior_position,
-                &self.inp.cameras[j].prior_position,
-            );
+            let d = self.odometry_step(i, j);
             let w = 1.0 / (sig * sig);
             for k in 0..2 {
-                let r = (q[j][k] - q[i][k]) - (pj[k] - pi[k]);
+                let r = (q[j][k] - q[i][k]) - d[k];
                 u[i][(k, k)] += w;
                 u[j][(k, k)] += w;
                 gc[i][k] -= w * r;
@@ -759,18 +774,20 @@ impl Problem<'_> {
                 cross.entry((j, i)).or_insert_with(Matrix6::zeros)[(k, k)] -= w;
             }
         }
-        // Echosounder ranges: z of the point in the camera frame.
+        // Echosounder ranges: the point's distance from the transducer (fixed in the camera frame).
         let mut ranges = Vec::with_capacity(self.ranges.len());
         for ro in &self.ranges {
             let (ci, (c, r)) = (ro.cam as usize, &cams[ro.cam as usize]);
             let d = x[ro.point as usize] - c;
-            let z = (r.transpose() * d).z;
-            let res = z - ro.range;
+            let u = r.transpose() * d - self.echo;
+            let s = u.norm();
+            let res = s - ro.range;
             let sa = self.cfg.sigma_altitude_m;
             let w = huber(res / sa, self.cfg.huber).0 / (sa * sa);
             let (dc, dr) = &derivs[ci];
-            let jc = Vector6::from_fn(|k, _| (dr[k].transpose() * d - r.transpose() * dc[k]).z);
-            let jx: Vector3<f64> = r.transpose().row(2).transpose();
+            let e = u / s.max(1e-9);
+            let jc = Vector6::from_fn(|k, _| e.dot(&(dr[k].transpose() * d - r.transpose() * dc[k])));
+            let jx: Vector3<f64> = r * e;
             ranges.push((jc, jx, res, w));
         }
         // Accumulate the normal equations (undamped); the damping is the step's.
@@ -1047,6 +1064,8 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         return Err(format!("{} feature sets for {n} cameras", inp.features.len()));
     }
     let offset = Vector3::from(inp.camera.offset_m);
+    // Camera frame → {V} is fixed: the transducer's lever arm from the camera, in the camera frame.
+    let echo = camera_to_vehicle().transpose() * (Vector3::from(cfg.echosounder_offset_m) - offset);
     let q0: Vec<Vector6<f64>> = inp
         .cameras
         .iter()
@@ -1071,6 +1090,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
     let mut prob = Problem {
         inp,
         offset,
+        echo,
         obs: Vec::new(),
         ranges: Vec::new(),
         odometry,
@@ -1172,32 +1192,139 @@ fn compact(x: &[Vector3<f64>], obs: Vec<Obs>) -> (Vec<Vector3<f64>>, Vec<Obs>) {
     (xs, os)
 }
 
-/// For each camera with a sounding, the point it observes nearest its principal point (within the
-/// radius): the echosounder's range is that point's depth along the optical axis.
-fn range_terms(prob: &Problem<'_>) -> Vec<RangeObs> {
-    let (cx, cy) = (prob.inp.k[(0, 2)], prob.inp.k[(1, 2)]);
-    let r2 = prob.cfg.altitude_point_radius_px.powi(2);
-    let mut best: HashMap<u32, (f64, u32)> = HashMap::new();
+/// The bottom under a beam is fitted to the tie points within this many times its half-angle (the test's
+/// bump: 1.15 leaves the modelled first return 0.03–2 mm long; 2 leaves up to 8 mm).
+const FIT_BEAM: f64 = 1.15;
+
+/// For each camera with a sounding, a term for its first return: the nearest bottom inside the
+/// echosounder's beam, at the current poses.
+///
+/// The tie points sample the bottom a few centimetres apart, too sparse for the nearest of them to be the
+/// first return over a boulder's slope (the test's bump reads up to 12 mm long). So the bottom around the
+/// beam is fitted by a quadric (in the camera frame, from the tie points within [`FIT_BEAM`] × its
+/// half-angle: wider, and a quadric no longer follows a boulder's crown), the
+/// first return is found on it by casting the beam's rays, and the term holds the tie point nearest that
+/// return to its range plus their difference on the fitted bottom — the same camera–point structure as an
+/// observation, refreshed each round. Too few points around the beam: the nearest tie point inside it.
+fn range_terms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Vec<RangeObs> {
+    let half = 0.5 * prob.cfg.echosounder_beam_deg.to_radians();
+    let cams: Vec<_> = q.iter().map(|q| camera_of(q, &prob.offset)).collect();
+    // Per camera: its points (transducer-centred camera frame) around the beam.
+    let mut near: HashMap<u32, Vec<(u32, Vector3<f64>)>> = HashMap::new();
     for o in &prob.obs {
-        let d2 = (o.uv[0] - cx).powi(2) + (o.uv[1] - cy).powi(2);
-        if d2 > r2 || !prob.inp.cameras[o.cam as usize].altitude_m.is_finite() {
+        if !prob.inp.cameras[o.cam as usize].altitude_m.is_finite() {
             continue;
         }
-        let e = best.entry(o.cam).or_insert((f64::INFINITY, 0));
-        if d2 < e.0 {
-            *e = (d2, o.point);
+        let (c, r) = &cams[o.cam as usize];
+        // The camera looks along {V} z, the beam's axis.
+        let u = r.transpose() * (x[o.point as usize] - c) - prob.echo;
+        if u.z > 0.0 && u.z >= (FIT_BEAM * half).min(1.4).cos() * u.norm() {
+            near.entry(o.cam).or_default().push((o.point, u));
         }
     }
-    let mut v: Vec<RangeObs> = best
+    let mut v: Vec<RangeObs> = near
         .into_iter()
-        .map(|(cam, (_, point))| RangeObs {
-            cam,
-            point,
-            range: prob.inp.cameras[cam as usize].altitude_m,
+        .filter_map(|(cam, pts)| {
+            let measured = prob.inp.cameras[cam as usize].altitude_m - prob.echo.z;
+            let (point, dist) = first_return(&pts, half)?;
+            Some(RangeObs {
+                cam,
+                point,
+                range: measured + dist,
+            })
         })
         .collect();
     v.sort_unstable_by_key(|r| r.cam);
     v
+}
+
+/// The first return among points around a beam (transducer-centred, the beam along +z): the point to
+/// hold and how much farther it lies than the first return on the bottom fitted to them, m.
+fn first_return(pts: &[(u32, Vector3<f64>)], half: f64) -> Option<(u32, f64)> {
+    let cos_half = half.cos();
+    let inside = pts.iter().filter(|(_, u)| u.z >= cos_half * u.norm());
+    let nearest = inside.min_by(|a, b| a.1.norm().total_cmp(&b.1.norm()))?;
+    let Some(f) = fit_quadric(pts) else {
+        return Some((nearest.0, 0.0));
+    };
+    // The beam's rays (axis and five rings out to its edge) against z = f(x, y).
+    let mut best: Option<Vector3<f64>> = None;
+    for ring in 0..=5 {
+        let a = half * ring as f64 / 5.0;
+        let n = if ring == 0 { 1 } else { 6 * ring };
+        for k in 0..n {
+            let az = std::f64::consts::TAU * k as f64 / n as f64;
+            let d = Vector3::new(a.sin() * az.cos(), a.sin() * az.sin(), a.cos());
+            if let Some(l) = f.ray(&d)
+                && best.is_none_or(|b| l < b.norm())
+            {
+                best = Some(d * l);
+            }
+        }
+    }
+    let Some(hit) = best else {
+        return Some((nearest.0, 0.0));
+    };
+    // The tie point nearest the return on the fitted bottom holds the term.
+    let (p, u) = pts
+        .iter()
+        .min_by(|a, b| (a.1 - hit).norm().total_cmp(&(b.1 - hit).norm()))?;
+    Some((*p, u.norm() - hit.norm()))
+}
+
+/// z = c₀ + c₁x + c₂y + c₃x² + c₄xy + c₅y² fitted to points by least squares, once refitted without those
+/// off by more than three times the RMS.
+struct Quadric([f64; 6]);
+
+fn fit_quadric(pts: &[(u32, Vector3<f64>)]) -> Option<Quadric> {
+    const MIN_POINTS: usize = 12;
+    let row = |u: &Vector3<f64>| Vector6::new(1.0, u.x, u.y, u.x * u.x, u.x * u.y, u.y * u.y);
+    let solve = |use_pt: &dyn Fn(&Vector3<f64>) -> bool| -> Option<Quadric> {
+        let (mut a, mut b, mut n) = (Matrix6::zeros(), Vector6::zeros(), 0);
+        for (_, u) in pts.iter().filter(|(_, u)| use_pt(u)) {
+            let r = row(u);
+            a += r * r.transpose();
+            b += r * u.z;
+            n += 1;
+        }
+        if n < MIN_POINTS {
+            return None;
+        }
+        let c = a.cholesky()?.solve(&b);
+        Some(Quadric([c[0], c[1], c[2], c[3], c[4], c[5]]))
+    };
+    let q = solve(&|_| true)?;
+    let res = |u: &Vector3<f64>| u.z - q.at(u.x, u.y);
+    let rms = (pts.iter().map(|(_, u)| res(u).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+    solve(&|u| res(u).abs() <= 3.0 * rms + 1e-6)
+}
+
+impl Quadric {
+    fn at(&self, x: f64, y: f64) -> f64 {
+        let c = &self.0;
+        c[0] + c[1] * x + c[2] * y + c[3] * x * x + c[4] * x * y + c[5] * y * y
+    }
+
+    /// Distance along the unit ray d (from the origin) to the surface: the smallest positive root of
+    /// λ d_z = f(λ d_x, λ d_y).
+    fn ray(&self, d: &Vector3<f64>) -> Option<f64> {
+        let c = &self.0;
+        let (a2, a1, a0) = (
+            c[3] * d.x * d.x + c[4] * d.x * d.y + c[5] * d.y * d.y,
+            c[1] * d.x + c[2] * d.y - d.z,
+            c[0],
+        );
+        if a2.abs() < 1e-12 {
+            return (a1.abs() > 1e-12).then(|| -a0 / a1).filter(|l| *l > 0.0);
+        }
+        let disc = a1 * a1 - 4.0 * a2 * a0;
+        if disc < 0.0 {
+            return None;
+        }
+        let s = disc.sqrt();
+        let (r1, r2) = ((-a1 - s) / (2.0 * a2), (-a1 + s) / (2.0 * a2));
+        [r1.min(r2), r1.max(r2)].into_iter().find(|l| *l > 0.0)
+    }
 }
 
 #[cfg(test)]
@@ -1269,6 +1396,24 @@ mod tests {
             }
             sets.push(set);
         }
+        // The echosounder at the vehicle's origin: its first return is the nearest bottom inside its 10°
+        // cone, found on a 2 mm grid of the continuous bottom (finer than the 2 cm tie points).
+        let cos_half = 5f64.to_radians().cos();
+        let first_return = |i: usize| {
+            let (t, a) = (Vector3::from(truth[i]), att(i));
+            let axis = vehicle_rotation(a[0], a[1], a[2]) * Vector3::z();
+            let mut best = f64::INFINITY;
+            for gn in -50..=50 {
+                for ge in -50..=50 {
+                    let (n, e) = (t.x + gn as f64 * 0.002, t.y + ge as f64 * 0.002);
+                    let d = Vector3::new(n, e, bottom(n, e)) - t;
+                    if d.dot(&axis) >= cos_half * d.norm() {
+                        best = best.min(d.norm());
+                    }
+                }
+            }
+            best
+        };
         let cams: Vec<BundleCamera> = truth
             .iter()
             .enumerate()
@@ -1280,8 +1425,8 @@ mod tests {
                 sigma_position: [0.05, 0.05, 0.005],
                 prior_attitude: [0.0, 0.0, 0.02],
                 sigma_attitude: [0.03, 0.03, 0.01],
-                // The echosounder: the range to the bottom under the camera.
-                altitude_m: bottom(t[0], t[1]) - t[2] - camera.offset_m[2],
+                // The sounding less the camera's mounting depth below the transducer.
+                altitude_m: first_return(i) - camera.offset_m[2],
             })
             .collect();
         let input = BundleInput {
@@ -1297,14 +1442,31 @@ mod tests {
         };
         let cfg = BundleConfig {
             odometry_sigma_min_m: 0.05,
-            // Exact soundings in this test; over the bump's slopes only a point close to the axis has the
-            // nadir's range.
+            // Exact soundings in this test; the tie points sample the bump 2 cm apart, so their nearest
+            // lies up to a millimetre or so beyond the first return.
             sigma_altitude_m: 0.002,
-            altitude_point_radius_px: 20.0,
             // This scene's cameras tilt by up to 0.6°.
             sigma_tilt_rad: 2f64.to_radians(),
             ..BundleConfig::default()
         };
+        // The first return modelled from the true tie points (a quadric over them) is within 2.5 mm of the
+        // true one on every camera; the nearest tie point inside the beam is up to 23 mm long.
+        for (i, t) in truth.iter().enumerate() {
+            let a = att(i);
+            let cam = CameraPose::from_vehicle(&camera, t[0], t[1], t[2], a[0], a[1], a[2]);
+            let (c, r) = (Vector3::from(cam.centre), cam.r_wc);
+            let echo = camera_to_vehicle().transpose() * (-Vector3::from(camera.offset_m));
+            let half = 0.5 * cfg.echosounder_beam_deg.to_radians();
+            let pts: Vec<(u32, Vector3<f64>)> = (0u32..)
+                .zip(&world)
+                .map(|(k, w)| (k, r.transpose() * (w - c) - echo))
+                .filter(|(_, u)| u.z >= (FIT_BEAM * half).cos() * u.norm())
+                .collect();
+            let (p, beyond) = super::first_return(&pts, half).unwrap();
+            let modelled = pts.iter().find(|q| q.0 == p).unwrap().1.norm() - beyond;
+            let err = modelled - first_return(i);
+            assert!(err.abs() < 2.5e-3, "camera {i}: first return off by {err} m");
+        }
         let res = bundle_adjust(&input, &cfg).unwrap();
         assert!(res.stats.points > 500, "{:?}", res.stats);
         // Noise-free observations; the priors, 2 cm off on purpose, leave a few hundredths of a pixel.
