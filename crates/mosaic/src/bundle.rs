@@ -38,12 +38,14 @@
 //!    alignment's carry the relief's parallax, and started there the epipolar check verified 317 of the
 //!    demo dive's 908 pairs, against 545), the second again with the adjusted ones.
 //!
-//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 545 pairs verified,
-//! 26,319 tie points, 0.36 px RMS; the cameras 1.4 / 1.1 cm RMS north / east off the simulator's truth
-//! after the best translation (the smoothed navigation: 2.9 / 4.4 cm; started from the true poses it holds
-//! 1.3 / 0.7 cm), and the ortho-mosaic on their height map 5.7 px RMS against the truth orthophoto (the
-//! planar mosaic 14.7 px). On the flat, faint clear preset it gives nothing: 10.8 px against 9.6 px planar.
-//! What is left: the scale along a lane is held only by the echosounder and the odometry.
+//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 541 pairs verified,
+//! 26,239 tie points, 0.36 px RMS; the cameras 0.92 / 0.94 cm RMS north / east off the simulator's truth
+//! after the best translation (the smoothed navigation: 2.9 / 4.4 cm), scale −0.36 % along the lanes
+//! (−0.67 % with the echosounder held to the tie point nearest the axis), and the ortho-mosaic on their
+//! height map 3.74 px RMS against the truth orthophoto (the planar mosaic 14.05 px). What is left: 11
+//! frames hovering at the dive's start, tied to the lane by a dozen matches per pair, sit 4–5 cm off,
+//! held by the navigation's odometry, whose errors are correlated over seconds (the smoother's 1 s
+//! displacements are 3.6 mm RMS off, 10 s ones 2–2.6 cm).
 
 use crate::features::FeatureSet;
 use crate::matching::{MatchConfig, match_features_where};
