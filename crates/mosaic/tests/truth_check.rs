@@ -38,6 +38,17 @@ struct Warp {
 }
 
 impl Warp {
+    /// [scale, rotation (degrees)], shift (east, north; m), [amplitude, wavelength] of the field (m).
+    fn new(similarity: [f64; 2], shift: [f64; 2], field: [f64; 2]) -> Self {
+        Self {
+            scale: similarity[0],
+            rot: similarity[1].to_radians(),
+            shift,
+            amp: field[0],
+            wavelength: field[1],
+        }
+    }
+
     /// Where the truth shows what the mosaic shows at world point (e, n).
     fn truth_point(&self, centre: [f64; 2], e: f64, n: f64) -> [f64; 2] {
         let (x, y) = (e - centre[0], n - centre[1]);
@@ -50,53 +61,69 @@ impl Warp {
     }
 }
 
-#[test]
-fn a_mosaic_warped_from_the_truth_gives_back_the_known_distortion_and_offset() {
-    // Truth: 1 mm/px, 1.6 m square. Mosaic: 0.7 mm/px, 1 m square inside it.
-    let (tw, th) = (1600usize, 1600usize);
-    let truth = GeoRaster {
-        width: tw,
-        height: th,
-        gray: texture(tw, th, 7),
-        valid: vec![true; tw * th],
+/// A textured truth orthophoto at 1 mm/px in UTM 31N, its top-left corner at (300 000, `northing`).
+fn truth_raster(side: usize, seed: u64, northing: f64) -> GeoRaster {
+    GeoRaster {
+        width: side,
+        height: side,
+        gray: texture(side, side, seed),
+        valid: vec![true; side * side],
         origin_easting_m: 300_000.0,
-        origin_northing_m: 4_500_001.6,
+        origin_northing_m: northing,
         pixel_size_m: 0.001,
         epsg: Some(32631),
-    };
-    let (mw, mh, px) = (1400usize, 1400usize, 0.0007);
-    let (me0, mn0) = (300_000.3, 4_500_001.3);
-    let centre = [me0 + mw as f64 * px / 2.0, mn0 - mh as f64 * px / 2.0];
-    let warp = Warp {
-        scale: 1.006,
-        rot: 0.4f64.to_radians(),
-        shift: [0.031, -0.047],
-        amp: 2.5 * px,
-        wavelength: 0.8,
-    };
-    let mut gray = vec![0.0f32; mw * mh];
-    let mut valid = vec![false; mw * mh];
-    for r in 0..mh {
-        for c in 0..mw {
-            let (e, n) = (me0 + (c as f64 + 0.5) * px, mn0 - (r as f64 + 0.5) * px);
-            let q = truth_point(&warp, centre, e, n);
+    }
+}
+
+/// A square "mosaic" of `side` px at `px` m/px, top-left corner at `origin` (east, north), showing the
+/// truth through `warp`, each pixel's content moved by a further `offset_px(column, row)` mosaic pixels.
+fn warped_mosaic(
+    truth: &GeoRaster,
+    side: usize,
+    px: f64,
+    origin: [f64; 2],
+    warp: &Warp,
+    offset_px: impl Fn(usize, usize) -> [f64; 2],
+) -> GeoRaster {
+    let [me0, mn0] = origin;
+    let centre = [me0 + side as f64 * px / 2.0, mn0 - side as f64 * px / 2.0];
+    let mut gray = vec![0.0f32; side * side];
+    let mut valid = vec![false; side * side];
+    for r in 0..side {
+        for c in 0..side {
+            let o = offset_px(c, r);
+            let (e, n) = (
+                me0 + (c as f64 + 0.5 + o[0]) * px,
+                mn0 - (r as f64 + 0.5 + o[1]) * px,
+            );
+            let q = warp.truth_point(centre, e, n);
             let (tc, tr) = truth.pixel_of(q[0], q[1]);
             if let Some(g) = truth.sample(tc, tr) {
-                gray[r * mw + c] = g;
-                valid[r * mw + c] = true;
+                gray[r * side + c] = g;
+                valid[r * side + c] = true;
             }
         }
     }
-    let mosaic = GeoRaster {
-        width: mw,
-        height: mh,
+    GeoRaster {
+        width: side,
+        height: side,
         gray,
         valid,
         origin_easting_m: me0,
         origin_northing_m: mn0,
         pixel_size_m: px,
         epsg: Some(32631),
-    };
+    }
+}
+
+#[test]
+fn a_mosaic_warped_from_the_truth_gives_back_the_known_distortion_and_offset() {
+    // Truth: 1 mm/px, 1.6 m square. Mosaic: 0.7 mm/px, 1 m square inside it.
+    let truth = truth_raster(1600, 7, 4_500_001.6);
+    let (mw, px, [me0, mn0]) = (1400usize, 0.0007, [300_000.3, 4_500_001.3]);
+    let centre = [me0 + mw as f64 * px / 2.0, mn0 - mw as f64 * px / 2.0];
+    let warp = Warp::new([1.006, 0.4], [0.031, -0.047], [2.5 * px, 0.8]);
+    let mosaic = warped_mosaic(&truth, mw, px, [me0, mn0], &warp, |_, _| [0.0, 0.0]);
     let cfg = TruthCheckConfig {
         search_m: 0.15,
         ..TruthCheckConfig::default()
@@ -395,27 +422,10 @@ fn false_matches_are_rejected_and_a_misplaced_image_still_shows_in_the_residual(
     // similarity and a mild smooth field, with (a) a misplaced image: 6 × 8 patches showing the truth
     // 3 px east and 2 px north of where they should, and (b) 8 isolated patches (2%) pasted from 8 to 12 px
     // away, which the correlation matches there: false matches with a perfect peak.
-    let (tw, th) = (2000usize, 2000usize);
-    let truth = GeoRaster {
-        width: tw,
-        height: th,
-        gray: texture(tw, th, 3),
-        valid: vec![true; tw * th],
-        origin_easting_m: 300_000.0,
-        origin_northing_m: 4_500_002.0,
-        pixel_size_m: 0.001,
-        epsg: Some(32631),
-    };
-    let (mw, mh, px) = (1920usize, 1920usize, 0.0007);
-    let (me0, mn0) = (300_000.33, 4_500_001.67);
-    let centre = [me0 + mw as f64 * px / 2.0, mn0 - mh as f64 * px / 2.0];
-    let warp = Warp {
-        scale: 1.004,
-        rot: 0.3f64.to_radians(),
-        shift: [0.021, -0.017],
-        amp: 0.5 * px,
-        wavelength: 0.9,
-    };
+    let truth = truth_raster(2000, 3, 4_500_002.0);
+    let (mw, px, [me0, mn0]) = (1920usize, 0.0007, [300_000.33, 4_500_001.67]);
+    let centre = [me0 + mw as f64 * px / 2.0, mn0 - mw as f64 * px / 2.0];
+    let warp = Warp::new([1.004, 0.3], [0.021, -0.017], [0.5 * px, 0.9]);
     let block = ([4i64, 10i64], [6i64, 14i64]);
     let in_block =
         |c: [i64; 2]| (block.0[0]..block.0[1]).contains(&c[0]) && (block.1[0]..block.1[1]).contains(&c[1]);
@@ -441,33 +451,9 @@ fn false_matches_are_rejected_and_a_misplaced_image_still_shows_in_the_residual(
             None => g,
         }
     };
-    let mut gray = vec![0.0f32; mw * mh];
-    let mut valid = vec![false; mw * mh];
-    for r in 0..mh {
-        for c in 0..mw {
-            let o = content_px([(c / 96) as i64, (r / 96) as i64]);
-            let (e, n) = (
-                me0 + (c as f64 + 0.5 + o[0]) * px,
-                mn0 - (r as f64 + 0.5 + o[1]) * px,
-            );
-            let q = warp.truth_point(centre, e, n);
-            let (tc, tr) = truth.pixel_of(q[0], q[1]);
-            if let Some(g) = truth.sample(tc, tr) {
-                gray[r * mw + c] = g;
-                valid[r * mw + c] = true;
-            }
-        }
-    }
-    let mosaic = GeoRaster {
-        width: mw,
-        height: mh,
-        gray,
-        valid,
-        origin_easting_m: me0,
-        origin_northing_m: mn0,
-        pixel_size_m: px,
-        epsg: Some(32631),
-    };
+    let mosaic = warped_mosaic(&truth, mw, px, [me0, mn0], &warp, |c, r| {
+        content_px([(c / 96) as i64, (r / 96) as i64])
+    });
     let cfg = TruthCheckConfig {
         search_m: 0.15,
         ..TruthCheckConfig::default()
