@@ -12,15 +12,15 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet. On the 200 s dive (the test's default) the mosaic count scores precision 0.55,
-//! recall 0.37 and the multiview count 0.60 / 0.38 (159 true shells seen by two frames against the
-//! mosaic's 78 in coverage). On the 270 s demo dive the mosaic count scores 0.43 / 0.40 and the
-//! multiview count 0.55 / 0.52 (0.88 / 0.77 with the simulator's true poses: what the per-frame
+//! It does not pass yet. On the 200 s dive (the test's default) the mosaic count scores precision 0.67,
+//! recall 0.53 and the multiview count 0.76 / 0.65 (114 true shells seen by two frames against the
+//! mosaic's 160 in coverage). On the 270 s demo dive the mosaic count scores 0.64 / 0.67 and the
+//! multiview count 0.74 / 0.65 (0.92 / 0.83 with the simulator's true poses: what the per-frame
 //! detection and the association leave). The detector alone, on the dive's truth orthophoto, scores
-//! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`); what the mosaic loses is its geometry (13.9 px
-//! RMS against the truth after the best similarity, issue 6), and what the multiview count loses is the
-//! frames' poses where registration does not tie them (the lane ends over the boulders: 4–5 cm along
-//! the track).
+//! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`). What both counts lose is the cameras' geometry:
+//! on the demo dive 34 of the multiview's 48 unmatched shells lie 15–30 mm from a true one, most where 11
+//! frames hovering at the dive's start see the mussel bed; registration ties them to the first lane by a
+//! dozen matches per pair, and the bundle adjustment leaves them 4–5 cm off (issue 6).
 
 use std::process::Command;
 
