@@ -395,7 +395,7 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
         .context("reading the dive log")?
     {
         match msg.context("reading the dive log")? {
-            types::Message::Altitude(a) => altitude.push((a.time, a.altitude_m)),
+            types::Message::Altitude(a) => altitude.push((a.time, a.altitude_m, a.variance_m2)),
             types::Message::Image(e) if e.camera == "down" || e.camera.is_empty() => events.push(e),
             _ => {}
         }
@@ -426,7 +426,8 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
     }
     let [x, y, yaw, sx, sy, syaw, z, sz]: [Series; 8] =
         std::array::from_fn(|k| Series::new(std::mem::take(&mut series[k]), k == 2));
-    let alt = Series::new(altitude, false);
+    let alt = Series::new(altitude.iter().map(|a| (a.0, a.1)).collect(), false);
+    let alt_var = Series::new(altitude.iter().map(|a| (a.0, a.2)).collect(), false);
     let mut poses = Vec::new();
     let mut left_out = Vec::new();
     for e in events {
@@ -449,6 +450,11 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
             yaw_rad: types::wrap_angle(ps),
             // The echosounder measures from the vehicle's origin; the camera sits offset_m[2] below it.
             altitude_m: a - camera.offset_m[2],
+            // The echosounder's own σ (a variance of 0 or less is no σ at all).
+            sigma_altitude: alt_var
+                .at(e.time)
+                .filter(|v| *v > 0.0)
+                .map_or(f64::NAN, f64::sqrt),
             sigma_north: sx.at(e.time).unwrap_or(0.5),
             sigma_east: sy.at(e.time).unwrap_or(0.5),
             sigma_yaw: syaw.at(e.time).unwrap_or(0.03),
@@ -632,6 +638,7 @@ fn user_inputs(images_csv: &Path, nav_csv: &Path, camera_toml: &Path) -> Result<
             sigma_yaw: 2f64.to_radians(),
             depth_m: depth.at(t).unwrap_or(f64::NAN),
             sigma_depth: 0.05,
+            sigma_altitude: f64::NAN,
             roll_pitch_rad: [roll.at(t).unwrap_or(0.0), pitch.at(t).unwrap_or(0.0)],
         });
     }

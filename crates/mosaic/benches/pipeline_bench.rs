@@ -131,6 +131,7 @@ fn survey(camera: &types::CameraModel, leg: usize, dir: &Path) -> Vec<Shot> {
                 sigma_yaw: 0.0,
                 depth_m: f64::NAN,
                 sigma_depth: f64::NAN,
+                sigma_altitude: f64::NAN,
                 roll_pitch_rad: [0.0; 2],
             };
             let truth = nav_similarity(&truth_pose, camera)
@@ -147,6 +148,7 @@ fn survey(camera: &types::CameraModel, leg: usize, dir: &Path) -> Vec<Shot> {
                 sigma_yaw: 0.02,
                 depth_m: f64::NAN,
                 sigma_depth: f64::NAN,
+                sigma_altitude: f64::NAN,
                 roll_pitch_rad: [0.0; 2],
             };
             Shot { truth, pose }

@@ -36,7 +36,10 @@
 //!    [`BundleConfig::outlier_px`] are dropped and the adjustment run again.
 //! 5. **Two passes**: the first matches with the starting cameras (the navigation's: the planar
 //!    alignment's carry the relief's parallax, and started there the epipolar check verified 317 of the
-//!    demo dive's 908 pairs, against 545), the second again with the adjusted ones.
+//!    demo dive's 908 pairs, against 545), the second again with the adjusted ones, *guided*: a feature's
+//!    segment then spans only the depths of the first pass's tie points around it in its image (±15 %),
+//!    so a shell among many alike no longer fails the ratio test against its twins along a long segment
+//!    (the demo dive: 541 → 650 pairs verified).
 //!
 //! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 541 pairs verified,
 //! 26,239 tie points, 0.36 px RMS; the cameras 0.92 / 0.94 cm RMS north / east off the simulator's truth
@@ -87,6 +90,11 @@ pub struct BundleConfig {
     pub second_pass_threshold_px: f64,
     /// Matching passes (each followed by an adjustment): the second matches with the first's cameras.
     pub passes: usize,
+    /// After the first pass, a feature's epipolar segment covers only the depths of the tie points its
+    /// image sees within this distance of it (guided matching), pixels; 0 keeps the whole range.
+    pub guide_radius_px: f64,
+    /// Those depths are widened by this fraction on each side.
+    pub guide_margin: f64,
     /// RANSAC iterations, at most.
     pub ransac_max_iterations: usize,
     /// The verified baseline direction may differ from the current estimate's by this much, degrees.
@@ -113,8 +121,12 @@ pub struct BundleConfig {
     pub odometry_sigma_rel: f64,
     /// Consecutive displacement: smallest standard deviation, m.
     pub odometry_sigma_min_m: f64,
-    /// Standard deviation of an echosounder range against its first return among the tie points, m.
+    /// Standard deviation of an echosounder range against its first return among the tie points, m, for
+    /// a camera whose sounding comes without its own.
     pub sigma_altitude_m: f64,
+    /// The model's own error, added to a sounding's σ: the first return found on the fitted bottom
+    /// against the true one (the unit test's bump: up to 2 mm), m.
+    pub sigma_first_return_m: f64,
     /// The echosounder's full beam width, degrees: it reports the nearest bottom inside this cone about
     /// the vehicle's z axis (the first return), which over relief is shorter than the range on its axis.
     /// Default 10 (the usual 200 kHz transducers: 6–11°).
@@ -142,6 +154,8 @@ impl Default for BundleConfig {
             ransac_threshold_px: 4.0,
             second_pass_threshold_px: 3.0,
             passes: 2,
+            guide_radius_px: 64.0,
+            guide_margin: 0.15,
             ransac_max_iterations: 500,
             max_baseline_angle_deg: 30.0,
             min_baseline_m: 0.01,
@@ -156,6 +170,7 @@ impl Default for BundleConfig {
             odometry_sigma_rel: 0.02,
             odometry_sigma_min_m: 0.004,
             sigma_altitude_m: 0.02,
+            sigma_first_return_m: 0.003,
             echosounder_beam_deg: 10.0,
             echosounder_offset_m: [0.0; 3],
             outlier_px: 3.0,
@@ -185,6 +200,8 @@ pub struct BundleCamera {
     /// (`offset_m` z − `echosounder_offset_m` z): the camera's altitude over a level bottom, m; NaN when
     /// unknown. The adjustment compares the range with the nearest tie point inside the beam.
     pub altitude_m: f64,
+    /// The sounding's standard deviation, m; NaN: [`BundleConfig::sigma_altitude_m`].
+    pub sigma_altitude_m: f64,
 }
 
 /// Everything the adjustment needs.
@@ -391,9 +408,80 @@ impl Estimator for BaselineEstimator {
 }
 
 /// The verified matches of one pair: (feature of i, feature of j).
+/// Per image, the depths (along the optical axis) of the tie points it sees, binned on a grid of pixel
+/// cells: where a feature's match may lie once the first pass has seen the bottom.
+#[derive(Debug, Clone, Default)]
+struct DepthGuide {
+    cell_px: f64,
+    cols: usize,
+    rows: usize,
+    /// Per cell, the nearest and farthest tie point's depth (∞, −∞ when none).
+    cells: Vec<[f64; 2]>,
+    margin: f64,
+}
+
+impl DepthGuide {
+    /// The depths a feature at (u, v) may have: those of the tie points in its cell and the 8 around,
+    /// widened by the margin; `None` when none is there.
+    fn range(&self, u: f64, v: f64) -> Option<[f64; 2]> {
+        if self.cells.is_empty() || !(u >= 0.0 && v >= 0.0) {
+            return None;
+        }
+        let (c, r) = ((u / self.cell_px) as usize, (v / self.cell_px) as usize);
+        let mut lo_hi = [f64::INFINITY, f64::NEG_INFINITY];
+        for rr in r.saturating_sub(1)..(r + 2).min(self.rows) {
+            for cc in c.saturating_sub(1)..(c + 2).min(self.cols) {
+                let [lo, hi] = self.cells[rr * self.cols + cc];
+                lo_hi = [lo_hi[0].min(lo), lo_hi[1].max(hi)];
+            }
+        }
+        (lo_hi[0] <= lo_hi[1]).then(|| [lo_hi[0] * (1.0 - self.margin), lo_hi[1] * (1.0 + self.margin)])
+    }
+}
+
+/// The depth guides of every image from the current points (empty guides when guiding is off).
+fn depth_guides(
+    prob: &Problem<'_>,
+    cams: &[(Vector3<f64>, Matrix3<f64>)],
+    x: &[Vector3<f64>],
+) -> Vec<DepthGuide> {
+    let cfg = prob.cfg;
+    let (w, h) = (prob.inp.camera.width as f64, prob.inp.camera.height as f64);
+    if cfg.guide_radius_px.is_nan() || cfg.guide_radius_px <= 0.0 || x.is_empty() {
+        return Vec::new();
+    }
+    // A feature looks in its cell and the 8 around it: with cells of half the radius, what it reads lies
+    // within 0.5–1.5 radii of it (1 on average).
+    let cell_px = 0.5 * cfg.guide_radius_px;
+    let (cols, rows) = ((w / cell_px).ceil() as usize, (h / cell_px).ceil() as usize);
+    let mut guides: Vec<DepthGuide> = (0..cams.len())
+        .map(|_| DepthGuide {
+            cell_px,
+            cols,
+            rows,
+            cells: vec![[f64::INFINITY, f64::NEG_INFINITY]; cols * rows],
+            margin: cfg.guide_margin,
+        })
+        .collect();
+    for o in &prob.obs {
+        let (c, r) = &cams[o.cam as usize];
+        let Some(xc) = to_camera(c, r, &x[o.point as usize]) else {
+            continue;
+        };
+        let (cc, rr) = ((o.uv[0] / cell_px) as usize, (o.uv[1] / cell_px) as usize);
+        if o.uv[0] < 0.0 || o.uv[1] < 0.0 || cc >= cols || rr >= rows {
+            continue;
+        }
+        let cell = &mut guides[o.cam as usize].cells[rr * cols + cc];
+        *cell = [cell[0].min(xc.z), cell[1].max(xc.z)];
+    }
+    guides
+}
+
 fn match_pair(
     inp: &BundleInput<'_>,
     cams: &[(Vector3<f64>, Matrix3<f64>)],
+    guides: &[DepthGuide],
     (i, j): (usize, usize),
     threshold_px: f64,
     cfg: &BundleConfig,
@@ -407,23 +495,27 @@ fn match_pair(
     let (fa, fb) = (inp.features[i], inp.features[j]);
     let norm = |u: f64, v: f64| k_inv * Vector3::new(u, v, 1.0);
     let zmax = |a: f64| cfg.max_range_factor * if a.is_finite() { a } else { 1.0 };
-    // Each feature's epipolar segment in the other image.
-    let segments = |f: &FeatureSet, (c0, r0): (Vector3<f64>, Matrix3<f64>), (c1, r1), z1: f64| {
-        f.keypoints
-            .iter()
-            .map(|kp| {
-                let d = r0 * norm(kp.x, kp.y);
-                let ends = [cfg.min_range_m, z1]
-                    .map(|z| to_camera(&c1, &r1, &(c0 + z * d)).map(|xc| pixel(&inp.k, &xc)));
-                match ends {
-                    [Some(a), Some(b)] => Some([a, b]),
-                    _ => None,
-                }
-            })
-            .collect::<Vec<_>>()
-    };
-    let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m));
-    let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m));
+    // Each feature's epipolar segment in the other image: its ray between the depths it may have (the
+    // whole range, or what the tie points around it say).
+    let segments =
+        |f: &FeatureSet, (c0, r0): (Vector3<f64>, Matrix3<f64>), (c1, r1), z1: f64, g: &DepthGuide| {
+            f.keypoints
+                .iter()
+                .map(|kp| {
+                    let d = r0 * norm(kp.x, kp.y);
+                    let range = g.range(kp.x, kp.y).unwrap_or([cfg.min_range_m, z1]);
+                    let ends = range.map(|z| to_camera(&c1, &r1, &(c0 + z * d)).map(|xc| pixel(&inp.k, &xc)));
+                    match ends {
+                        [Some(a), Some(b)] => Some([a, b]),
+                        _ => None,
+                    }
+                })
+                .collect::<Vec<_>>()
+        };
+    let no_guide = DepthGuide::default();
+    let guide = |k: usize| guides.get(k).unwrap_or(&no_guide);
+    let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m), guide(i));
+    let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m), guide(j));
     let r2 = cfg.gate_px * cfg.gate_px;
     let near = |s: &Option<[[f64; 2]; 2]>, k: &crate::features::Keypoint| {
         s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
@@ -503,6 +595,8 @@ struct RangeObs {
     point: u32,
     /// The measured slant range from the transducer, m.
     range: f64,
+    /// Its standard deviation, m.
+    sigma: f64,
 }
 
 /// Least-squares point of rays (centre, direction); None when ill-conditioned.
@@ -601,7 +695,7 @@ impl Problem<'_> {
         for ro in &self.ranges {
             let (c, r) = &cams[ro.cam as usize];
             let s = (r.transpose() * (x[ro.point as usize] - c) - self.echo).norm();
-            cost += huber((s - ro.range) / self.cfg.sigma_altitude_m, self.cfg.huber).1;
+            cost += huber((s - ro.range) / ro.sigma, self.cfg.huber).1;
         }
         cost
     }
@@ -784,7 +878,7 @@ impl Problem<'_> {
             let u = r.transpose() * d - self.echo;
             let s = u.norm();
             let res = s - ro.range;
-            let sa = self.cfg.sigma_altitude_m;
+            let sa = ro.sigma;
             let w = huber(res / sa, self.cfg.huber).0 / (sa * sa);
             let (dc, dr) = &derivs[ci];
             let e = u / s.max(1e-9);
@@ -945,6 +1039,7 @@ fn add_coupling(list: &mut Vec<(usize, M63)>, cam: usize, w: M63) {
 fn tracks(
     inp: &BundleInput<'_>,
     cams: &[(Vector3<f64>, Matrix3<f64>)],
+    guides: &[DepthGuide],
     threshold_px: f64,
     cfg: &BundleConfig,
     stats: &mut BundleStats,
@@ -955,7 +1050,7 @@ fn tracks(
         .pairs
         .par_iter()
         .filter(|(i, j)| i < j && *j < n)
-        .map(|&(i, j)| ((i, j), match_pair(inp, cams, (i, j), threshold_px, cfg)))
+        .map(|&(i, j)| ((i, j), match_pair(inp, cams, guides, (i, j), threshold_px, cfg)))
         .collect();
     stats.pairs_matched = verified.len();
     stats.pairs_verified = 0;
@@ -1099,14 +1194,16 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         cfg,
     };
     let mut x = Vec::new();
+    let mut guides: Vec<DepthGuide> = Vec::new();
     for pass in 0..cfg.passes.max(1) {
         let cams: Vec<_> = q.iter().map(|q| camera_of(q, &offset)).collect();
         let threshold = if pass == 0 {
             cfg.ransac_threshold_px
         } else {
+            guides = depth_guides(&prob, &cams, &x);
             cfg.second_pass_threshold_px
         };
-        let (points, obs) = tracks(inp, &cams, threshold, cfg, &mut stats);
+        let (points, obs) = tracks(inp, &cams, &guides, threshold, cfg, &mut stats);
         x = points;
         prob.obs = obs;
         if pass == 0 {
@@ -1227,12 +1324,19 @@ fn range_terms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Ve
     let mut v: Vec<RangeObs> = near
         .into_iter()
         .filter_map(|(cam, pts)| {
-            let measured = prob.inp.cameras[cam as usize].altitude_m - prob.echo.z;
+            let c = &prob.inp.cameras[cam as usize];
+            let measured = c.altitude_m - prob.echo.z;
             let (point, dist) = first_return(&pts, half)?;
+            let sigma = if c.sigma_altitude_m > 0.0 {
+                c.sigma_altitude_m.hypot(prob.cfg.sigma_first_return_m)
+            } else {
+                prob.cfg.sigma_altitude_m
+            };
             Some(RangeObs {
                 cam,
                 point,
                 range: measured + dist,
+                sigma,
             })
         })
         .collect();
@@ -1334,6 +1438,34 @@ mod tests {
     use super::*;
     use crate::features::{FeatureSet, Keypoint};
 
+    /// A feature's guided depths are those of the tie points in its cell and the 8 around, widened by the
+    /// margin; with none there, it keeps the whole ray.
+    #[test]
+    fn a_depth_guide_bounds_a_feature_by_the_tie_points_around_it() {
+        let mut g = DepthGuide {
+            cell_px: 32.0,
+            cols: 4,
+            rows: 3,
+            cells: vec![[f64::INFINITY, f64::NEG_INFINITY]; 12],
+            margin: 0.1,
+        };
+        g.cells[4 + 1] = [0.40, 0.45];
+        g.cells[4 + 2] = [0.30, 0.50];
+        let r = g.range(40.0, 40.0).unwrap();
+        assert!(
+            (r[0] - 0.27).abs() < 1e-12 && (r[1] - 0.55).abs() < 1e-12,
+            "{r:?}"
+        );
+        // Two cells from the tie points: nothing to go by.
+        assert!(g.range(120.0, 80.0).is_some());
+        assert!(g.range(5.0, 90.0).is_some());
+        let mut far = g.clone();
+        far.cells[4 + 2] = [f64::INFINITY, f64::NEG_INFINITY];
+        assert_eq!(far.range(110.0, 10.0), None);
+        assert_eq!(DepthGuide::default().range(40.0, 40.0), None);
+        assert_eq!(g.range(-1.0, 40.0), None);
+    }
+
     /// Cameras over a bumpy bottom (a 0.25 m bump seen from 0.45 m) seeing a lattice of points with unique
     /// descriptors, started 2 cm off along the track and level (they are tilted by up to 0.6°): the
     /// adjustment must recover the baselines and put the points on the bottom.
@@ -1429,6 +1561,7 @@ mod tests {
                 sigma_attitude: [0.03, 0.03, 0.01],
                 // The sounding less the camera's mounting depth below the transducer.
                 altitude_m: first_return(i) - camera.offset_m[2],
+                sigma_altitude_m: f64::NAN,
             })
             .collect();
         let input = BundleInput {

@@ -107,6 +107,7 @@ mod tests {
             sigma_yaw: 0.01,
             depth_m: f64::NAN,
             sigma_depth: f64::NAN,
+            sigma_altitude: f64::NAN,
             roll_pitch_rad: [0.0; 2],
         };
         let c = CameraPose::from_vehicle(&camera, 2.0, -1.0, 24.0, 0.0, 0.0, 0.7);

@@ -43,6 +43,10 @@ pub struct PoseInput {
     pub yaw_rad: f64,
     /// Distance from the camera to the bottom along the optical axis, m.
     pub altitude_m: f64,
+    /// Standard deviation of that sounding, m (the echosounder's own); NaN when unknown: the bundle
+    /// adjustment's `sigma_altitude_m` then.
+    #[serde(default = "f64_nan")]
+    pub sigma_altitude: f64,
     /// Standard deviation of north, m.
     pub sigma_north: f64,
     /// Standard deviation of east, m.
@@ -1157,6 +1161,7 @@ fn bundle_from_state(
                     p.sigma_yaw.max(b.sigma_yaw_min_rad),
                 ],
                 altitude_m: p.altitude_m,
+                sigma_altitude_m: p.sigma_altitude,
             }
         })
         .collect();

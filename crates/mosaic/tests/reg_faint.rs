@@ -49,6 +49,7 @@ fn faint_leg(dir: &std::path::Path) -> (Vec<PoseInput>, Vec<Matrix3<f64>>) {
             sigma_yaw: 0.2f64.to_radians(),
             depth_m: f64::NAN,
             sigma_depth: f64::NAN,
+            sigma_altitude: f64::NAN,
             roll_pitch_rad: [0.0; 2],
         });
         truth.push(w);

@@ -60,6 +60,7 @@ fn lawnmower(dir: &std::path::Path) -> Dive {
                 sigma_yaw: 1f64.to_radians(),
                 depth_m: f64::NAN,
                 sigma_depth: f64::NAN,
+                sigma_altitude: f64::NAN,
                 roll_pitch_rad: [0.0; 2],
             };
             nav.push(mosaic::register::nav_similarity(&pose, &cam));
@@ -248,6 +249,7 @@ fn a_missing_image_is_skipped_and_named() {
             sigma_yaw: 0.01,
             depth_m: f64::NAN,
             sigma_depth: f64::NAN,
+            sigma_altitude: f64::NAN,
             roll_pitch_rad: [0.0; 2],
         });
     }
