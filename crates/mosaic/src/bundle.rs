@@ -41,12 +41,13 @@
 //!    so a shell among many alike no longer fails the ratio test against its twins along a long segment
 //!    (the demo dive: 541 → 650 pairs verified).
 //!
-//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 541 pairs verified,
-//! 26,239 tie points, 0.36 px RMS; the cameras 0.92 / 0.94 cm RMS north / east off the simulator's truth
-//! after the best translation (the smoothed navigation: 2.9 / 4.4 cm), scale −0.36 % along the lanes
-//! (−0.67 % with the echosounder held to the tie point nearest the axis), and the ortho-mosaic on their
-//! height map 3.74 px RMS against the truth orthophoto (the planar mosaic 14.05 px). What is left: 11
-//! frames hovering at the dive's start, tied to the lane by a dozen matches per pair, sit 4–5 cm off,
+//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 648 pairs verified,
+//! 30,094 tie points, 0.37 px RMS; the cameras 0.89 / 0.50 cm RMS north / east off the simulator's truth
+//! after the best translation (the smoothed navigation: 2.9 / 4.4 cm), scale −0.31 % along the lanes
+//! (−0.67 % with the echosounder held to the tie point nearest the axis and a fixed 2 cm σ), and the
+//! ortho-mosaic on their height map 3.30 px RMS against the truth orthophoto (the planar mosaic
+//! 14.05 px). What is left: 11 frames hovering at the dive's start, tied to the lane by few matches, sit
+//! 3–4 cm off,
 //! held by the navigation's odometry, whose errors are correlated over seconds (the smoother's 1 s
 //! displacements are 3.6 mm RMS off, 10 s ones 2–2.6 cm).
 

@@ -558,7 +558,7 @@ fn corrected(frame: &Frame, dc: V3, dw: V3) -> Frame {
 }
 
 /// The frames started at the mosaic's bundle-adjusted cameras where `mosaic.json` has them (3D poses
-/// with roll and pitch, tied by the features over the boulders too; 0.9 / 0.9 cm RMS off the truth on the
+/// with roll and pitch, tied by the features over the boulders too; 0.9 / 0.5 cm RMS off the truth on the
 /// demo dive, against the smoothed navigation's 2.9 / 4.4 cm), the navigation's elsewhere.
 pub fn with_adjusted_cameras(
     report: &mosaic::output::MosaicReport,
