@@ -12,10 +12,13 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet. On the 200 s dive (the test's default) the mosaic count scores precision 0.67,
-//! recall 0.53 and the multiview count 0.76 / 0.65 (114 true shells seen by two frames against the
-//! mosaic's 160 in coverage). On the 270 s demo dive the mosaic count scores 0.64 / 0.67 and the
-//! multiview count 0.74 / 0.65 (0.92 / 0.83 with the simulator's true poses: what the per-frame
+//! It does not pass yet. On the 200 s dive (the test's default) the mosaic count scores precision 0.71,
+//! recall 0.52 and the multiview count 0.67 / 0.56 (114 true shells seen by two frames against the
+//! mosaic's 149 in coverage), so the test stops at its first check, the multiview at least the mosaic's.
+//! Before the bundle adjustment's guided matching and its weighting of each sounding by its own σ the
+//! mosaic scored 0.67 / 0.53 and the multiview 0.76 / 0.65: those changes moved the cameras of this dive
+//! by millimetres, and the multiview count is that sensitive. On the 270 s demo dive the mosaic count
+//! scores 0.71 / 0.68 and the multiview count 0.74 / 0.66 (0.92 / 0.83 with the simulator's true poses: what the per-frame
 //! detection and the association leave). The detector alone, on the dive's truth orthophoto, scores
 //! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`). What both counts lose is the cameras' geometry:
 //! on the demo dive 34 of the multiview's 48 unmatched shells lie 15–30 mm from a true one, most where 11
