@@ -121,9 +121,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             dive: dive.clone(),
             min_diameter: 0.01,
             max_diameter: 0.03,
-            // 0.3, not the CLI's 0.16 (tuned for single turbid frames): the blended mosaic's bare bottom
-            // carries a streaky texture of contrast 0.2–0.5 that the closed-outline tests do not all reject.
-            min_contrast: 0.3,
+            min_contrast: report_cmd::MOSAIC_MIN_CONTRAST,
         })?);
         Ok(())
     })?;

@@ -12,6 +12,12 @@ pub struct ReportArgs {
 }
 
 /// Arguments of `targets`.
+/// The shells' least contrast on a mosaic: 0.3, not the detector's 0.16 (tuned for single turbid frames):
+/// the blended mosaic's bare bottom carries a streaky texture of contrast 0.2–0.5 that the closed-outline
+/// tests do not all reject (the demo dive's mosaic: precision 0.30 at 0.16, 0.71 at 0.3, recall 0.66 and
+/// 0.68).
+pub const MOSAIC_MIN_CONTRAST: f64 = 0.3;
+
 #[derive(Args, Debug)]
 pub struct TargetsArgs {
     /// Dive folder holding `mosaic.json` + `mosaic.tif`; `targets.csv` and `density.csv` are written into it.
@@ -23,7 +29,7 @@ pub struct TargetsArgs {
     #[arg(long, default_value_t = 0.03)]
     pub max_diameter: f64,
     /// Smallest darkening of a shell against its surroundings (fraction of their brightness).
-    #[arg(long, default_value_t = 0.16)]
+    #[arg(long, default_value_t = MOSAIC_MIN_CONTRAST)]
     pub min_contrast: f64,
 }
 
