@@ -409,30 +409,65 @@ impl Estimator for BaselineEstimator {
 }
 
 /// The verified matches of one pair: (feature of i, feature of j).
-/// Per image, the depths (along the optical axis) of the tie points it sees, binned on a grid of pixel
+/// Per image, the depths (along the optical axis) of the tie points it sees, binned on one grid of pixel
 /// cells: where a feature's match may lie once the first pass has seen the bottom.
 #[derive(Debug, Clone, Default)]
-struct DepthGuide {
+struct DepthGuides {
     cell_px: f64,
     cols: usize,
     rows: usize,
-    /// Per cell, the nearest and farthest tie point's depth (∞, −∞ when none).
-    cells: Vec<[f64; 2]>,
+    /// Per image, per cell, the nearest and farthest tie point's depth (∞, −∞ when none); no images
+    /// when guiding is off.
+    cells: Vec<Vec<[f64; 2]>>,
     margin: f64,
 }
 
-impl DepthGuide {
-    /// The depths a feature at (u, v) may have: those of the tie points in its cell and the 8 around,
-    /// widened by the margin; `None` when none is there.
-    fn range(&self, u: f64, v: f64) -> Option<[f64; 2]> {
-        if self.cells.is_empty() || !(u >= 0.0 && v >= 0.0) {
+impl DepthGuides {
+    /// The guides from the current points (none when guiding is off).
+    fn new(prob: &Problem<'_>, cams: &[(Vector3<f64>, Matrix3<f64>)], x: &[Vector3<f64>]) -> Self {
+        let cfg = prob.cfg;
+        if cfg.guide_radius_px.is_nan() || cfg.guide_radius_px <= 0.0 || x.is_empty() {
+            return Self::default();
+        }
+        // A feature looks in its cell and the 8 around it: with cells of half the radius, what it reads
+        // lies within 0.5–1.5 radii of it (1 on average).
+        let cell_px = 0.5 * cfg.guide_radius_px;
+        let (w, h) = (prob.inp.camera.width as f64, prob.inp.camera.height as f64);
+        let (cols, rows) = ((w / cell_px).ceil() as usize, (h / cell_px).ceil() as usize);
+        let mut cells = vec![vec![[f64::INFINITY, f64::NEG_INFINITY]; cols * rows]; cams.len()];
+        for o in &prob.obs {
+            let (c, r) = &cams[o.cam as usize];
+            let Some(xc) = to_camera(c, r, &x[o.point as usize]) else {
+                continue;
+            };
+            let (cc, rr) = ((o.uv[0] / cell_px) as usize, (o.uv[1] / cell_px) as usize);
+            if o.uv[0] < 0.0 || o.uv[1] < 0.0 || cc >= cols || rr >= rows {
+                continue;
+            }
+            let cell = &mut cells[o.cam as usize][rr * cols + cc];
+            *cell = [cell[0].min(xc.z), cell[1].max(xc.z)];
+        }
+        Self {
+            cell_px,
+            cols,
+            rows,
+            cells,
+            margin: cfg.guide_margin,
+        }
+    }
+
+    /// The depths a feature of image `cam` at (u, v) may have: those of the tie points in its cell and
+    /// the 8 around, widened by the margin; `None` when none is there (or guiding is off).
+    fn range(&self, cam: usize, u: f64, v: f64) -> Option<[f64; 2]> {
+        let cells = self.cells.get(cam)?;
+        if !(u >= 0.0 && v >= 0.0) {
             return None;
         }
         let (c, r) = ((u / self.cell_px) as usize, (v / self.cell_px) as usize);
         let mut lo_hi = [f64::INFINITY, f64::NEG_INFINITY];
         for rr in r.saturating_sub(1)..(r + 2).min(self.rows) {
             for cc in c.saturating_sub(1)..(c + 2).min(self.cols) {
-                let [lo, hi] = self.cells[rr * self.cols + cc];
+                let [lo, hi] = cells[rr * self.cols + cc];
                 lo_hi = [lo_hi[0].min(lo), lo_hi[1].max(hi)];
             }
         }
@@ -440,49 +475,10 @@ impl DepthGuide {
     }
 }
 
-/// The depth guides of every image from the current points (empty guides when guiding is off).
-fn depth_guides(
-    prob: &Problem<'_>,
-    cams: &[(Vector3<f64>, Matrix3<f64>)],
-    x: &[Vector3<f64>],
-) -> Vec<DepthGuide> {
-    let cfg = prob.cfg;
-    let (w, h) = (prob.inp.camera.width as f64, prob.inp.camera.height as f64);
-    if cfg.guide_radius_px.is_nan() || cfg.guide_radius_px <= 0.0 || x.is_empty() {
-        return Vec::new();
-    }
-    // A feature looks in its cell and the 8 around it: with cells of half the radius, what it reads lies
-    // within 0.5–1.5 radii of it (1 on average).
-    let cell_px = 0.5 * cfg.guide_radius_px;
-    let (cols, rows) = ((w / cell_px).ceil() as usize, (h / cell_px).ceil() as usize);
-    let mut guides: Vec<DepthGuide> = (0..cams.len())
-        .map(|_| DepthGuide {
-            cell_px,
-            cols,
-            rows,
-            cells: vec![[f64::INFINITY, f64::NEG_INFINITY]; cols * rows],
-            margin: cfg.guide_margin,
-        })
-        .collect();
-    for o in &prob.obs {
-        let (c, r) = &cams[o.cam as usize];
-        let Some(xc) = to_camera(c, r, &x[o.point as usize]) else {
-            continue;
-        };
-        let (cc, rr) = ((o.uv[0] / cell_px) as usize, (o.uv[1] / cell_px) as usize);
-        if o.uv[0] < 0.0 || o.uv[1] < 0.0 || cc >= cols || rr >= rows {
-            continue;
-        }
-        let cell = &mut guides[o.cam as usize].cells[rr * cols + cc];
-        *cell = [cell[0].min(xc.z), cell[1].max(xc.z)];
-    }
-    guides
-}
-
 fn match_pair(
     inp: &BundleInput<'_>,
     cams: &[(Vector3<f64>, Matrix3<f64>)],
-    guides: &[DepthGuide],
+    guides: &DepthGuides,
     (i, j): (usize, usize),
     threshold_px: f64,
     cfg: &BundleConfig,
@@ -498,25 +494,22 @@ fn match_pair(
     let zmax = |a: f64| cfg.max_range_factor * if a.is_finite() { a } else { 1.0 };
     // Each feature's epipolar segment in the other image: its ray between the depths it may have (the
     // whole range, or what the tie points around it say).
-    let segments =
-        |f: &FeatureSet, (c0, r0): (Vector3<f64>, Matrix3<f64>), (c1, r1), z1: f64, g: &DepthGuide| {
-            f.keypoints
-                .iter()
-                .map(|kp| {
-                    let d = r0 * norm(kp.x, kp.y);
-                    let range = g.range(kp.x, kp.y).unwrap_or([cfg.min_range_m, z1]);
-                    let ends = range.map(|z| to_camera(&c1, &r1, &(c0 + z * d)).map(|xc| pixel(&inp.k, &xc)));
-                    match ends {
-                        [Some(a), Some(b)] => Some([a, b]),
-                        _ => None,
-                    }
-                })
-                .collect::<Vec<_>>()
-        };
-    let no_guide = DepthGuide::default();
-    let guide = |k: usize| guides.get(k).unwrap_or(&no_guide);
-    let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m), guide(i));
-    let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m), guide(j));
+    let segments = |f: &FeatureSet, (c0, r0): (Vector3<f64>, Matrix3<f64>), (c1, r1), z1: f64, cam: usize| {
+        f.keypoints
+            .iter()
+            .map(|kp| {
+                let d = r0 * norm(kp.x, kp.y);
+                let range = guides.range(cam, kp.x, kp.y).unwrap_or([cfg.min_range_m, z1]);
+                let ends = range.map(|z| to_camera(&c1, &r1, &(c0 + z * d)).map(|xc| pixel(&inp.k, &xc)));
+                match ends {
+                    [Some(a), Some(b)] => Some([a, b]),
+                    _ => None,
+                }
+            })
+            .collect::<Vec<_>>()
+    };
+    let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m), i);
+    let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m), j);
     let r2 = cfg.gate_px * cfg.gate_px;
     let near = |s: &Option<[[f64; 2]; 2]>, k: &crate::features::Keypoint| {
         s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
@@ -1040,7 +1033,7 @@ fn add_coupling(list: &mut Vec<(usize, M63)>, cam: usize, w: M63) {
 fn tracks(
     inp: &BundleInput<'_>,
     cams: &[(Vector3<f64>, Matrix3<f64>)],
-    guides: &[DepthGuide],
+    guides: &DepthGuides,
     threshold_px: f64,
     cfg: &BundleConfig,
     stats: &mut BundleStats,
@@ -1195,13 +1188,13 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         cfg,
     };
     let mut x = Vec::new();
-    let mut guides: Vec<DepthGuide> = Vec::new();
+    let mut guides = DepthGuides::default();
     for pass in 0..cfg.passes.max(1) {
         let cams: Vec<_> = q.iter().map(|q| camera_of(q, &offset)).collect();
         let threshold = if pass == 0 {
             cfg.ransac_threshold_px
         } else {
-            guides = depth_guides(&prob, &cams, &x);
+            guides = DepthGuides::new(&prob, &cams, &x);
             cfg.second_pass_threshold_px
         };
         let (points, obs) = tracks(inp, &cams, &guides, threshold, cfg, &mut stats);
@@ -1443,28 +1436,31 @@ mod tests {
     /// margin; with none there, it keeps the whole ray.
     #[test]
     fn a_depth_guide_bounds_a_feature_by_the_tie_points_around_it() {
-        let mut g = DepthGuide {
+        let mut cells = vec![[f64::INFINITY, f64::NEG_INFINITY]; 12];
+        cells[4 + 1] = [0.40, 0.45];
+        cells[4 + 2] = [0.30, 0.50];
+        let mut g = DepthGuides {
             cell_px: 32.0,
             cols: 4,
             rows: 3,
-            cells: vec![[f64::INFINITY, f64::NEG_INFINITY]; 12],
+            cells: vec![cells],
             margin: 0.1,
         };
-        g.cells[4 + 1] = [0.40, 0.45];
-        g.cells[4 + 2] = [0.30, 0.50];
-        let r = g.range(40.0, 40.0).unwrap();
+        let r = g.range(0, 40.0, 40.0).unwrap();
         assert!(
             (r[0] - 0.27).abs() < 1e-12 && (r[1] - 0.55).abs() < 1e-12,
             "{r:?}"
         );
+        // The cells around those read them too.
+        assert!(g.range(0, 120.0, 80.0).is_some());
+        assert!(g.range(0, 5.0, 90.0).is_some());
+        assert_eq!(g.range(0, -1.0, 40.0), None);
+        // An image the guides do not cover, and guiding off.
+        assert_eq!(g.range(1, 40.0, 40.0), None);
+        assert_eq!(DepthGuides::default().range(0, 40.0, 40.0), None);
         // Two cells from the tie points: nothing to go by.
-        assert!(g.range(120.0, 80.0).is_some());
-        assert!(g.range(5.0, 90.0).is_some());
-        let mut far = g.clone();
-        far.cells[4 + 2] = [f64::INFINITY, f64::NEG_INFINITY];
-        assert_eq!(far.range(110.0, 10.0), None);
-        assert_eq!(DepthGuide::default().range(40.0, 40.0), None);
-        assert_eq!(g.range(-1.0, 40.0), None);
+        g.cells[0][4 + 2] = [f64::INFINITY, f64::NEG_INFINITY];
+        assert_eq!(g.range(0, 110.0, 10.0), None);
     }
 
     /// Cameras over a bumpy bottom (a 0.25 m bump seen from 0.45 m) seeing a lattice of points with unique
@@ -1562,7 +1558,9 @@ mod tests {
                 sigma_attitude: [0.03, 0.03, 0.01],
                 // The sounding less the camera's mounting depth below the transducer.
                 altitude_m: first_return(i) - camera.offset_m[2],
-                sigma_altitude_m: f64::NAN,
+                // Each sounding's own σ, which the adjustment must use: the configured fallback below is
+                // too loose to hold the scale.
+                sigma_altitude_m: 0.0015,
             })
             .collect();
         let input = BundleInput {
@@ -1578,9 +1576,10 @@ mod tests {
         };
         let cfg = BundleConfig {
             odometry_sigma_min_m: 0.05,
-            // Exact soundings in this test; the tie points sample the bump 2 cm apart, so their nearest
-            // lies up to a millimetre or so beyond the first return.
-            sigma_altitude_m: 0.002,
+            // Exact soundings in this test; the tie points sample the bump 2 cm apart, so the first return
+            // modelled on them is off by up to 2 mm.
+            sigma_first_return_m: 0.0015,
+            sigma_altitude_m: 1.0,
             // This scene's cameras tilt by up to 0.6°.
             sigma_tilt_rad: 2f64.to_radians(),
             ..BundleConfig::default()
