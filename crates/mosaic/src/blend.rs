@@ -43,7 +43,6 @@ use crate::relief::HeightMap;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use thiserror::Error;
@@ -308,6 +307,10 @@ struct View {
     level: usize,
 }
 
+/// A view's distorted pixel (u, v) of a grid pixel and, for an ortho view, its undistorted pixel and
+/// distance along the optical axis (what the occlusion test takes).
+type ViewPoint = (f64, f64, Option<(f64, f64, f64)>);
+
 #[derive(Debug, Clone, Copy)]
 struct Cam {
     fx: f64,
@@ -363,20 +366,28 @@ impl Cam {
         r: f64,
         depth: f32,
     ) -> Option<(f64, f64, bool)> {
+        let (u, v, z) = self.view_point_z(view, c, r, depth)?;
+        let seen = z.is_none_or(|(uu, vv, z)| zbuf.is_none_or(|b| !b.hides(uu, vv, z)));
+        Some((u, v, seen))
+    }
+
+    /// [`Cam::view_point`] without the occlusion test: the distorted pixel and, for an ortho view, the
+    /// undistorted pixel and distance along the optical axis that the test needs.
+    #[inline]
+    fn view_point_z(&self, view: &View, c: f64, r: f64, depth: f32) -> Option<ViewPoint> {
         let Some(p) = &view.ortho else {
-            return self.image_point(&view.g, c, r).map(|(u, v)| (u, v, true));
+            return self.image_point(&view.g, c, r).map(|(u, v)| (u, v, None));
         };
         let d = depth as f64;
-        // z is the point's distance along the optical axis (K's last row is (0, 0, 1)).
+        // z is the point's distance along the optical axis (K's last row is (0, 0, 1)); a NaN depth
+        // makes it NaN.
         let z = p[8] * c + p[9] * r + p[10] * d + p[11];
-        // A NaN depth makes z NaN.
         if z.is_nan() || z <= 0.0 {
             return None;
         }
         let uu = (p[0] * c + p[1] * r + p[2] * d + p[3]) / z;
         let vv = (p[4] * c + p[5] * r + p[6] * d + p[7]) / z;
-        let seen = zbuf.is_none_or(|b| !b.hides(uu, vv, z));
-        self.distort(uu, vv).map(|(u, v)| (u, v, seen))
+        self.distort(uu, vv).map(|(u, v)| (u, v, Some((uu, vv, z))))
     }
 
     /// Stored (distorted) pixel → undistorted pixel, by fixed-point iteration.
@@ -691,7 +702,53 @@ impl SourceImage {
     }
 }
 
-type Cache = HashMap<usize, Arc<SourceImage>>;
+/// The loaded source images, by placement index (a plain vector: the compositing looks an image up
+/// once per candidate view and pixel, where a hash was 5 % of the whole run).
+#[derive(Default)]
+struct Cache(Vec<Option<Arc<SourceImage>>>);
+
+impl Cache {
+    fn contains_key(&self, i: &usize) -> bool {
+        self.0.get(*i).is_some_and(|s| s.is_some())
+    }
+
+    /// Keeps only the images `keep` says.
+    fn retain(&mut self, mut keep: impl FnMut(&usize) -> bool) {
+        for (i, s) in self.0.iter_mut().enumerate() {
+            if s.is_some() && !keep(&i) {
+                *s = None;
+            }
+        }
+    }
+}
+
+impl Extend<(usize, Arc<SourceImage>)> for Cache {
+    fn extend<T: IntoIterator<Item = (usize, Arc<SourceImage>)>>(&mut self, iter: T) {
+        for (i, s) in iter {
+            if self.0.len() <= i {
+                self.0.resize(i + 1, None);
+            }
+            self.0[i] = Some(s);
+        }
+    }
+}
+
+impl FromIterator<(usize, Arc<SourceImage>)> for Cache {
+    fn from_iter<T: IntoIterator<Item = (usize, Arc<SourceImage>)>>(iter: T) -> Self {
+        let mut c = Cache::default();
+        c.extend(iter);
+        c
+    }
+}
+
+impl std::ops::Index<&usize> for Cache {
+    type Output = SourceImage;
+
+    #[inline]
+    fn index(&self, i: &usize) -> &SourceImage {
+        self.0[*i].as_deref().expect("image loaded")
+    }
+}
 
 /// The views of every usable placement on `grid`, or an error naming a degenerate placement.
 fn views_for(
@@ -947,10 +1004,11 @@ fn composite(
         .enumerate()
         .for_each(|(ry, (lrow, vrow))| {
             let y = y0 + ry;
-            let row_cands: Vec<usize> = cands
+            let row_cands: Vec<(usize, &View, &SourceImage)> = cands
                 .iter()
                 .copied()
                 .filter(|&k| views[k].bbox[2] <= y && y < views[k].bbox[3])
+                .map(|k| (k, &views[k], &cache[&views[k].index]))
                 .collect();
             let drow = depth.get(ry * w..(ry + 1) * w);
             for rx in 0..w {
@@ -959,25 +1017,31 @@ fn composite(
                 let (mut best, mut best_w, mut best_uv) = (usize::MAX, 0.0, (0.0, 0.0));
                 // The best view that the relief hides the pixel from, taken only if no view sees it.
                 let (mut hidden, mut hidden_w, mut hidden_uv) = (usize::MAX, 0.0, (0.0, 0.0));
-                for &k in &row_cands {
-                    let v = &views[k];
+                for &(k, v, src) in &row_cands {
                     if x < v.bbox[0] || x >= v.bbox[1] {
                         continue;
                     }
-                    let src = &cache[&v.index];
-                    if let Some((u, vv, seen)) = cam.view_point(v, src.zbuf.as_ref(), x as f64, y as f64, d) {
-                        // A clipped sample says nothing of the scene: any unclipped view wins over it.
-                        let mut wt = cam.weight(u, vv);
-                        if src.clipped_at(v.level, u, vv) {
-                            wt *= 1e-12;
+                    let Some((u, vv, z)) = cam.view_point_z(v, x as f64, y as f64, d) else {
+                        continue;
+                    };
+                    let mut wt = cam.weight(u, vv);
+                    // Clipping only lowers the weight: a view that cannot beat either leader is done
+                    // with before its occlusion and clipping tests (the same choice, far fewer lookups).
+                    if wt <= best_w && wt <= hidden_w {
+                        continue;
+                    }
+                    // A clipped sample says nothing of the scene: any unclipped view wins over it.
+                    if src.clipped_at(v.level, u, vv) {
+                        wt *= 1e-12;
+                    }
+                    let seen =
+                        z.is_none_or(|(uu, vu, zz)| src.zbuf.as_ref().is_none_or(|b| !b.hides(uu, vu, zz)));
+                    if !seen {
+                        if wt > hidden_w {
+                            (hidden, hidden_w, hidden_uv) = (k, wt, (u, vv));
                         }
-                        if !seen {
-                            if wt > hidden_w {
-                                (hidden, hidden_w, hidden_uv) = (k, wt, (u, vv));
-                            }
-                        } else if wt > best_w {
-                            (best, best_w, best_uv) = (k, wt, (u, vv));
-                        }
+                    } else if wt > best_w {
+                        (best, best_w, best_uv) = (k, wt, (u, vv));
                     }
                 }
                 if best == usize::MAX {
@@ -1333,8 +1397,10 @@ pub fn blend(
     let mut tiles = 0usize;
     let mut emit =
         |y0: usize, rows: usize, log: &[f32], comp: &[f32], labels: &[u32]| -> Result<usize, BlendError> {
+            // One exp() per pixel: on the band's rows in parallel (the tiles wait for the sink).
             let gray: Vec<u8> = log
-                .iter()
+                .par_iter()
+                .with_min_len(4096)
                 .map(|&v| if v.is_finite() { tone.apply(v) } else { 0 })
                 .collect();
             let alpha: Vec<u8> = log.iter().map(|&v| if v.is_finite() { 255 } else { 0 }).collect();
@@ -1390,7 +1456,7 @@ pub fn blend(
         drop(coarse_cache);
         images_in_coarse.clear();
         let fine_views = views_for(grid, placements, &usable, &cam, 0, relief)?;
-        let mut cache: Cache = HashMap::new();
+        let mut cache = Cache::default();
         let (t, m) = (config.tile_px, config.margin_px);
         let mut used = std::collections::HashSet::new();
         for by in (0..grid.height).step_by(t) {
@@ -1401,7 +1467,7 @@ pub fn blend(
                 .collect();
             let needed: std::collections::HashSet<usize> =
                 band_views.iter().map(|&k| fine_views[k].index).collect();
-            cache.retain(|i, _| needed.contains(i));
+            cache.retain(|i| needed.contains(i));
             let missing: Vec<usize> = needed
                 .iter()
                 .copied()
