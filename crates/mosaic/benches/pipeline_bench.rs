@@ -261,6 +261,7 @@ fn stage_label(p: &Progress) -> &'static str {
         (Stage::Features, _) => "features",
         (Stage::Consecutive, _) => "consecutive pairs",
         (Stage::Loops(_), _) => "loop pairs",
+        (Stage::Bundle, _) => "bundle adjustment",
         (Stage::Alignment, false) => "global alignment",
         // After an alignment until the next stage: the candidate search over the footprints.
         (Stage::Alignment, true) => "loop candidates",

@@ -120,6 +120,12 @@ pub fn match_features_where(
                     continue;
                 }
                 let d2 = (a2[ia] + b2[k] - 2.0 * col[k]).max(0.0);
+                // A candidate that can change neither A's two nearest nor B's nearest needs no gate:
+                // the gate (an epipolar segment's distance for the bundle adjustment) costs more than
+                // the distance, and most candidates are far in descriptor space.
+                if d2 >= second && d2 >= col_best[k].0 {
+                    continue;
+                }
                 let (fwd_ok, back_ok) = allowed(ia, k);
                 if fwd_ok {
                     if d2 < best {
@@ -181,6 +187,96 @@ mod tests {
             });
         }
         s
+    }
+
+    /// The matches by the definition: every pair's distance, no pruning.
+    fn reference(
+        a: &FeatureSet,
+        b: &FeatureSet,
+        cfg: &MatchConfig,
+        allowed: impl Fn(usize, usize) -> (bool, bool),
+    ) -> Vec<(usize, usize)> {
+        let d2 = |i: usize, k: usize| -> f32 {
+            a.descriptors[i]
+                .iter()
+                .zip(&b.descriptors[k])
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum()
+        };
+        let same =
+            |i: usize, k: usize| a.keypoints[i].laplacian_positive == b.keypoints[k].laplacian_positive;
+        let mut out = Vec::new();
+        for i in 0..a.len() {
+            let mut c: Vec<(f32, usize)> = (0..b.len())
+                .filter(|&k| same(i, k) && allowed(i, k).0)
+                .map(|k| (d2(i, k), k))
+                .collect();
+            c.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let Some(&(best, k)) = c.first() else { continue };
+            let pass = match c.get(1) {
+                Some(&(second, _)) => best < cfg.ratio * cfg.ratio * second,
+                None => best < 0.25 * 0.25,
+            };
+            let back = (0..a.len())
+                .filter(|&j| same(j, k) && allowed(j, k).1)
+                .min_by(|&x, &y| d2(x, k).total_cmp(&d2(y, k)));
+            if pass && back == Some(i) {
+                out.push((i, k));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn pruned_matching_finds_what_the_definition_finds() {
+        let mut seed = 12345u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32) / (1u64 << 24) as f32
+        };
+        let mut random_set = |n: usize, twin_of: Option<&FeatureSet>| {
+            let mut s = FeatureSet::default();
+            for i in 0..n {
+                let mut d = [0.0f32; 64];
+                for v in d.iter_mut() {
+                    *v = rnd() - 0.5;
+                }
+                if let Some(t) = twin_of.filter(|t| i < t.len() && i % 3 == 0) {
+                    // A third of B are noisy twins of A: real matches among the look-alikes.
+                    for (v, w) in d.iter_mut().zip(&t.descriptors[i]) {
+                        *v = w + 0.05 * *v;
+                    }
+                }
+                let sign = rnd() < 0.5;
+                s.descriptors.push(d);
+                s.keypoints.push(Keypoint {
+                    x: 640.0 * rnd() as f64,
+                    y: 480.0 * rnd() as f64,
+                    scale: 2.0,
+                    orientation_rad: 0.0,
+                    response: 1.0,
+                    laplacian_positive: match twin_of.filter(|t| i < t.len() && i % 3 == 0) {
+                        Some(t) => t.keypoints[i].laplacian_positive,
+                        None => sign,
+                    },
+                });
+            }
+            s
+        };
+        let a = random_set(300, None);
+        let b = random_set(280, Some(&a));
+        let cfg = MatchConfig::default();
+        // A gate unlike any homography's: each direction its own band.
+        let allowed = |i: usize, k: usize| ((i * 7 + k * 3) % 5 != 1, (i + 2 * k) % 4 != 1);
+        let got: Vec<(usize, usize)> = match_features_where(&a, &b, &cfg, allowed)
+            .iter()
+            .map(|m| (m.a, m.b))
+            .collect();
+        let want = reference(&a, &b, &cfg, allowed);
+        assert!(want.len() > 20, "the reference found only {} matches", want.len());
+        assert_eq!(got, want);
     }
 
     #[test]

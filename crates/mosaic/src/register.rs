@@ -94,6 +94,12 @@ pub struct RegisterConfig {
     pub min_grid_cells: usize,
     /// Refine accepted homographies by direct alignment.
     pub direct_refinement: bool,
+    /// … also when the bundle adjustment runs. Off by default: the adjustment starts from the navigation
+    /// and matches its own features, so the pairs' homographies only steer which loop candidates are
+    /// tried, and the 301-image Mequinenza dive's mosaic is byte-identical without the refinement (which
+    /// was a third of the registration's time). The correlation search fallback still refines, as
+    /// its check.
+    pub direct_refinement_with_bundle: bool,
     /// Direct alignment parameters.
     pub direct: DirectConfig,
     /// The matching gate's radius is this many σ of the predicted relative position …
@@ -143,6 +149,7 @@ impl Default for RegisterConfig {
             min_hull_fraction: 0.02,
             min_grid_cells: 4,
             direct_refinement: true,
+            direct_refinement_with_bundle: false,
             direct: DirectConfig::default(),
             gate_sigma: 3.0,
             gate_min_px: 40.0,
@@ -292,6 +299,8 @@ pub enum Stage {
     Loops(usize),
     /// Global alignment.
     Alignment,
+    /// The bundle adjustment (one step: it reports no progress of its own).
+    Bundle,
 }
 
 /// A prepared image: illumination-normalised on the undistorted grid (8-bit to keep a long dive in memory),
@@ -952,6 +961,19 @@ pub fn register(
             Some(*d)
         }))
         .collect();
+    // The adjustment needs the navigation's depth (the pressure sensor): without it the cameras' heights,
+    // hence the relief, are not observable apart from the tie points themselves.
+    let bundle_runs = cfg.bundle.enabled && n >= 2 && poses.iter().all(|p| p.depth_m.is_finite());
+    let pair_cfg;
+    let cfg = if bundle_runs && cfg.direct_refinement && !cfg.direct_refinement_with_bundle {
+        pair_cfg = RegisterConfig {
+            direct_refinement: false,
+            ..cfg.clone()
+        };
+        &pair_cfg
+    } else {
+        cfg
+    };
     let mut st = State {
         poses,
         images: imgs,
@@ -1067,12 +1089,20 @@ pub fn register(
         .collect();
     let mut bundle = None;
     let mut tie_points = Vec::new();
-    // The adjustment needs the navigation's depth (the pressure sensor): without it the cameras' heights,
-    // hence the relief, are not observable apart from the tie points themselves.
-    if cfg.bundle.enabled && n >= 2 && st.poses.iter().all(|p| p.depth_m.is_finite()) {
+    if bundle_runs {
         let mut pairs: Vec<(usize, usize)> = tried.iter().copied().collect();
         pairs.sort_unstable();
+        progress(Progress {
+            stage: Stage::Bundle,
+            done: 0,
+            total: 1,
+        });
         let res = bundle_from_state(&st, camera, pairs, cfg)?;
+        progress(Progress {
+            stage: Stage::Bundle,
+            done: 1,
+            total: 1,
+        });
         for (i, p) in placements.iter_mut().enumerate() {
             let pose = res.camera(i, camera);
             let (depth, slope) = crate::bundle::image_plane(&res, i, &pose, &st.k, st.poses[i].altitude_m);
