@@ -57,6 +57,9 @@ pub struct MosaicArgs {
     /// bottom's tie points and every image is ortho-rectified on their height map (`docs/mosaic-inputs.md`).
     #[arg(long)]
     pub planar: bool,
+    /// Print each stage's wall time to stderr when it ends (for profiling a dive).
+    #[arg(long)]
+    pub timings: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -124,7 +127,10 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     if args.planar {
         config.register.bundle.enabled = false;
     }
-    let bars = Bars::default();
+    let bars = Bars {
+        timings: args.timings.then(|| Mutex::new(std::time::Instant::now())),
+        ..Bars::default()
+    };
     let registration = mosaic::register(
         &inputs.poses,
         &inputs.camera,
@@ -133,6 +139,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     )
     .context("registration")?;
     bars.finish();
+    bars.lap("registration (from the last stage: the bundle adjustment)");
     for s in &registration.skipped {
         eprintln!("left out: {}: {}", s.file.display(), s.reason);
     }
@@ -209,6 +216,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         &|stage, done, total| bars.update(stage, done, total),
     )?;
     bars.finish();
+    bars.lap("writing");
     for (file, why) in &report.blend.images_skipped {
         eprintln!("left out of the blend: {}: {why}", file.display());
     }
@@ -228,14 +236,28 @@ pub fn run(args: MosaicArgs) -> Result<()> {
 #[derive(Default)]
 struct Bars {
     current: Mutex<Option<(String, ProgressBar)>>,
+    /// With `--timings`: when the current stage began.
+    timings: Option<Mutex<std::time::Instant>>,
 }
 
 impl Bars {
+    /// With `--timings`, prints the wall time since the last lap under `what`.
+    fn lap(&self, what: &str) {
+        if let Some(t) = &self.timings
+            && let Ok(mut t) = t.lock()
+        {
+            let now = std::time::Instant::now();
+            eprintln!("time: {what}: {:.2} s", (now - *t).as_secs_f64());
+            *t = now;
+        }
+    }
+
     fn update(&self, stage: &str, done: usize, total: usize) {
         let Ok(mut cur) = self.current.lock() else { return };
         if cur.as_ref().is_none_or(|(s, _)| s != stage) {
-            if let Some((_, b)) = cur.take() {
+            if let Some((s, b)) = cur.take() {
                 b.finish();
+                self.lap(&s);
             }
             let b = ProgressBar::new(total as u64);
             let style = ProgressStyle::with_template("{prefix:>20} [{bar:40}] {pos}/{len} {elapsed}")
@@ -252,9 +274,10 @@ impl Bars {
 
     fn finish(&self) {
         if let Ok(mut cur) = self.current.lock()
-            && let Some((_, b)) = cur.take()
+            && let Some((s, b)) = cur.take()
         {
             b.finish();
+            self.lap(&s);
         }
     }
 }
@@ -817,6 +840,7 @@ mod tests {
             max_megapixels: 100,
             keep_unlinked: false,
             planar: false,
+            timings: false,
         })
         .unwrap();
         assert!(out.with_extension("png").is_file() && out.with_extension("json").is_file());
