@@ -1,6 +1,8 @@
 //! Registration benchmarks on synthetic 768×576 turbid-water views (the paper's camera): SURF on one
 //! prepared image, image preparation (undistortion + illumination normalisation), and registration of a
-//! pair with its features cached (matching, RANSAC, DLT + LM, direct refinement).
+//! pair with its features cached (matching, RANSAC, DLT + LM, direct refinement), and the bundle
+//! adjustment's epipolar-gated matching of that pair, dense (every pair of features gated) against the
+//! keypoint grid's candidates (`matching::match_features_near_segments`).
 //!
 //! Times are CPU time (see `common/cpu_time.rs`), so a loaded machine does not inflate them.
 //!
@@ -100,6 +102,54 @@ fn bench(c: &mut Criterion<CpuTime>) {
     g.bench_function("pair_768x576_cached_features_no_direct", |bn| {
         bn.iter(|| black_box(register_pair(&a, &b, None, &no_direct, 1).unwrap()))
     });
+    // The bundle adjustment's gate: each feature's segment in the other image, through where the pair's
+    // homography puts it, along the image's v axis (the baseline's direction): 240 px long as in its first
+    // pass over the whole depth range, 40 px as in its guided second pass; 30 px either side.
+    use mosaic::matching::{
+        MatchConfig, Segment, match_features_near_segments, match_features_where, segment_dist_sq,
+    };
+    let h_inv = h.try_inverse().unwrap();
+    let segs =
+        |f: &mosaic::features::FeatureSet, m: &nalgebra::Matrix3<f64>, len: f64| -> Vec<Option<Segment>> {
+            f.keypoints
+                .iter()
+                .map(|k| {
+                    let p = mosaic::homography::apply(m, [k.x, k.y]);
+                    Some([[p[0], p[1] - 0.5 * len], [p[0], p[1] + 0.5 * len]])
+                })
+                .collect()
+        };
+    let mcfg = MatchConfig::default();
+    let gate = 30.0f64;
+    for (name, len) in [("first_pass_240px", 240.0), ("guided_40px", 40.0)] {
+        let (sa, sb) = (segs(&a.features, &h, len), segs(&b.features, &h_inv, len));
+        let near = |s: &Option<Segment>, k: &mosaic::features::Keypoint| {
+            s.as_ref()
+                .is_some_and(|s| segment_dist_sq([k.x, k.y], s) < gate * gate)
+        };
+        let dense = || {
+            match_features_where(&a.features, &b.features, &mcfg, |ia, ib| {
+                (
+                    near(&sa[ia], &b.features.keypoints[ib]),
+                    near(&sb[ib], &a.features.keypoints[ia]),
+                )
+            })
+        };
+        let grid = || match_features_near_segments(&a.features, &b.features, &mcfg, &sa, &sb, gate);
+        let (md, mg) = (dense(), grid());
+        let same = md.iter().map(|m| (m.a, m.b)).eq(mg.iter().map(|m| (m.a, m.b)));
+        eprintln!(
+            "epipolar matching {name}: dense {} matches, grid {} (same: {same})",
+            md.len(),
+            mg.len()
+        );
+        g.bench_function(format!("epipolar_match_{name}_dense"), |bn| {
+            bn.iter(|| black_box(dense()))
+        });
+        g.bench_function(format!("epipolar_match_{name}_grid"), |bn| {
+            bn.iter(|| black_box(grid()))
+        });
+    }
     g.finish();
 }
 

@@ -165,6 +165,229 @@ pub fn match_features_where(
     out
 }
 
+/// An epipolar segment in the other image, pixels: a feature's ray between the depths it may have.
+pub type Segment = [[f64; 2]; 2];
+
+/// Squared distance from `p` to the segment `s`, pixels².
+pub fn segment_dist_sq(p: [f64; 2], s: &Segment) -> f64 {
+    let (d0, d1) = (s[1][0] - s[0][0], s[1][1] - s[0][1]);
+    let (e0, e1) = (p[0] - s[0][0], p[1] - s[0][1]);
+    let l2 = d0 * d0 + d1 * d1;
+    let t = if l2 > 0.0 {
+        ((e0 * d0 + e1 * d1) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (e0 - t * d0).powi(2) + (e1 - t * d1).powi(2)
+}
+
+/// Keypoints bucketed on a square grid, to find those near a segment without testing them all.
+struct KeypointGrid {
+    cell: f64,
+    x0: f64,
+    y0: f64,
+    cols: usize,
+    rows: usize,
+    /// Per cell, `start[c]..start[c + 1]` in `items`; each cell's items ascending.
+    start: Vec<usize>,
+    items: Vec<u32>,
+}
+
+impl KeypointGrid {
+    fn new(f: &FeatureSet, cell: f64) -> Self {
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for k in f.keypoints.iter().filter(|k| k.x.is_finite() && k.y.is_finite()) {
+            (x0, y0, x1, y1) = (x0.min(k.x), y0.min(k.y), x1.max(k.x), y1.max(k.y));
+        }
+        if x0 > x1 {
+            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
+        }
+        let cols = ((x1 - x0) / cell) as usize + 1;
+        let rows = ((y1 - y0) / cell) as usize + 1;
+        let at = |k: &crate::features::Keypoint| {
+            (k.x.is_finite() && k.y.is_finite()).then(|| {
+                let c = (((k.x - x0) / cell) as usize).min(cols - 1);
+                let r = (((k.y - y0) / cell) as usize).min(rows - 1);
+                r * cols + c
+            })
+        };
+        let mut start = vec![0usize; cols * rows + 1];
+        for c in f.keypoints.iter().filter_map(at) {
+            start[c + 1] += 1;
+        }
+        for c in 0..cols * rows {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut items = vec![0u32; start[cols * rows]];
+        for (i, c) in f
+            .keypoints
+            .iter()
+            .enumerate()
+            .filter_map(|(i, k)| Some((i, at(k)?)))
+        {
+            items[fill[c]] = i as u32;
+            fill[c] += 1;
+        }
+        Self {
+            cell,
+            x0,
+            y0,
+            cols,
+            rows,
+            start,
+            items,
+        }
+    }
+
+    /// Appends to `out` every keypoint of `f` (the set the grid was built on) closer than √`r2` to `s`
+    /// and with the given Laplacian sign, ascending.
+    fn near(&self, f: &FeatureSet, s: &Segment, r2: f64, laplacian_positive: bool, out: &mut Vec<u32>) {
+        let r = r2.sqrt();
+        let lo = |a: f64, b: f64, o: f64, n: usize| {
+            (((a.min(b) - r - o) / self.cell).floor().max(0.0) as usize).min(n)
+        };
+        let hi = |a: f64, b: f64, o: f64, n: usize| {
+            let v = ((a.max(b) + r - o) / self.cell).floor();
+            if v < 0.0 {
+                None
+            } else {
+                Some((v as usize).min(n - 1))
+            }
+        };
+        let (c0, r0) = (
+            lo(s[0][0], s[1][0], self.x0, self.cols),
+            lo(s[0][1], s[1][1], self.y0, self.rows),
+        );
+        let (Some(c1), Some(r1)) = (
+            hi(s[0][0], s[1][0], self.x0, self.cols),
+            hi(s[0][1], s[1][1], self.y0, self.rows),
+        ) else {
+            return;
+        };
+        let from = out.len();
+        // A cell is visited when its centre is within the radius plus half its diagonal of the segment.
+        let reach = r + self.cell * std::f64::consts::FRAC_1_SQRT_2;
+        for cr in r0..=r1 {
+            for cc in c0..=c1 {
+                let centre = [
+                    self.x0 + (cc as f64 + 0.5) * self.cell,
+                    self.y0 + (cr as f64 + 0.5) * self.cell,
+                ];
+                if segment_dist_sq(centre, s) > reach * reach {
+                    continue;
+                }
+                let c = cr * self.cols + cc;
+                for &i in &self.items[self.start[c]..self.start[c + 1]] {
+                    let k = &f.keypoints[i as usize];
+                    if k.laplacian_positive == laplacian_positive && segment_dist_sq([k.x, k.y], s) < r2 {
+                        out.push(i);
+                    }
+                }
+            }
+        }
+        out[from..].sort_unstable();
+    }
+}
+
+/// [`match_features_where`] with the bundle adjustment's epipolar gate: A's feature `ia` may match B's
+/// features within `gate_px` of `seg_a[ia]` (its segment in B), and B's `ib` may take as its nearest A's
+/// features within `gate_px` of `seg_b[ib]`; `None` allows nothing. The same matches as the dense
+/// matcher with that gate (up to the rounding of descriptor distances), but only the distances of
+/// candidates inside the gate are computed: the candidates come from a grid of each image's
+/// keypoints, where the dense matcher computes and gates every pair of features.
+pub fn match_features_near_segments(
+    a: &FeatureSet,
+    b: &FeatureSet,
+    cfg: &MatchConfig,
+    seg_a: &[Option<Segment>],
+    seg_b: &[Option<Segment>],
+    gate_px: f64,
+) -> Vec<Match> {
+    let (na, nb) = (a.len(), b.len());
+    if na == 0
+        || nb == 0
+        || a.descriptors.len() != na
+        || b.descriptors.len() != nb
+        || seg_a.len() != na
+        || seg_b.len() != nb
+        || gate_px.is_nan()
+        || gate_px <= 0.0
+    {
+        return Vec::new();
+    }
+    let r2 = gate_px * gate_px;
+    let ratio2 = cfg.ratio * cfg.ratio;
+    let sq_norm = |d: &Descriptor| d.iter().map(|v| v * v).sum::<f32>();
+    let (a2, b2): (Vec<f32>, Vec<f32>) = (
+        a.descriptors.iter().map(sq_norm).collect(),
+        b.descriptors.iter().map(sq_norm).collect(),
+    );
+    let d2 = |ia: usize, ib: usize| {
+        let dot: f32 = a.descriptors[ia]
+            .iter()
+            .zip(&b.descriptors[ib])
+            .map(|(x, y)| x * y)
+            .sum();
+        (a2[ia] + b2[ib] - 2.0 * dot).max(0.0)
+    };
+    let cell = gate_px.max(4.0);
+    let (grid_a, grid_b) = (KeypointGrid::new(a, cell), KeypointGrid::new(b, cell));
+    let mut cands = Vec::new();
+    // Backward: the nearest A of each B among those its segment allows (ascending A: the first of equals).
+    let col_best: Vec<(f32, usize)> = (0..nb)
+        .map(|ib| {
+            let mut best = (f32::INFINITY, usize::MAX);
+            if let Some(s) = &seg_b[ib] {
+                cands.clear();
+                grid_a.near(a, s, r2, b.keypoints[ib].laplacian_positive, &mut cands);
+                for &ia in &cands {
+                    let d = d2(ia as usize, ib);
+                    if d < best.0 {
+                        best = (d, ia as usize);
+                    }
+                }
+            }
+            best
+        })
+        .collect();
+    let mut out = Vec::new();
+    for (ia, s) in seg_a.iter().enumerate() {
+        let Some(s) = s else { continue };
+        cands.clear();
+        grid_b.near(b, s, r2, a.keypoints[ia].laplacian_positive, &mut cands);
+        let (mut best, mut second, mut idx) = (f32::INFINITY, f32::INFINITY, usize::MAX);
+        for &ib in &cands {
+            let d = d2(ia, ib as usize);
+            if d < best {
+                second = best;
+                best = d;
+                idx = ib as usize;
+            } else if d < second {
+                second = d;
+            }
+        }
+        if idx == usize::MAX {
+            continue;
+        }
+        // As in `match_features_where`: a lone candidate must be close in absolute terms.
+        let pass = if second.is_finite() {
+            best < ratio2 * second
+        } else {
+            best < 0.25 * 0.25
+        };
+        if !pass || (cfg.mutual && col_best[idx].1 != ia) {
+            continue;
+        }
+        out.push(Match {
+            a: ia,
+            b: idx,
+            distance: best.sqrt(),
+        });
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,6 +500,102 @@ mod tests {
         let want = reference(&a, &b, &cfg, allowed);
         assert!(want.len() > 20, "the reference found only {} matches", want.len());
         assert_eq!(got, want);
+    }
+
+    #[test]
+    fn segment_gated_matching_finds_what_the_dense_matcher_finds() {
+        let mut seed = 987u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f64) / (1u64 << 24) as f64
+        };
+        let (n, shift) = (400, [37.0, -12.0]);
+        let mut a = FeatureSet::default();
+        let mut b = FeatureSet::default();
+        for i in 0..n {
+            let d: [f32; 64] = std::array::from_fn(|_| (rnd() - 0.5) as f32);
+            let kp = Keypoint {
+                x: 640.0 * rnd(),
+                y: 480.0 * rnd(),
+                scale: 2.0,
+                orientation_rad: 0.0,
+                response: 1.0,
+                laplacian_positive: rnd() < 0.5,
+            };
+            // Two thirds of A are seen again in B, shifted, with noisy descriptors; the rest are new.
+            let (bd, bk) = if i % 3 != 0 {
+                let bd: [f32; 64] = std::array::from_fn(|k| d[k] + 0.05 * (rnd() - 0.5) as f32);
+                (
+                    bd,
+                    Keypoint {
+                        x: kp.x + shift[0] + 3.0 * rnd(),
+                        y: kp.y + shift[1] - 3.0 * rnd(),
+                        ..kp
+                    },
+                )
+            } else {
+                let bd: [f32; 64] = std::array::from_fn(|_| (rnd() - 0.5) as f32);
+                (
+                    bd,
+                    Keypoint {
+                        x: 640.0 * rnd(),
+                        y: 480.0 * rnd(),
+                        laplacian_positive: rnd() < 0.5,
+                        ..kp
+                    },
+                )
+            };
+            a.descriptors.push(d);
+            a.keypoints.push(kp);
+            b.descriptors.push(bd);
+            b.keypoints.push(bk);
+        }
+        // Segments through the true position, of random length and direction (some long, like a first
+        // pass's), a few missing.
+        let mut segment = |x: f64, y: f64| -> Option<Segment> {
+            let (len, ang, t) = (300.0 * rnd() * rnd(), 6.3 * rnd(), rnd());
+            let (dx, dy) = (len * ang.cos(), len * ang.sin());
+            (rnd() > 0.05).then_some([[x - t * dx, y - t * dy], [x + (1.0 - t) * dx, y + (1.0 - t) * dy]])
+        };
+        let seg_a: Vec<Option<Segment>> = a
+            .keypoints
+            .iter()
+            .map(|k| segment(k.x + shift[0], k.y + shift[1]))
+            .collect();
+        let seg_b: Vec<Option<Segment>> = b
+            .keypoints
+            .iter()
+            .map(|k| segment(k.x - shift[0], k.y - shift[1]))
+            .collect();
+        let cfg = MatchConfig::default();
+        for gate in [4.0, 30.0] {
+            let r2 = gate * gate;
+            let near = |s: &Option<Segment>, k: &Keypoint| {
+                s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
+            };
+            let dense: Vec<(usize, usize)> = match_features_where(&a, &b, &cfg, |ia, ib| {
+                (
+                    near(&seg_a[ia], &b.keypoints[ib]),
+                    near(&seg_b[ib], &a.keypoints[ia]),
+                )
+            })
+            .iter()
+            .map(|m| (m.a, m.b))
+            .collect();
+            let sparse: Vec<(usize, usize)> =
+                match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, gate)
+                    .iter()
+                    .map(|m| (m.a, m.b))
+                    .collect();
+            assert!(
+                dense.len() > 50,
+                "gate {gate}: the dense matcher found only {}",
+                dense.len()
+            );
+            assert_eq!(sparse, dense, "gate {gate}");
+        }
     }
 
     #[test]
