@@ -100,6 +100,12 @@ pub struct BundleConfig {
     pub ransac_max_iterations: usize,
     /// The verified baseline direction may differ from the current estimate's by this much, degrees.
     pub max_baseline_angle_deg: f64,
+    /// A match is also a candidate within this distance of where the registration's homography of the
+    /// pair puts it, pixels (0: the epipolar band alone). The band comes from the cameras as they stand,
+    /// so where the navigation is centimetres off it misses the true matches of a pair that the images
+    /// themselves registered (the demo dive's hovering frames: 10 of their 11 links to the lane lost).
+    /// The homography holds the bottom's dominant plane; relief parallax beyond this stays to the band.
+    pub homography_gate_px: f64,
     /// Pairs whose cameras are closer than this are not matched (no parallax to triangulate), m.
     pub min_baseline_m: f64,
     /// A track is triangulated only when two of its rays meet at this angle or more, degrees.
@@ -159,6 +165,7 @@ impl Default for BundleConfig {
             guide_margin: 0.15,
             ransac_max_iterations: 500,
             max_baseline_angle_deg: 30.0,
+            homography_gate_px: 24.0,
             min_baseline_m: 0.01,
             min_triangulation_angle_deg: 2.0,
             min_pair_inliers: 12,
@@ -217,6 +224,8 @@ pub struct BundleInput<'a> {
     pub cameras: Vec<BundleCamera>,
     /// Image pairs to match (i < j).
     pub pairs: Vec<(usize, usize)>,
+    /// Per pair, the registration's homography (undistorted pixels of i → of j) when it registered it.
+    pub homographies: Vec<Option<Matrix3<f64>>>,
     /// RANSAC seed.
     pub seed: u64,
 }
@@ -480,6 +489,7 @@ fn match_pair(
     cams: &[(Vector3<f64>, Matrix3<f64>)],
     guides: &DepthGuides,
     (i, j): (usize, usize),
+    homography: Option<&Matrix3<f64>>,
     threshold_px: f64,
     cfg: &BundleConfig,
 ) -> Vec<(u32, u32)> {
@@ -514,10 +524,33 @@ fn match_pair(
     let near = |s: &Option<[[f64; 2]; 2]>, k: &crate::features::Keypoint| {
         s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
     };
+    // Where the registration's homography (and its inverse) sends each feature.
+    let h_gate = cfg.homography_gate_px;
+    let homography = homography.filter(|_| h_gate > 0.0);
+    let transfer = |h: &Matrix3<f64>, f: &FeatureSet| -> Vec<Option<[f64; 2]>> {
+        f.keypoints
+            .iter()
+            .map(|kp| {
+                let p = h * Vector3::new(kp.x, kp.y, 1.0);
+                (p.z.abs() > 1e-12).then(|| [p.x / p.z, p.y / p.z])
+            })
+            .collect()
+    };
+    let (h_a, h_b) = match homography.and_then(|h| Some((h, h.try_inverse()?))) {
+        Some((h, h_inv)) => (transfer(h, fa), transfer(&h_inv, fb)),
+        None => (Vec::new(), Vec::new()),
+    };
+    let near_h = |t: &[Option<[f64; 2]>], ix: usize, k: &crate::features::Keypoint| {
+        t.get(ix)
+            .copied()
+            .flatten()
+            .is_some_and(|p| (p[0] - k.x).hypot(p[1] - k.y) < h_gate)
+    };
     let matches = match_features_where(fa, fb, &cfg.matching, |ia, ib| {
+        let (ka, kb) = (&fa.keypoints[ia], &fb.keypoints[ib]);
         (
-            near(&seg_a[ia], &fb.keypoints[ib]),
-            near(&seg_b[ib], &fa.keypoints[ia]),
+            near(&seg_a[ia], kb) || near_h(&h_a, ia, kb),
+            near(&seg_b[ib], ka) || near_h(&h_b, ib, ka),
         )
     });
     if matches.len() < cfg.min_pair_inliers {
@@ -1035,6 +1068,7 @@ fn tracks(
     cams: &[(Vector3<f64>, Matrix3<f64>)],
     guides: &DepthGuides,
     threshold_px: f64,
+    homographies: &[Option<Matrix3<f64>>],
     cfg: &BundleConfig,
     stats: &mut BundleStats,
 ) -> (Vec<Vector3<f64>>, Vec<Obs>) {
@@ -1043,8 +1077,15 @@ fn tracks(
     let verified: Vec<PairMatches> = inp
         .pairs
         .par_iter()
-        .filter(|(i, j)| i < j && *j < n)
-        .map(|&(i, j)| ((i, j), match_pair(inp, cams, guides, (i, j), threshold_px, cfg)))
+        .enumerate()
+        .filter(|(_, (i, j))| i < j && *j < n)
+        .map(|(k, &(i, j))| {
+            let h = homographies.get(k).and_then(Option::as_ref);
+            (
+                (i, j),
+                match_pair(inp, cams, guides, (i, j), h, threshold_px, cfg),
+            )
+        })
         .collect();
     stats.pairs_matched = verified.len();
     stats.pairs_verified = 0;
@@ -1148,6 +1189,12 @@ fn tracks(
     (points, obs)
 }
 
+/// A camera's starting state: position, then roll, pitch, yaw.
+fn start_of(c: &BundleCamera) -> Vector6<f64> {
+    let (p, a) = (c.position, c.attitude);
+    Vector6::new(p[0], p[1], p[2], a[0], a[1], a[2])
+}
+
 /// Runs the bundle adjustment.
 pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<BundleResult, String> {
     let n = inp.cameras.len();
@@ -1157,14 +1204,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
     let offset = Vector3::from(inp.camera.offset_m);
     // Camera frame → {V} is fixed: the transducer's lever arm from the camera, in the camera frame.
     let echo = camera_to_vehicle().transpose() * (Vector3::from(cfg.echosounder_offset_m) - offset);
-    let q0: Vec<Vector6<f64>> = inp
-        .cameras
-        .iter()
-        .map(|c| {
-            let (p, a) = (c.position, c.attitude);
-            Vector6::new(p[0], p[1], p[2], a[0], a[1], a[2])
-        })
-        .collect();
+    let q0: Vec<Vector6<f64>> = inp.cameras.iter().map(start_of).collect();
     let mut stats = BundleStats::default();
     let odometry: Vec<(usize, usize, f64)> = (1..n)
         .map(|j| {
@@ -1197,7 +1237,12 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
             guides = DepthGuides::new(&prob, &cams, &x);
             cfg.second_pass_threshold_px
         };
-        let (points, obs) = tracks(inp, &cams, &guides, threshold, cfg, &mut stats);
+        // The registration's homographies find the pairs the starting cameras cannot; the second pass
+        // matches with the adjusted cameras, which hold those links, and its guided band keeps the
+        // depths the first pass saw (a homography's gate admits a wrong twin along the epipolar line
+        // at another depth, which two views cannot tell).
+        let homographies: &[Option<Matrix3<f64>>] = if pass == 0 { &inp.homographies } else { &[] };
+        let (points, obs) = tracks(inp, &cams, &guides, threshold, homographies, cfg, &mut stats);
         x = points;
         prob.obs = obs;
         if pass == 0 {
@@ -1432,6 +1477,130 @@ mod tests {
     use super::*;
     use crate::features::{FeatureSet, Keypoint};
 
+    /// A bottom point's own descriptor (unique per point: matching is exact, the geometry is the test).
+    fn descriptor(p: usize) -> [f32; 64] {
+        let mut d = [0f32; 64];
+        let mut s = p as u64 * 2654435761 + 12345;
+        for v in d.iter_mut() {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            *v = (s % 1000) as f32 / 1000.0 - 0.5;
+        }
+        d
+    }
+
+    /// The features a camera sees of the bottom points: their exact undistorted pixels.
+    fn view(
+        camera: &types::CameraModel,
+        k: &Matrix3<f64>,
+        (c, r): (Vector3<f64>, Matrix3<f64>),
+        world: &[Vector3<f64>],
+    ) -> FeatureSet {
+        let mut set = FeatureSet::default();
+        for (p, w) in world.iter().enumerate() {
+            if let Some(xc) = to_camera(&c, &r, w) {
+                let uv = pixel(k, &xc);
+                if uv[0] > 0.0 && uv[1] > 0.0 && uv[0] < camera.width as f64 && uv[1] < camera.height as f64 {
+                    set.keypoints.push(Keypoint {
+                        x: uv[0],
+                        y: uv[1],
+                        scale: 2.0,
+                        orientation_rad: 0.0,
+                        response: 1.0,
+                        laplacian_positive: true,
+                    });
+                    set.descriptors.push(descriptor(p));
+                }
+            }
+        }
+        set
+    }
+
+    /// Two cameras 0.14 m apart along the track over a flat bottom, the second started 8 cm off across
+    /// the baseline (the demo dive's hovering frames against the lane): its epipolar band misses every
+    /// true match, and the pair is lost; with the registration's homography of the pair as a second gate
+    /// the true matches are found and verified.
+    #[test]
+    fn the_registration_homography_finds_a_pair_the_starting_cameras_miss() {
+        let camera = types::CameraModel::ictineu_downward();
+        let k = crate::register::camera_matrix(&camera);
+        let world: Vec<Vector3<f64>> = (-30..=30)
+            .flat_map(|a| (-30..=30).map(move |b| Vector3::new(a as f64 * 0.011, b as f64 * 0.013, 10.0)))
+            .collect();
+        let truth = [[0.0, 0.0, 9.3], [0.14, 0.0, 9.3]];
+        let poses: Vec<_> = truth
+            .iter()
+            .map(|t| {
+                let p = CameraPose::from_vehicle(&camera, t[0], t[1], t[2], 0.0, 0.0, 0.0);
+                (Vector3::from(p.centre), p.r_wc)
+            })
+            .collect();
+        let sets: Vec<FeatureSet> = poses.iter().map(|&p| view(&camera, &k, p, &world)).collect();
+        // The plane's homography A → B from the true correspondences.
+        let corr: Vec<crate::homography::Correspondence> = world
+            .iter()
+            .filter_map(|w| {
+                let (a, b) = (
+                    to_camera(&poses[0].0, &poses[0].1, w)?,
+                    to_camera(&poses[1].0, &poses[1].1, w)?,
+                );
+                Some(crate::homography::Correspondence {
+                    a: pixel(&k, &a),
+                    b: pixel(&k, &b),
+                })
+            })
+            .collect();
+        let h = crate::homography::dlt(&corr).unwrap();
+        let start = |i: usize, east: f64| BundleCamera {
+            position: [truth[i][0], truth[i][1] + east, truth[i][2]],
+            attitude: [0.0; 3],
+            prior_position: [truth[i][0], truth[i][1] + east, truth[i][2]],
+            sigma_position: [0.05; 3],
+            prior_attitude: [0.0; 3],
+            sigma_attitude: [0.01; 3],
+            altitude_m: 0.45,
+            sigma_altitude_m: 0.01,
+        };
+        let mut inp = BundleInput {
+            features: sets.iter().collect(),
+            k,
+            camera: &camera,
+            cameras: vec![start(0, 0.0), start(1, 0.08)],
+            pairs: vec![(0, 1)],
+            homographies: vec![None],
+            seed: 3,
+        };
+        let cfg = BundleConfig::default();
+        let cams: Vec<_> = inp
+            .cameras
+            .iter()
+            .map(|c| camera_of(&start_of(c), &Vector3::from(camera.offset_m)))
+            .collect();
+        let truth_matches = |ms: &[(u32, u32)]| {
+            ms.iter()
+                .filter(|&&(a, b)| sets[0].descriptors[a as usize] == sets[1].descriptors[b as usize])
+                .count()
+        };
+        let without = match_pair(&inp, &cams, &DepthGuides::default(), (0, 1), None, 4.0, &cfg);
+        assert!(
+            without.is_empty(),
+            "{} matches found without the homography",
+            without.len()
+        );
+        inp.homographies = vec![Some(h)];
+        let with = match_pair(&inp, &cams, &DepthGuides::default(), (0, 1), Some(&h), 4.0, &cfg);
+        let common = sets[0].len().min(sets[1].len()) / 2;
+        assert!(with.len() > common / 2, "{} of ~{common} found", with.len());
+        assert_eq!(truth_matches(&with), with.len(), "a false match passed");
+        // Off, the gate finds nothing again.
+        let off = BundleConfig {
+            homography_gate_px: 0.0,
+            ..cfg.clone()
+        };
+        assert!(match_pair(&inp, &cams, &DepthGuides::default(), (0, 1), Some(&h), 4.0, &off).is_empty());
+    }
+
     /// A feature's guided depths are those of the tie points in its cell and the 8 around, widened by the
     /// margin; with none there, it keeps the whole ray.
     #[test]
@@ -1479,17 +1648,6 @@ mod tests {
                 world.push(Vector3::new(n, e, bottom(n, e)));
             }
         }
-        let desc = |p: usize| {
-            let mut d = [0f32; 64];
-            let mut s = p as u64 * 2654435761 + 12345;
-            for v in d.iter_mut() {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                *v = (s % 1000) as f32 / 1000.0 - 0.5;
-            }
-            d
-        };
         // Two lanes 0.3 m apart, the second flown back.
         let truth: Vec<[f64; 3]> = (0..16)
             .map(|i| {
@@ -1503,29 +1661,7 @@ mod tests {
         for (i, t) in truth.iter().enumerate() {
             let a = att(i);
             let cam = CameraPose::from_vehicle(&camera, t[0], t[1], t[2], a[0], a[1], a[2]);
-            let (c, r) = (Vector3::from(cam.centre), cam.r_wc);
-            let mut set = FeatureSet::default();
-            for (p, w) in world.iter().enumerate() {
-                if let Some(xc) = to_camera(&c, &r, w) {
-                    let uv = pixel(&k, &xc);
-                    if uv[0] > 0.0
-                        && uv[1] > 0.0
-                        && uv[0] < camera.width as f64
-                        && uv[1] < camera.height as f64
-                    {
-                        set.keypoints.push(Keypoint {
-                            x: uv[0],
-                            y: uv[1],
-                            scale: 2.0,
-                            orientation_rad: 0.0,
-                            response: 1.0,
-                            laplacian_positive: true,
-                        });
-                        set.descriptors.push(desc(p));
-                    }
-                }
-            }
-            sets.push(set);
+            sets.push(view(&camera, &k, (Vector3::from(cam.centre), cam.r_wc), &world));
         }
         // The echosounder at the vehicle's origin: its first return is the nearest bottom inside its 10°
         // cone, found on a 2 mm grid of the continuous bottom (finer than the 2 cm tie points).
@@ -1572,6 +1708,7 @@ mod tests {
                 .flat_map(|i| (i + 1..16).map(move |j| (i, j)))
                 .filter(|&(i, j)| (truth[i][0] - truth[j][0]).hypot(truth[i][1] - truth[j][1]) < 0.35)
                 .collect(),
+            homographies: Vec::new(),
             seed: 1,
         };
         let cfg = BundleConfig {

@@ -25,7 +25,7 @@ use crate::{ImagePlacement, MosaicError};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// One image and the navigation at its time, as the CLI builds it from nav.csv and the log's altitude.
@@ -1072,7 +1072,10 @@ pub fn register(
     if cfg.bundle.enabled && n >= 2 && st.poses.iter().all(|p| p.depth_m.is_finite()) {
         let mut pairs: Vec<(usize, usize)> = tried.iter().copied().collect();
         pairs.sort_unstable();
-        let res = bundle_from_state(&st, camera, pairs, cfg)?;
+        let registered: HashMap<(usize, usize), Matrix3<f64>> =
+            accepted.iter().map(|a| ((a.i, a.j), a.reg.homography)).collect();
+        let homographies = pairs.iter().map(|p| registered.get(p).copied()).collect();
+        let res = bundle_from_state(&st, camera, pairs, homographies, cfg)?;
         for (i, p) in placements.iter_mut().enumerate() {
             let pose = res.camera(i, camera);
             let (depth, slope) = crate::bundle::image_plane(&res, i, &pose, &st.k, st.poses[i].altitude_m);
@@ -1129,6 +1132,7 @@ fn bundle_from_state(
     st: &State<'_>,
     camera: &types::CameraModel,
     pairs: Vec<(usize, usize)>,
+    homographies: Vec<Option<Matrix3<f64>>>,
     cfg: &RegisterConfig,
 ) -> Result<crate::bundle::BundleResult, MosaicError> {
     let b = &cfg.bundle;
@@ -1171,6 +1175,7 @@ fn bundle_from_state(
         camera,
         cameras,
         pairs,
+        homographies,
         seed: cfg.seed,
     };
     bundle_adjust(&input, b).map_err(MosaicError::Alignment)
