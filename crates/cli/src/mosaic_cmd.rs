@@ -377,6 +377,41 @@ impl Series {
     }
 }
 
+/// The navigation's dead reckoning (north, east, m, from its first row): its body velocity (`u` surge,
+/// `v` sway) turned by its heading and integrated by the trapezoid rule; empty series when nav.csv has
+/// no velocity. Hand-written: a running sum, nothing a crate would add.
+fn dead_reckoning(nav: &Table, yaw: &Series) -> Result<[Series; 2]> {
+    let (Some(&cu), Some(&cv), Some(&ct)) = (
+        nav.columns.get("u"),
+        nav.columns.get("v"),
+        nav.columns.get("time"),
+    ) else {
+        return Ok([Series::new(Vec::new(), false), Series::new(Vec::new(), false)]);
+    };
+    let mut rows = Vec::with_capacity(nav.rows.len());
+    for (line, rec) in &nav.rows {
+        let t = nav.number(*line, rec, ct, "time")?;
+        let (u, v) = (nav.number(*line, rec, cu, "u")?, nav.number(*line, rec, cv, "v")?);
+        let psi = yaw.at(t).unwrap_or(0.0);
+        let (s, c) = psi.sin_cos();
+        rows.push((t, [u * c - v * s, u * s + v * c]));
+    }
+    rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut north, mut east) = (Vec::with_capacity(rows.len()), Vec::with_capacity(rows.len()));
+    let mut acc = [0.0f64; 2];
+    for (k, (t, vel)) in rows.iter().enumerate() {
+        if k > 0 {
+            let (t0, v0) = rows[k - 1];
+            for a in 0..2 {
+                acc[a] += 0.5 * (v0[a] + vel[a]) * (t - t0);
+            }
+        }
+        north.push((*t, acc[0]));
+        east.push((*t, acc[1]));
+    }
+    Ok([Series::new(north, false), Series::new(east, false)])
+}
+
 /// The dive-folder mode: `nav.csv` from the navigator, the log's altitude and image events,
 /// `camera.toml` as a `types::CameraModel`.
 fn dive_inputs(dive: &Path) -> Result<Inputs> {
@@ -426,6 +461,7 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
     }
     let [x, y, yaw, sx, sy, syaw, z, sz]: [Series; 8] =
         std::array::from_fn(|k| Series::new(std::mem::take(&mut series[k]), k == 2));
+    let [dr_north, dr_east] = dead_reckoning(&nav, &yaw)?;
     let alt = Series::new(altitude.iter().map(|a| (a.0, a.1)).collect(), false);
     let alt_var = Series::new(altitude.iter().map(|a| (a.0, a.2)).collect(), false);
     let mut poses = Vec::new();
@@ -461,6 +497,10 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
             depth_m: z.at(e.time).unwrap_or(f64::NAN),
             sigma_depth: sz.at(e.time).unwrap_or(f64::NAN),
             roll_pitch_rad: [0.0; 2],
+            dead_reckoning: [
+                dr_north.at(e.time).unwrap_or(f64::NAN),
+                dr_east.at(e.time).unwrap_or(f64::NAN),
+            ],
         });
     }
     Ok(Inputs {
@@ -640,6 +680,7 @@ fn user_inputs(images_csv: &Path, nav_csv: &Path, camera_toml: &Path) -> Result<
             sigma_depth: 0.05,
             sigma_altitude: f64::NAN,
             roll_pitch_rad: [roll.at(t).unwrap_or(0.0), pitch.at(t).unwrap_or(0.0)],
+            dead_reckoning: [f64::NAN; 2],
         });
     }
     Ok(Inputs {
@@ -671,6 +712,56 @@ mod tests {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
         p
+    }
+
+    /// The dead reckoning integrates the navigation's body velocity along its heading, whatever its
+    /// positions do (here they jump by decimetres, as a forward filter's at each acoustic fix); a nav.csv
+    /// without velocity has none.
+    #[test]
+    fn the_dead_reckoning_follows_the_velocity_not_the_jumping_positions() {
+        let dir = std::env::temp_dir().join(format!("inspecsub-mosaic-dr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut text = String::from("time,x,y,yaw,u,v\n");
+        for k in 0..=100 {
+            let t = k as f64 * 0.1;
+            // Heading east for 5 s, then north-east; surge 0.1 m/s, sway 0.05 m/s to starboard.
+            let yaw = if t < 5.0 { 90.0 } else { 45.0 };
+            let jump = if k % 10 == 0 { 0.3 } else { 0.0 };
+            text += &format!("{t},{},{},{yaw},0.1,0.05\n", jump, -jump);
+        }
+        let nav = Table::read(&write(&dir, "nav.csv", &text)).unwrap();
+        let yaw = Series::new(
+            nav.rows
+                .iter()
+                .map(|(_, r)| (r[0].parse().unwrap(), r[3].parse::<f64>().unwrap().to_radians()))
+                .collect(),
+            true,
+        );
+        let [n, e] = dead_reckoning(&nav, &yaw).unwrap();
+        // East: north −0.05, east +0.1 m/s. North-east: surge and sway turned by 45°.
+        let c = std::f64::consts::FRAC_1_SQRT_2;
+        let (vn, ve) = (0.1 * c - 0.05 * c, 0.1 * c + 0.05 * c);
+        let want = |t: f64| {
+            if t <= 5.0 {
+                [-0.05 * t, 0.1 * t]
+            } else {
+                [-0.25 + vn * (t - 5.0), 0.5 + ve * (t - 5.0)]
+            }
+        };
+        // The heading turns within one 0.1 s step at 5 s: the trapezoid averages the two velocities over it
+        // (4.3 mm from the sudden turn assumed here).
+        for t in [2.0, 4.9, 7.5, 10.0] {
+            let (got, w) = ([n.at(t).unwrap(), e.at(t).unwrap()], want(t));
+            let tol = if t > 4.9 { 5e-3 } else { 1e-9 };
+            assert!(
+                (got[0] - w[0]).abs() < tol && (got[1] - w[1]).abs() < tol,
+                "t {t}: {got:?} vs {w:?}"
+            );
+        }
+        let without = Table::read(&write(&dir, "nav2.csv", "time,x,y,yaw\n0,0,0,0\n1,1,0,0\n")).unwrap();
+        let [n, e] = dead_reckoning(&without, &yaw).unwrap();
+        assert!(n.at(0.5).is_none() && e.at(0.5).is_none());
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -133,6 +133,7 @@ fn survey(camera: &types::CameraModel, leg: usize, dir: &Path) -> Vec<Shot> {
                 sigma_depth: f64::NAN,
                 sigma_altitude: f64::NAN,
                 roll_pitch_rad: [0.0; 2],
+                dead_reckoning: [f64::NAN; 2],
             };
             let truth = nav_similarity(&truth_pose, camera)
                 * Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, tilt[0], tilt[1], 1.0);
@@ -150,6 +151,7 @@ fn survey(camera: &types::CameraModel, leg: usize, dir: &Path) -> Vec<Shot> {
                 sigma_depth: f64::NAN,
                 sigma_altitude: f64::NAN,
                 roll_pitch_rad: [0.0; 2],
+                dead_reckoning: [f64::NAN; 2],
             };
             Shot { truth, pose }
         })

@@ -196,7 +196,8 @@ pub struct BundleCamera {
     pub position: [f64; 3],
     /// Initial roll, pitch, yaw, rad.
     pub attitude: [f64; 3],
-    /// The navigation's position, m (consecutive differences are the odometry).
+    /// The navigation's position, m (consecutive differences are the odometry, unless both cameras have
+    /// a dead reckoning).
     pub prior_position: [f64; 3],
     /// Its standard deviations, m.
     pub sigma_position: [f64; 3],
@@ -210,6 +211,9 @@ pub struct BundleCamera {
     pub altitude_m: f64,
     /// The sounding's standard deviation, m; NaN: [`BundleConfig::sigma_altitude_m`].
     pub sigma_altitude_m: f64,
+    /// The navigation's dead-reckoned north, east (its velocity integrated), m; NaN when it has none.
+    /// Consecutive differences are the odometry where both cameras have it.
+    pub dead_reckoning: [f64; 2],
 }
 
 /// Everything the adjustment needs.
@@ -671,12 +675,15 @@ fn huber(r: f64, k: f64) -> (f64, f64) {
 }
 
 impl Problem<'_> {
-    /// The navigation's displacement from camera i to j (north, east), m.
+    /// The navigation's displacement from camera i to j (north, east), m: its dead reckoning's when both
+    /// have one, else its positions'.
     fn odometry_step(&self, i: usize, j: usize) -> [f64; 2] {
-        let (pi, pj) = (
-            &self.inp.cameras[i].prior_position,
-            &self.inp.cameras[j].prior_position,
-        );
+        let (ci, cj) = (&self.inp.cameras[i], &self.inp.cameras[j]);
+        let (di, dj) = (ci.dead_reckoning, cj.dead_reckoning);
+        if di.iter().chain(&dj).all(|v| v.is_finite()) {
+            return [dj[0] - di[0], dj[1] - di[1]];
+        }
+        let (pi, pj) = (&ci.prior_position, &cj.prior_position);
         [pj[0] - pi[0], pj[1] - pi[1]]
     }
 
@@ -1561,6 +1568,7 @@ mod tests {
             sigma_attitude: [0.01; 3],
             altitude_m: 0.45,
             sigma_altitude_m: 0.01,
+            dead_reckoning: [f64::NAN; 2],
         };
         let mut inp = BundleInput {
             features: sets.iter().collect(),
@@ -1697,6 +1705,7 @@ mod tests {
                 // Each sounding's own σ, which the adjustment must use: the configured fallback below is
                 // too loose to hold the scale.
                 sigma_altitude_m: 0.0015,
+                dead_reckoning: [f64::NAN; 2],
             })
             .collect();
         let input = BundleInput {

@@ -109,6 +109,7 @@ mod tests {
             sigma_depth: f64::NAN,
             sigma_altitude: f64::NAN,
             roll_pitch_rad: [0.0; 2],
+            dead_reckoning: [f64::NAN; 2],
         };
         let c = CameraPose::from_vehicle(&camera, 2.0, -1.0, 24.0, 0.0, 0.0, 0.7);
         let h = plane_homography(&c, 24.25 + 0.5, [0.0, 0.0]);

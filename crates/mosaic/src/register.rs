@@ -64,6 +64,18 @@ pub struct PoseInput {
     /// passively level to tenths of a degree).
     #[serde(default)]
     pub roll_pitch_rad: [f64; 2],
+    /// The navigation's dead reckoning at the image's time: its velocity integrated along its heading
+    /// from any fixed start, north, east, m; NaN when the navigation has no velocity. The bundle
+    /// adjustment's consecutive displacements come from it when both images have it, else from
+    /// `north`/`east`: a forward filter's positions jump at every acoustic fix (the 150 s mequinenza
+    /// dive's filtered nav.csv: 29 mm RMS over 1 s against 7.5 mm for its velocity integrated), and even a
+    /// smoother's may follow them.
+    #[serde(default = "f64_nan2")]
+    pub dead_reckoning: [f64; 2],
+}
+
+fn f64_nan2() -> [f64; 2] {
+    [f64::NAN; 2]
 }
 
 fn f64_nan() -> f64 {
@@ -1166,6 +1178,7 @@ fn bundle_from_state(
                 ],
                 altitude_m: p.altitude_m,
                 sigma_altitude_m: p.sigma_altitude,
+                dead_reckoning: p.dead_reckoning,
             }
         })
         .collect();

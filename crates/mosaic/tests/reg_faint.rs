@@ -51,6 +51,7 @@ fn faint_leg(dir: &std::path::Path) -> (Vec<PoseInput>, Vec<Matrix3<f64>>) {
             sigma_depth: f64::NAN,
             sigma_altitude: f64::NAN,
             roll_pitch_rad: [0.0; 2],
+            dead_reckoning: [f64::NAN; 2],
         });
         truth.push(w);
     }

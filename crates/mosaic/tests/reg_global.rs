@@ -62,6 +62,7 @@ fn lawnmower(dir: &std::path::Path) -> Dive {
                 sigma_depth: f64::NAN,
                 sigma_altitude: f64::NAN,
                 roll_pitch_rad: [0.0; 2],
+                dead_reckoning: [f64::NAN; 2],
             };
             nav.push(mosaic::register::nav_similarity(&pose, &cam));
             truth.push(w);
@@ -251,6 +252,7 @@ fn a_missing_image_is_skipped_and_named() {
             sigma_depth: f64::NAN,
             sigma_altitude: f64::NAN,
             roll_pitch_rad: [0.0; 2],
+            dead_reckoning: [f64::NAN; 2],
         });
     }
     let cfg = RegisterConfig {
