@@ -25,7 +25,7 @@ use crate::{ImagePlacement, MosaicError};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// One image and the navigation at its time, as the CLI builds it from nav.csv and the log's altitude.
@@ -64,6 +64,18 @@ pub struct PoseInput {
     /// passively level to tenths of a degree).
     #[serde(default)]
     pub roll_pitch_rad: [f64; 2],
+    /// The navigation's dead reckoning at the image's time: its velocity integrated along its heading
+    /// from any fixed start, north, east, m; NaN when the navigation has no velocity. The bundle
+    /// adjustment's consecutive displacements come from it when both images have it, else from
+    /// `north`/`east`: a forward filter's positions jump at every acoustic fix (the 150 s mequinenza
+    /// dive's filtered nav.csv: 29 mm RMS over 1 s against 7.5 mm for its velocity integrated), and even a
+    /// smoother's may follow them.
+    #[serde(default = "f64_nan2")]
+    pub dead_reckoning: [f64; 2],
+}
+
+fn f64_nan2() -> [f64; 2] {
+    [f64::NAN; 2]
 }
 
 fn f64_nan() -> f64 {
@@ -1092,12 +1104,15 @@ pub fn register(
     if bundle_runs {
         let mut pairs: Vec<(usize, usize)> = tried.iter().copied().collect();
         pairs.sort_unstable();
+        let registered: HashMap<(usize, usize), Matrix3<f64>> =
+            accepted.iter().map(|a| ((a.i, a.j), a.reg.homography)).collect();
+        let homographies = pairs.iter().map(|p| registered.get(p).copied()).collect();
         progress(Progress {
             stage: Stage::Bundle,
             done: 0,
             total: 1,
         });
-        let res = bundle_from_state(&st, camera, pairs, cfg)?;
+        let res = bundle_from_state(&st, camera, pairs, homographies, cfg)?;
         progress(Progress {
             stage: Stage::Bundle,
             done: 1,
@@ -1159,6 +1174,7 @@ fn bundle_from_state(
     st: &State<'_>,
     camera: &types::CameraModel,
     pairs: Vec<(usize, usize)>,
+    homographies: Vec<Option<Matrix3<f64>>>,
     cfg: &RegisterConfig,
 ) -> Result<crate::bundle::BundleResult, MosaicError> {
     let b = &cfg.bundle;
@@ -1192,6 +1208,7 @@ fn bundle_from_state(
                 ],
                 altitude_m: p.altitude_m,
                 sigma_altitude_m: p.sigma_altitude,
+                dead_reckoning: p.dead_reckoning,
             }
         })
         .collect();
@@ -1201,6 +1218,7 @@ fn bundle_from_state(
         camera,
         cameras,
         pairs,
+        homographies,
         seed: cfg.seed,
     };
     bundle_adjust(&input, b).map_err(MosaicError::Alignment)
