@@ -52,7 +52,7 @@
 //! displacements are 3.6 mm RMS off, 10 s ones 2–2.6 cm).
 
 use crate::features::FeatureSet;
-use crate::matching::{MatchConfig, match_features_where};
+use crate::matching::{MatchConfig, match_features_near_segments, match_features_where, segment_dist_sq};
 use crate::pose::{CameraPose, camera_to_vehicle, vehicle_rotation};
 use crate::ransac::{Estimator, InlierCount, RansacConfig, UniformSampler, ransac};
 use faer::Side;
@@ -365,19 +365,6 @@ fn pixel(k: &Matrix3<f64>, xc: &Vector3<f64>) -> [f64; 2] {
     ]
 }
 
-/// Squared distance from `p` to the segment `s`.
-fn segment_dist_sq(p: [f64; 2], s: &[[f64; 2]; 2]) -> f64 {
-    let (d0, d1) = (s[1][0] - s[0][0], s[1][1] - s[0][1]);
-    let (e0, e1) = (p[0] - s[0][0], p[1] - s[0][1]);
-    let l2 = d0 * d0 + d1 * d1;
-    let t = if l2 > 0.0 {
-        ((e0 * d0 + e1 * d1) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (e0 - t * d0).powi(2) + (e1 - t * d1).powi(2)
-}
-
 /// The baseline's direction from two matches; residuals are distances from the epipolar line, px².
 struct BaselineEstimator {
     /// The current estimate's baseline direction (unit), to fix the sign and bound the angle.
@@ -524,13 +511,17 @@ fn match_pair(
     };
     let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m), i);
     let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m), j);
+    // Where the registration's homography (and its inverse) sends each feature.
+    let h_gate = cfg.homography_gate_px;
+    let Some(homography) = homography.filter(|_| h_gate > 0.0) else {
+        // The band alone: candidates from a grid of the keypoints near each segment.
+        let matches = match_features_near_segments(fa, fb, &cfg.matching, &seg_a, &seg_b, cfg.gate_px);
+        return verify_pair(inp, (i, j), (ri, rj), base, &matches, threshold_px, cfg);
+    };
     let r2 = cfg.gate_px * cfg.gate_px;
     let near = |s: &Option<[[f64; 2]; 2]>, k: &crate::features::Keypoint| {
         s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
     };
-    // Where the registration's homography (and its inverse) sends each feature.
-    let h_gate = cfg.homography_gate_px;
-    let homography = homography.filter(|_| h_gate > 0.0);
     let transfer = |h: &Matrix3<f64>, f: &FeatureSet| -> Vec<Option<[f64; 2]>> {
         f.keypoints
             .iter()
@@ -540,8 +531,8 @@ fn match_pair(
             })
             .collect()
     };
-    let (h_a, h_b) = match homography.and_then(|h| Some((h, h.try_inverse()?))) {
-        Some((h, h_inv)) => (transfer(h, fa), transfer(&h_inv, fb)),
+    let (h_a, h_b) = match homography.try_inverse() {
+        Some(h_inv) => (transfer(homography, fa), transfer(&h_inv, fb)),
         None => (Vec::new(), Vec::new()),
     };
     let near_h = |t: &[Option<[f64; 2]>], ix: usize, k: &crate::features::Keypoint| {
@@ -557,6 +548,22 @@ fn match_pair(
             near(&seg_b[ib], ka) || near_h(&h_b, ib, ka),
         )
     });
+    verify_pair(inp, (i, j), (ri, rj), base, &matches, threshold_px, cfg)
+}
+
+/// The candidate matches of a pair that the baseline's RANSAC verifies (rotations fixed), when enough.
+fn verify_pair(
+    inp: &BundleInput<'_>,
+    (i, j): (usize, usize),
+    (ri, rj): (Matrix3<f64>, Matrix3<f64>),
+    base: Vector3<f64>,
+    matches: &[crate::matching::Match],
+    threshold_px: f64,
+    cfg: &BundleConfig,
+) -> Vec<(u32, u32)> {
+    let (fa, fb) = (inp.features[i], inp.features[j]);
+    let k_inv = inp.k.try_inverse().unwrap_or_else(Matrix3::identity);
+    let norm = |u: f64, v: f64| k_inv * Vector3::new(u, v, 1.0);
     if matches.len() < cfg.min_pair_inliers {
         return Vec::new();
     }
@@ -674,17 +681,20 @@ fn huber(r: f64, k: f64) -> (f64, f64) {
     }
 }
 
+/// The navigation's displacement from camera `ci` to `cj` (north, east), m: its dead reckoning's when
+/// both have one, else its positions'.
+fn odometry_step(ci: &BundleCamera, cj: &BundleCamera) -> [f64; 2] {
+    let (di, dj) = (ci.dead_reckoning, cj.dead_reckoning);
+    if di.iter().chain(&dj).all(|v| v.is_finite()) {
+        return [dj[0] - di[0], dj[1] - di[1]];
+    }
+    let (pi, pj) = (&ci.prior_position, &cj.prior_position);
+    [pj[0] - pi[0], pj[1] - pi[1]]
+}
+
 impl Problem<'_> {
-    /// The navigation's displacement from camera i to j (north, east), m: its dead reckoning's when both
-    /// have one, else its positions'.
     fn odometry_step(&self, i: usize, j: usize) -> [f64; 2] {
-        let (ci, cj) = (&self.inp.cameras[i], &self.inp.cameras[j]);
-        let (di, dj) = (ci.dead_reckoning, cj.dead_reckoning);
-        if di.iter().chain(&dj).all(|v| v.is_finite()) {
-            return [dj[0] - di[0], dj[1] - di[1]];
-        }
-        let (pi, pj) = (&ci.prior_position, &cj.prior_position);
-        [pj[0] - pi[0], pj[1] - pi[1]]
+        odometry_step(&self.inp.cameras[i], &self.inp.cameras[j])
     }
 
     fn prior_residuals(&self, i: usize, q: &Vector6<f64>) -> Vector6<f64> {
@@ -1215,8 +1225,10 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
     let mut stats = BundleStats::default();
     let odometry: Vec<(usize, usize, f64)> = (1..n)
         .map(|j| {
-            let (a, b) = (&inp.cameras[j - 1].prior_position, &inp.cameras[j].prior_position);
-            let dist = (b[0] - a[0]).hypot(b[1] - a[1]);
+            // Its σ grows with the distance travelled, the dead reckoning's when there is one: a filter's
+            // positions jump by decimetres as it converges, which made its steps look long and loose.
+            let d = odometry_step(&inp.cameras[j - 1], &inp.cameras[j]);
+            let dist = d[0].hypot(d[1]);
             (
                 j - 1,
                 j,
