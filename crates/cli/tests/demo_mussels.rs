@@ -12,18 +12,16 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet. On the 200 s dive (the test's default) the mosaic count scores precision 0.71,
-//! recall 0.52 and the multiview count 0.67 / 0.56 (114 true shells seen by two frames against the
-//! mosaic's 149 in coverage), so the test stops at its first check, the multiview at least the mosaic's.
-//! Before the bundle adjustment's guided matching and its weighting of each sounding by its own σ the
-//! mosaic scored 0.67 / 0.53 and the multiview 0.76 / 0.65: those changes moved the cameras of this dive
-//! by millimetres, and the multiview count is that sensitive. On the 270 s demo dive the mosaic count
-//! scores 0.71 / 0.68 and the multiview count 0.74 / 0.66 (0.92 / 0.83 with the simulator's true poses: what the per-frame
-//! detection and the association leave). The detector alone, on the dive's truth orthophoto, scores
-//! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`). What both counts lose is the cameras' geometry:
-//! on the demo dive 34 of the multiview's 48 unmatched shells lie 15–30 mm from a true one, most where 11
-//! frames hovering at the dive's start see the mussel bed; registration ties them to the first lane by a
-//! dozen matches per pair, and the bundle adjustment leaves them 4–5 cm off (issue 6).
+//! It does not pass yet. On the 200 s dive (the test's default) the multiview count scores precision
+//! 0.91, recall 0.68 (126 true shells seen by two frames) and the mosaic count 0.71 / 0.51 (164 in
+//! coverage), so the test passes its first check and stops at the recall. The last stop's build scored
+//! 0.67 / 0.56 and 0.71 / 0.52: the bundle adjustment now gates its first matching pass with the
+//! registration's homographies too, which ties the frames hovering at the dive's start to the lane
+//! (their cameras 3–4 cm off before, about 1 cm now). On the 270 s demo dive the multiview count scores
+//! 0.88 / 0.78 and the mosaic count 0.77 / 0.71 (0.92 / 0.83 with the simulator's true poses: what the
+//! per-frame detection and the association leave). The detector alone, on the dive's truth orthophoto,
+//! scores 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`). What is left is geometric (issue 6): the
+//! hovering frames' centimetre, and the ortho-mosaic's error on the boulders' steep sides.
 
 use std::process::Command;
 
