@@ -41,18 +41,22 @@
 //!    so a shell among many alike no longer fails the ratio test against its twins along a long segment
 //!    (the demo dive: 541 → 650 pairs verified).
 //!
-//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 648 pairs verified,
-//! 30,094 tie points, 0.37 px RMS; the cameras 0.89 / 0.50 cm RMS north / east off the simulator's truth
-//! after the best translation (the smoothed navigation: 2.9 / 4.4 cm), scale −0.31 % along the lanes
-//! (−0.67 % with the echosounder held to the tie point nearest the axis and a fixed 2 cm σ), and the
-//! ortho-mosaic on their height map 3.30 px RMS against the truth orthophoto (the planar mosaic
-//! 14.05 px). What is left: 11 frames hovering at the dive's start, tied to the lane by few matches, sit
-//! 3–4 cm off,
-//! held by the navigation's odometry, whose errors are correlated over seconds (the smoother's 1 s
-//! displacements are 3.6 mm RMS off, 10 s ones 2–2.6 cm).
+//! 6. **The registration's homographies** gate the first pass too: a match may also lie within
+//!    `homography_gate_px` of where the pair's homography puts it, so a pair the images registered is
+//!    not lost where the starting cameras are centimetres off across its baseline (the demo dive's 11
+//!    hovering frames kept 1 of their 11 links to the lane). The second pass matches with the adjusted
+//!    cameras and the guided band alone (the homography's disc would admit a twin at another depth).
+//! 7. **Odometry** from the navigation's dead reckoning when it has one (`PoseInput::dead_reckoning`).
+//!
+//! Measured on the demo dive (`inspecsub demo`, 180 images over 0.5 m boulders): 30,994 tie points,
+//! 0.38 px RMS; the cameras 0.47 / 0.23 cm RMS north / east off the simulator's truth after the best
+//! translation, 0.25 cm after the best affine map (the smoothed navigation: 2.9 / 4.4 cm; without the
+//! homography gate 0.89 / 0.50 and 0.74 cm), scale −0.21 % north, +0.06 % east. What is left: the 11
+//! hovering frames sit about 1 cm off, as no image links them to the lane across a boulder crest and
+//! the navigation's velocity (about 5 mm RMS per 1 s step) holds them there.
 
 use crate::features::FeatureSet;
-use crate::matching::{MatchConfig, match_features_near_segments, match_features_where, segment_dist_sq};
+use crate::matching::{MatchConfig, PointGate, match_features_near_segments_or_points};
 use crate::pose::{CameraPose, camera_to_vehicle, vehicle_rotation};
 use crate::ransac::{Estimator, InlierCount, RansacConfig, UniformSampler, ransac};
 use faer::Side;
@@ -511,17 +515,8 @@ fn match_pair(
     };
     let seg_a = segments(fa, (ci, ri), (cj, rj), zmax(inp.cameras[i].altitude_m), i);
     let seg_b = segments(fb, (cj, rj), (ci, ri), zmax(inp.cameras[j].altitude_m), j);
-    // Where the registration's homography (and its inverse) sends each feature.
+    // Where the registration's homography (and its inverse) sends each feature; none without one.
     let h_gate = cfg.homography_gate_px;
-    let Some(homography) = homography.filter(|_| h_gate > 0.0) else {
-        // The band alone: candidates from a grid of the keypoints near each segment.
-        let matches = match_features_near_segments(fa, fb, &cfg.matching, &seg_a, &seg_b, cfg.gate_px);
-        return verify_pair(inp, (i, j), (ri, rj), base, &matches, threshold_px, cfg);
-    };
-    let r2 = cfg.gate_px * cfg.gate_px;
-    let near = |s: &Option<[[f64; 2]; 2]>, k: &crate::features::Keypoint| {
-        s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
-    };
     let transfer = |h: &Matrix3<f64>, f: &FeatureSet| -> Vec<Option<[f64; 2]>> {
         f.keypoints
             .iter()
@@ -531,23 +526,28 @@ fn match_pair(
             })
             .collect()
     };
-    let (h_a, h_b) = match homography.try_inverse() {
-        Some(h_inv) => (transfer(homography, fa), transfer(&h_inv, fb)),
+    let (h_a, h_b) = match homography
+        .filter(|_| h_gate > 0.0)
+        .and_then(|h| Some((h, h.try_inverse()?)))
+    {
+        Some((h, h_inv)) => (transfer(h, fa), transfer(&h_inv, fb)),
         None => (Vec::new(), Vec::new()),
     };
-    let near_h = |t: &[Option<[f64; 2]>], ix: usize, k: &crate::features::Keypoint| {
-        t.get(ix)
-            .copied()
-            .flatten()
-            .is_some_and(|p| (p[0] - k.x).hypot(p[1] - k.y) < h_gate)
+    // The band or the homography's transfer: candidates from a grid of the keypoints near either.
+    let points = PointGate {
+        a: &h_a,
+        b: &h_b,
+        radius_px: h_gate,
     };
-    let matches = match_features_where(fa, fb, &cfg.matching, |ia, ib| {
-        let (ka, kb) = (&fa.keypoints[ia], &fb.keypoints[ib]);
-        (
-            near(&seg_a[ia], kb) || near_h(&h_a, ia, kb),
-            near(&seg_b[ib], ka) || near_h(&h_b, ib, ka),
-        )
-    });
+    let matches = match_features_near_segments_or_points(
+        fa,
+        fb,
+        &cfg.matching,
+        &seg_a,
+        &seg_b,
+        cfg.gate_px,
+        Some(&points),
+    );
     verify_pair(inp, (i, j), (ri, rj), base, &matches, threshold_px, cfg)
 }
 

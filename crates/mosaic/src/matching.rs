@@ -288,6 +288,44 @@ impl KeypointGrid {
         }
         out[from..].sort_unstable();
     }
+
+    /// Clears `out` and fills it with every keypoint of `f` with the given Laplacian sign that any of
+    /// `gates` (a segment and its radius²) allows, ascending; a missing segment or a radius² that is not
+    /// positive allows nothing.
+    fn near_any(
+        &self,
+        f: &FeatureSet,
+        gates: &[(Option<Segment>, f64)],
+        laplacian_positive: bool,
+        out: &mut Vec<u32>,
+    ) {
+        out.clear();
+        let mut sources = 0;
+        for (s, r2) in gates {
+            if let Some(s) = s.as_ref().filter(|_| *r2 > 0.0) {
+                let from = out.len();
+                self.near(f, s, *r2, laplacian_positive, out);
+                sources += usize::from(out.len() > from);
+            }
+        }
+        if sources > 1 {
+            out.sort_unstable();
+            out.dedup();
+        }
+    }
+}
+
+/// Predicted positions in the other image, each with the same radius: the second way into the gate of
+/// [`match_features_near_segments_or_points`] (the bundle adjustment's first pass: where the
+/// registration's homography sends a feature, and its inverse sends B's).
+#[derive(Debug, Clone, Copy)]
+pub struct PointGate<'a> {
+    /// Per feature of A, its predicted position in B; `None` (or past the end of the slice): none.
+    pub a: &'a [Option<[f64; 2]>],
+    /// Per feature of B, its predicted position in A; `None` (or past the end of the slice): none.
+    pub b: &'a [Option<[f64; 2]>],
+    /// Radius around a prediction, pixels.
+    pub radius_px: f64,
 }
 
 /// [`match_features_where`] with the bundle adjustment's epipolar gate: A's feature `ia` may match B's
@@ -304,6 +342,22 @@ pub fn match_features_near_segments(
     seg_b: &[Option<Segment>],
     gate_px: f64,
 ) -> Vec<Match> {
+    match_features_near_segments_or_points(a, b, cfg, seg_a, seg_b, gate_px, None)
+}
+
+/// [`match_features_near_segments`] with a gate that is the union of the epipolar one and `points`:
+/// A's `ia` may match B's features within `gate_px` of `seg_a[ia]` or within `points.radius_px` of
+/// `points.a[ia]`, and symmetrically for B's. The same matches as the dense matcher with that union
+/// gate (up to the rounding of descriptor distances).
+pub fn match_features_near_segments_or_points(
+    a: &FeatureSet,
+    b: &FeatureSet,
+    cfg: &MatchConfig,
+    seg_a: &[Option<Segment>],
+    seg_b: &[Option<Segment>],
+    gate_px: f64,
+    points: Option<&PointGate<'_>>,
+) -> Vec<Match> {
     let (na, nb) = (a.len(), b.len());
     if na == 0
         || nb == 0
@@ -311,12 +365,17 @@ pub fn match_features_near_segments(
         || b.descriptors.len() != nb
         || seg_a.len() != na
         || seg_b.len() != nb
-        || gate_px.is_nan()
-        || gate_px <= 0.0
     {
         return Vec::new();
     }
-    let r2 = gate_px * gate_px;
+    // A radius that is not positive (or NaN) allows nothing through its side of the gate.
+    let positive_sq = |r: f64| if r > 0.0 { r * r } else { 0.0 };
+    let r2 = positive_sq(gate_px);
+    let none: &[Option<[f64; 2]>] = &[];
+    let (pt_a, pt_b, rp2) = points.map_or((none, none, 0.0), |p| (p.a, p.b, positive_sq(p.radius_px)));
+    if r2 == 0.0 && rp2 == 0.0 {
+        return Vec::new();
+    }
     let ratio2 = cfg.ratio * cfg.ratio;
     let sq_norm = |d: &Descriptor| d.iter().map(|v| v * v).sum::<f32>();
     let (a2, b2): (Vec<f32>, Vec<f32>) = (
@@ -331,31 +390,30 @@ pub fn match_features_near_segments(
             .sum();
         (a2[ia] + b2[ib] - 2.0 * dot).max(0.0)
     };
-    let cell = gate_px.max(4.0);
+    let cell = r2.max(rp2).sqrt().max(4.0);
     let (grid_a, grid_b) = (KeypointGrid::new(a, cell), KeypointGrid::new(b, cell));
+    // A point is the segment of zero length there.
+    let point = |pts: &[Option<[f64; 2]>], i: usize| pts.get(i).copied().flatten().map(|p| [p, p]);
     let mut cands = Vec::new();
-    // Backward: the nearest A of each B among those its segment allows (ascending A: the first of equals).
+    // Backward: the nearest A of each B among those its gate allows (ascending A: the first of equals).
     let col_best: Vec<(f32, usize)> = (0..nb)
         .map(|ib| {
             let mut best = (f32::INFINITY, usize::MAX);
-            if let Some(s) = &seg_b[ib] {
-                cands.clear();
-                grid_a.near(a, s, r2, b.keypoints[ib].laplacian_positive, &mut cands);
-                for &ia in &cands {
-                    let d = d2(ia as usize, ib);
-                    if d < best.0 {
-                        best = (d, ia as usize);
-                    }
+            let lap = b.keypoints[ib].laplacian_positive;
+            grid_a.near_any(a, &[(seg_b[ib], r2), (point(pt_b, ib), rp2)], lap, &mut cands);
+            for &ia in &cands {
+                let d = d2(ia as usize, ib);
+                if d < best.0 {
+                    best = (d, ia as usize);
                 }
             }
             best
         })
         .collect();
     let mut out = Vec::new();
-    for (ia, s) in seg_a.iter().enumerate() {
-        let Some(s) = s else { continue };
-        cands.clear();
-        grid_b.near(b, s, r2, a.keypoints[ia].laplacian_positive, &mut cands);
+    for (ia, seg) in seg_a.iter().enumerate() {
+        let lap = a.keypoints[ia].laplacian_positive;
+        grid_b.near_any(b, &[(*seg, r2), (point(pt_a, ia), rp2)], lap, &mut cands);
         let (mut best, mut second, mut idx) = (f32::INFINITY, f32::INFINITY, usize::MAX);
         for &ib in &cands {
             let d = d2(ia, ib as usize);
@@ -502,16 +560,19 @@ mod tests {
         assert_eq!(got, want);
     }
 
-    #[test]
-    fn segment_gated_matching_finds_what_the_dense_matcher_finds() {
-        let mut seed = 987u64;
-        let mut rnd = move || {
+    /// A uniform number in [0, 1) per call, from a linear congruential generator.
+    fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             ((seed >> 40) as f64) / (1u64 << 24) as f64
-        };
-        let (n, shift) = (400, [37.0, -12.0]);
+        }
+    }
+
+    /// Two views of `n` random features: two thirds of A are seen again in B, shifted by `shift`, with
+    /// noisy descriptors; the rest are new.
+    fn shifted_views(rnd: &mut impl FnMut() -> f64, n: usize, shift: [f64; 2]) -> (FeatureSet, FeatureSet) {
         let mut a = FeatureSet::default();
         let mut b = FeatureSet::default();
         for i in 0..n {
@@ -524,7 +585,6 @@ mod tests {
                 response: 1.0,
                 laplacian_positive: rnd() < 0.5,
             };
-            // Two thirds of A are seen again in B, shifted, with noisy descriptors; the rest are new.
             let (bd, bk) = if i % 3 != 0 {
                 let bd: [f32; 64] = std::array::from_fn(|k| d[k] + 0.05 * (rnd() - 0.5) as f32);
                 (
@@ -552,43 +612,62 @@ mod tests {
             b.descriptors.push(bd);
             b.keypoints.push(bk);
         }
-        // Segments through the true position, of random length and direction (some long, like a first
-        // pass's), a few missing.
-        let mut segment = |x: f64, y: f64| -> Option<Segment> {
-            let (len, ang, t) = (300.0 * rnd() * rnd(), 6.3 * rnd(), rnd());
-            let (dx, dy) = (len * ang.cos(), len * ang.sin());
-            (rnd() > 0.05).then_some([[x - t * dx, y - t * dy], [x + (1.0 - t) * dx, y + (1.0 - t) * dy]])
-        };
-        let seg_a: Vec<Option<Segment>> = a
-            .keypoints
+        (a, b)
+    }
+
+    /// Per keypoint, a segment through where it is seen in the other view (`offset` away), of random
+    /// length and direction (some long, like a first pass's), a few missing.
+    fn segments_through(
+        rnd: &mut impl FnMut() -> f64,
+        f: &FeatureSet,
+        offset: [f64; 2],
+    ) -> Vec<Option<Segment>> {
+        f.keypoints
             .iter()
-            .map(|k| segment(k.x + shift[0], k.y + shift[1]))
-            .collect();
-        let seg_b: Vec<Option<Segment>> = b
-            .keypoints
-            .iter()
-            .map(|k| segment(k.x - shift[0], k.y - shift[1]))
-            .collect();
+            .map(|k| {
+                let (x, y) = (k.x + offset[0], k.y + offset[1]);
+                let (len, ang, t) = (300.0 * rnd() * rnd(), 6.3 * rnd(), rnd());
+                let (dx, dy) = (len * ang.cos(), len * ang.sin());
+                (rnd() > 0.05).then_some([[x - t * dx, y - t * dy], [x + (1.0 - t) * dx, y + (1.0 - t) * dy]])
+            })
+            .collect()
+    }
+
+    /// The dense matcher's pairs with the gate `allowed` (A's feature, B's feature, which is the direction).
+    fn dense_pairs(
+        a: &FeatureSet,
+        b: &FeatureSet,
+        cfg: &MatchConfig,
+        allowed: impl Fn(&Keypoint, &Keypoint, usize, bool) -> bool,
+    ) -> Vec<(usize, usize)> {
+        match_features_where(a, b, cfg, |ia, ib| {
+            let (ka, kb) = (&a.keypoints[ia], &b.keypoints[ib]);
+            (allowed(ka, kb, ia, true), allowed(kb, ka, ib, false))
+        })
+        .iter()
+        .map(|m| (m.a, m.b))
+        .collect()
+    }
+
+    fn pairs(m: &[Match]) -> Vec<(usize, usize)> {
+        m.iter().map(|m| (m.a, m.b)).collect()
+    }
+
+    #[test]
+    fn segment_gated_matching_finds_what_the_dense_matcher_finds() {
+        let mut rnd = lcg(987);
+        let shift = [37.0, -12.0];
+        let (a, b) = shifted_views(&mut rnd, 400, shift);
+        let seg_a = segments_through(&mut rnd, &a, shift);
+        let seg_b = segments_through(&mut rnd, &b, [-shift[0], -shift[1]]);
         let cfg = MatchConfig::default();
         for gate in [4.0, 30.0] {
-            let r2 = gate * gate;
-            let near = |s: &Option<Segment>, k: &Keypoint| {
-                s.as_ref().is_some_and(|s| segment_dist_sq([k.x, k.y], s) < r2)
-            };
-            let dense: Vec<(usize, usize)> = match_features_where(&a, &b, &cfg, |ia, ib| {
-                (
-                    near(&seg_a[ia], &b.keypoints[ib]),
-                    near(&seg_b[ib], &a.keypoints[ia]),
-                )
-            })
-            .iter()
-            .map(|m| (m.a, m.b))
-            .collect();
-            let sparse: Vec<(usize, usize)> =
-                match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, gate)
-                    .iter()
-                    .map(|m| (m.a, m.b))
-                    .collect();
+            let dense = dense_pairs(&a, &b, &cfg, |_, k, i, fwd| {
+                let s = if fwd { &seg_a[i] } else { &seg_b[i] };
+                s.as_ref()
+                    .is_some_and(|s| segment_dist_sq([k.x, k.y], s) < gate * gate)
+            });
+            let sparse = pairs(&match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, gate));
             assert!(
                 dense.len() > 50,
                 "gate {gate}: the dense matcher found only {}",
@@ -596,6 +675,97 @@ mod tests {
             );
             assert_eq!(sparse, dense, "gate {gate}");
         }
+    }
+
+    #[test]
+    fn segment_or_point_gated_matching_finds_what_the_dense_matcher_finds() {
+        let mut rnd = lcg(4242);
+        let shift = [-21.0, 44.0];
+        let (a, b) = shifted_views(&mut rnd, 400, shift);
+        let mut seg_a = segments_through(&mut rnd, &a, shift);
+        let mut seg_b = segments_through(&mut rnd, &b, [-shift[0], -shift[1]]);
+        // A third of the segments miss the truth by far (a wrong depth range): there only the point may
+        // let the true match in.
+        for s in seg_a.iter_mut().chain(seg_b.iter_mut()).flatten() {
+            if rnd() < 0.33 {
+                *s = s.map(|p| [p[0] + 120.0, p[1] - 90.0]);
+            }
+        }
+        // Predictions near the truth, off by up to ±20 px (a homography ignores relief), some missing.
+        let mut predict = |f: &FeatureSet, offset: [f64; 2]| -> Vec<Option<[f64; 2]>> {
+            f.keypoints
+                .iter()
+                .map(|k| {
+                    let p = [
+                        k.x + offset[0] + 40.0 * (rnd() - 0.5),
+                        k.y + offset[1] + 40.0 * (rnd() - 0.5),
+                    ];
+                    (rnd() > 0.1).then_some(p)
+                })
+                .collect()
+        };
+        let pt_a = predict(&a, shift);
+        let pt_b = predict(&b, [-shift[0], -shift[1]]);
+        let cfg = MatchConfig::default();
+        for (gate, point_px) in [(30.0, 24.0), (4.0, 24.0), (24.0, 4.0)] {
+            let points = PointGate {
+                a: &pt_a,
+                b: &pt_b,
+                radius_px: point_px,
+            };
+            let dense = dense_pairs(&a, &b, &cfg, |_, k, i, fwd| {
+                let (s, p) = if fwd {
+                    (&seg_a[i], pt_a[i])
+                } else {
+                    (&seg_b[i], pt_b[i])
+                };
+                s.as_ref()
+                    .is_some_and(|s| segment_dist_sq([k.x, k.y], s) < gate * gate)
+                    || p.is_some_and(|p| (p[0] - k.x).powi(2) + (p[1] - k.y).powi(2) < point_px * point_px)
+            });
+            let sparse = pairs(&match_features_near_segments_or_points(
+                &a,
+                &b,
+                &cfg,
+                &seg_a,
+                &seg_b,
+                gate,
+                Some(&points),
+            ));
+            let band_only = pairs(&match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, gate));
+            assert!(
+                dense.len() > 50 && dense.len() > band_only.len(),
+                "gate {gate}, {point_px}: the union found {} matches, the band alone {}",
+                dense.len(),
+                band_only.len()
+            );
+            assert_eq!(sparse, dense, "gate {gate}, {point_px}");
+        }
+        // No segments: the points alone; no points: the band alone.
+        let none = vec![None; a.len()];
+        let none_b = vec![None; b.len()];
+        let points = PointGate {
+            a: &pt_a,
+            b: &pt_b,
+            radius_px: 24.0,
+        };
+        let dense = dense_pairs(&a, &b, &cfg, |_, k, i, fwd| {
+            let p = if fwd { pt_a[i] } else { pt_b[i] };
+            p.is_some_and(|p| (p[0] - k.x).powi(2) + (p[1] - k.y).powi(2) < 24.0 * 24.0)
+        });
+        assert!(dense.len() > 50, "the points alone found only {}", dense.len());
+        let sparse =
+            match_features_near_segments_or_points(&a, &b, &cfg, &none, &none_b, 30.0, Some(&points));
+        assert_eq!(pairs(&sparse), dense);
+        let empty = PointGate {
+            a: &[],
+            b: &[],
+            radius_px: 24.0,
+        };
+        assert_eq!(
+            match_features_near_segments_or_points(&a, &b, &cfg, &seg_a, &seg_b, 30.0, Some(&empty)),
+            match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, 30.0)
+        );
     }
 
     #[test]
