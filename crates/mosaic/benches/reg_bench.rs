@@ -2,7 +2,8 @@
 //! prepared image, image preparation (undistortion + illumination normalisation), and registration of a
 //! pair with its features cached (matching, RANSAC, DLT + LM, direct refinement), and the bundle
 //! adjustment's epipolar-gated matching of that pair, dense (every pair of features gated) against the
-//! keypoint grid's candidates (`matching::match_features_near_segments`).
+//! keypoint grid's candidates (`matching::match_features_near_segments`), and its first pass's union of
+//! that gate with the homography's (`matching::match_features_near_segments_or_points`).
 //!
 //! Times are CPU time (see `common/cpu_time.rs`), so a loaded machine does not inflate them.
 //!
@@ -104,9 +105,11 @@ fn bench(c: &mut Criterion<CpuTime>) {
     });
     // The bundle adjustment's gate: each feature's segment in the other image, through where the pair's
     // homography puts it, along the image's v axis (the baseline's direction): 240 px long as in its first
-    // pass over the whole depth range, 40 px as in its guided second pass; 30 px either side.
+    // pass over the whole depth range, 40 px as in its guided second pass; 30 px either side; the first
+    // pass also lets in what lies within 24 px of the homography's transfer.
     use mosaic::matching::{
-        MatchConfig, Segment, match_features_near_segments, match_features_where, segment_dist_sq,
+        MatchConfig, PointGate, Segment, match_features_near_segments_or_points, match_features_where,
+        segment_dist_sq,
     };
     let h_inv = h.try_inverse().unwrap();
     let segs =
@@ -121,21 +124,48 @@ fn bench(c: &mut Criterion<CpuTime>) {
         };
     let mcfg = MatchConfig::default();
     let gate = 30.0f64;
-    for (name, len) in [("first_pass_240px", 240.0), ("guided_40px", 40.0)] {
+    let transfer = |f: &mosaic::features::FeatureSet, m: &nalgebra::Matrix3<f64>| -> Vec<Option<[f64; 2]>> {
+        f.keypoints
+            .iter()
+            .map(|k| Some(mosaic::homography::apply(m, [k.x, k.y])))
+            .collect()
+    };
+    let (ta, tb) = (transfer(&a.features, &h), transfer(&b.features, &h_inv));
+    for (name, len, point_px) in [
+        ("first_pass_240px", 240.0, 0.0),
+        ("first_pass_240px_or_homography_24px", 240.0, 24.0),
+        ("guided_40px", 40.0, 0.0),
+    ] {
         let (sa, sb) = (segs(&a.features, &h, len), segs(&b.features, &h_inv, len));
-        let near = |s: &Option<Segment>, k: &mosaic::features::Keypoint| {
+        let near = |s: &Option<Segment>, t: Option<[f64; 2]>, k: &mosaic::features::Keypoint| {
             s.as_ref()
                 .is_some_and(|s| segment_dist_sq([k.x, k.y], s) < gate * gate)
+                || t.is_some_and(|t| (t[0] - k.x).powi(2) + (t[1] - k.y).powi(2) < point_px * point_px)
         };
         let dense = || {
             match_features_where(&a.features, &b.features, &mcfg, |ia, ib| {
                 (
-                    near(&sa[ia], &b.features.keypoints[ib]),
-                    near(&sb[ib], &a.features.keypoints[ia]),
+                    near(&sa[ia], ta[ia], &b.features.keypoints[ib]),
+                    near(&sb[ib], tb[ib], &a.features.keypoints[ia]),
                 )
             })
         };
-        let grid = || match_features_near_segments(&a.features, &b.features, &mcfg, &sa, &sb, gate);
+        let points = PointGate {
+            a: &ta,
+            b: &tb,
+            radius_px: point_px,
+        };
+        let grid = || {
+            match_features_near_segments_or_points(
+                &a.features,
+                &b.features,
+                &mcfg,
+                &sa,
+                &sb,
+                gate,
+                Some(&points),
+            )
+        };
         let (md, mg) = (dense(), grid());
         let same = md.iter().map(|m| (m.a, m.b)).eq(mg.iter().map(|m| (m.a, m.b)));
         eprintln!(
