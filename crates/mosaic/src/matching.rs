@@ -146,23 +146,40 @@ pub fn match_features_where(
     let mut out = Vec::new();
     for (ia, f) in forward.into_iter().enumerate() {
         let Some((ib, best, second)) = f else { continue };
-        // A lone candidate inside the gate has no second neighbour: accept it only if it is close in
-        // absolute terms (0.25 ≈ the distance below which SURF matches are almost always right).
-        let pass = if second.is_finite() {
-            best < ratio2 * second
-        } else {
-            best < 0.25 * 0.25
-        };
-        if !pass || (cfg.mutual && col_best[ib].1 != ia) {
-            continue;
-        }
+        keep_match(
+            &mut out,
+            (ia, ib),
+            (best, second),
+            ratio2,
+            !cfg.mutual || col_best[ib].1 == ia,
+        );
+    }
+    out
+}
+
+/// Keeps A's `ia` → B's `ib` (squared descriptor distances `best`, `second`) if it passes the ratio test
+/// and, when asked, the mutual check (`mutual_ok`). A lone candidate inside the gate has no second
+/// neighbour: it is kept only if close in absolute terms (0.25 ≈ the distance below which SURF matches
+/// are almost always right).
+fn keep_match(
+    out: &mut Vec<Match>,
+    (ia, ib): (usize, usize),
+    (best, second): (f32, f32),
+    ratio2: f32,
+    mutual_ok: bool,
+) {
+    let pass = if second.is_finite() {
+        best < ratio2 * second
+    } else {
+        best < 0.25 * 0.25
+    };
+    if pass && mutual_ok {
         out.push(Match {
             a: ia,
             b: ib,
             distance: best.sqrt(),
         });
     }
-    out
 }
 
 /// An epipolar segment in the other image, pixels: a feature's ray between the depths it may have.
@@ -428,20 +445,13 @@ pub fn match_features_near_segments_or_points(
         if idx == usize::MAX {
             continue;
         }
-        // As in `match_features_where`: a lone candidate must be close in absolute terms.
-        let pass = if second.is_finite() {
-            best < ratio2 * second
-        } else {
-            best < 0.25 * 0.25
-        };
-        if !pass || (cfg.mutual && col_best[idx].1 != ia) {
-            continue;
-        }
-        out.push(Match {
-            a: ia,
-            b: idx,
-            distance: best.sqrt(),
-        });
+        keep_match(
+            &mut out,
+            (ia, idx),
+            (best, second),
+            ratio2,
+            !cfg.mutual || col_best[idx].1 == ia,
+        );
     }
     out
 }
