@@ -400,39 +400,30 @@ impl Series {
     }
 }
 
-/// The navigation's dead reckoning (north, east, m, from its first row): its body velocity (`u` surge,
-/// `v` sway) turned by its heading and integrated by the trapezoid rule; empty series when nav.csv has
-/// no velocity. Hand-written: a running sum, nothing a crate would add.
-fn dead_reckoning(nav: &Table, yaw: &Series) -> Result<[Series; 2]> {
-    let (Some(&cu), Some(&cv), Some(&ct)) = (
-        nav.columns.get("u"),
-        nav.columns.get("v"),
-        nav.columns.get("time"),
-    ) else {
-        return Ok([Series::new(Vec::new(), false), Series::new(Vec::new(), false)]);
-    };
-    let mut rows = Vec::with_capacity(nav.rows.len());
-    for (line, rec) in &nav.rows {
-        let t = nav.number(*line, rec, ct, "time")?;
-        let (u, v) = (nav.number(*line, rec, cu, "u")?, nav.number(*line, rec, cv, "v")?);
-        let psi = yaw.at(t).unwrap_or(0.0);
-        let (s, c) = psi.sin_cos();
-        rows.push((t, [u * c - v * s, u * s + v * c]));
-    }
-    rows.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (mut north, mut east) = (Vec::with_capacity(rows.len()), Vec::with_capacity(rows.len()));
+/// The navigation's dead reckoning (north, east, m, from its first sample): its body velocity
+/// (`(time, [u surge, v sway])`, m/s) turned by its heading and integrated by the trapezoid rule; empty
+/// series without velocity. Hand-written: a running sum, nothing a crate would add.
+fn dead_reckoning(mut velocity: Vec<(f64, [f64; 2])>, yaw: &Series) -> [Series; 2] {
+    velocity.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let world: Vec<(f64, [f64; 2])> = velocity
+        .iter()
+        .map(|&(t, [u, v])| {
+            let (s, c) = yaw.at(t).unwrap_or(0.0).sin_cos();
+            (t, [u * c - v * s, u * s + v * c])
+        })
+        .collect();
+    let (mut north, mut east) = (Vec::with_capacity(world.len()), Vec::with_capacity(world.len()));
     let mut acc = [0.0f64; 2];
-    for (k, (t, vel)) in rows.iter().enumerate() {
-        if k > 0 {
-            let (t0, v0) = rows[k - 1];
+    for (k, &(t, vel)) in world.iter().enumerate() {
+        if let Some(&(t0, v0)) = k.checked_sub(1).map(|p| &world[p]) {
             for a in 0..2 {
                 acc[a] += 0.5 * (v0[a] + vel[a]) * (t - t0);
             }
         }
-        north.push((*t, acc[0]));
-        east.push((*t, acc[1]));
+        north.push((t, acc[0]));
+        east.push((t, acc[1]));
     }
-    Ok([Series::new(north, false), Series::new(east, false)])
+    [Series::new(north, false), Series::new(east, false)]
 }
 
 /// The dive-folder mode: `nav.csv` from the navigator, the log's altitude and image events,
@@ -470,7 +461,10 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
         .iter()
         .map(|c| nav.require(c))
         .collect::<Result<_>>()?;
+    // The body velocity, when nav.csv has it, for the dead reckoning.
+    let vel_cols = nav.columns.get("u").zip(nav.columns.get("v"));
     let mut series: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 8];
+    let mut velocity = Vec::new();
     for (line, rec) in &nav.rows {
         let t = nav.number(*line, rec, cols[0], "time")?;
         let names = ["x", "y", "yaw", "std_x", "std_y", "std_yaw", "z", "std_z"];
@@ -481,10 +475,16 @@ fn dive_inputs(dive: &Path) -> Result<Inputs> {
             }
             series[k].push((t, v));
         }
+        if let Some((&cu, &cv)) = vel_cols {
+            velocity.push((
+                t,
+                [nav.number(*line, rec, cu, "u")?, nav.number(*line, rec, cv, "v")?],
+            ));
+        }
     }
     let [x, y, yaw, sx, sy, syaw, z, sz]: [Series; 8] =
         std::array::from_fn(|k| Series::new(std::mem::take(&mut series[k]), k == 2));
-    let [dr_north, dr_east] = dead_reckoning(&nav, &yaw)?;
+    let [dr_north, dr_east] = dead_reckoning(velocity, &yaw);
     let alt = Series::new(altitude.iter().map(|a| (a.0, a.1)).collect(), false);
     let alt_var = Series::new(altitude.iter().map(|a| (a.0, a.2)).collect(), false);
     let mut poses = Vec::new();
@@ -737,30 +737,21 @@ mod tests {
         p
     }
 
-    /// The dead reckoning integrates the navigation's body velocity along its heading, whatever its
-    /// positions do (here they jump by decimetres, as a forward filter's at each acoustic fix); a nav.csv
-    /// without velocity has none.
+    /// The dead reckoning integrates the navigation's body velocity along its heading (against the
+    /// closed form of a constant velocity and a turn); without velocity there is none.
     #[test]
-    fn the_dead_reckoning_follows_the_velocity_not_the_jumping_positions() {
-        let dir = std::env::temp_dir().join(format!("inspecsub-mosaic-dr-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let mut text = String::from("time,x,y,yaw,u,v\n");
-        for k in 0..=100 {
-            let t = k as f64 * 0.1;
-            // Heading east for 5 s, then north-east; surge 0.1 m/s, sway 0.05 m/s to starboard.
-            let yaw = if t < 5.0 { 90.0 } else { 45.0 };
-            let jump = if k % 10 == 0 { 0.3 } else { 0.0 };
-            text += &format!("{t},{},{},{yaw},0.1,0.05\n", jump, -jump);
-        }
-        let nav = Table::read(&write(&dir, "nav.csv", &text)).unwrap();
+    fn the_dead_reckoning_integrates_the_velocity_along_the_heading() {
+        let times: Vec<f64> = (0..=100).map(|k| k as f64 * 0.1).collect();
+        // Heading east for 5 s, then north-east; surge 0.1 m/s, sway 0.05 m/s to starboard.
         let yaw = Series::new(
-            nav.rows
+            times
                 .iter()
-                .map(|(_, r)| (r[0].parse().unwrap(), r[3].parse::<f64>().unwrap().to_radians()))
+                .map(|&t| (t, if t < 5.0 { 90f64 } else { 45.0 }.to_radians()))
                 .collect(),
             true,
         );
-        let [n, e] = dead_reckoning(&nav, &yaw).unwrap();
+        let velocity = times.iter().map(|&t| (t, [0.1, 0.05])).collect();
+        let [n, e] = dead_reckoning(velocity, &yaw);
         // East: north −0.05, east +0.1 m/s. North-east: surge and sway turned by 45°.
         let c = std::f64::consts::FRAC_1_SQRT_2;
         let (vn, ve) = (0.1 * c - 0.05 * c, 0.1 * c + 0.05 * c);
@@ -781,10 +772,8 @@ mod tests {
                 "t {t}: {got:?} vs {w:?}"
             );
         }
-        let without = Table::read(&write(&dir, "nav2.csv", "time,x,y,yaw\n0,0,0,0\n1,1,0,0\n")).unwrap();
-        let [n, e] = dead_reckoning(&without, &yaw).unwrap();
+        let [n, e] = dead_reckoning(Vec::new(), &yaw);
         assert!(n.at(0.5).is_none() && e.at(0.5).is_none());
-        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

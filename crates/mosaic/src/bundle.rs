@@ -1582,7 +1582,7 @@ mod tests {
             sigma_altitude_m: 0.01,
             dead_reckoning: [f64::NAN; 2],
         };
-        let mut inp = BundleInput {
+        let inp = BundleInput {
             features: sets.iter().collect(),
             k,
             camera: &camera,
@@ -1608,7 +1608,6 @@ mod tests {
             "{} matches found without the homography",
             without.len()
         );
-        inp.homographies = vec![Some(h)];
         let with = match_pair(&inp, &cams, &DepthGuides::default(), (0, 1), Some(&h), 4.0, &cfg);
         let common = sets[0].len().min(sets[1].len()) / 2;
         assert!(with.len() > common / 2, "{} of ~{common} found", with.len());
