@@ -274,6 +274,8 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         4 * rayon::current_num_threads()
     };
     let mut pending: Vec<ImageRequest> = Vec::new();
+    // Every picture's true pose, for `truth/target_views.csv`.
+    let mut shots: Vec<sim::target_views::Shot> = Vec::new();
     // Messages wait here until the pictures among them are rendered, so each image event logs the
     // exposure automatic exposure chose for its frame.
     let mut log = sim::scenario::ExposureLog::default();
@@ -317,6 +319,7 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
             .into_iter()
             .filter(|q| plant.kept_images.contains(&sim::suite::image_file(q.index)))
             .collect();
+        shots.extend(reqs.iter().map(sim::target_views::Shot::of));
         pending.extend(reqs);
         if pending.len() >= batch
             && let Some(r) = &renderer
@@ -370,6 +373,9 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         metres_per_pixel: cfg.truth.orthophoto_m_per_px.max(0.005),
     };
     seabed.write_truth(out, &view)?;
+    if let Some(r) = &renderer {
+        sim::target_views::write_dive_target_views(out, &seabed, r.camera(), &view, &shots)?;
+    }
     if cfg.truth.orthophoto {
         let local = geo::LocalFrame::new(cfg.origin.into());
         sim::truth_geotiff::write_utm_orthophoto(

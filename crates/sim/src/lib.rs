@@ -30,6 +30,7 @@ pub mod sensors;
 pub mod suite;
 pub mod surface;
 pub mod survey;
+pub mod target_views;
 pub mod truth_geotiff;
 pub mod vehicle;
 pub mod world;

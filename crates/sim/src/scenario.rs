@@ -222,6 +222,8 @@ pub fn run_scenario(
     let mut log = ExposureLog::default();
     let mut i = 0u64;
     let mut rendering: Vec<ImageRequest> = Vec::new();
+    // Every rendered picture's true pose, for `truth/target_views.csv`.
+    let mut shots: Vec<crate::target_views::Shot> = Vec::new();
     loop {
         // The previous batch renders on the pool while this thread flies the dive on to the next one.
         let mut rendered: Option<Result<Vec<(u64, f64)>, SimError>> = None;
@@ -275,6 +277,7 @@ pub fn run_scenario(
         if renderer.is_none() {
             rendering.clear();
         }
+        shots.extend(rendering.iter().map(crate::target_views::Shot::of));
         if rendering.is_empty() && i > ticks {
             break;
         }
@@ -322,6 +325,9 @@ pub fn run_scenario(
         metres_per_pixel: cfg.truth.orthophoto_m_per_px.max(0.005),
     };
     seabed.write_truth(out, &view)?;
+    if let Some(r) = &renderer {
+        crate::target_views::write_dive_target_views(out, &seabed, r.camera(), &view, &shots)?;
+    }
     if cfg.truth.orthophoto {
         let local = geo::LocalFrame::new(cfg.origin.into());
         write_utm_orthophoto(&seabed, &local, &area, cfg.truth.orthophoto_m_per_px, out)?;

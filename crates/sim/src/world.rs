@@ -484,6 +484,18 @@ impl Seabed {
         })
     }
 
+    /// This bottom with `mussels` on it instead of its own (a user's orthophoto has none; a test places
+    /// its own), drawn with albedo `shell_albedo`. Each shell's `z` is taken from the relief under it.
+    pub fn with_mussels(mut self, mut mussels: Vec<Mussel>, shell_albedo: f32) -> Self {
+        for m in &mut mussels {
+            m.z = self.grid.depth_at(m.x, m.y);
+        }
+        self.index = procedural::MusselIndex::new(&mussels, &self.area());
+        self.mussels = mussels;
+        self.shell_albedo = shell_albedo;
+        self
+    }
+
     /// The modelled rectangle.
     pub fn area(&self) -> Area {
         let g = &self.grid;
