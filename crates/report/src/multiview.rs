@@ -33,8 +33,9 @@
 //!    the fine tolerance.
 //!
 //! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
-//! two frames saw whole from within the detection's range and the shells in that same coverage, match
-//! radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
+//! two frames saw whole from within the detection's range (the simulator's `truth/target_views.csv`,
+//! [`TruthViews`]: inside the image and not behind the relief, every point of the outline) and the
+//! shells in that same coverage, match radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
 //! `crates/report/tests/targets_multiview.rs`, three scales per octave): precision 0.64, recall 0.53 of
 //! 193 true shells (0.58 / 0.52 before the detector's clutter spread was taken from the annulus's
 //! brighter part ([`TargetConfig::clutter_from_bright_side`]), the frames' weak detections dropped ([`FRAME_MIN_STRENGTH`], [`FRAME_MIN_SNR`]) and
@@ -1140,6 +1141,61 @@ pub fn read_truth_3d(dive: &std::path::Path) -> Result<Option<Vec<V3>>, crate::d
     read_columns(&path, ["x", "y", "z"]).map(Some)
 }
 
+/// The simulator's record of which pictures saw each true shell whole (`truth/target_views.csv`, see
+/// `sim::target_views`): inside the image and not hidden behind the relief, every point of its outline.
+/// A camera over a boulder's top does not see the sediment at the boulder's foot on its far side, though
+/// the shells there are inside its field of view.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TruthViews {
+    /// Per row of `truth/targets.csv`: (picture time s, range m) of the pictures that saw it whole.
+    pub whole: Vec<Vec<(f64, f64)>>,
+}
+
+impl TruthViews {
+    /// How many of `frames` (matched by time, to a millisecond) saw true shell `target` whole from no
+    /// farther than `max_range_m`.
+    pub fn count(&self, target: usize, frames: &[Frame], max_range_m: f64) -> usize {
+        self.whole.get(target).map_or(0, |views| {
+            views
+                .iter()
+                .filter(|(t, r)| *r <= max_range_m && frames.iter().any(|f| (f.pose.time - t).abs() < 1e-3))
+                .count()
+        })
+    }
+}
+
+/// Reads `truth/target_views.csv` (`time,target,range_m,visible_fraction`; other columns ignored) for
+/// `targets` true shells; `None` when the dive has none (a dive simulated before it was written, or no
+/// truth). A row naming a shell outside `truth/targets.csv` is an error naming its line.
+pub fn read_truth_views(
+    dive: &std::path::Path,
+    targets: usize,
+) -> Result<Option<TruthViews>, crate::dive::ReportError> {
+    let path = dive.join("truth").join("target_views.csv");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let rows = read_columns(&path, ["time", "target", "range_m", "visible_fraction"])?;
+    let mut whole = vec![Vec::new(); targets];
+    for (line, r) in rows.iter().enumerate() {
+        let k = r[1] as usize;
+        if r[1] < 0.0 || r[1].fract() != 0.0 || k >= targets {
+            return Err(crate::dive::ReportError::File {
+                path,
+                reason: format!(
+                    "line {}: target {} is not a row of truth/targets.csv ({targets} shells)",
+                    line + 2,
+                    r[1]
+                ),
+            });
+        }
+        if r[3] >= 1.0 {
+            whole[k].push((r[0], r[2]));
+        }
+    }
+    Ok(Some(TruthViews { whole }))
+}
+
 /// How many frames see the {W} point `p` whole (inside the image by `margin_px` at least) from no
 /// farther than `max_range_m`.
 pub fn views_of(frames: &[Frame], camera: &CameraModel, p: V3, margin_px: f64, max_range_m: f64) -> usize {
@@ -1160,7 +1216,9 @@ pub fn views_of(frames: &[Frame], camera: &CameraModel, p: V3, margin_px: f64, m
 
 /// Shells against truth: one translation for the whole dive (the navigation's absolute error), found
 /// by [`crate::targets::consensus_offset`] on the strongest shells; the true shells counted are those
-/// that at least `min_views` frames saw whole (after the translation) from within `max_range_m`: the
+/// that at least `min_views` frames saw whole from within `max_range_m` (by the simulator's
+/// [`TruthViews`] when the dive has them, which know what the relief hides; else through the frames'
+/// poses after the translation, as if nothing hid anything): the
 /// water's visibility (40–80 cm at Mequinenza) is why the survey flies 0.45 m over the bottom, and a
 /// shell farther away than the detection's range bands ([`RANGE_BANDS`]) is a few pixels of veil. The
 /// shells scored are those in the same coverage.
@@ -1187,6 +1245,7 @@ pub fn evaluate_shells(
     search_radius_m: f64,
     min_views: usize,
     max_range_m: f64,
+    truth_views: Option<&TruthViews>,
 ) -> MultiViewEvaluation {
     let mut order: Vec<usize> = (0..shells.len()).collect();
     order.sort_by(|&a, &b| shells[b].strength.total_cmp(&shells[a].strength).then(a.cmp(&b)));
@@ -1202,11 +1261,16 @@ pub fn evaluate_shells(
     let f = 0.5 * (camera.fx + camera.fy);
     let truth_in: Vec<[f64; 2]> = truth
         .iter()
-        .filter(|t| {
-            let p = [t[0] - o[0], t[1] - o[1], t[2]];
-            // The shell's half-length (the longest) at its range, about 0.45 m.
-            views_of(frames, camera, p, 0.015 * f / 0.45, max_range_m) >= min_views
+        .enumerate()
+        .filter(|&(k, t)| match truth_views {
+            Some(tv) => tv.count(k, frames, max_range_m) >= min_views,
+            None => {
+                let p = [t[0] - o[0], t[1] - o[1], t[2]];
+                // The shell's half-length (the longest) at its range, about 0.45 m.
+                views_of(frames, camera, p, 0.015 * f / 0.45, max_range_m) >= min_views
+            }
         })
+        .map(|(_, t)| t)
         .map(|t| [t[0], t[1]])
         .collect();
     // Shells are scored in the same coverage as the truth (as the mosaic's count scores only its
@@ -1287,18 +1351,23 @@ pub fn run_dive(
         ));
     }
     std::fs::write(&out, csv).map_err(|e| err(&out, e.to_string()))?;
-    let evaluation = read_truth_3d(dive)?.map(|truth| {
-        evaluate_shells(
-            &shells,
-            &truth,
-            &frames,
-            &camera,
-            0.5 * cfg.max_diameter_m,
-            crate::dive::offset_search_radius(dive),
-            mv.min_views.max(2),
-            max_range,
-        )
-    });
+    let evaluation = match read_truth_3d(dive)? {
+        Some(truth) => {
+            let views = read_truth_views(dive, truth.len())?;
+            Some(evaluate_shells(
+                &shells,
+                &truth,
+                &frames,
+                &camera,
+                0.5 * cfg.max_diameter_m,
+                crate::dive::offset_search_radius(dive),
+                mv.min_views.max(2),
+                max_range,
+                views.as_ref(),
+            ))
+        }
+        None => None,
+    };
     let score = MultiViewScore {
         found: shells.len(),
         frames: frames.len(),
@@ -1592,5 +1661,42 @@ mod tests {
             e_nav > 0.004 && e_att < 0.3 * e_nav && e_att < e_level,
             "ground error RMS: navigation {e_nav}, refined level {e_level}, refined with attitude {e_att}"
         );
+    }
+
+    #[test]
+    fn a_true_shell_counts_only_in_the_frames_that_saw_it_whole() {
+        let dir = std::env::temp_dir().join(format!("inspecsub-truth-views-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("truth")).unwrap();
+        let path = dir.join("truth").join("target_views.csv");
+        std::fs::write(
+            &path,
+            "image,time,target,col,row,range_m,visible_fraction\n\
+             images/000001.png,0.000,0,100.00,100.00,0.4500,1.000\n\
+             images/000002.png,0.500,0,300.00,100.00,0.4600,1.000\n\
+             images/000003.png,1.000,0,500.00,100.00,0.9000,1.000\n\
+             images/000002.png,0.500,1,20.00,100.00,0.4500,0.556\n\
+             images/000003.png,1.000,1,220.00,100.00,0.4500,1.000\n",
+        )
+        .unwrap();
+        let frames: Vec<Frame> = [0.0, 0.5, 1.0]
+            .iter()
+            .map(|&t| Frame {
+                pose: FramePose::level(t, [0.0, 0.0, 24.5], 0.0),
+                detections: Vec::new(),
+            })
+            .collect();
+        let tv = read_truth_views(&dir, 2).unwrap().unwrap();
+        // Shell 0: whole in three frames, one of them farther than the range asked for.
+        assert_eq!(tv.count(0, &frames, 0.75), 2);
+        assert_eq!(tv.count(0, &frames, 1.0), 3);
+        // Shell 1: partly hidden (or outside the image) in one frame, whole in the other.
+        assert_eq!(tv.count(1, &frames, 0.75), 1);
+        // Only the frames given count.
+        assert_eq!(tv.count(0, &frames[..1], 0.75), 1);
+        // A row naming a shell that `truth/targets.csv` does not have is an error naming its line.
+        let e = read_truth_views(&dir, 1).unwrap_err().to_string();
+        assert!(e.contains("target_views.csv") && e.contains("line 5"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(read_truth_views(&dir, 1).unwrap().is_none());
     }
 }

@@ -8,13 +8,18 @@
 //! frames at the simulator's poses (`TARGETS_MV_LEVEL=1`: taken level), `TARGETS_MV_DIAG=1` scores the
 //! per-frame detections against the projected truth and lists the misses and false shells,
 //! `TARGETS_MV_DUMP=FILE` (with `TARGETS_MV_DIAG=1`) writes each frame's projected true shells and
-//! detections as a JSON line, `TARGETS_MV_MIN_STRENGTH=S` drops the detections weaker than S,
+//! detections as a JSON line, `TARGETS_MV_MIN_STRENGTH=S` drops the detections weaker than S
+//! (`TARGETS_MV_EDGE=R,S2`: weaker than S2 beyond the normalised image radius R),
+//! `TARGETS_MV_MIN_CONTRAST=C` and `TARGETS_MV_SPO=N` set the detector (default: the demo's),
+//! `TARGETS_MV_NAV_POSES=1` keeps the navigation's poses instead of the mosaic's adjusted cameras,
+//! `TARGETS_MV_NO_VIEWS=1` takes the coverage through the frames' poses instead of
+//! `truth/target_views.csv`,
 //! `TARGETS_MV_POSE_DIAG=1` the refined poses' error, `TARGETS_MV_RUN_DIVE=1` times `run_dive`, `MV_*`
 //! the configuration.
 
 use inspecsub_report::multiview::{
-    Frame, MultiViewConfig, RANGE_BANDS, dive_frames, evaluate_shells, read_truth_3d, read_truth_track,
-    registration_ties, triangulate_with_poses,
+    Frame, MultiViewConfig, RANGE_BANDS, TruthViews, dive_frames, evaluate_shells, read_truth_3d,
+    read_truth_track, read_truth_views, registration_ties, triangulate_with_poses, with_adjusted_cameras,
 };
 use inspecsub_report::targets::TargetConfig;
 use types::CameraModel;
@@ -53,19 +58,44 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
                 x.chunks(2).map(|c| [c[0], c[1]]).collect()
             });
             let every = std::env::var("TARGETS_MV_EVERY").map_or(1, |v| v.parse().unwrap());
-            let got = dive_frames(&dive, &TargetConfig::default(), &bands, every).unwrap();
+            // The demo's detector (`crates/cli/src/demo.rs`: two scales per octave); `TARGETS_MV_SPO=N`.
+            let tcfg = TargetConfig {
+                scales_per_octave: std::env::var("TARGETS_MV_SPO").map_or(2, |v| v.parse().unwrap()),
+                min_contrast: std::env::var("TARGETS_MV_MIN_CONTRAST").map_or(0.16, |v| v.parse().unwrap()),
+                ..TargetConfig::default()
+            };
+            let got = dive_frames(&dive, &tcfg, &bands, every).unwrap();
             if let Some(c) = &cache {
                 std::fs::write(c, serde_json::to_string(&got).unwrap()).unwrap();
             }
             got
         }
     };
-    let mut frames = frames;
+    let report: mosaic::output::MosaicReport =
+        serde_json::from_str(&std::fs::read_to_string(dive.join("mosaic.json")).unwrap()).unwrap();
+    // As `run_dive` does: the frames at the mosaic's bundle-adjusted cameras (`TARGETS_MV_NAV_POSES=1`:
+    // at the navigation's).
+    let mut frames = if std::env::var("TARGETS_MV_NAV_POSES").is_ok() {
+        frames
+    } else {
+        with_adjusted_cameras(&report, frames, &camera)
+    };
     // `TARGETS_MV_MIN_STRENGTH=S`: detections (of a cache, say) weaker than S dropped.
     if let Ok(v) = std::env::var("TARGETS_MV_MIN_STRENGTH") {
         let m: f64 = v.parse().unwrap();
+        // `TARGETS_MV_EDGE=R,S`: floor S instead beyond the normalised image radius R.
+        let edge: Option<(f64, f64)> = std::env::var("TARGETS_MV_EDGE").ok().map(|e| {
+            let x: Vec<f64> = e.split(',').map(|s| s.parse().unwrap()).collect();
+            (x[0], x[1])
+        });
         for f in &mut frames {
-            f.detections.retain(|d| d.strength >= m);
+            f.detections.retain(|d| {
+                let (xn, yn) = camera.unproject_normalised(d.pixel[0], d.pixel[1]);
+                match edge {
+                    Some((r, s)) if xn.hypot(yn) >= r => d.strength >= s,
+                    _ => d.strength >= m,
+                }
+            });
         }
     }
     let nd: usize = frames.iter().map(|f| f.detections.len()).sum();
@@ -107,10 +137,9 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
         max_gap_s: env("MV_GAP", d.max_gap_s),
         attitude_sigma_rad: env("MV_ATT", d.attitude_sigma_rad),
         refine_rounds: env("MV_ROUNDS", d.refine_rounds as f64) as usize,
+        length_m: [env("MV_MIN_LEN", d.length_m[0]), env("MV_MAX_LEN", d.length_m[1])],
         ..d
     };
-    let report: mosaic::output::MosaicReport =
-        serde_json::from_str(&std::fs::read_to_string(dive.join("mosaic.json")).unwrap()).unwrap();
     let ties = if std::env::var("TARGETS_MV_NO_TIES").is_ok() {
         Vec::new()
     } else {
@@ -210,10 +239,27 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     println!("{} shells, {:.1} s", shells.len(), t0.elapsed().as_secs_f64());
     let truth = read_truth_3d(&dive).unwrap().expect("the dive has truth");
     let max_range = env("MV_EVAL_RANGE", RANGE_BANDS[0][1]);
-    let ev = evaluate_shells(&shells, &truth, &frames, &camera, 0.015, 1.0, 2, max_range);
+    // `TARGETS_MV_NO_VIEWS=1`: the coverage through the frames' poses, blind to what the relief hides.
+    let views = if std::env::var("TARGETS_MV_NO_VIEWS").is_ok() {
+        None
+    } else {
+        read_truth_views(&dive, truth.len()).unwrap()
+    };
+    println!("truth views: {}", views.is_some());
+    let ev = evaluate_shells(
+        &shells,
+        &truth,
+        &frames,
+        &camera,
+        0.015,
+        1.0,
+        2,
+        max_range,
+        views.as_ref(),
+    );
     println!("{ev:?}");
     if std::env::var("TARGETS_MV_DIAG").is_ok() {
-        diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range);
+        diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range, views.as_ref());
     }
     // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.64 / 0.53 (its mosaic
     // count 0.43 / 0.40; with true poses 0.92 / 0.83). The test guards the gain: at least the mosaic
@@ -406,6 +452,19 @@ fn diagnose(dive: &std::path::Path, camera: &CameraModel, frames: &[Frame]) {
         }
     }
     println!("(visible, detected) → count: {hist:?}");
+    for (ti, t) in truth.iter().enumerate() {
+        if visible[ti] >= 2 && seen[ti] < 2 {
+            println!(
+                "UNDETECTED truth ({:.3},{:.3},{:.3}) length {:.1} mm: visible in {}, detected in {}",
+                t[0],
+                t[1],
+                t[2],
+                truth_d[ti] * 1e3,
+                visible[ti],
+                seen[ti]
+            );
+        }
+    }
     println!("[found, missed] by bucket: {miss_by:?}");
 }
 
@@ -418,21 +477,26 @@ fn diagnose_shells(
     camera: &CameraModel,
     ev: &inspecsub_report::multiview::MultiViewEvaluation,
     max_range: f64,
+    views: Option<&TruthViews>,
 ) {
     let o = ev.offset_m;
     let f = 0.5 * (camera.fx + camera.fy);
-    let tin: Vec<usize> = (0..truth.len())
-        .filter(|&i| {
-            let t = truth[i];
-            inspecsub_report::multiview::views_of(
-                frames,
-                camera,
-                [t[0] - o[0], t[1] - o[1], t[2]],
-                0.015 * f / 0.45,
-                max_range,
-            ) >= 2
-        })
-        .collect();
+    let seen = |i: usize| {
+        let t = truth[i];
+        views.map_or_else(
+            || {
+                inspecsub_report::multiview::views_of(
+                    frames,
+                    camera,
+                    [t[0] - o[0], t[1] - o[1], t[2]],
+                    0.015 * f / 0.45,
+                    max_range,
+                )
+            },
+            |v| v.count(i, frames, max_range),
+        )
+    };
+    let tin: Vec<usize> = (0..truth.len()).filter(|&i| seen(i) >= 2).collect();
     let t2: Vec<[f64; 2]> = tin.iter().map(|&i| [truth[i][0], truth[i][1]]).collect();
     let shells: Vec<_> = shells
         .iter()
@@ -470,13 +534,7 @@ fn diagnose_shells(
             .enumerate()
             .map(|(k, a)| (k, (a[0] - t[0]).hypot(a[1] - t[1])))
             .min_by(|a, b| a.1.total_cmp(&b.1));
-        let views = inspecsub_report::multiview::views_of(
-            frames,
-            camera,
-            [t[0] - o[0], t[1] - o[1], t[2]],
-            0.015 * f / 0.45,
-            max_range,
-        );
+        let views = seen(i);
         println!(
             "FN truth ({:.3},{:.3},{:.3}) above bottom {:.2} m, views {views}; nearest shell {:?}",
             t[0],
