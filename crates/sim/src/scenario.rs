@@ -162,7 +162,8 @@ pub fn dive_info(cfg: &ScenarioConfig) -> DiveInfo {
 /// Simulates the scenario into the dive folder `out` (created if needed): `log.mcap`, `dive.toml`,
 /// `images/NNNNNN.png`, `camera.toml`, `scenario.toml` and `truth/`: `orthophoto_utm.tif` (the bottom at
 /// `truth.orthophoto_m_per_px` in the UTM zone, + `.json`), a {W}-aligned `orthophoto.png` preview,
-/// `targets.csv` (mussels) and `trajectory.csv` (true pose at 10 Hz).
+/// `targets.csv` (mussels), `target_views.csv` (which pictures saw which mussels, whole or in part:
+/// [`crate::target_views`]) and `trajectory.csv` (true pose at 10 Hz).
 /// `progress` is called a few hundred times over the run.
 pub fn run_scenario(
     cfg: &ScenarioConfig,
