@@ -60,7 +60,8 @@ use crate::matching::{MatchConfig, PointGate, match_features_near_segments_or_po
 use crate::pose::{CameraPose, camera_to_vehicle, vehicle_rotation};
 use crate::ransac::{Estimator, InlierCount, RansacConfig, UniformSampler, ransac};
 use faer::Side;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -797,12 +798,13 @@ impl Problem<'_> {
         let mut lambda = 1e-3;
         let mut cost = self.cost(q, x);
         let mut iterations = 0;
+        let pattern = Pattern::new(self, n, x.len());
         for _ in 0..cfg.max_iterations {
             iterations += 1;
-            let lin = self.linearise(q, x);
+            let lin = self.linearise(&pattern, q, x);
             let mut accepted = false;
             for _ in 0..8 {
-                match self.step(&lin, lambda, n) {
+                match self.step(&lin, &pattern, lambda, n) {
                     Some((dq, dx)) => {
                         let qn: Vec<Vector6<f64>> = q.iter().zip(&dq).map(|(a, b)| a + b).collect();
                         let xn: Vec<Vector3<f64>> = x.iter().zip(&dx).map(|(a, b)| a + b).collect();
@@ -828,7 +830,7 @@ impl Problem<'_> {
         Ok(iterations)
     }
 
-    fn linearise(&self, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Linearised {
+    fn linearise(&self, pattern: &Pattern, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Linearised {
         let n = q.len();
         let off = self.offset;
         let cams: Vec<_> = q.iter().map(|q| camera_of(q, &off)).collect();
@@ -930,33 +932,85 @@ impl Problem<'_> {
             let jx: Vector3<f64> = r * e;
             ranges.push((jc, jx, res, w));
         }
-        // Accumulate the normal equations (undamped); the damping is the step's.
+        // Accumulate the normal equations (undamped); the damping is the step's. Each camera's and each
+        // point's sums take its terms in the observations' order (the same sums, to the bit, as one pass
+        // over the observations), in parallel over cameras and over points.
         let m = x.len();
+        let pat = pattern;
+        // Each worker owns a range of cameras and scans every term in order, so that the terms are read
+        // in memory order and each camera's sum keeps it.
+        let cams_of = |part: &CamPart| part.cams.clone();
+        let u_parts = split_by(&mut u, pat.parts.iter().map(cams_of));
+        let gc_parts = split_by(&mut gc, pat.parts.iter().map(cams_of));
+        pat.parts
+            .par_iter()
+            .zip(u_parts)
+            .zip(gc_parts)
+            .for_each(|((part, us), gs)| {
+                let c0 = part.cams.start;
+                for (o, l) in self.obs.iter().zip(&obs) {
+                    let c = o.cam as usize;
+                    if !part.cams.contains(&c) {
+                        continue;
+                    }
+                    for a in 0..2 {
+                        let jc = lin_row6(&l.jc, a);
+                        us[c - c0] += l.w[a] * jc * jc.transpose();
+                        gs[c - c0] += l.w[a] * l.r[a] * jc;
+                    }
+                }
+                // Ranges couple a camera and a point like an observation.
+                for (ro, (jc, _, r, w)) in self.ranges.iter().zip(&ranges) {
+                    let c = ro.cam as usize;
+                    if part.cams.contains(&c) {
+                        us[c - c0] += *w * jc * jc.transpose();
+                        gs[c - c0] += *w * *r * jc;
+                    }
+                }
+            });
         let mut v = vec![Matrix3::zeros(); m];
         let mut gp = vec![Vector3::zeros(); m];
-        let mut couplings: Vec<Vec<(usize, M63)>> = vec![Vec::new(); m];
-        for (o, l) in self.obs.iter().zip(&obs) {
-            let (c, p) = (o.cam as usize, o.point as usize);
-            let mut wb = M63::zeros();
-            for a in 0..2 {
-                let (jc, jx) = (lin_row6(&l.jc, a), lin_row3(&l.jx, a));
-                u[c] += l.w[a] * jc * jc.transpose();
-                gc[c] += l.w[a] * l.r[a] * jc;
-                v[p] += l.w[a] * jx * jx.transpose();
-                gp[p] += l.w[a] * l.r[a] * jx;
-                wb += l.w[a] * jc * jx.transpose();
-            }
-            add_coupling(&mut couplings[p], c, wb);
+        let mut couplings = vec![M63::zeros(); pat.slot_cam.len()];
+        let mut per_point: Vec<&mut [M63]> = Vec::with_capacity(m);
+        let mut rest = couplings.as_mut_slice();
+        for p in 0..m {
+            let (mine, tail) = rest.split_at_mut(pat.slot_start[p + 1] - pat.slot_start[p]);
+            per_point.push(mine);
+            rest = tail;
         }
-        // Ranges couple a camera and a point like an observation.
-        for (ro, (jc, jx, r, w)) in self.ranges.iter().zip(&ranges) {
-            let (c, p) = (ro.cam as usize, ro.point as usize);
-            u[c] += *w * jc * jc.transpose();
-            gc[c] += *w * *r * jc;
-            v[p] += *w * jx * jx.transpose();
-            gp[p] += *w * *r * jx;
-            add_coupling(&mut couplings[p], c, *w * jc * jx.transpose());
-        }
+        per_point
+            .into_par_iter()
+            .zip(v.par_iter_mut())
+            .zip(gp.par_iter_mut())
+            .enumerate()
+            .for_each(|(p, ((slots, vp), gpp))| {
+                let base = pat.slot_start[p];
+                let mut couple = |(slot, first): (u32, bool), w: M63| {
+                    let e = &mut slots[slot as usize - base];
+                    if first {
+                        *e = w;
+                    } else {
+                        *e += w;
+                    }
+                };
+                for &k in pat.point_obs.of(p) {
+                    let l = &obs[k as usize];
+                    let mut wb = M63::zeros();
+                    for a in 0..2 {
+                        let (jc, jx) = (lin_row6(&l.jc, a), lin_row3(&l.jx, a));
+                        *vp += l.w[a] * jx * jx.transpose();
+                        *gpp += l.w[a] * l.r[a] * jx;
+                        wb += l.w[a] * jc * jx.transpose();
+                    }
+                    couple(pat.obs_slot[k as usize], wb);
+                }
+                for &k in pat.point_ranges.of(p) {
+                    let (jc, jx, r, w) = &ranges[k as usize];
+                    *vp += *w * jx * jx.transpose();
+                    *gpp += *w * *r * jx;
+                    couple(pat.range_slot[k as usize], *w * jc * jx.transpose());
+                }
+            });
         Linearised {
             u,
             gc,
@@ -972,72 +1026,84 @@ impl Problem<'_> {
     fn step(
         &self,
         lin: &Linearised,
+        pattern: &Pattern,
         lambda: f64,
         n: usize,
     ) -> Option<(Vec<Vector6<f64>>, Vec<Vector3<f64>>)> {
-        let (mut u, gc, mut v, gp) = (lin.u.clone(), &lin.gc, lin.v.clone(), &lin.gp);
+        let (mut u, gc, v, gp) = (lin.u.clone(), &lin.gc, &lin.v, &lin.gp);
         let m = v.len();
         for ui in &mut u {
             for k in 0..6 {
                 ui[(k, k)] = ui[(k, k)] * (1.0 + lambda) + 1e-12;
             }
         }
-        let mut v_inv = Vec::with_capacity(m);
-        for vp in &mut v {
-            for k in 0..3 {
-                vp[(k, k)] = vp[(k, k)] * (1.0 + lambda) + 1e-12;
-            }
-            v_inv.push(vp.try_inverse()?);
-        }
-        let per_point = &lin.couplings;
+        let v_inv: Vec<Matrix3<f64>> = v
+            .par_iter()
+            .map(|vp| {
+                let mut vp = *vp;
+                for k in 0..3 {
+                    vp[(k, k)] = vp[(k, k)] * (1.0 + lambda) + 1e-12;
+                }
+                vp.try_inverse()
+            })
+            .collect::<Option<_>>()?;
         // Reduced camera system S δc = rhs.
-        let mut s: HashMap<(usize, usize), Matrix6<f64>> = lin.cross.clone();
+        let pat = pattern;
+        let wv: Vec<M63> = (0..pat.slot_cam.len())
+            .into_par_iter()
+            .map(|k| lin.couplings[k] * v_inv[pat.slot_point[k] as usize])
+            .collect();
+        let mut s = vec![Matrix6::zeros(); pat.blocks.len()];
+        for (&(a, b), blk) in &lin.cross {
+            s[pat.block(a, b)?] = *blk;
+        }
         let mut rhs: Vec<Vector6<f64>> = gc.iter().map(|g| -g).collect();
-        for (p, cw) in per_point.iter().enumerate() {
-            let vi = &v_inv[p];
-            for (a, wa) in cw {
-                let wv = wa * vi;
-                rhs[*a] += wv * gp[p];
-                for (b, wb) in cw {
-                    if b <= a {
-                        *s.entry((*a, *b)).or_insert_with(Matrix6::zeros) -= wv * wb.transpose();
+        // Each worker owns a range of cameras (and so of blocks (a, ·)) and scans every point's terms in
+        // the points' order.
+        let s_parts = split_by(&mut s, pat.parts.iter().map(|p| p.blocks.clone()));
+        let rhs_parts = split_by(&mut rhs, pat.parts.iter().map(|p| p.cams.clone()));
+        pat.parts
+            .par_iter()
+            .zip(s_parts)
+            .zip(rhs_parts)
+            .for_each(|((part, ss), rs)| {
+                let (c0, k0) = (part.cams.start, part.blocks.start);
+                for (k, &a) in pat.slot_cam.iter().enumerate() {
+                    if part.cams.contains(&a) {
+                        rs[a - c0] += wv[k] * gp[pat.slot_point[k] as usize];
                     }
                 }
-            }
-        }
-        for (i, ui) in u.iter().enumerate() {
-            *s.entry((i, i)).or_insert_with(Matrix6::zeros) += ui;
-        }
-        let dim = 6 * n;
-        let mut triplets = Vec::with_capacity(36 * s.len());
-        let mut keys: Vec<_> = s.keys().copied().collect();
-        keys.sort_unstable();
-        for (a, b) in keys {
-            let blk = &s[&(a, b)];
-            for r in 0..6 {
-                for c in 0..6 {
-                    if a != b || c <= r {
-                        triplets.push(Triplet::new(6 * a + r, 6 * b + c, blk[(r, c)]));
+                for &(blk, sa, sb) in &pat.pairs {
+                    let blk = blk as usize;
+                    if part.blocks.contains(&blk) {
+                        ss[blk - k0] -= wv[sa as usize] * lin.couplings[sb as usize].transpose();
                     }
                 }
-            }
-        }
-        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &triplets).ok()?;
-        let llt = mat.sp_cholesky(Side::Lower).ok()?;
+                for a in part.cams.clone() {
+                    ss[pat.diag_block[a] as usize - k0] += u[a];
+                }
+            });
+        let values: Vec<f64> = pat
+            .gather
+            .iter()
+            .map(|&(b, r, c)| s[b as usize][(r as usize, c as usize)])
+            .collect();
+        let mat = SparseColMatRef::new(pat.csc.as_ref(), &values);
+        let llt = Llt::try_new_with_symbolic(pat.llt.clone()?, mat, Side::Lower).ok()?;
         use faer::linalg::solvers::Solve;
+        let dim = 6 * n;
         let b = faer::Col::<f64>::from_fn(dim, |k| rhs[k / 6][k % 6]);
         let sol = llt.solve(&b);
         let dq: Vec<Vector6<f64>> = (0..n).map(|i| Vector6::from_fn(|k, _| sol[6 * i + k])).collect();
         if dq.iter().any(|d| !d.iter().all(|v| v.is_finite())) {
             return None;
         }
-        let dx: Vec<Vector3<f64>> = per_point
-            .iter()
-            .enumerate()
-            .map(|(p, cw)| {
+        let dx: Vec<Vector3<f64>> = (0..m)
+            .into_par_iter()
+            .map(|p| {
                 let mut b = -gp[p];
-                for (c, w) in cw {
-                    b -= w.transpose() * dq[*c];
+                for k in pat.slot_start[p]..pat.slot_start[p + 1] {
+                    b -= lin.couplings[k].transpose() * dq[pat.slot_cam[k]];
                 }
                 v_inv[p] * b
             })
@@ -1068,14 +1134,228 @@ struct Linearised {
     cross: HashMap<(usize, usize), Matrix6<f64>>,
     v: Vec<Matrix3<f64>>,
     gp: Vec<Vector3<f64>>,
-    /// Per point, its cameras and their W = Jcᵀ w Jx blocks.
-    couplings: Vec<Vec<(usize, M63)>>,
+    /// Per coupling slot of [`Pattern`], its W = Jcᵀ w Jx block.
+    couplings: Vec<M63>,
 }
 
-fn add_coupling(list: &mut Vec<(usize, M63)>, cam: usize, w: M63) {
-    match list.iter_mut().find(|(c, _)| *c == cam) {
-        Some(e) => e.1 += w,
-        None => list.push((cam, w)),
+/// The sparsity of the normal equations while the observations stay the same (one [`Problem::solve`]):
+/// each point's camera couplings, the reduced camera system's blocks, their compressed-column pattern and
+/// its symbolic Cholesky factor. Every iteration and every damping retry of the solve reuses it instead
+/// of hashing the blocks and ordering the matrix again; the blocks are summed in the order a per-point
+/// list and a block map gave, so the step is the same to the bit.
+struct Pattern {
+    /// Point p's coupling slots are `slot_start[p]..slot_start[p + 1]`, its cameras in the order the
+    /// observations (then the range terms) first name them.
+    slot_start: Vec<usize>,
+    slot_cam: Vec<usize>,
+    slot_point: Vec<u32>,
+    /// Per observation, then per range term: its slot, and whether it is the slot's first term.
+    obs_slot: Vec<(u32, bool)>,
+    range_slot: Vec<(u32, bool)>,
+    /// The observations and the range terms of each point, in their order.
+    point_obs: Groups<u32>,
+    point_ranges: Groups<u32>,
+    /// The blocks (a, b), b ≤ a, of the reduced camera system, sorted.
+    blocks: Vec<(usize, usize)>,
+    diag_block: Vec<u32>,
+    /// Per point, per slot pair (camera a's, camera b's ≤ a) in that loop order: (block, slot a, slot b).
+    pairs: Vec<(u32, u32, u32)>,
+    /// One contiguous range of cameras per worker, balanced by their terms.
+    parts: Vec<CamPart>,
+    /// The lower triangle in compressed columns, and per stored value its (block, row, column).
+    csc: SymbolicSparseColMat<usize>,
+    gather: Vec<(u32, u8, u8)>,
+    /// None when the symbolic factorisation failed (every step then fails, as it would have).
+    llt: Option<SymbolicLlt<usize>>,
+}
+
+impl Pattern {
+    fn new(prob: &Problem<'_>, n: usize, m: usize) -> Self {
+        let mut cams_of: Vec<Vec<usize>> = vec![Vec::new(); m];
+        let mut local = |cam: usize, point: usize| -> (usize, bool) {
+            let list = &mut cams_of[point];
+            match list.iter().position(|&c| c == cam) {
+                Some(k) => (k, false),
+                None => {
+                    list.push(cam);
+                    (list.len() - 1, true)
+                }
+            }
+        };
+        let obs_local: Vec<_> = prob
+            .obs
+            .iter()
+            .map(|o| (o.point as usize, local(o.cam as usize, o.point as usize)))
+            .collect();
+        let range_local: Vec<_> = prob
+            .ranges
+            .iter()
+            .map(|r| (r.point as usize, local(r.cam as usize, r.point as usize)))
+            .collect();
+        let mut slot_start = Vec::with_capacity(m + 1);
+        slot_start.push(0);
+        for list in &cams_of {
+            slot_start.push(slot_start.last().expect("start") + list.len());
+        }
+        let slot_cam: Vec<usize> = cams_of.concat();
+        let global = |v: Vec<(usize, (usize, bool))>| -> Vec<(u32, bool)> {
+            v.into_iter()
+                .map(|(p, (k, first))| ((slot_start[p] + k) as u32, first))
+                .collect()
+        };
+        let (obs_slot, range_slot) = (global(obs_local), global(range_local));
+        let mut keys: Vec<(usize, usize)> = Vec::new();
+        for p in 0..m {
+            let cams = &slot_cam[slot_start[p]..slot_start[p + 1]];
+            for &a in cams {
+                keys.extend(cams.iter().filter(|&&b| b <= a).map(|&b| (a, b)));
+            }
+        }
+        keys.extend(prob.odometry.iter().map(|&(i, j, _)| (j, i)));
+        keys.extend((0..n).map(|i| (i, i)));
+        keys.sort_unstable();
+        keys.dedup();
+        let find = |a: usize, b: usize| keys.binary_search(&(a, b)).expect("key listed") as u32;
+        let mut pairs = Vec::new();
+        let mut work = vec![0usize; n];
+        for p in 0..m {
+            let slots = slot_start[p]..slot_start[p + 1];
+            for sa in slots.clone() {
+                let a = slot_cam[sa];
+                for sb in slots.clone().filter(|&sb| slot_cam[sb] <= a) {
+                    pairs.push((find(a, slot_cam[sb]), sa as u32, sb as u32));
+                    work[a] += 1;
+                }
+            }
+        }
+        for o in &prob.obs {
+            work[o.cam as usize] += 1;
+        }
+        let diag_block: Vec<u32> = (0..n).map(|i| find(i, i)).collect();
+        let workers = rayon::current_num_threads().clamp(1, n.max(1));
+        let total: usize = work.iter().sum();
+        let mut parts = Vec::with_capacity(workers);
+        let (mut c0, mut acc) = (0, 0);
+        for w in 0..workers {
+            let target = total * (w + 1) / workers;
+            let mut c1 = c0;
+            while c1 < n && (acc < target || w + 1 == workers) {
+                acc += work[c1];
+                c1 += 1;
+            }
+            // Blocks (a, ·) of cameras c0..c1 are contiguous in the sorted keys.
+            let k0 = keys.partition_point(|&(a, _)| a < c0);
+            let k1 = keys.partition_point(|&(a, _)| a < c1);
+            parts.push(CamPart {
+                cams: c0..c1,
+                blocks: k0..k1,
+            });
+            c0 = c1;
+        }
+        let mut slot_point = Vec::with_capacity(slot_cam.len());
+        for p in 0..m {
+            slot_point.extend(std::iter::repeat_n(p as u32, slot_start[p + 1] - slot_start[p]));
+        }
+        let numbered = |v: Vec<(usize, usize)>, groups: usize| {
+            Groups::new(groups, v.into_iter().enumerate().map(|(k, (g, _))| (g, k as u32)))
+        };
+        let point_obs = numbered(prob.obs.iter().map(|o| (o.point as usize, 0)).collect(), m);
+        let point_ranges = numbered(prob.ranges.iter().map(|o| (o.point as usize, 0)).collect(), m);
+        // Column 6b + c holds rows 6a + r of the blocks (a, b), a ≥ b, and r ≥ c on the diagonal.
+        let dim = 6 * n;
+        let mut cols: Vec<Vec<(usize, u32, u8, u8)>> = vec![Vec::new(); dim];
+        for (k, &(a, b)) in keys.iter().enumerate() {
+            for r in 0..6 {
+                for c in 0..6 {
+                    if a != b || c <= r {
+                        cols[6 * b + c].push((6 * a + r, k as u32, r as u8, c as u8));
+                    }
+                }
+            }
+        }
+        let mut col_ptr = Vec::with_capacity(dim + 1);
+        let mut row_idx = Vec::new();
+        let mut gather = Vec::new();
+        col_ptr.push(0);
+        for mut col in cols {
+            col.sort_unstable_by_key(|e| e.0);
+            for (row, k, r, c) in col {
+                row_idx.push(row);
+                gather.push((k, r, c));
+            }
+            col_ptr.push(row_idx.len());
+        }
+        let csc = SymbolicSparseColMat::new_checked(dim, dim, col_ptr, None, row_idx);
+        let llt = SymbolicLlt::try_new(csc.as_ref(), Side::Lower).ok();
+        Self {
+            slot_start,
+            slot_cam,
+            slot_point,
+            obs_slot,
+            range_slot,
+            point_obs,
+            point_ranges,
+            blocks: keys,
+            diag_block,
+            pairs,
+            parts,
+            csc,
+            gather,
+            llt,
+        }
+    }
+
+    /// The index of block (a, b) (None: not in the pattern, a bug).
+    fn block(&self, a: usize, b: usize) -> Option<usize> {
+        self.blocks.binary_search(&(a, b)).ok()
+    }
+}
+
+/// A worker's share of the cameras, and the blocks (a, ·) of the reduced system they own.
+struct CamPart {
+    cams: std::ops::Range<usize>,
+    blocks: std::ops::Range<usize>,
+}
+
+/// `v` cut into the consecutive `ranges` (which cover it from the start, in order).
+fn split_by<T>(v: &mut [T], ranges: impl Iterator<Item = std::ops::Range<usize>>) -> Vec<&mut [T]> {
+    let mut out = Vec::new();
+    let (mut rest, mut at) = (v, 0);
+    for r in ranges {
+        let (head, tail) = std::mem::take(&mut rest)[r.start - at..].split_at_mut(r.len());
+        out.push(head);
+        (rest, at) = (tail, r.end);
+    }
+    out
+}
+
+/// Items grouped by a key `0..groups`, each group in the items' order (compressed rows).
+struct Groups<T> {
+    start: Vec<usize>,
+    items: Vec<T>,
+}
+
+impl<T: Copy + Default> Groups<T> {
+    fn new(groups: usize, items: impl IntoIterator<Item = (usize, T)>) -> Self {
+        let items: Vec<(usize, T)> = items.into_iter().collect();
+        let mut start = vec![0usize; groups + 1];
+        for &(g, _) in &items {
+            start[g + 1] += 1;
+        }
+        for g in 0..groups {
+            start[g + 1] += start[g];
+        }
+        let mut next = start.clone();
+        let mut out = vec![T::default(); items.len()];
+        for (g, t) in items {
+            out[next[g]] = t;
+            next[g] += 1;
+        }
+        Self { start, items: out }
+    }
+
+    fn of(&self, g: usize) -> &[T] {
+        &self.items[self.start[g]..self.start[g + 1]]
     }
 }
 
