@@ -1458,7 +1458,9 @@ pub fn blend(
         let fine_views = views_for(grid, placements, &usable, &cam, 0, relief)?;
         let mut cache = Cache::default();
         let (t, m) = (config.tile_px, config.margin_px);
-        let mut used = std::collections::HashSet::new();
+        // Which placements a fine pixel came from (a flag per placement: a set insert per pixel was a
+        // second of the blend's serial assembly).
+        let mut used = vec![false; placements.len()];
         for by in (0..grid.height).step_by(t) {
             let bh = t.min(grid.height - by);
             let (ry0, ry1) = (by.saturating_sub(m), (by + bh + m).min(grid.height));
@@ -1544,7 +1546,7 @@ pub fn blend(
                             fine_views[l as usize].index as u32
                         };
                         if l != NO_LABEL {
-                            used.insert(labels[dst]);
+                            used[labels[dst] as usize] = true;
                         }
                     }
                 }
@@ -1552,7 +1554,7 @@ pub fn blend(
             covered_px += emit(by, bh, &log, &comp, &labels)?;
             progress("blending", by + bh, grid.height);
         }
-        images_used = used.len();
+        images_used = used.iter().filter(|&&u| u).count();
     }
     let mut images_skipped: Vec<(PathBuf, String)> = skipped
         .into_inner()
