@@ -1049,10 +1049,6 @@ impl Problem<'_> {
             .collect::<Option<_>>()?;
         // Reduced camera system S δc = rhs.
         let pat = pattern;
-        let wv: Vec<M63> = (0..pat.slot_cam.len())
-            .into_par_iter()
-            .map(|k| lin.couplings[k] * v_inv[pat.slot_point[k] as usize])
-            .collect();
         let mut s = vec![Matrix6::zeros(); pat.blocks.len()];
         for (&(a, b), blk) in &lin.cross {
             s[pat.block(a, b)?] = *blk;
@@ -1068,15 +1064,17 @@ impl Problem<'_> {
             .zip(rhs_parts)
             .for_each(|((part, ss), rs)| {
                 let (c0, k0) = (part.cams.start, part.blocks.start);
-                for (k, &a) in pat.slot_cam.iter().enumerate() {
-                    if part.cams.contains(&a) {
-                        rs[a - c0] += wv[k] * gp[pat.slot_point[k] as usize];
-                    }
-                }
-                for &(blk, sa, sb) in &pat.pairs {
-                    let blk = blk as usize;
-                    if part.blocks.contains(&blk) {
-                        ss[blk - k0] -= wv[sa as usize] * lin.couplings[sb as usize].transpose();
+                for (p, vi) in v_inv.iter().enumerate() {
+                    for sa in pat.slot_start[p]..pat.slot_start[p + 1] {
+                        let a = pat.slot_cam[sa];
+                        if !part.cams.contains(&a) {
+                            continue;
+                        }
+                        let wv = lin.couplings[sa] * vi;
+                        rs[a - c0] += wv * gp[p];
+                        for &(blk, sb) in &pat.pairs[pat.slot_pairs[sa]..pat.slot_pairs[sa + 1]] {
+                            ss[blk as usize - k0] -= wv * lin.couplings[sb as usize].transpose();
+                        }
                     }
                 }
                 for a in part.cams.clone() {
@@ -1148,7 +1146,6 @@ struct Pattern {
     /// observations (then the range terms) first name them.
     slot_start: Vec<usize>,
     slot_cam: Vec<usize>,
-    slot_point: Vec<u32>,
     /// Per observation, then per range term: its slot, and whether it is the slot's first term.
     obs_slot: Vec<(u32, bool)>,
     range_slot: Vec<(u32, bool)>,
@@ -1158,8 +1155,10 @@ struct Pattern {
     /// The blocks (a, b), b ≤ a, of the reduced camera system, sorted.
     blocks: Vec<(usize, usize)>,
     diag_block: Vec<u32>,
-    /// Per point, per slot pair (camera a's, camera b's ≤ a) in that loop order: (block, slot a, slot b).
-    pairs: Vec<(u32, u32, u32)>,
+    /// Per point, per slot pair (camera a's, camera b's ≤ a) in that loop order: (block, slot b); slot
+    /// a's pairs are `pairs[slot_pairs[a]..slot_pairs[a + 1]]`.
+    pairs: Vec<(u32, u32)>,
+    slot_pairs: Vec<usize>,
     /// One contiguous range of cameras per worker, balanced by their terms.
     parts: Vec<CamPart>,
     /// The lower triangle in compressed columns, and per stored value its (block, row, column).
@@ -1217,17 +1216,20 @@ impl Pattern {
         keys.dedup();
         let find = |a: usize, b: usize| keys.binary_search(&(a, b)).expect("key listed") as u32;
         let mut pairs = Vec::new();
+        let mut slot_pairs = Vec::with_capacity(slot_cam.len() + 1);
         let mut work = vec![0usize; n];
         for p in 0..m {
             let slots = slot_start[p]..slot_start[p + 1];
             for sa in slots.clone() {
                 let a = slot_cam[sa];
+                slot_pairs.push(pairs.len());
                 for sb in slots.clone().filter(|&sb| slot_cam[sb] <= a) {
-                    pairs.push((find(a, slot_cam[sb]), sa as u32, sb as u32));
+                    pairs.push((find(a, slot_cam[sb]), sb as u32));
                     work[a] += 1;
                 }
             }
         }
+        slot_pairs.push(pairs.len());
         for o in &prob.obs {
             work[o.cam as usize] += 1;
         }
@@ -1251,10 +1253,6 @@ impl Pattern {
                 blocks: k0..k1,
             });
             c0 = c1;
-        }
-        let mut slot_point = Vec::with_capacity(slot_cam.len());
-        for p in 0..m {
-            slot_point.extend(std::iter::repeat_n(p as u32, slot_start[p + 1] - slot_start[p]));
         }
         let numbered = |v: Vec<(usize, usize)>, groups: usize| {
             Groups::new(groups, v.into_iter().enumerate().map(|(k, (g, _))| (g, k as u32)))
@@ -1290,7 +1288,7 @@ impl Pattern {
         Self {
             slot_start,
             slot_cam,
-            slot_point,
+
             obs_slot,
             range_slot,
             point_obs,
@@ -1298,6 +1296,7 @@ impl Pattern {
             blocks: keys,
             diag_block,
             pairs,
+            slot_pairs,
             parts,
             csc,
             gather,
