@@ -38,6 +38,31 @@ const TELEOP: &str = include_str!("../../../missions/mequinenza-teleop.jsonl");
 /// Where the operator's script starts the survey (its header says so).
 const START: &str = "-2,-1.4,0.5,0";
 
+/// The navigation configuration the demo smooths the dive with, written into the dive folder
+/// (`inspecsub navigate DIVE --smooth --config DIVE/nav-smooth.toml` reruns it).
+const SMOOTHING_CONFIG: &str = "nav-smooth.toml";
+
+/// The post-processing navigation of a dive flown with the online configuration `online`: the same,
+/// but the horizontal acceleration noise of the offline default ([`nav::NavConfig::default`]).
+///
+/// Online, the constant-velocity model must follow the controller's accelerations or its gates reject
+/// the DVL while the vehicle speeds up and the velocity feedback freezes, hence 0.2 m/s² on every axis
+/// (`control::ControlConfig`). Offline, a model that loose lets the acoustic fixes bend the relative
+/// track: on the demo dive the smoothed sway velocity runs 5 mm/s off for the 10 s the vehicle hovers,
+/// while the DVL's own mean is within 1 mm/s of the truth. The demo vehicle's true horizontal
+/// accelerations are 0.04–0.05 m/s² RMS (0.24 at the 99th percentile, in the turns), its heave 0.18
+/// (it bobs under the depth controller): the horizontal axes take the offline 0.05, heave and yaw
+/// keep the online values (0.05 in heave gates 25 DVL samples out). Measured on the demo dive against
+/// `truth/trajectory.csv`: 10 s displacement error 2.1 / 3.0 cm RMS north / east → 1.45 / 1.05 cm,
+/// absolute RMSE 0.227 → 0.185 m, no DVL sample gated either way.
+fn smoothing_config(online: &nav::NavConfig) -> nav::NavConfig {
+    let offline = nav::NavConfig::default().accel_noise_std;
+    let mut cfg = online.clone();
+    cfg.accel_noise_std[0] = offline[0];
+    cfg.accel_noise_std[1] = offline[1];
+    cfg
+}
+
 /// The simulator's world for the demo: the preset (or world file) with the camera's automatic exposure
 /// on unless `--fixed-exposure`, written as `DIVE/demo-world.toml` so the dive records what it flew.
 fn world_file(args: &DemoArgs) -> Result<String> {
@@ -106,10 +131,16 @@ pub fn run(args: DemoArgs) -> Result<()> {
         );
     }
     step("navigate (EKF + smoother)", &mut || {
+        let online = dive.join("nav.toml");
+        let text = std::fs::read_to_string(&online).with_context(|| online.display().to_string())?;
+        let cfg = nav::NavConfig::from_toml_str(&text).with_context(|| online.display().to_string())?;
+        let path = dive.join(SMOOTHING_CONFIG);
+        std::fs::write(&path, toml::to_string(&smoothing_config(&cfg))?)
+            .with_context(|| path.display().to_string())?;
         navigate::run(navigate::NavigateArgs {
             dive: dive.clone(),
             smooth: true,
-            config: Some(dive.join("nav.toml")),
+            config: Some(path),
         })
     })?;
     step("mosaic", &mut || {
@@ -162,6 +193,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for f in [
         "log.mcap",
         "images/",
+        SMOOTHING_CONFIG,
         "nav.csv",
         "mosaic.tif",
         "mosaic.png",
@@ -229,4 +261,27 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     println!("Open {} in a browser.", dive.join("report.html").display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_smoothing_config_tightens_only_the_horizontal_acceleration_noise() {
+        let online = control::ControlConfig::default().nav;
+        let smooth = smoothing_config(&online);
+        let offline = nav::NavConfig::default().accel_noise_std;
+        assert_eq!(smooth.accel_noise_std[..2], offline[..2]);
+        assert_eq!(smooth.accel_noise_std[2..], online.accel_noise_std[2..]);
+        assert!(smooth.accel_noise_std[0] < online.accel_noise_std[0]);
+        let rest = nav::NavConfig {
+            accel_noise_std: online.accel_noise_std,
+            ..smooth.clone()
+        };
+        assert_eq!(rest, online);
+        // What the demo writes reads back as the same configuration.
+        let text = toml::to_string(&smooth).unwrap();
+        assert_eq!(nav::NavConfig::from_toml_str(&text).unwrap(), smooth);
+    }
 }

@@ -507,7 +507,13 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
             }
         })
         .collect();
-    let cfg_path = dive.join("nav.toml");
+    // The configuration the dive was smoothed with (`inspecsub demo` writes `nav-smooth.toml`), else the
+    // online navigator's (`nav.toml`), else the defaults.
+    let cfg_path = ["nav-smooth.toml", "nav.toml"]
+        .iter()
+        .map(|f| dive.join(f))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| dive.join("nav.toml"));
     let nav_cfg = if cfg_path.exists() {
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;
         nav::NavConfig::from_toml_str(&text).map_err(|e| file_err(&cfg_path, e))?
