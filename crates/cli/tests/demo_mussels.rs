@@ -13,20 +13,22 @@
 //! a half).
 //!
 //! It does not pass yet. On the 200 s dive (the test's default) the multiview count scores precision
-//! 0.914, recall 0.697 of the 122 true shells two frames saw whole (the simulator's
-//! `truth/target_views.csv`: inside the image and not behind the relief; 126 when hidden shells counted
-//! too, and 0.675 then) and the mosaic count 0.712 / 0.512 (164 in coverage), so the test passes its
-//! first check and stops at the recall. With the simulator's true poses the same detections score
+//! 0.935, recall 0.713 of the 122 true shells two frames saw whole (the simulator's
+//! `truth/target_views.csv`: inside the image and not behind the relief; 126 when hidden shells
+//! counted too) and the mosaic count 0.730 / 0.570 (142 in coverage), so the test passes its first
+//! check and stops at the recall. With the simulator's true poses the same detections score
 //! 0.947 / 0.730: the frames' detector is what is left. Of the true shells projected into the frames
 //! within the detection's range, it finds 90 % of those 100 px or more from the image's border, 57–77 %
-//! of those 10–60 px from it (the lights fall off towards the border, the veil does not) and 16 % within
-//! 10 px; the dive's last colony (9 shells, N +2.2 m) lies on the right edge of the only two frames that
-//! see it. Lowering the detector's floors (contrast 0.16 → 0.10, signal-to-clutter 3 → 2.5, strength
-//! 0.06 → 0.03–0.04 anywhere or only beyond 0.3–0.5 of the image radius, or a weak track kept when one of
-//! its detections is strong) trades precision for recall along the same curve (e.g. 0.897 / 0.713). On
-//! the 270 s demo dive the multiview count scores 0.890 / 0.782 of 206 and the mosaic count 0.773 / 0.714
-//! (0.918 / 0.811 at the true poses). The detector alone, on the dive's truth orthophoto, scores
-//! 0.89 / 0.96 (`crates/report/tests/targets_dive.rs`).
+//! of those 10–60 px from it (the lights fall off towards the border, the veil does not; reflecting
+//! the frame past its border changes nothing, so it is not the filters' edges) and 16 % within 10 px;
+//! the dive's last colony (9 shells, N +2.2 m) lies on the right edge of the only two frames that see
+//! it. Lowering the detector's floors (contrast 0.16 → 0.10, signal-to-clutter 3 → 2.5, strength
+//! 0.06 → 0.03–0.04 anywhere or only beyond 0.3–0.5 of the image radius, or a weak track kept when one
+//! of its detections is strong) trades precision for recall along the same curve (e.g. 0.897 / 0.713
+//! on the navigation of before). On the 270 s demo dive (`inspecsub demo`) the multiview count scores
+//! 0.923 / 0.820 of 206 and the mosaic count 0.841 / 0.733 (0.918 / 0.811 at the true poses). The
+//! detector alone, on the dive's truth orthophoto, scores 0.89 / 0.96
+//! (`crates/report/tests/targets_dive.rs`).
 
 use std::process::Command;
 

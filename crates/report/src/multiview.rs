@@ -35,19 +35,16 @@
 //! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
 //! two frames saw whole from within the detection's range (the simulator's `truth/target_views.csv`,
 //! [`TruthViews`]: inside the image and not behind the relief, every point of the outline) and the
-//! shells in that same coverage, match radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
-//! `crates/report/tests/targets_multiview.rs`, three scales per octave): precision 0.64, recall 0.53 of
-//! 193 true shells (0.58 / 0.52 before the detector's clutter spread was taken from the annulus's
-//! brighter part ([`TargetConfig::clutter_from_bright_side`]), the frames' weak detections dropped ([`FRAME_MIN_STRENGTH`], [`FRAME_MIN_SNR`]) and
-//! tracks merged horizontally; the mosaic's count on the same dive: 0.43 / 0.40 with a translation per
-//! unlinked part). With the simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`): 0.92 / 0.83 of 207
-//! (0.82 / 0.75 before): what the per-frame detection leaves — of the 211 true shells two frames saw,
-//! the detector found 179 in two frames or more; most of the others lie in the shadow a boulder casts
-//! from the lights, or are split by their light bands into pieces, and clumps of touching shells on the
-//! boulders and in colonies are split or merged.
-//! With the estimated poses the error left is in the
-//! frames registration does not tie (the descent, the lane ends over the boulders: 4–5 cm along the
-//! track, against ±4 mm elsewhere).
+//! shells in that same coverage, match radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`,
+//! `targets-multiview-score.json`; also `crates/report/tests/targets_multiview.rs`), at the mosaic's
+//! bundle-adjusted cameras: precision 0.923, recall 0.820 of 206 true shells (the mosaic's count on the
+//! same dive 0.841 / 0.733); with the simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`) 0.918 / 0.811.
+//! What is left is the per-frame detection: of the 211 true shells two frames saw, the detector found
+//! 179 in two frames or more; the others lie towards the frames' borders (the lights fall off there, the
+//! water's veil does not: 90 % of the shells are found 100 px or more from the border, 57–77 % 10–60 px
+//! from it), in the shadow a boulder casts from the lights, or in clumps of touching shells, split or
+//! merged. On the 200 s dive of `crates/cli/tests/demo_mussels.rs` 0.935 / 0.713 of 122 (0.947 / 0.730
+//! at the true poses): its last colony is on the border of the only two frames that see it.
 
 use crate::targets::{Detection, Raster, TargetConfig, TargetError, detect};
 use rayon::prelude::*;
