@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use types::CameraModel;
 
 use crate::camera::{CameraPose, project};
-use crate::world::{OrthoView, Seabed, WorldError};
+use crate::world::{OrthoView, Seabed, TruthCsv, WorldError};
 
 /// Width of a shell over its length, as the renderer draws it.
 const SHELL_ASPECT: f64 = 0.55;
@@ -167,21 +167,14 @@ pub fn target_views(
 /// Writes `truth/target_views.csv` under the dive folder `dir`:
 /// `image,time,target,col,row,range_m,visible_fraction` ([`TargetView`]), one row per shell per picture.
 pub fn write_target_views(dir: &Path, views: &[TargetView]) -> Result<(), WorldError> {
-    let truth = dir.join("truth");
-    std::fs::create_dir_all(&truth).map_err(|source| WorldError::Io {
-        path: truth.clone(),
-        source,
-    })?;
-    let csv = truth.join("target_views.csv");
-    let io = |source| WorldError::Io {
-        path: csv.clone(),
-        source,
-    };
-    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv).map_err(io)?);
-    writeln!(f, "image,time,target,col,row,range_m,visible_fraction").map_err(io)?;
+    let mut csv = TruthCsv::create(
+        dir,
+        "target_views.csv",
+        "image,time,target,col,row,range_m,visible_fraction",
+    )?;
     for v in views {
         writeln!(
-            f,
+            csv.out,
             "{},{:.3},{},{:.2},{:.2},{:.4},{:.3}",
             crate::suite::image_file(v.index),
             v.time,
@@ -191,9 +184,9 @@ pub fn write_target_views(dir: &Path, views: &[TargetView]) -> Result<(), WorldE
             v.range_m,
             v.visible_fraction
         )
-        .map_err(io)?;
+        .map_err(|e| csv.err(e))?;
     }
-    f.flush().map_err(io)
+    csv.finish()
 }
 
 #[cfg(test)]

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 pub use grid::RayHit;
 pub use raster::{AlbedoRaster, HeightRaster, OrthophotoSpec};
-pub use truth::{OrthoView, OrthophotoInfo};
+pub use truth::{OrthoView, OrthophotoInfo, TruthCsv};
 
 use grid::HeightGrid;
 

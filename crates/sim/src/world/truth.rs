@@ -95,16 +95,52 @@ pub fn write(seabed: &Seabed, dir: &Path, view: &OrthoView) -> Result<Orthophoto
         path: json.clone(),
         source,
     })?;
-    let csv = truth.join("targets.csv");
-    let io = |source| WorldError::Io {
-        path: csv.clone(),
-        source,
-    };
-    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv).map_err(io)?);
-    writeln!(f, "x,y,z,diameter_m").map_err(io)?;
+    let mut csv = TruthCsv::create(dir, "targets.csv", "x,y,z,diameter_m")?;
     for m in seabed.mussels().iter().filter(|m| view.area.contains(m.x, m.y)) {
-        writeln!(f, "{:.5},{:.5},{:.5},{:.5}", m.x, m.y, m.z, m.diameter_m).map_err(io)?;
+        writeln!(csv.out, "{:.5},{:.5},{:.5},{:.5}", m.x, m.y, m.z, m.diameter_m).map_err(|e| csv.err(e))?;
     }
-    f.flush().map_err(io)?;
+    csv.finish()?;
     Ok(info)
+}
+
+/// A CSV file of the truth, `DIVE/truth/NAME`, being written; I/O errors name the file.
+pub struct TruthCsv {
+    path: std::path::PathBuf,
+    /// The rows go here.
+    pub out: std::io::BufWriter<std::fs::File>,
+}
+
+impl TruthCsv {
+    /// Creates `dir/truth/name` (and the folder) and writes its `header` line.
+    pub fn create(dir: &Path, name: &str, header: &str) -> Result<Self, WorldError> {
+        let truth = dir.join("truth");
+        std::fs::create_dir_all(&truth).map_err(|source| WorldError::Io {
+            path: truth.clone(),
+            source,
+        })?;
+        let path = truth.join(name);
+        let file = std::fs::File::create(&path).map_err(|source| WorldError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let mut csv = Self {
+            path,
+            out: std::io::BufWriter::new(file),
+        };
+        writeln!(csv.out, "{header}").map_err(|e| csv.err(e))?;
+        Ok(csv)
+    }
+
+    /// The error of a failed write, naming the file.
+    pub fn err(&self, source: std::io::Error) -> WorldError {
+        WorldError::Io {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Flushes the rows.
+    pub fn finish(mut self) -> Result<(), WorldError> {
+        self.out.flush().map_err(|e| self.err(e))
+    }
 }
