@@ -2,8 +2,8 @@
 //! prepared image, image preparation (undistortion + illumination normalisation), and registration of a
 //! pair with its features cached (matching, RANSAC, DLT + LM, direct refinement), and the bundle
 //! adjustment's epipolar-gated matching of that pair, dense (every pair of features gated) against the
-//! keypoint grid's candidates (`matching::match_features_near_segments`), and its first pass's union of
-//! that gate with the homography's (`matching::match_features_near_segments_or_points`).
+//! keypoint grid's candidates (`matching::match_features_near_segments`), alone and in its first pass's
+//! union with the homography's gate.
 //!
 //! Times are CPU time (see `common/cpu_time.rs`), so a loaded machine does not inflate them.
 //!
@@ -108,8 +108,7 @@ fn bench(c: &mut Criterion<CpuTime>) {
     // pass over the whole depth range, 40 px as in its guided second pass; 30 px either side; the first
     // pass also lets in what lies within 24 px of the homography's transfer.
     use mosaic::matching::{
-        MatchConfig, PointGate, Segment, match_features_near_segments_or_points, match_features_where,
-        segment_dist_sq,
+        MatchConfig, PointGate, Segment, match_features_near_segments, match_features_where, segment_dist_sq,
     };
     let h_inv = h.try_inverse().unwrap();
     let segs =
@@ -155,17 +154,8 @@ fn bench(c: &mut Criterion<CpuTime>) {
             b: &tb,
             radius_px: point_px,
         };
-        let grid = || {
-            match_features_near_segments_or_points(
-                &a.features,
-                &b.features,
-                &mcfg,
-                &sa,
-                &sb,
-                gate,
-                Some(&points),
-            )
-        };
+        let grid =
+            || match_features_near_segments(&a.features, &b.features, &mcfg, &sa, &sb, gate, Some(&points));
         let (md, mg) = (dense(), grid());
         let same = md.iter().map(|m| (m.a, m.b)).eq(mg.iter().map(|m| (m.a, m.b)));
         eprintln!(

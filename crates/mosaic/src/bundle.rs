@@ -56,7 +56,7 @@
 //! the navigation's velocity (about 5 mm RMS per 1 s step) holds them there.
 
 use crate::features::FeatureSet;
-use crate::matching::{MatchConfig, PointGate, match_features_near_segments_or_points};
+use crate::matching::{MatchConfig, PointGate, match_features_near_segments};
 use crate::pose::{CameraPose, camera_to_vehicle, vehicle_rotation};
 use crate::ransac::{Estimator, InlierCount, RansacConfig, UniformSampler, ransac};
 use faer::Side;
@@ -540,15 +540,8 @@ fn match_pair(
         b: &h_b,
         radius_px: h_gate,
     };
-    let matches = match_features_near_segments_or_points(
-        fa,
-        fb,
-        &cfg.matching,
-        &seg_a,
-        &seg_b,
-        cfg.gate_px,
-        Some(&points),
-    );
+    let matches =
+        match_features_near_segments(fa, fb, &cfg.matching, &seg_a, &seg_b, cfg.gate_px, Some(&points));
     verify_pair(inp, (i, j), (ri, rj), base, &matches, threshold_px, cfg)
 }
 

@@ -96,11 +96,7 @@ pub fn match_features_where(
         return Vec::new();
     }
     let ratio2 = cfg.ratio * cfg.ratio;
-    let sq_norm = |d: &Descriptor| d.iter().map(|v| v * v).sum::<f32>();
-    let (a2, b2): (Vec<f32>, Vec<f32>) = (
-        a.descriptors.iter().map(sq_norm).collect(),
-        b.descriptors.iter().map(sq_norm).collect(),
-    );
+    let (a2, b2) = (squared_norms(a), squared_norms(b));
     let bm = MatRef::from_column_major_slice(b.descriptors.as_flattened(), 64, nb);
     let mut dots = vec![0.0f32; nb * BLOCK.min(na)];
     // Forward: (index in B, best², second²) per feature of A; backward: the nearest A of each B.
@@ -333,7 +329,7 @@ impl KeypointGrid {
 }
 
 /// Predicted positions in the other image, each with the same radius: the second way into the gate of
-/// [`match_features_near_segments_or_points`] (the bundle adjustment's first pass: where the
+/// [`match_features_near_segments`] (the bundle adjustment's first pass: where the
 /// registration's homography sends a feature, and its inverse sends B's).
 #[derive(Debug, Clone, Copy)]
 pub struct PointGate<'a> {
@@ -345,28 +341,14 @@ pub struct PointGate<'a> {
     pub radius_px: f64,
 }
 
-/// [`match_features_where`] with the bundle adjustment's epipolar gate: A's feature `ia` may match B's
-/// features within `gate_px` of `seg_a[ia]` (its segment in B), and B's `ib` may take as its nearest A's
-/// features within `gate_px` of `seg_b[ib]`; `None` allows nothing. The same matches as the dense
+/// [`match_features_where`] with the bundle adjustment's epipolar gate, or its union with `points`:
+/// A's feature `ia` may match B's features within `gate_px` of `seg_a[ia]` (its segment in B) or within
+/// `points.radius_px` of `points.a[ia]`, and B's `ib` may take as its nearest A's features within
+/// `gate_px` of `seg_b[ib]` or near `points.b[ib]`; `None` allows nothing. The same matches as the dense
 /// matcher with that gate (up to the rounding of descriptor distances), but only the distances of
-/// candidates inside the gate are computed: the candidates come from a grid of each image's
-/// keypoints, where the dense matcher computes and gates every pair of features.
+/// candidates inside the gate are computed: the candidates come from a grid of each image's keypoints,
+/// where the dense matcher computes and gates every pair of features.
 pub fn match_features_near_segments(
-    a: &FeatureSet,
-    b: &FeatureSet,
-    cfg: &MatchConfig,
-    seg_a: &[Option<Segment>],
-    seg_b: &[Option<Segment>],
-    gate_px: f64,
-) -> Vec<Match> {
-    match_features_near_segments_or_points(a, b, cfg, seg_a, seg_b, gate_px, None)
-}
-
-/// [`match_features_near_segments`] with a gate that is the union of the epipolar one and `points`:
-/// A's `ia` may match B's features within `gate_px` of `seg_a[ia]` or within `points.radius_px` of
-/// `points.a[ia]`, and symmetrically for B's. The same matches as the dense matcher with that union
-/// gate (up to the rounding of descriptor distances).
-pub fn match_features_near_segments_or_points(
     a: &FeatureSet,
     b: &FeatureSet,
     cfg: &MatchConfig,
@@ -394,11 +376,7 @@ pub fn match_features_near_segments_or_points(
         return Vec::new();
     }
     let ratio2 = cfg.ratio * cfg.ratio;
-    let sq_norm = |d: &Descriptor| d.iter().map(|v| v * v).sum::<f32>();
-    let (a2, b2): (Vec<f32>, Vec<f32>) = (
-        a.descriptors.iter().map(sq_norm).collect(),
-        b.descriptors.iter().map(sq_norm).collect(),
-    );
+    let (a2, b2) = (squared_norms(a), squared_norms(b));
     let d2 = |ia: usize, ib: usize| {
         let dot: f32 = a.descriptors[ia]
             .iter()
@@ -454,6 +432,14 @@ pub fn match_features_near_segments_or_points(
         );
     }
     out
+}
+
+/// Each descriptor's squared norm (for the distances as |a|² + |b|² − 2 a·b).
+fn squared_norms(set: &FeatureSet) -> Vec<f32> {
+    set.descriptors
+        .iter()
+        .map(|d: &Descriptor| d.iter().map(|v| v * v).sum::<f32>())
+        .collect()
 }
 
 #[cfg(test)]
@@ -677,7 +663,9 @@ mod tests {
                 s.as_ref()
                     .is_some_and(|s| segment_dist_sq([k.x, k.y], s) < gate * gate)
             });
-            let sparse = pairs(&match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, gate));
+            let sparse = pairs(&match_features_near_segments(
+                &a, &b, &cfg, &seg_a, &seg_b, gate, None,
+            ));
             assert!(
                 dense.len() > 50,
                 "gate {gate}: the dense matcher found only {}",
@@ -733,7 +721,7 @@ mod tests {
                     .is_some_and(|s| segment_dist_sq([k.x, k.y], s) < gate * gate)
                     || p.is_some_and(|p| (p[0] - k.x).powi(2) + (p[1] - k.y).powi(2) < point_px * point_px)
             });
-            let sparse = pairs(&match_features_near_segments_or_points(
+            let sparse = pairs(&match_features_near_segments(
                 &a,
                 &b,
                 &cfg,
@@ -742,7 +730,9 @@ mod tests {
                 gate,
                 Some(&points),
             ));
-            let band_only = pairs(&match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, gate));
+            let band_only = pairs(&match_features_near_segments(
+                &a, &b, &cfg, &seg_a, &seg_b, gate, None,
+            ));
             assert!(
                 dense.len() > 50 && dense.len() > band_only.len(),
                 "gate {gate}, {point_px}: the union found {} matches, the band alone {}",
@@ -764,8 +754,7 @@ mod tests {
             p.is_some_and(|p| (p[0] - k.x).powi(2) + (p[1] - k.y).powi(2) < 24.0 * 24.0)
         });
         assert!(dense.len() > 50, "the points alone found only {}", dense.len());
-        let sparse =
-            match_features_near_segments_or_points(&a, &b, &cfg, &none, &none_b, 30.0, Some(&points));
+        let sparse = match_features_near_segments(&a, &b, &cfg, &none, &none_b, 30.0, Some(&points));
         assert_eq!(pairs(&sparse), dense);
         let empty = PointGate {
             a: &[],
@@ -773,8 +762,8 @@ mod tests {
             radius_px: 24.0,
         };
         assert_eq!(
-            match_features_near_segments_or_points(&a, &b, &cfg, &seg_a, &seg_b, 30.0, Some(&empty)),
-            match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, 30.0)
+            match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, 30.0, Some(&empty)),
+            match_features_near_segments(&a, &b, &cfg, &seg_a, &seg_b, 30.0, None)
         );
     }
 

@@ -165,6 +165,19 @@ pub struct TargetsOutcome {
     pub cell_m: f64,
 }
 
+/// The configuration the report reruns the navigator with: the one the dive was smoothed with
+/// (`nav-smooth.toml`, written by `inspecsub demo`), else the online navigator's (`nav.toml`), else the
+/// defaults.
+pub fn navigation_config(dive: &Path) -> Result<nav::NavConfig, ReportError> {
+    for name in ["nav-smooth.toml", "nav.toml"] {
+        let path = dive.join(name);
+        if path.exists() {
+            let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+            return nav::NavConfig::from_toml_str(&text).map_err(|e| file_err(&path, e));
+        }
+    }
+    Ok(nav::NavConfig::default())
+}
 /// Reads `truth/targets.csv` (`x,y,z,diameter_m`, {W}).
 pub fn read_truth_targets(dive: &Path) -> Result<Option<Vec<[f64; 3]>>, ReportError> {
     let path = dive.join("truth").join("targets.csv");
@@ -507,19 +520,7 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
             }
         })
         .collect();
-    // The configuration the dive was smoothed with (`inspecsub demo` writes `nav-smooth.toml`), else the
-    // online navigator's (`nav.toml`), else the defaults.
-    let cfg_path = ["nav-smooth.toml", "nav.toml"]
-        .iter()
-        .map(|f| dive.join(f))
-        .find(|p| p.exists())
-        .unwrap_or_else(|| dive.join("nav.toml"));
-    let nav_cfg = if cfg_path.exists() {
-        let text = std::fs::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;
-        nav::NavConfig::from_toml_str(&text).map_err(|e| file_err(&cfg_path, e))?
-    } else {
-        nav::NavConfig::default()
-    };
+    let nav_cfg = navigation_config(dive)?;
     let (t0, t1) = stats.time_range().unwrap_or((0.0, 0.0));
     let times: Vec<f64> = (0..)
         .map(|k| t0 + k as f64 * 0.5)
@@ -875,4 +876,29 @@ pub fn write_report(dive: &Path) -> Result<PathBuf, ReportError> {
     let path = dive.join("report.html");
     std::fs::write(&path, crate::html::render(&data)).map_err(|e| file_err(&path, e))?;
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_report_navigates_with_the_smoothing_config_else_the_online_one_else_the_defaults() {
+        let dir = std::env::temp_dir().join(format!("inspecsub-nav-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(navigation_config(&dir).unwrap(), nav::NavConfig::default());
+        let with = |a: f64| nav::NavConfig {
+            accel_noise_std: [a, a, 0.2, 0.05],
+            ..Default::default()
+        };
+        std::fs::write(dir.join("nav.toml"), toml::to_string(&with(0.2)).unwrap()).unwrap();
+        assert_eq!(navigation_config(&dir).unwrap(), with(0.2));
+        std::fs::write(dir.join("nav-smooth.toml"), toml::to_string(&with(0.05)).unwrap()).unwrap();
+        assert_eq!(navigation_config(&dir).unwrap(), with(0.05));
+        // A broken file is an error naming it, not a silent fallback.
+        std::fs::write(dir.join("nav-smooth.toml"), "accel_noise_std = 3").unwrap();
+        let e = navigation_config(&dir).unwrap_err().to_string();
+        assert!(e.contains("nav-smooth.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
