@@ -66,6 +66,7 @@ pub struct MosaicArgs {
 #[serde(default, deny_unknown_fields)]
 struct PipelineConfig {
     register: mosaic::RegisterConfig,
+    relief: mosaic::relief::HeightMapConfig,
     blend: BlendConfig,
     output: OutputConfig,
 }
@@ -78,6 +79,7 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         Self {
             register: mosaic::RegisterConfig::default(),
+            relief: Default::default(),
             blend: BlendConfig {
                 level_scale_m: Some(LEVEL_SCALE_M),
                 ..BlendConfig::default()
@@ -155,9 +157,20 @@ pub fn run(args: MosaicArgs) -> Result<()> {
                 "bundle adjustment: {} tie points in {} images, RMS {:.2} px",
                 b.points, b.cameras_tied, b.rms_px
             );
-            let pts: Vec<[f64; 3]> = registration.tie_points.iter().map(|p| p.position).collect();
-            let (map, _) = mosaic::relief::HeightMap::from_points(&pts, &Default::default())
-                .context("height map of the tie points")?;
+            let (map, st) =
+                mosaic::relief::HeightMap::from_tie_points(&registration.tie_points, &config.relief)
+                    .context("height map of the tie points")?;
+            eprintln!(
+                "height map: {} of {} tie points gridded ({} rejected as outliers), {} cells of {} m measured, \
+                 {} filled; the mosaic is drawn within {} m of a measured cell",
+                st.points,
+                registration.tie_points.len(),
+                st.rejected,
+                st.cells_measured,
+                config.relief.cell_m,
+                st.cells_filled,
+                config.relief.max_gap_m
+            );
             Some(map)
         }
         _ => None,
@@ -217,6 +230,12 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     )?;
     bars.finish();
     bars.lap("writing");
+    if !registration.tie_points.is_empty() {
+        let ties = tie_points_path(&out);
+        write_tie_points(&ties, &registration.tie_points)
+            .with_context(|| format!("writing {}", ties.display()))?;
+        eprintln!("wrote {} (the bundle adjustment's tie points)", ties.display());
+    }
     for (file, why) in &report.blend.images_skipped {
         eprintln!("left out of the blend: {}: {why}", file.display());
     }
@@ -230,6 +249,27 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         out.with_extension("json").display()
     );
     Ok(())
+}
+
+/// `DIR/STEM-ties.csv` beside `DIR/STEM.tif`.
+pub fn tie_points_path(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map_or("mosaic".into(), |s| s.to_string_lossy().into_owned());
+    out.with_file_name(format!("{stem}-ties.csv"))
+}
+
+/// The sparse point cloud of the bottom: `north_m,east_m,down_m` in {W} (the dive's local frame),
+/// the images that see each point and its reprojection error.
+fn write_tie_points(path: &Path, ties: &[mosaic::bundle::TiePoint]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(f, "north_m,east_m,down_m,views,rms_px")?;
+    for t in ties {
+        let [n, e, d] = t.position;
+        writeln!(f, "{n:.5},{e:.5},{d:.5},{},{:.3}", t.views, t.rms_px)?;
+    }
+    f.flush()
 }
 
 /// One progress bar per stage, replaced when the stage changes.

@@ -12,11 +12,12 @@ pub struct ReportArgs {
 }
 
 /// Arguments of `targets`.
-/// The shells' least contrast on a mosaic: 0.3, not the detector's 0.16 (tuned for single turbid frames):
-/// the blended mosaic's bare bottom carries a streaky texture of contrast 0.2–0.5 that the closed-outline
-/// tests do not all reject (the demo dive's mosaic: precision 0.30 at 0.16, 0.71 at 0.3, recall 0.66 and
-/// 0.68).
-pub const MOSAIC_MIN_CONTRAST: f64 = 0.3;
+/// The shells' least contrast on a mosaic (in the blend's linear intensity, see
+/// `report::dive::run_targets`): 0.2, not the detector's 0.16 (tuned for single turbid frames): the
+/// blended mosaic's bare bottom carries a streaky texture that the closed-outline tests do not all reject.
+/// On the demo dive's mosaic (`inspecsub demo`, 130 true shells in coverage): precision 0.752 at 0.14,
+/// 0.920 at 0.17, 0.981 at 0.2 and 0.25, 1.000 at 0.3; recall 0.792, 0.792, 0.792, 0.777, 0.692.
+pub const MOSAIC_MIN_CONTRAST: f64 = 0.2;
 
 #[derive(Args, Debug)]
 pub struct TargetsArgs {

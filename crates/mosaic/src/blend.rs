@@ -994,7 +994,10 @@ fn composite(
         depth.par_chunks_mut(w).enumerate().for_each(|(ry, drow)| {
             for (rx, d) in drow.iter_mut().enumerate() {
                 let (n, e) = grid.world((x0 + rx) as f64, (y0 + ry) as f64);
-                *d = map.depth_at(n, e) as f32;
+                // Where the map is a guess, no ortho-rectified view draws (a NaN depth places none).
+                if map.supports(n, e) {
+                    *d = map.depth_at(n, e) as f32;
+                }
             }
         });
     }

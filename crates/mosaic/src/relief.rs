@@ -63,6 +63,8 @@ pub struct HeightMap {
     depth: Vec<f32>,
     min_m: f64,
     max_m: f64,
+    /// Per node, whether [`Self::supports`] trusts it (all, for a map given whole).
+    trusted: Vec<bool>,
 }
 
 impl HeightMap {
@@ -108,6 +110,7 @@ impl HeightMap {
             cell_m,
             cols,
             rows,
+            trusted: vec![true; depth.len()],
             depth,
             min_m,
             max_m,
@@ -150,6 +153,21 @@ impl HeightMap {
     /// The nodes, row-major.
     pub fn nodes(&self) -> &[f32] {
         &self.depth
+    }
+
+    /// Whether the map is measured near (north, east): its nearest node lies within
+    /// [`HeightMapConfig::max_gap_m`] of a node that took tie points, or in a hole that such nodes
+    /// enclose (always, for a map given whole). Inside a hole the membrane interpolates its rim; beyond
+    /// the points' outer edge it only extrapolates, and a view far from its nadir draws the bottom there
+    /// centimetres to decimetres off (on the demo dive, 3–10 cm beyond 3 cm from the nearest tie point).
+    #[inline]
+    pub fn supports(&self, north: f64, east: f64) -> bool {
+        let gr = ((north - self.north0_m) / self.cell_m).round();
+        let gc = ((east - self.east0_m) / self.cell_m).round();
+        if !(gr >= 0.0 && gc >= 0.0 && gr < self.rows as f64 && gc < self.cols as f64) {
+            return false;
+        }
+        self.trusted[gr as usize * self.cols + gc as usize]
     }
 
     /// (shallowest, deepest) known depth, m.
@@ -202,6 +220,16 @@ pub struct HeightMapConfig {
     /// … and at least this far, m (so that a flat, noise-free neighbourhood does not reject its noise):
     /// about three times the points' own noise.
     pub outlier_min_m: f64,
+    /// How far from the nearest measured node the map is trusted, m ([`HeightMap::supports`]): the
+    /// ortho-mosaic leaves the bottom beyond it uncovered rather than draw it off by the membrane's
+    /// error times the view's obliquity. About the points' spacing plus a cell.
+    pub max_gap_m: f64,
+    /// [`HeightMap::from_tie_points`] keeps a tie point that only two images see when its reprojection
+    /// error is at most this, px. Two rays always meet somewhere: a false match along the epipolar line
+    /// reprojects as well as a true one, so its error is the only check it gets (on the demo dive 4 % of
+    /// the two-view points are 2 cm or more off the true bottom, against 0.1–0.3 % of those seen three
+    /// times or more; their median error is 0.81 px against 0.13 px for the good ones).
+    pub two_view_max_rms_px: f64,
 }
 
 impl Default for HeightMapConfig {
@@ -212,6 +240,8 @@ impl Default for HeightMapConfig {
             outlier_radius_cells: 2,
             outlier_k: 4.0,
             outlier_min_m: 0.006,
+            max_gap_m: 0.025,
+            two_view_max_rms_px: 0.3,
         }
     }
 }
@@ -286,7 +316,109 @@ fn robust_plane(pts: &[[f64; 3]], scratch: &mut Vec<f64>, config: &HeightMapConf
     (centre + sol[0], bound(mad_fit))
 }
 
+/// Distance of every node to the nearest `Fixed` (measured) node, m: the two-pass chamfer transform
+/// with steps 1 and √2 (Borgefors 1986), within 8 % of the Euclidean distance, which is all a trust
+/// radius needs (written here: a few lines, no crate of ours has it).
+fn gap_distances(kind: &[CellKind], cols: usize, rows: usize, cell: f64) -> Vec<f32> {
+    let diag = std::f32::consts::SQRT_2;
+    let mut d: Vec<f32> = kind
+        .iter()
+        .map(|k| if *k == CellKind::Fixed { 0.0 } else { f32::INFINITY })
+        .collect();
+    for r in 0..rows {
+        for c in 0..cols {
+            let k = r * cols + c;
+            let mut v = d[k];
+            if c > 0 {
+                v = v.min(d[k - 1] + 1.0);
+            }
+            if r > 0 {
+                v = v.min(d[k - cols] + 1.0);
+                if c > 0 {
+                    v = v.min(d[k - cols - 1] + diag);
+                }
+                if c + 1 < cols {
+                    v = v.min(d[k - cols + 1] + diag);
+                }
+            }
+            d[k] = v;
+        }
+    }
+    for r in (0..rows).rev() {
+        for c in (0..cols).rev() {
+            let k = r * cols + c;
+            let mut v = d[k];
+            if c + 1 < cols {
+                v = v.min(d[k + 1] + 1.0);
+            }
+            if r + 1 < rows {
+                v = v.min(d[k + cols] + 1.0);
+                if c + 1 < cols {
+                    v = v.min(d[k + cols + 1] + diag);
+                }
+                if c > 0 {
+                    v = v.min(d[k + cols - 1] + diag);
+                }
+            }
+            d[k] = v;
+        }
+    }
+    d.iter().map(|v| v * cell as f32).collect()
+}
+
+/// The nodes within `max_gap_m` of a measured node, and those beyond it that the near ones enclose (not
+/// reached from the grid's border through far nodes: a 4-connected flood fill).
+fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec<bool> {
+    let far = |k: usize| gap_m[k] as f64 > max_gap_m;
+    let mut outside = vec![false; gap_m.len()];
+    let mut stack: Vec<usize> = (0..gap_m.len())
+        .filter(|&k| {
+            let (r, c) = (k / cols, k % cols);
+            (r == 0 || c == 0 || r + 1 == rows || c + 1 == cols) && far(k)
+        })
+        .collect();
+    for &k in &stack {
+        outside[k] = true;
+    }
+    while let Some(k) = stack.pop() {
+        let (r, c) = (k / cols, k % cols);
+        let mut visit = |j: usize| {
+            if !outside[j] && far(j) {
+                outside[j] = true;
+                stack.push(j);
+            }
+        };
+        if c > 0 {
+            visit(k - 1);
+        }
+        if c + 1 < cols {
+            visit(k + 1);
+        }
+        if r > 0 {
+            visit(k - cols);
+        }
+        if r + 1 < rows {
+            visit(k + cols);
+        }
+    }
+    outside.iter().map(|o| !o).collect()
+}
+
 impl HeightMap {
+    /// Grids the bundle adjustment's tie points ([`Self::from_points`]), those seen by two images only
+    /// when they reproject within [`HeightMapConfig::two_view_max_rms_px`].
+    pub fn from_tie_points(
+        ties: &[crate::bundle::TiePoint],
+        config: &HeightMapConfig,
+    ) -> Result<(Self, HeightMapStats), ReliefError> {
+        let pts: Vec<[f64; 3]> = ties
+            .iter()
+            .filter(|t| t.views >= 3 || t.rms_px as f64 <= config.two_view_max_rms_px)
+            .map(|t| t.position)
+            .collect();
+        Self::from_points(&pts, config)
+    }
+
     /// Grids sparse points `[north, east, down]` (m, {W}) as the module documentation says: the grid
     /// covers their extent plus `config.margin_m`; non-finite points are ignored.
     pub fn from_points(
@@ -309,6 +441,12 @@ impl HeightMap {
             return Err(ReliefError::BadPoints(format!(
                 "relief.outlier_k ({}) must be positive and relief.outlier_min_m ({}) non-negative",
                 config.outlier_k, config.outlier_min_m
+            )));
+        }
+        if config.max_gap_m.is_nan() || config.max_gap_m < 0.0 {
+            return Err(ReliefError::BadPoints(format!(
+                "relief.max_gap_m must be a non-negative number of metres (inf: trust the whole map), got {}",
+                config.max_gap_m
             )));
         }
         let pts: Vec<[f64; 3]> = points
@@ -431,7 +569,13 @@ impl HeightMap {
             fill_cycles = st.cycles;
         }
         let depth = x.iter().map(|&v| (v as f64 + reference) as f32).collect();
-        let map = Self::new(north0, east0, cell, cols, rows, depth)?;
+        let mut map = Self::new(north0, east0, cell, cols, rows, depth)?;
+        map.trusted = trusted_nodes(
+            &gap_distances(&kind, cols, rows, cell),
+            cols,
+            rows,
+            config.max_gap_m,
+        );
         Ok((
             map,
             HeightMapStats {
@@ -508,6 +652,19 @@ mod tests {
                 k += 1;
             }
         }
+        // The map vouches for itself where points are and in the gap they enclose, not in the margin.
+        assert!(map.supports(0.3, -0.2) && map.supports(0.7, -0.5) && map.supports(0.02, -0.78));
+        assert!(!map.supports(-0.2, -0.5) && !map.supports(0.5, -1.1) && !map.supports(1.1, -0.5));
+        // A gap open to the outside is not enclosed.
+        let open: Vec<[f64; 3]> = pts
+            .iter()
+            .copied()
+            .filter(|p| !(p[0] > 0.6 && p[1] > -0.6 && p[1] < -0.4))
+            .collect();
+        let (map_open, _) = HeightMap::from_points(&open, &HeightMapConfig::default()).unwrap();
+        assert!(!map_open.supports(0.8, -0.5) && map_open.supports(0.8, -0.2));
+        let whole = HeightMap::from_fn(0.0, 0.0, 0.1, 3, 3, |_, _| 1.0).unwrap();
+        assert!(whole.supports(0.05, 0.19) && !whole.supports(0.5, 0.1));
         let rms = (s2 / k as f64).sqrt();
         // The bump's curvature over a 2 cm cell costs ~1 mm; the median of a few points' noise ~1 mm.
         assert!(rms < 0.002 && worst < 0.012, "rms {rms} worst {worst}");
@@ -550,5 +707,29 @@ mod tests {
         let (lo, hi) = map.depth_range();
         assert!(lo >= 4.9 - 1e-6 && hi <= 5.1 + 1e-6);
         assert!(HeightMap::from_points(&[[f64::NAN, 0.0, 0.0]], &cfg).is_err());
+    }
+
+    #[test]
+    fn two_view_ties_must_reproject_well_to_be_gridded() {
+        let tie = |n: f64, views: u32, rms_px: f32, down: f64| crate::bundle::TiePoint {
+            position: [n, 0.0, down],
+            views,
+            rms_px,
+        };
+        let ties = [
+            tie(0.0, 2, 0.1, 10.0),
+            tie(0.1, 3, 0.9, 10.0),
+            tie(0.2, 2, 0.8, 10.5),
+            tie(0.3, 5, 0.2, 10.0),
+        ];
+        let (map, st) = HeightMap::from_tie_points(&ties, &HeightMapConfig::default()).unwrap();
+        assert_eq!(st.points, 3);
+        // The rejected two-view point's 0.5 m does not show.
+        assert!((map.depth_at(0.2, 0.0) - 10.0).abs() < 1e-6);
+        let bad = HeightMapConfig {
+            max_gap_m: -1.0,
+            ..HeightMapConfig::default()
+        };
+        assert!(HeightMap::from_tie_points(&ties, &bad).is_err());
     }
 }

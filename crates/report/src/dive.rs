@@ -212,13 +212,28 @@ pub fn read_truth_targets(dive: &Path) -> Result<Option<Vec<[f64; 3]>>, ReportEr
     Ok(Some(out))
 }
 
+/// The mosaic's grey levels back in the blend's linear intensity (`mosaic.json` `blend.tone_range`: the
+/// intensities that map to 0 and 255), scaled so that the range's top stays 255. The shell detector's
+/// contrasts are relative to the background's brightness, so they must not depend on the stretch the
+/// 8-bit product got: cropping the mosaic to where its height map holds (dark borders gone) raised the
+/// stretch's floor from 45 to 76 and the contrasts with it (on the demo dive, 68 false shells instead of
+/// 27). Without a range (another tool's mosaic) the grey levels are taken as linear.
+fn linear_intensity(gray: &[f32], (lo, hi): (f64, f64)) -> Vec<f32> {
+    if !(lo.is_finite() && hi.is_finite() && hi > lo && lo >= 0.0) {
+        return gray.to_vec();
+    }
+    let (a, b) = ((lo / hi * 255.0) as f32, ((hi - lo) / hi) as f32);
+    gray.iter().map(|&g| a + b * g).collect()
+}
+
 /// Detects mussels on the dive's mosaic, writes `targets.csv` and `density.csv`, and scores them against
 /// truth when the dive has it.
 pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, ReportError> {
     let m = read_mosaic(dive)?;
     let grid = &m.report.grid.grid;
+    let linear = linear_intensity(&m.gray, m.report.blend.tone_range);
     let raster = Raster {
-        data: &m.gray,
+        data: &linear,
         width: grid.width,
         height: grid.height,
         valid: Some(&m.valid),
