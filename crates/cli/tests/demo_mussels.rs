@@ -12,21 +12,24 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! It does not pass yet. On the 200 s dive (the test's default) the multiview count scores precision
-//! 0.935, recall 0.713 of the 122 true shells two frames saw whole (the simulator's
-//! `truth/target_views.csv`: inside the image and not behind the relief; 126 when hidden shells
-//! counted too) and the mosaic count 0.730 / 0.570 (142 in coverage), so the test passes its first
-//! check and stops at the recall. With the simulator's true poses the same detections score
-//! 0.947 / 0.730: the frames' detector is what is left. Of the true shells projected into the frames
-//! within the detection's range, it finds 90 % of those 100 px or more from the image's border, 57–77 %
-//! of those 10–60 px from it (the lights fall off towards the border, the veil does not; reflecting
-//! the frame past its border changes nothing, so it is not the filters' edges) and 16 % within 10 px;
-//! the dive's last colony (9 shells, N +2.2 m) lies on the right edge of the only two frames that see
-//! it. Lowering the detector's floors (contrast 0.16 → 0.10, signal-to-clutter 3 → 2.5, strength
-//! 0.06 → 0.03–0.04 anywhere or only beyond 0.3–0.5 of the image radius, or a weak track kept when one
-//! of its detections is strong) trades precision for recall along the same curve (e.g. 0.897 / 0.713
-//! on the navigation of before). On the 270 s demo dive (`inspecsub demo`) the multiview count scores
-//! 0.923 / 0.820 of 206 and the mosaic count 0.841 / 0.733 (0.918 / 0.811 at the true poses). The
+//! On the 200 s dive (the test's default) the multiview count scores precision 0.926, recall 0.820 of
+//! the 122 true shells two frames saw whole (the simulator's `truth/target_views.csv`: inside the image
+//! and not behind the relief), 100 found and 8 false; the mosaic count 0.730 / 0.570 (142 in its
+//! coverage). With the simulator's true poses the same detections score 0.934 / 0.811. It passes since
+//! three changes of `report::multiview` (its module doc): a detection that one frame alone made is kept
+//! when it is strong and no frame that sees its place well inside its image, within the detection's
+//! range, failed to detect it (shells on the border of the frames that see them: the detector finds 90 %
+//! of the shells 100 px or more from the border, 57–77 % 10–60 px from it); two detections that are each
+//! other's only candidate are joined though their lengths disagree by up to the square of the usual
+//! ratio; and a shell matched to a true shell is judged by the truth's coverage rather than by its own
+//! drawn through the estimated poses (which had left 4 found shells of this dive out, their true shells
+//! counted missed). Before them: 0.935 / 0.713 (0.947 / 0.730 at the true poses). Of the 22 true shells
+//! still missed, most are detected in one frame or none: the dive's last colony (9 shells, N +2.2 m) on
+//! the right edge of the only two frames that see it, the sediment at a boulder's foot seen from over
+//! its top, beyond the detector's reach. Lowering the detector's floors (contrast 0.16 → 0.10,
+//! signal-to-clutter 3 → 2.5, strength 0.06 → 0.03–0.04) only trades precision for recall along the
+//! same curve. On the 270 s demo dive (`inspecsub demo`) the multiview count scores 0.910 / 0.883 of
+//! 206 (0.915 / 0.883 at the true poses; before 0.923 / 0.820) and the mosaic count 0.841 / 0.733. The
 //! detector alone, on the dive's truth orthophoto, scores 0.89 / 0.96
 //! (`crates/report/tests/targets_dive.rs`).
 
@@ -59,7 +62,7 @@ struct MultiViewScore {
 }
 
 #[test]
-#[ignore = "minutes in release; fails today (see the module doc)"]
+#[ignore = "minutes of rendering and mosaicking: run it in release (see the module doc)"]
 fn a_short_demo_dive_counts_the_true_mussels() {
     let duration = std::env::var("DEMO_MUSSELS_DURATION").unwrap_or_else(|_| "200".into());
     let dir = std::env::temp_dir().join(format!("inspecsub-demo-mussels-{}", std::process::id()));

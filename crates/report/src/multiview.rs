@@ -17,7 +17,11 @@
 //!    over the bottom can have, the physical lengths they imply (angular size × range) agree, and their
 //!    axes agree once the camera's rotation between the frames is undone. Pairs are joined greedily,
 //!    best first, into tracks of one detection per frame at most, every ray of a track within the
-//!    tolerance of the track's least-squares point.
+//!    tolerance of the track's least-squares point. A pair that is the only candidate of both its
+//!    detections in their two frames may disagree more on the length
+//!    ([`MultiViewConfig::unique_length_ratio`], the square of the usual ratio; joined after every
+//!    pair that agrees): in a colony the lengths tell neighbours apart, alone the rays' meeting is the
+//!    evidence, and the detector's length is least sure where a shell is seen once, towards a border.
 //! 3. **Placement**: the track's point minimises the squared distances to its rays; tracks whose points
 //!    are closer horizontally than half the longer shell are one shell (a shell split into pieces by its
 //!    light bands, a track split by a missed detection).
@@ -31,20 +35,39 @@
 //!    position corrections held to the navigation's relative error and the attitude to its spread about
 //!    level: linear least squares with the points eliminated. Then the shells are associated again with
 //!    the fine tolerance.
+//! 5. **A shell one frame saw** ([`single_view_candidates`]): a detection in no track is placed where its
+//!    ray meets the bottom (the median depth of the three triangulated shells its ray passes nearest,
+//!    within [`SINGLE_VIEW_BOTTOM_RADIUS_M`], at their own depth; else of the registration's ties), and
+//!    kept when it is strong ([`MultiViewConfig::single_view_min_strength`], 0.15: a shell's median
+//!    strength is 0.38, the texture's 0.04) and no other frame contradicts it: a frame that sees the
+//!    point from within the detection's range, [`MultiViewConfig::single_view_border_px`] (60 px) or more
+//!    inside its image, where the detector finds nine shells in ten, and detected nothing within the
+//!    shell's half-length of it. A shell near the border of the frames that see it (the detector finds
+//!    57–77 % of those 10–60 px from the border) is then counted from the one that found it; texture,
+//!    seen once, is contradicted by the frames that see its place well. Not a shell closer than half
+//!    a length to one already counted.
 //!
-//! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, on the true shells that
-//! two frames saw whole from within the detection's range (the simulator's `truth/target_views.csv`,
-//! [`TruthViews`]: inside the image and not behind the relief, every point of the outline) and the
-//! shells in that same coverage, match radius 1.5 cm. On the 270 s demo dive (`inspecsub demo`,
-//! `targets-multiview-score.json`; also `crates/report/tests/targets_multiview.rs`), at the mosaic's
-//! bundle-adjusted cameras: precision 0.923, recall 0.820 of 206 true shells (the mosaic's count on the
-//! same dive 0.841 / 0.733); with the simulator's true poses (`TARGETS_MV_TRUTH_POSES=1`) 0.918 / 0.811.
-//! What is left is the per-frame detection: of the 211 true shells two frames saw, the detector found
-//! 179 in two frames or more; the others lie towards the frames' borders (the lights fall off there, the
-//! water's veil does not: 90 % of the shells are found 100 px or more from the border, 57–77 % 10–60 px
-//! from it), in the shadow a boulder casts from the lights, or in clumps of touching shells, split or
-//! merged. On the 200 s dive of `crates/cli/tests/demo_mussels.rs` 0.935 / 0.713 of 122 (0.947 / 0.730
-//! at the true poses): its last colony is on the border of the only two frames that see it.
+//! Scored ([`evaluate_shells`]) with one translation for the whole dive removed, match radius 1.5 cm,
+//! on the true shells that two frames saw whole from within the detection's range (the simulator's
+//! `truth/target_views.csv`, [`TruthViews`]: inside the image and not behind the relief, every point of
+//! the outline). Every shell is matched to every true shell; a match counts when its true shell is in
+//! that coverage and is left out otherwise, and a shell matched to none counts against the precision
+//! when two frames see it (through their poses, a half-shell inside the image) — a shell that found its
+//! true shell is judged by the truth's coverage, which the simulator knows, not by its own drawn from
+//! the estimated poses (before, a shell placed a few millimetres off, where that test saw it in one
+//! frame only, left its true shell a miss, and a shell found where one frame only saw the truth whole
+//! was a false one). On the 270 s demo dive (`inspecsub demo`, `targets-multiview-score.json`; also
+//! `crates/report/tests/targets_multiview.rs`), at the mosaic's bundle-adjusted cameras: precision
+//! 0.910, recall 0.883 of 206 true shells (0.915 / 0.883 with the simulator's true poses,
+//! `TARGETS_MV_TRUTH_POSES=1`); the 200 s dive of `crates/cli/tests/demo_mussels.rs` 0.926 / 0.820 of
+//! 122 (0.934 / 0.811 at the true poses). Before the single-view shells, the lone pairs and the
+//! scoring's change: 0.923 / 0.820 and 0.935 / 0.713; the scoring alone gives 0.926 / 0.845 and
+//! 0.938 / 0.746, the lone pairs then 0.911 / 0.845 and 0.931 / 0.770. What is left is the per-frame
+//! detection: of the true shells two frames saw on the 200 s dive, most of the 22 missed are detected
+//! in one frame or none: towards the frames' borders (the lights fall off there, the water's veil does
+//! not: 90 % of the shells are found 100 px or more from the border, 57–77 % 10–60 px from it), in the
+//! shadow a boulder casts from the lights, on the sediment at a boulder's foot seen from over its top
+//! (beyond the range the detector reaches), or in clumps of touching shells, split or merged.
 
 use crate::targets::{Detection, Raster, TargetConfig, TargetError, detect};
 use rayon::prelude::*;
@@ -177,6 +200,10 @@ pub struct Frame {
 
 /// Ranges from the camera (m) of the detection bands: a shell's length in pixels is `L·f/range`.
 pub const RANGE_BANDS: [[f64; 2]; 2] = [[0.28, 0.75], [0.09, 0.3]];
+
+/// How far from a single-view detection's ray the bottom's points that place it may lie, m: a few
+/// shell lengths, the reach of a colony.
+pub const SINGLE_VIEW_BOTTOM_RADIUS_M: f64 = 0.1;
 
 /// Weakest detection ([`Detection::strength`]) a frame keeps. The raw frames' texture (streaks of the
 /// rock, grain of the silt) passes the detector's separate contrast, signal-to-clutter and outline tests
@@ -315,8 +342,20 @@ pub struct MultiViewConfig {
     pub max_axis_diff_rad: f64,
     /// Shortest and longest physical shell length accepted, m.
     pub length_m: [f64; 2],
-    /// Fewest frames that must see a shell.
+    /// Fewest frames that must see a shell of a track (a detection of one frame alone is kept by the
+    /// rule of [`Self::single_view_min_strength`]).
     pub min_views: usize,
+    /// Largest ratio between the lengths of two detections that are each other's only candidate in
+    /// their two frames (rays meeting within the tolerance at a range, length and axis a shell can
+    /// have): alone, the meeting of the rays is the evidence, and the detector's length is least sure
+    /// where a shell is seen once and alone, towards the frames' borders.
+    pub unique_length_ratio: f64,
+    /// Weakest detection kept from a single frame, [`Detection::strength`] (infinite: none; see the
+    /// module's method, step 5).
+    pub single_view_min_strength: f64,
+    /// A single-view detection is dropped when another frame sees its point this far or more inside
+    /// its image, from within the detection's range, and detected nothing there, px.
+    pub single_view_border_px: f64,
 }
 
 impl Default for MultiViewConfig {
@@ -336,6 +375,9 @@ impl Default for MultiViewConfig {
             max_axis_diff_rad: 0.5,
             length_m: [0.007, 0.036],
             min_views: 2,
+            unique_length_ratio: 2.1,
+            single_view_min_strength: 0.15,
+            single_view_border_px: 60.0,
         }
     }
 }
@@ -427,6 +469,26 @@ pub fn triangulate_with_poses(
     ties: &[Tie],
     cfg: &MultiViewConfig,
 ) -> (Vec<Shell>, Vec<Frame>) {
+    let (shells, cur, _) = triangulate_all(frames, camera, ties, cfg);
+    (shells, cur)
+}
+
+/// The single-view candidates of [`triangulate`] (kept or not), for the study of the rule.
+pub fn single_views(
+    frames: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    cfg: &MultiViewConfig,
+) -> Vec<SingleView> {
+    triangulate_all(frames, camera, ties, cfg).2
+}
+
+fn triangulate_all(
+    frames: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    cfg: &MultiViewConfig,
+) -> (Vec<Shell>, Vec<Frame>, Vec<SingleView>) {
     let mut cur: Vec<Frame> = frames.to_vec();
     let rounds = cfg.refine_rounds;
     for round in 0..=rounds {
@@ -438,7 +500,24 @@ pub fn triangulate_with_poses(
         let centres: Vec<V3> = cur.iter().map(|f| f.pose.camera_centre(camera)).collect();
         let tracks = associate(&cur, &centres, tol, cfg);
         if round == rounds {
-            return (shells_of(&cur, &centres, &tracks, cfg), cur);
+            let mut shells = shells_of(&cur, &centres, &tracks, cfg);
+            let singles = single_view_candidates(frames, &cur, camera, ties, &tracks, &shells, cfg);
+            let mut add: Vec<Shell> = singles
+                .iter()
+                .filter(|c| c.accepted(cfg))
+                .map(|c| c.shell)
+                .collect();
+            add.sort_by(|a, b| b.strength.total_cmp(&a.strength));
+            for s in add {
+                if shells.iter().any(|k| {
+                    (k.position[0] - s.position[0]).hypot(k.position[1] - s.position[1])
+                        < 0.5 * k.length_m.max(s.length_m)
+                }) {
+                    continue;
+                }
+                shells.push(s);
+            }
+            return (shells, cur, singles);
         }
         let mut all: Vec<Tie> = ties.to_vec();
         all.extend(
@@ -449,7 +528,195 @@ pub fn triangulate_with_poses(
         );
         cur = refine_poses(frames, camera, &all, cfg);
     }
-    (Vec::new(), cur)
+    (Vec::new(), cur, Vec::new())
+}
+
+/// Another frame's view of where a single-view detection was placed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OtherView {
+    /// The frame.
+    pub frame: usize,
+    /// Distance of the point's projection from the image's nearest border, px.
+    pub border_px: f64,
+    /// Range from the frame's camera, m.
+    pub range_m: f64,
+    /// Distance from the projection to the frame's nearest detection, px (infinite without one).
+    pub nearest_px: f64,
+    /// That detection.
+    pub nearest: Option<usize>,
+    /// Closest approach of the frame's detections' rays to this one's, at ranges in the window, m.
+    pub nearest_ray_m: f64,
+    /// The shell's half-length at that range, px.
+    pub half_length_px: f64,
+}
+
+/// A detection that no other frame's joined: placed where its ray meets the bottom near it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SingleView {
+    /// The frame and the detection.
+    pub frame: usize,
+    /// Index in the frame's detections.
+    pub detection: usize,
+    /// The shell it would be (one view).
+    pub shell: Shell,
+    /// The bottom's points it was placed by.
+    pub support: usize,
+    /// The other frames that see the point from within the detection's range.
+    pub others: Vec<OtherView>,
+}
+
+impl SingleView {
+    /// Whether it is kept: strong enough, and no other frame sees its point
+    /// [`MultiViewConfig::single_view_border_px`] or more inside its image without a detection within
+    /// the shell's half-length of it.
+    pub fn accepted(&self, cfg: &MultiViewConfig) -> bool {
+        self.shell.strength >= cfg.single_view_min_strength
+            && self.support > 0
+            && self
+                .others
+                .iter()
+                .filter(|o| o.border_px >= cfg.single_view_border_px && o.nearest_px > o.half_length_px)
+                .count()
+                == 0
+    }
+}
+
+/// The detections of no track of two frames or more, each placed where its ray meets the bottom (see
+/// the module's method, step 5), with the other frames that see that point from within the detection's
+/// range. `frames` at the poses `ties` were drawn at, `cur` at the refined ones; `shells` those of the
+/// tracks.
+pub fn single_view_candidates(
+    frames: &[Frame],
+    cur: &[Frame],
+    camera: &CameraModel,
+    ties: &[Tie],
+    tracks: &[Vec<(usize, usize)>],
+    shells: &[Shell],
+    cfg: &MultiViewConfig,
+) -> Vec<SingleView> {
+    let centres: Vec<V3> = cur.iter().map(|f| f.pose.camera_centre(camera)).collect();
+    // The rotation taking each frame's rays from the ties' poses to the refined ones.
+    let turn: Vec<[[f64; 3]; 3]> = frames
+        .iter()
+        .zip(cur)
+        .map(|(a, b)| {
+            let (ra, rb) = (a.pose.rot(), b.pose.rot());
+            std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| rb[i][k] * ra[j][k]).sum()))
+        })
+        .collect();
+    let in_range = |r: f64| (cfg.range_m[0]..=cfg.range_m[1]).contains(&r);
+    let mut bottom: Vec<V3> = shells.iter().map(|s| s.position).collect();
+    bottom.extend(ties.iter().filter_map(|t| {
+        let rays: Vec<(V3, V3)> = t.iter().map(|&(i, d)| (centres[i], mul(&turn[i], d))).collect();
+        let p = meet(&rays)?;
+        rays.iter()
+            .all(|&(c, d)| {
+                let (dist, s) = ray_distance(p, c, d);
+                dist <= cfg.ray_tolerance_m && in_range(s)
+            })
+            .then_some(p)
+    }));
+    let max_range = RANGE_BANDS.iter().map(|b| b[1]).fold(0.0, f64::max);
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let f = 0.5 * (camera.fx + camera.fy);
+    let mut out = Vec::new();
+    for t in tracks.iter().filter(|t| t.len() == 1) {
+        let (i, k) = t[0];
+        let d = &cur[i].detections[k];
+        let c = centres[i];
+        if d.ray[2] <= 1e-6 {
+            continue;
+        }
+        let at = |z: f64| axpy(c, (z - c[2]) / d.ray[2], d.ray);
+        // The bottom's points the ray passes near at their own depth (a shell on a boulder's top is
+        // where its ray meets the top, one beside it where the ray goes on to the sediment): the
+        // triangulated shells, which follow the relief, else the registration's ties (the plane its
+        // homographies were fitted on). The median depth of the three nearest.
+        let ns = shells.len();
+        let near_of = |pts: &[V3]| -> Vec<(f64, f64)> {
+            let mut v: Vec<(f64, f64)> = pts
+                .iter()
+                .filter(|b| b[2] > c[2])
+                .map(|b| {
+                    let q = at(b[2]);
+                    ((b[0] - q[0]).hypot(b[1] - q[1]), b[2])
+                })
+                .filter(|x| x.0 < SINGLE_VIEW_BOTTOM_RADIUS_M)
+                .collect();
+            v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            v
+        };
+        let mut near = near_of(&bottom[..ns]);
+        if near.is_empty() {
+            near = near_of(&bottom[ns..]);
+        }
+        let support = near.len();
+        if near.is_empty() {
+            continue;
+        }
+        let mut zs: Vec<f64> = near.iter().take(3).map(|x| x.1).collect();
+        zs.sort_by(f64::total_cmp);
+        let z = zs[zs.len() / 2];
+        let p = at(z);
+        let range = norm(sub(p, c));
+        let length = d.angular_length * range;
+        if !in_range(range) || !(cfg.length_m[0]..=cfg.length_m[1]).contains(&length) {
+            continue;
+        }
+        let others = cur
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .filter_map(|(j, fj)| {
+                let r = norm(sub(p, centres[j]));
+                if r > max_range {
+                    return None;
+                }
+                let (xn, yn) = fj.pose.project(camera, p)?;
+                let (u, v) = camera.project_normalised(xn, yn);
+                let border = u.min(v).min(w - 1.0 - u).min(h - 1.0 - v);
+                if border < 0.0 {
+                    return None;
+                }
+                let (nearest, nearest_px) = fj
+                    .detections
+                    .iter()
+                    .enumerate()
+                    .map(|(k, e)| (Some(k), (e.pixel[0] - u).hypot(e.pixel[1] - v)))
+                    .fold((None, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+                let nearest_ray_m = fj
+                    .detections
+                    .iter()
+                    .filter_map(|e| closest(c, d.ray, centres[j], e.ray))
+                    .filter(|&(_, s, t)| in_range(s) && in_range(t))
+                    .map(|x| x.0)
+                    .fold(f64::INFINITY, f64::min);
+                Some(OtherView {
+                    frame: j,
+                    nearest_ray_m,
+                    border_px: border,
+                    range_m: r,
+                    nearest_px,
+                    nearest,
+                    half_length_px: 0.5 * length * f / r,
+                })
+            })
+            .collect();
+        out.push(SingleView {
+            frame: i,
+            detection: k,
+            shell: Shell {
+                position: p,
+                length_m: length,
+                views: 1,
+                residual_m: 0.0,
+                strength: d.strength,
+            },
+            support,
+            others,
+        });
+    }
+    out
 }
 
 /// A point of the bottom seen by several frames, as (frame, unit ray in {W}) observations: a shell's
@@ -797,6 +1064,9 @@ fn associate(frames: &[Frame], centres: &[V3], tol: f64, cfg: &MultiViewConfig) 
                 }
                 // The camera turns with the yaw; an image axis turns the other way.
                 let dyaw = frames[j].pose.yaw - frames[i].pose.yaw;
+                // (detection of i, detection of j, ray distance, length ratio) of the pairs whose rays
+                // meet at a range, length and axis a shell can have, whatever their lengths' ratio.
+                let mut cand: Vec<(usize, usize, f64, f64)> = Vec::new();
                 for (a, da) in frames[i].detections.iter().enumerate() {
                     for (b, db) in frames[j].detections.iter().enumerate() {
                         let Some((dist, s, t)) = closest(ci, da.ray, cj, db.ray) else {
@@ -806,9 +1076,6 @@ fn associate(frames: &[Frame], centres: &[V3], tol: f64, cfg: &MultiViewConfig) 
                             continue;
                         }
                         let (la, lb) = (da.angular_length * s, db.angular_length * t);
-                        if la.max(lb) > cfg.max_length_ratio * la.min(lb) {
-                            continue;
-                        }
                         let l = (la * lb).sqrt();
                         if !(cfg.length_m[0]..=cfg.length_m[1]).contains(&l) {
                             continue;
@@ -816,9 +1083,24 @@ fn associate(frames: &[Frame], centres: &[V3], tol: f64, cfg: &MultiViewConfig) 
                         if !axis_ok(da, db, -dyaw) {
                             continue;
                         }
-                        // Closer rays first; a length mismatch counts as a fraction of the tolerance.
-                        let cost = dist + 0.5 * tol * (la.max(lb) / la.min(lb) - 1.0);
+                        cand.push((a, b, dist, la.max(lb) / la.min(lb)));
+                    }
+                }
+                let mut n_a = vec![0usize; frames[i].detections.len()];
+                let mut n_b = vec![0usize; frames[j].detections.len()];
+                for &(a, b, _, _) in &cand {
+                    n_a[a] += 1;
+                    n_b[b] += 1;
+                }
+                for &(a, b, dist, ratio) in &cand {
+                    // Closer rays first; a length mismatch counts as a fraction of the tolerance. A pair
+                    // that is the only one of both its detections may disagree more on the length (see
+                    // `MultiViewConfig::unique_length_ratio`); it comes after every pair that agrees.
+                    let cost = dist + 0.5 * tol * (ratio - 1.0);
+                    if ratio <= cfg.max_length_ratio {
                         out.push((cost, start[i] + a, start[j] + b));
+                    } else if ratio <= cfg.unique_length_ratio && n_a[a] == 1 && n_b[b] == 1 {
+                        out.push((1.0 + cost, start[i] + a, start[j] + b));
                     }
                 }
             }
@@ -1256,10 +1538,11 @@ pub fn evaluate_shells(
         .filter(|&(_, n)| n >= 3)
         .map_or([0.0, 0.0], |(o, _)| o);
     let f = 0.5 * (camera.fx + camera.fy);
-    let truth_in: Vec<[f64; 2]> = truth
+    // Which true shells are in the coverage, and which shells.
+    let truth_in: Vec<bool> = truth
         .iter()
         .enumerate()
-        .filter(|&(k, t)| match truth_views {
+        .map(|(k, t)| match truth_views {
             Some(tv) => tv.count(k, frames, max_range_m) >= min_views,
             None => {
                 let p = [t[0] - o[0], t[1] - o[1], t[2]];
@@ -1267,24 +1550,52 @@ pub fn evaluate_shells(
                 views_of(frames, camera, p, 0.015 * f / 0.45, max_range_m) >= min_views
             }
         })
-        .map(|(_, t)| t)
-        .map(|t| [t[0], t[1]])
         .collect();
-    // Shells are scored in the same coverage as the truth (as the mosaic's count scores only its
-    // detections inside the mosaic's coverage): a shell at the edge of the frames, seen whole by one
-    // frame and in part by another, is neither counted against the truth nor for it.
+    let shell_in: Vec<bool> = shells
+        .iter()
+        .map(|s| views_of(frames, camera, s.position, 0.015 * f / 0.45, max_range_m) >= min_views)
+        .collect();
+    // Every shell is matched to every true shell (one to one); then a match counts when its true shell
+    // is in the coverage, and is left out otherwise (a shell found where the truth says two frames did
+    // not see it whole, not a false one); a shell matched to no true shell counts against the precision
+    // when it is in the coverage itself (as the mosaic's count scores only its detections inside the
+    // mosaic's coverage: a shell at the edge of the frames, seen whole by one frame and in part by
+    // another, is neither counted against the truth nor for it). A shell's own coverage is drawn through
+    // the frames' estimated poses from its estimated place, the truth's from what the simulator knows;
+    // so a shell that found its true shell is judged by the latter.
     let aligned: Vec<[f64; 2]> = shells
         .iter()
-        .filter(|s| views_of(frames, camera, s.position, 0.015 * f / 0.45, max_range_m) >= min_views)
         .map(|s| [s.position[0] + o[0], s.position[1] + o[1]])
         .collect();
-    let pairs = crate::targets::match_pairs(&aligned, &truth_in, match_radius_m);
-    let rms = (!pairs.is_empty())
-        .then(|| (pairs.iter().map(|p| p.2 * p.2).sum::<f64>() / pairs.len() as f64).sqrt());
+    let t2: Vec<[f64; 2]> = truth.iter().map(|t| [t[0], t[1]]).collect();
+    let pairs: Vec<(usize, usize, f64)> = crate::targets::match_pairs(&aligned, &t2, match_radius_m);
+    let mut matched = vec![false; shells.len()];
+    for p in &pairs {
+        matched[p.0] = true;
+    }
+    let counted: Vec<&(usize, usize, f64)> = pairs.iter().filter(|p| truth_in[p.1]).collect();
+    let tp = counted.len();
+    let fp = (0..shells.len()).filter(|&k| shell_in[k] && !matched[k]).count();
+    let n_in = truth_in.iter().filter(|x| **x).count();
+    let ratio = |a: usize, b: usize| {
+        if a + b == 0 {
+            1.0
+        } else {
+            a as f64 / (a + b) as f64
+        }
+    };
+    let rms = (!counted.is_empty())
+        .then(|| (counted.iter().map(|p| p.2 * p.2).sum::<f64>() / counted.len() as f64).sqrt());
     MultiViewEvaluation {
-        score: crate::targets::score(&aligned, &truth_in, match_radius_m),
+        score: crate::targets::Score {
+            true_positives: tp,
+            false_positives: fp,
+            false_negatives: n_in - tp,
+            precision: ratio(tp, fp),
+            recall: ratio(tp, n_in - tp),
+        },
         offset_m: o,
-        truth_in_coverage: truth_in.len(),
+        truth_in_coverage: n_in,
         matched_rms_m: rms,
     }
 }
@@ -1657,6 +1968,196 @@ mod tests {
         assert!(
             e_nav > 0.004 && e_att < 0.3 * e_nav && e_att < e_level,
             "ground error RMS: navigation {e_nav}, refined level {e_level}, refined with attitude {e_att}"
+        );
+    }
+
+    /// A detection of the shell at `p` as `pose` sees it, `None` outside the image.
+    fn seen(
+        cam: &CameraModel,
+        pose: &FramePose,
+        p: V3,
+        length: f64,
+        strength: f64,
+    ) -> Option<FrameDetection> {
+        let (xn, yn) = pose.project(cam, p)?;
+        let (u, v) = cam.project_normalised(xn, yn);
+        if !(u > 5.0 && v > 5.0 && u < cam.width as f64 - 6.0 && v < cam.height as f64 - 6.0) {
+            return None;
+        }
+        let range = norm(sub(p, pose.camera_centre(cam)));
+        Some(FrameDetection {
+            pixel: [u, v],
+            ray: pose.ray(xn, yn),
+            angular_length: length / range,
+            axis_rad: 0.0,
+            aspect: 1.0,
+            strength,
+        })
+    }
+
+    #[test]
+    fn a_shell_one_frame_saw_is_kept_and_a_detection_its_neighbours_contradict_is_not() {
+        // A lane flown north over flat sediment 0.45 m below the cameras, a frame every 5 cm; a colony of
+        // shells every frame sees (they place the bottom). Shell A lies on the southern border of the
+        // second frame (14 px from it, where the detector finds few shells) and well inside the first,
+        // which alone detects it. Detection B of the first frame is texture: the frames after it see its
+        // place well inside their images and detect nothing there. C is like A but weak.
+        let cam = CameraModel::ictineu_downward();
+        let poses: Vec<FramePose> = (0..5)
+            .map(|k| FramePose::level(k as f64, [0.05 * k as f64, 0.0, 24.5], 0.0))
+            .collect();
+        let cz = poses[0].camera_centre(&cam)[2];
+        let bottom = cz + 0.45;
+        let on_bottom = |pose: &FramePose, u: f64, v: f64| {
+            let (xn, yn) = cam.unproject_normalised(u, v);
+            let (c, d) = (pose.camera_centre(&cam), pose.ray(xn, yn));
+            axpy(c, (bottom - c[2]) / d[2], d)
+        };
+        let a = on_bottom(&poses[1], 430.0, 575.0 - 14.0);
+        let b = [0.08, -0.0775, bottom];
+        let c = on_bottom(&poses[1], 250.0, 575.0 - 14.0);
+        // Shells of several lengths, scattered (a regular grid's rays meet in ghosts).
+        let frac = |x: f64| x - x.floor();
+        let colony: Vec<(V3, f64)> = (0..8)
+            .flat_map(|i| (0..4).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                let h = frac(0.618_034 * (4 * i + j) as f64);
+                let k = frac(0.414_214 * (4 * i + j) as f64);
+                (
+                    [
+                        -0.1 + 0.04 * i as f64 + 0.012 * (h - 0.5),
+                        -0.11 + 0.065 * j as f64 + 0.02 * (k - 0.5),
+                        bottom,
+                    ],
+                    0.012 + 0.016 * k,
+                )
+            })
+            .collect();
+        let frames: Vec<Frame> = poses
+            .iter()
+            .enumerate()
+            .map(|(k, pose)| {
+                let mut detections: Vec<FrameDetection> = colony
+                    .iter()
+                    .filter_map(|&(p, l)| seen(&cam, pose, p, l, 0.5))
+                    .collect();
+                if k == 0 {
+                    detections.push(seen(&cam, pose, a, 0.02, 0.4).unwrap());
+                    detections.push(seen(&cam, pose, b, 0.015, 0.4).unwrap());
+                    detections.push(seen(&cam, pose, c, 0.02, 0.1).unwrap());
+                }
+                Frame {
+                    pose: *pose,
+                    detections,
+                }
+            })
+            .collect();
+        // The scene is as described: A and C whole in the first two frames only, B in all.
+        for (p, n) in [(a, 2), (b, 5), (c, 2)] {
+            assert_eq!(views_of(&frames, &cam, p, 10.0, 0.75), n, "{p:?}");
+        }
+        let near =
+            |shells: &[Shell], p: V3, r: f64| shells.iter().find(|s| norm(sub(s.position, p)) < r).copied();
+        let cfg = MultiViewConfig::default();
+        let shells = triangulate(&frames, &cam, &[], &cfg);
+        let got = near(&shells, a, 0.002).unwrap_or_else(|| panic!("A not kept: {shells:?}"));
+        assert_eq!(got.views, 1);
+        assert!((got.length_m - 0.02).abs() < 1e-3, "{got:?}");
+        assert!(near(&shells, b, 0.01).is_none(), "B kept: {shells:?}");
+        assert!(near(&shells, c, 0.01).is_none(), "C kept: {shells:?}");
+        // The colony whole, and nothing else.
+        assert_eq!(shells.len(), colony.len() + 1, "{shells:?}");
+        // Without the rule, A is lost.
+        let off = MultiViewConfig {
+            single_view_min_strength: f64::INFINITY,
+            ..MultiViewConfig::default()
+        };
+        assert!(near(&triangulate(&frames, &cam, &[], &off), a, 0.01).is_none());
+    }
+
+    #[test]
+    fn two_lone_detections_of_one_shell_are_joined_though_their_lengths_disagree() {
+        // One shell, two frames; the detector's lengths differ by 1.8 (one view at its border). Nothing
+        // else in either frame is a candidate for either detection.
+        let cam = CameraModel::ictineu_downward();
+        let poses = [0.0, 0.1].map(|n| FramePose::level(n * 10.0, [n, 0.0, 24.5], 0.0));
+        let p = [0.05, 0.1, 25.0];
+        let frames: Vec<Frame> = poses
+            .iter()
+            .zip([0.02, 0.036])
+            .map(|(pose, l)| Frame {
+                pose: *pose,
+                detections: vec![seen(&cam, pose, p, l, 0.4).unwrap()],
+            })
+            .collect();
+        let shells = triangulate(&frames, &cam, &[], &MultiViewConfig::default());
+        assert!(
+            shells.len() == 1 && shells[0].views == 2 && norm(sub(shells[0].position, p)) < 1e-6,
+            "{shells:?}"
+        );
+        let strict = MultiViewConfig {
+            unique_length_ratio: MultiViewConfig::default().max_length_ratio,
+            ..MultiViewConfig::default()
+        };
+        assert!(
+            triangulate(&frames, &cam, &[], &strict)
+                .iter()
+                .all(|s| s.views < 2)
+        );
+    }
+
+    #[test]
+    fn a_shell_that_found_its_true_shell_is_judged_by_the_truths_coverage() {
+        // Two frames 5 cm apart. T0: in the coverage (the simulator says both frames saw it whole), its
+        // shell placed 7 mm off, where the frames' poses put it less than a half-shell from the second
+        // frame's border: found. T1: one frame saw it whole; its shell is neither for nor against. S2: a
+        // shell in the coverage with no true shell: false. S3: outside the coverage, no true shell: left
+        // out.
+        let cam = CameraModel::ictineu_downward();
+        let poses = [0.0, 0.05].map(|n| FramePose::level(n * 10.0, [n, 0.0, 24.5], 0.0));
+        let frames: Vec<Frame> = poses
+            .iter()
+            .map(|pose| Frame {
+                pose: *pose,
+                detections: Vec::new(),
+            })
+            .collect();
+        let at = |pose: &FramePose, u: f64, v: f64| {
+            let (xn, yn) = cam.unproject_normalised(u, v);
+            let (c, d) = (pose.camera_centre(&cam), pose.ray(xn, yn));
+            axpy(c, 0.45 / d[2], d)
+        };
+        let t0 = at(&poses[1], 600.0, 575.0 - 25.0);
+        let s0 = at(&poses[1], 600.0, 575.0 - 15.0);
+        let t1 = at(&poses[0], 200.0, 30.0);
+        let s2 = at(&poses[0], 380.0, 300.0);
+        let s3 = at(&poses[0], 380.0, 5.0);
+        let margin = 0.015 * 0.5 * (cam.fx + cam.fy) / 0.45;
+        assert_eq!(views_of(&frames, &cam, s0, margin, 0.75), 1);
+        assert_eq!(views_of(&frames, &cam, s2, margin, 0.75), 2);
+        let shell = |p: V3| Shell {
+            position: p,
+            length_m: 0.02,
+            views: 2,
+            residual_m: 0.0,
+            strength: 1.0,
+        };
+        let shells = [
+            shell(s0),
+            shell([t1[0] + 0.003, t1[1], t1[2]]),
+            shell(s2),
+            shell(s3),
+        ];
+        let tv = TruthViews {
+            whole: vec![vec![(0.0, 0.45), (0.5, 0.45)], vec![(0.0, 0.45)]],
+        };
+        let ev = evaluate_shells(&shells, &[t0, t1], &frames, &cam, 0.015, 0.1, 2, 0.75, Some(&tv));
+        let sc = ev.score;
+        assert_eq!(ev.truth_in_coverage, 1, "{ev:?}");
+        assert_eq!(
+            (sc.true_positives, sc.false_positives, sc.false_negatives),
+            (1, 1, 0),
+            "{ev:?}"
         );
     }
 

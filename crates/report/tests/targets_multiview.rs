@@ -14,8 +14,11 @@
 //! `TARGETS_MV_NAV_POSES=1` keeps the navigation's poses instead of the mosaic's adjusted cameras,
 //! `TARGETS_MV_NO_VIEWS=1` takes the coverage through the frames' poses instead of
 //! `truth/target_views.csv`,
-//! `TARGETS_MV_POSE_DIAG=1` the refined poses' error, `TARGETS_MV_RUN_DIVE=1` times `run_dive`, `MV_*`
-//! the configuration.
+//! `TARGETS_MV_POSE_DIAG=1` the refined poses' error, `TARGETS_MV_RUN_DIVE=1` times `run_dive`,
+//! `TARGETS_MV_SINGLES=FILE` writes every single-view candidate (kept or not, its other views, the true
+//! shell it is of) and `TARGETS_MV_PAIRS=FILE` every pair of detections whose rays meet within the
+//! coarse tolerance (the true shells they are of, lengths, axes, borders) as JSON lines, `MV_*` the
+//! configuration.
 
 use inspecsub_report::multiview::{
     Frame, MultiViewConfig, RANGE_BANDS, TruthViews, dive_frames, evaluate_shells, read_truth_3d,
@@ -134,6 +137,11 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
         coarse_tolerance_m: env("MV_COARSE", d.coarse_tolerance_m),
         tie_sigma_floor_m: env("MV_FLOOR", d.tie_sigma_floor_m),
         min_views: env("MV_MIN_VIEWS", d.min_views as f64) as usize,
+        max_length_ratio: env("MV_LEN_RATIO", d.max_length_ratio),
+        max_axis_diff_rad: env("MV_AXIS", d.max_axis_diff_rad),
+        unique_length_ratio: env("MV_UNIQUE_RATIO", d.unique_length_ratio),
+        single_view_min_strength: env("MV_SINGLE_STRENGTH", d.single_view_min_strength),
+        single_view_border_px: env("MV_SINGLE_BORDER", d.single_view_border_px),
         max_gap_s: env("MV_GAP", d.max_gap_s),
         attitude_sigma_rad: env("MV_ATT", d.attitude_sigma_rad),
         refine_rounds: env("MV_ROUNDS", d.refine_rounds as f64) as usize,
@@ -258,12 +266,31 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
         views.as_ref(),
     );
     println!("{ev:?}");
+    if let Ok(path) = std::env::var("TARGETS_MV_PAIRS") {
+        pair_dump(&path, &dive, &camera, &refined, &truth, &cfg);
+    }
+    if let Ok(path) = std::env::var("TARGETS_MV_SINGLES") {
+        single_dump(
+            &path,
+            &dive,
+            &camera,
+            &frames,
+            &refined,
+            &ties,
+            &cfg,
+            &shells,
+            &truth,
+            &ev,
+            max_range,
+            views.as_ref(),
+        );
+    }
     if std::env::var("TARGETS_MV_DIAG").is_ok() {
         diagnose_shells(&shells, &truth, &frames, &camera, &ev, max_range, views.as_ref());
     }
-    // Issue 7 asks for 0.9 / 0.8, not reached: the 270 s demo dive scores about 0.64 / 0.53 (its mosaic
-    // count 0.43 / 0.40; with true poses 0.92 / 0.83). The test guards the gain: at least the mosaic
-    // count's precision and recall on the same dive (its `targets-score.json`).
+    // Issue 7's 0.9 / 0.8 is asserted by `crates/cli/tests/demo_mussels.rs`; this one guards the gain on
+    // any dive: at least the mosaic count's precision and recall on the same dive (its
+    // `targets-score.json`).
     assert!(
         ev.truth_in_coverage >= 30,
         "too few true shells seen twice: {}",
@@ -581,4 +608,200 @@ fn process_cpu_s() -> f64 {
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
+/// `TARGETS_MV_SINGLES=FILE`: every single-view candidate as a JSON line, against truth.
+#[allow(clippy::too_many_arguments)]
+fn single_dump(
+    path: &str,
+    dive: &std::path::Path,
+    camera: &CameraModel,
+    frames: &[Frame],
+    refined: &[Frame],
+    ties: &[inspecsub_report::multiview::Tie],
+    cfg: &MultiViewConfig,
+    shells: &[inspecsub_report::multiview::Shell],
+    truth: &[[f64; 3]],
+    ev: &inspecsub_report::multiview::MultiViewEvaluation,
+    max_range: f64,
+    views: Option<&TruthViews>,
+) {
+    let tt = read_truth_track(dive).unwrap().expect("truth");
+    let o = ev.offset_m;
+    let f = 0.5 * (camera.fx + camera.fy);
+    let mut out = String::new();
+    for c in inspecsub_report::multiview::single_views(frames, camera, ties, cfg) {
+        let fr = &frames[c.frame];
+        let d = &fr.detections[c.detection];
+        let pose = tt.at(fr.pose.time).unwrap();
+        let cc = pose.camera_centre(camera);
+        // The true shell this detection is of, if any (as the per-frame diagnosis matches).
+        let mut best: Option<(usize, f64)> = None;
+        for (ti, t) in truth.iter().enumerate() {
+            let Some((xn, yn)) = pose.project(camera, *t) else {
+                continue;
+            };
+            let (u, v) = camera.project_normalised(xn, yn);
+            let range = ((t[0] - cc[0]).powi(2) + (t[1] - cc[1]).powi(2) + (t[2] - cc[2]).powi(2)).sqrt();
+            let m = 0.015 * f / range;
+            let dist = (d.pixel[0] - u).hypot(d.pixel[1] - v);
+            if dist < 0.5 * m && best.is_none_or(|b| dist < b.1) {
+                best = Some((ti, dist));
+            }
+        }
+        let info = best.map(|(ti, _)| {
+            let t = truth[ti];
+            let cov = views.map_or(0, |v| v.count(ti, frames, max_range));
+            let have = shells.iter().any(|s| (s.position[0] + o[0] - t[0]).hypot(s.position[1] + o[1] - t[1]) < 0.015);
+            let err = (c.shell.position[0] + o[0] - t[0]).hypot(c.shell.position[1] + o[1] - t[1]);
+            serde_json::json!({"truth": ti, "cov": cov, "have": have, "err_mm": err * 1e3, "dz_mm": (c.shell.position[2]-t[2])*1e3})
+        });
+        let in_cov = inspecsub_report::multiview::views_of(
+            frames,
+            camera,
+            c.shell.position,
+            0.015 * f / 0.45,
+            max_range,
+        );
+        let others: Vec<_> = c
+            .others
+            .iter()
+            .map(|v| {
+                // The nearest detection's ray against this one's, at the refined poses.
+                let pair = v.nearest.map(|k| {
+                    let (a, b) = (&refined[c.frame], &refined[v.frame]);
+                    let (da, db) = (&a.detections[c.detection], &b.detections[k]);
+                    let (ca, cb) = (a.pose.camera_centre(camera), b.pose.camera_centre(camera));
+                    let w: Vec<f64> = (0..3).map(|i| ca[i] - cb[i]).collect();
+                    let dd = |x: &[f64; 3], y: &[f64]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+                    let bb = dd(&da.ray, &db.ray);
+                    let den = 1.0 - bb * bb;
+                    let (d1, e1) = (dd(&da.ray, &w), dd(&db.ray, &w));
+                    let s = (bb * e1 - d1) / den;
+                    let t = (e1 - bb * d1) / den;
+                    let p1: Vec<f64> = (0..3).map(|i| ca[i] + s * da.ray[i]).collect();
+                    let p2: Vec<f64> = (0..3).map(|i| cb[i] + t * db.ray[i]).collect();
+                    let dist = (0..3).map(|i| (p1[i] - p2[i]).powi(2)).sum::<f64>().sqrt();
+                    let (la, lb) = (da.angular_length * s, db.angular_length * t);
+                    let dyaw = b.pose.yaw - a.pose.yaw;
+                    let mut ad = (da.axis_rad - db.axis_rad + dyaw).rem_euclid(std::f64::consts::PI);
+                    if ad > std::f64::consts::FRAC_PI_2 {
+                        ad = std::f64::consts::PI - ad;
+                    }
+                    serde_json::json!({"k": k, "dist_mm": dist * 1e3, "s": s, "t": t, "ratio": la.max(lb) / la.min(lb), "axis": ad, "asp": db.aspect, "str": db.strength})
+                });
+                serde_json::json!([v.frame, v.border_px, v.range_m, v.nearest_px, v.half_length_px, pair, v.nearest_ray_m * 1e3])
+            })
+            .collect();
+        let (xn, yn) = camera.unproject_normalised(d.pixel[0], d.pixel[1]);
+        let w = camera.width as f64;
+        let h = camera.height as f64;
+        let border = d.pixel[0]
+            .min(d.pixel[1])
+            .min(w - 1.0 - d.pixel[0])
+            .min(h - 1.0 - d.pixel[1]);
+        out.push_str(
+            &serde_json::json!({
+                "frame": c.frame, "det": c.detection, "strength": d.strength, "aspect": d.aspect,
+                "radius": xn.hypot(yn), "border": border, "support": c.support, "length_mm": c.shell.length_m * 1e3,
+                "pos": c.shell.position, "views_cov": in_cov, "accepted": c.accepted(cfg), "truth": info, "others": others
+            })
+            .to_string(),
+        );
+        out.push('\n');
+    }
+    std::fs::write(path, out).unwrap();
+}
+
+/// `TARGETS_MV_PAIRS=FILE`: every pair of detections whose rays meet within the fine tolerance, labelled
+/// by truth (the true shell each detection is of, by its frame's true pose).
+fn pair_dump(
+    path: &str,
+    dive: &std::path::Path,
+    camera: &CameraModel,
+    refined: &[Frame],
+    truth: &[[f64; 3]],
+    cfg: &MultiViewConfig,
+) {
+    let tt = read_truth_track(dive).unwrap().expect("truth");
+    let f = 0.5 * (camera.fx + camera.fy);
+    let label: Vec<Vec<Option<usize>>> = refined
+        .iter()
+        .map(|fr| {
+            let pose = tt.at(fr.pose.time).unwrap();
+            let cc = pose.camera_centre(camera);
+            fr.detections
+                .iter()
+                .map(|d| {
+                    let mut best: Option<(usize, f64)> = None;
+                    for (ti, t) in truth.iter().enumerate() {
+                        let Some((xn, yn)) = pose.project(camera, *t) else {
+                            continue;
+                        };
+                        let (u, v) = camera.project_normalised(xn, yn);
+                        let range =
+                            ((t[0] - cc[0]).powi(2) + (t[1] - cc[1]).powi(2) + (t[2] - cc[2]).powi(2)).sqrt();
+                        let dist = (d.pixel[0] - u).hypot(d.pixel[1] - v);
+                        if dist < 0.5 * 0.015 * f / range && best.is_none_or(|b| dist < b.1) {
+                            best = Some((ti, dist));
+                        }
+                    }
+                    best.map(|b| b.0)
+                })
+                .collect()
+        })
+        .collect();
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let border = |p: [f64; 2]| p[0].min(p[1]).min(w - 1.0 - p[0]).min(h - 1.0 - p[1]);
+    let dd = |x: &[f64; 3], y: &[f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+    let mut out = String::new();
+    for i in 0..refined.len() {
+        for j in i + 1..refined.len() {
+            let (a, b) = (&refined[i], &refined[j]);
+            if (b.pose.time - a.pose.time).abs() > cfg.max_gap_s {
+                continue;
+            }
+            let (ca, cb) = (a.pose.camera_centre(camera), b.pose.camera_centre(camera));
+            for (ka, da) in a.detections.iter().enumerate() {
+                for (kb, db) in b.detections.iter().enumerate() {
+                    let w3 = [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]];
+                    let bb = dd(&da.ray, &db.ray);
+                    let den = 1.0 - bb * bb;
+                    if den < 1e-9 {
+                        continue;
+                    }
+                    let (d1, e1) = (dd(&da.ray, &w3), dd(&db.ray, &w3));
+                    let s = (bb * e1 - d1) / den;
+                    let t = (e1 - bb * d1) / den;
+                    let dist = (0..3)
+                        .map(|k| (ca[k] + s * da.ray[k] - cb[k] - t * db.ray[k]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    if dist > cfg.coarse_tolerance_m
+                        || s < cfg.range_m[0]
+                        || t < cfg.range_m[0]
+                        || s > cfg.range_m[1]
+                        || t > cfg.range_m[1]
+                    {
+                        continue;
+                    }
+                    let (la, lb) = (da.angular_length * s, db.angular_length * t);
+                    let dyaw = b.pose.yaw - a.pose.yaw;
+                    let mut ad = (da.axis_rad - db.axis_rad + dyaw).rem_euclid(std::f64::consts::PI);
+                    if ad > std::f64::consts::FRAC_PI_2 {
+                        ad = std::f64::consts::PI - ad;
+                    }
+                    let (ta, tb) = (label[i][ka], label[j][kb]);
+                    out.push_str(&serde_json::json!({
+                        "i": i, "j": j, "a": ka, "b": kb, "ta": ta, "tb": tb, "same": ta.is_some() && ta == tb,
+                        "dist_mm": dist * 1e3, "s": s, "t": t, "la": la * 1e3, "lb": lb * 1e3, "axis": ad,
+                        "aspa": da.aspect, "aspb": db.aspect, "stra": da.strength, "strb": db.strength,
+                        "bda": border(da.pixel), "bdb": border(db.pixel)
+                    }).to_string());
+                    out.push('\n');
+                }
+            }
+        }
+    }
+    std::fs::write(path, out).unwrap();
 }
