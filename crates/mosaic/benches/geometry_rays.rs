@@ -240,9 +240,17 @@ fn run() -> Result<(), String> {
         over(30.0)
     );
     for r in res.iter().rev().take(15) {
+        let (n, e) = grid.world(r.1[0], r.1[1]);
+        let (tn, te) = (n - (mb[0] - ma[0]), e - (mb[1] - ma[1]));
         println!(
-            "  at ({:.0}, {:.0}) px: {:.1} px ({:+.1}, {:+.1})",
-            r.1[0], r.1[1], r.0, r.2[0], r.2[1]
+            "  at ({:.0}, {:.0}) px: {:.1} px ({:+.1}, {:+.1}); map depth {:.3} m, true depth there {:.3} m (offset removed)",
+            r.1[0],
+            r.1[1],
+            r.0,
+            r.2[0],
+            r.2[1],
+            map.depth_at(n, e),
+            seabed.height_at(tn, te)
         );
     }
     Ok(())

@@ -214,6 +214,9 @@ pub struct HeightMapConfig {
     pub margin_m: f64,
     /// Radius of the neighbourhood a point is judged against, cells.
     pub outlier_radius_cells: usize,
+    /// A cell's points are rejected when fewer than this many other measured cells lie in that
+    /// neighbourhood: nothing can tell a lone false match from the bottom.
+    pub min_neighbours: usize,
     /// A point further from its neighbourhood's median than this many robust deviations (1.4826 · MAD of
     /// the neighbourhood's cell medians) is an outlier …
     pub outlier_k: f64,
@@ -238,6 +241,7 @@ impl Default for HeightMapConfig {
             cell_m: 0.02,
             margin_m: 0.3,
             outlier_radius_cells: 2,
+            min_neighbours: 2,
             outlier_k: 4.0,
             outlier_min_m: 0.006,
             max_gap_m: 0.025,
@@ -522,6 +526,11 @@ impl HeightMap {
                     }
                 }
             }
+            // A cell too isolated to be judged against its neighbours is not believed: on the demo dive
+            // such lone points (two views, a good reprojection) are the ones 0.3–0.6 m off the bottom.
+            if nb.len() <= config.min_neighbours {
+                continue;
+            }
             *b = robust_plane(&nb, &mut scratch, config);
         }
         let kept: Vec<(usize, f64)> = order
@@ -710,22 +719,33 @@ mod tests {
     }
 
     #[test]
-    fn two_view_ties_must_reproject_well_to_be_gridded() {
-        let tie = |n: f64, views: u32, rms_px: f32, down: f64| crate::bundle::TiePoint {
-            position: [n, 0.0, down],
+    fn two_view_ties_must_reproject_well_and_lone_points_are_not_believed() {
+        let tie = |n: f64, e: f64, views: u32, rms_px: f32, down: f64| crate::bundle::TiePoint {
+            position: [n, e, down],
             views,
             rms_px,
         };
-        let ties = [
-            tie(0.0, 2, 0.1, 10.0),
-            tie(0.1, 3, 0.9, 10.0),
-            tie(0.2, 2, 0.8, 10.5),
-            tie(0.3, 5, 0.2, 10.0),
-        ];
+        // A 15 × 15 lattice of good ties at 1.5 cm; a two-view tie 0.5 m too deep with a poor
+        // reprojection among them; a lone tie 0.3 m off, 0.2 m away from the rest.
+        let mut ties: Vec<_> = (0..225)
+            .map(|k| {
+                tie(
+                    (k / 15) as f64 * 0.015,
+                    (k % 15) as f64 * 0.015,
+                    2 + (k % 3) as u32,
+                    0.1,
+                    10.0,
+                )
+            })
+            .collect();
+        ties.push(tie(0.1, 0.1, 2, 0.8, 10.5));
+        ties.push(tie(0.45, 0.1, 2, 0.1, 10.3));
         let (map, st) = HeightMap::from_tie_points(&ties, &HeightMapConfig::default()).unwrap();
-        assert_eq!(st.points, 3);
-        // The rejected two-view point's 0.5 m does not show.
-        assert!((map.depth_at(0.2, 0.0) - 10.0).abs() < 1e-6);
+        assert_eq!(st.points, 226, "{st:?}");
+        assert_eq!(st.rejected, 1, "{st:?}");
+        assert!((map.depth_at(0.1, 0.1) - 10.0).abs() < 1e-6);
+        assert!((map.depth_at(0.45, 0.1) - 10.0).abs() < 1e-3);
+        assert!(map.supports(0.1, 0.1) && !map.supports(0.45, 0.1));
         let bad = HeightMapConfig {
             max_gap_m: -1.0,
             ..HeightMapConfig::default()
