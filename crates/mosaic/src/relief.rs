@@ -323,12 +323,9 @@ fn robust_plane(pts: &[[f64; 3]], scratch: &mut Vec<f64>, config: &HeightMapConf
 /// Distance of every node to the nearest `Fixed` (measured) node, m: the two-pass chamfer transform
 /// with steps 1 and √2 (Borgefors 1986), within 8 % of the Euclidean distance, which is all a trust
 /// radius needs (written here: a few lines, no crate of ours has it).
-fn gap_distances(kind: &[CellKind], cols: usize, rows: usize, cell: f64) -> Vec<f32> {
+fn gap_distances(from: &[bool], cols: usize, rows: usize, cell: f64) -> Vec<f32> {
     let diag = std::f32::consts::SQRT_2;
-    let mut d: Vec<f32> = kind
-        .iter()
-        .map(|k| if *k == CellKind::Fixed { 0.0 } else { f32::INFINITY })
-        .collect();
+    let mut d: Vec<f32> = from.iter().map(|&f| if f { 0.0 } else { f32::INFINITY }).collect();
     for r in 0..rows {
         for c in 0..cols {
             let k = r * cols + c;
@@ -579,12 +576,9 @@ impl HeightMap {
         }
         let depth = x.iter().map(|&v| (v as f64 + reference) as f32).collect();
         let mut map = Self::new(north0, east0, cell, cols, rows, depth)?;
-        map.trusted = trusted_nodes(
-            &gap_distances(&kind, cols, rows, cell),
-            cols,
-            rows,
-            config.max_gap_m,
-        );
+        let measured: Vec<bool> = kind.iter().map(|k| *k == CellKind::Fixed).collect();
+        let gap = gap_distances(&measured, cols, rows, cell);
+        map.trusted = trusted_nodes(&gap, cols, rows, config.max_gap_m);
         Ok((
             map,
             HeightMapStats {
