@@ -157,21 +157,27 @@ pub fn run(args: MosaicArgs) -> Result<()> {
                 "bundle adjustment: {} tie points in {} images, RMS {:.2} px",
                 b.points, b.cameras_tied, b.rms_px
             );
-            let (map, st) =
-                mosaic::relief::HeightMap::from_tie_points(&registration.tie_points, &config.relief)
-                    .context("height map of the tie points")?;
-            eprintln!(
-                "height map: {} of {} tie points gridded ({} rejected as outliers), {} cells of {} m measured, \
-                 {} filled; the mosaic is drawn within {} m of a measured cell",
-                st.points,
-                registration.tie_points.len(),
-                st.rejected,
-                st.cells_measured,
-                config.relief.cell_m,
-                st.cells_filled,
-                config.relief.max_gap_m
-            );
-            Some(map)
+            match mosaic::relief::HeightMap::from_tie_points(&registration.tie_points, &config.relief) {
+                Ok((map, st)) => {
+                    eprintln!(
+                        "height map: {} of {} tie points gridded ({} rejected as outliers), {} cells of {} m \
+                         measured, {} filled; the mosaic is drawn within {} m of a measured cell",
+                        st.points,
+                        registration.tie_points.len(),
+                        st.rejected,
+                        st.cells_measured,
+                        config.relief.cell_m,
+                        st.cells_filled,
+                        config.relief.max_gap_m
+                    );
+                    Some(map)
+                }
+                // Too few tie points to grid (a dive of a few frames): the images keep their planes.
+                Err(e) => {
+                    eprintln!("no height map ({e}): every image is placed on its own plane instead");
+                    None
+                }
+            }
         }
         _ => None,
     };
