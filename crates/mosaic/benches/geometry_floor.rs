@@ -68,6 +68,8 @@ use std::time::Instant;
 #[path = "common/cpu_time.rs"]
 #[allow(dead_code)]
 mod cpu_time;
+#[path = "common/dive_files.rs"]
+mod dive_files;
 
 #[path = "common/csv_columns.rs"]
 mod csv_columns;
@@ -369,16 +371,8 @@ fn run() -> Result<(), String> {
     let fit = plane == "fit";
     let out = out.unwrap_or_else(|| dive.join("floor"));
     let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
-    let json = dive.join("mosaic.json");
-    let report: MosaicReport = serde_json::from_str(
-        &std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", json.display()))?;
-    let cam_path = dive.join("camera.toml");
-    let camera: types::CameraModel = toml::from_str(
-        &std::fs::read_to_string(&cam_path).map_err(|e| format!("{}: {e}", cam_path.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", cam_path.display()))?;
+    let report: MosaicReport = dive_files::read_report(&dive)?;
+    let camera = dive_files::read_camera(&dive)?;
     let truth = Truth::read(&dive.join("truth").join("trajectory.csv"))?;
     let alt = altitudes(&dive)?;
     let k_inv = camera_matrix(&camera)

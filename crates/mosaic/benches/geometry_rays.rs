@@ -22,6 +22,8 @@ use mosaic::relief::HeightMap;
 use nalgebra::{Matrix3, Vector3};
 use std::path::PathBuf;
 
+#[path = "common/dive_files.rs"]
+mod dive_files;
 #[path = "common/ties.rs"]
 mod ties;
 use ties::csv_columns;
@@ -60,16 +62,8 @@ fn run() -> Result<(), String> {
             other => return Err(format!("unknown argument {other}; {usage}")),
         }
     }
-    let json = dive.join("mosaic.json");
-    let report: MosaicReport = serde_json::from_str(
-        &std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", json.display()))?;
-    let cam_path = dive.join("camera.toml");
-    let camera: types::CameraModel = toml::from_str(
-        &std::fs::read_to_string(&cam_path).map_err(|e| format!("{}: {e}", cam_path.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", cam_path.display()))?;
+    let report: MosaicReport = dive_files::read_report(&dive)?;
+    let camera = dive_files::read_camera(&dive)?;
     let truth = csv_columns::read_columns(
         &dive.join("truth").join("trajectory.csv"),
         ["time", "x", "y", "z", "roll", "pitch", "yaw"],

@@ -508,15 +508,7 @@ fn triangulate_all(
                 .map(|c| c.shell)
                 .collect();
             add.sort_by(|a, b| b.strength.total_cmp(&a.strength));
-            for s in add {
-                if shells.iter().any(|k| {
-                    (k.position[0] - s.position[0]).hypot(k.position[1] - s.position[1])
-                        < 0.5 * k.length_m.max(s.length_m)
-                }) {
-                    continue;
-                }
-                shells.push(s);
-            }
+            merge_apart(&mut shells, add);
             return (shells, cur, singles);
         }
         let mut all: Vec<Tie> = ties.to_vec();
@@ -1200,7 +1192,15 @@ fn shells_of(
         .collect();
     shells.sort_by(|a, b| b.views.cmp(&a.views).then(b.strength.total_cmp(&a.strength)));
     let mut out: Vec<Shell> = Vec::new();
-    for s in shells {
+    merge_apart(&mut out, shells);
+    out
+}
+
+/// Closest approach of two rays: (distance, range along the first, range along the second).
+/// Appends the shells of `add`, in order, that lie no closer horizontally than half the longer shell to
+/// one already in `out` (the closer ones are the same shell, seen again).
+fn merge_apart(out: &mut Vec<Shell>, add: impl IntoIterator<Item = Shell>) {
+    for s in add {
         if out.iter().any(|k| {
             (k.position[0] - s.position[0]).hypot(k.position[1] - s.position[1])
                 < 0.5 * k.length_m.max(s.length_m)
@@ -1209,10 +1209,8 @@ fn shells_of(
         }
         out.push(s);
     }
-    out
 }
 
-/// Closest approach of two rays: (distance, range along the first, range along the second).
 fn closest(c1: V3, d1: V3, c2: V3, d2: V3) -> Option<(f64, f64, f64)> {
     let w = sub(c1, c2);
     let b = dot(d1, d2);
