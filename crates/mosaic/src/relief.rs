@@ -320,12 +320,15 @@ fn robust_plane(pts: &[[f64; 3]], scratch: &mut Vec<f64>, config: &HeightMapConf
     (centre + sol[0], bound(mad_fit))
 }
 
-/// Distance of every node to the nearest `Fixed` (measured) node, m: the two-pass chamfer transform
+/// Distance of every node to the nearest node flagged in `from`, m: the two-pass chamfer transform
 /// with steps 1 and √2 (Borgefors 1986), within 8 % of the Euclidean distance, which is all a trust
 /// radius needs (written here: a few lines, no crate of ours has it).
 fn gap_distances(from: &[bool], cols: usize, rows: usize, cell: f64) -> Vec<f32> {
     let diag = std::f32::consts::SQRT_2;
-    let mut d: Vec<f32> = from.iter().map(|&f| if f { 0.0 } else { f32::INFINITY }).collect();
+    let mut d: Vec<f32> = from
+        .iter()
+        .map(|&f| if f { 0.0 } else { f32::INFINITY })
+        .collect();
     for r in 0..rows {
         for c in 0..cols {
             let k = r * cols + c;
