@@ -4,7 +4,7 @@
 # decode. A screenshot is kept in ci-artifacts/ (not committed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=${INSPECSUB_BIN:-target/debug/inspecsub}
+bin=${INSPECSUB_BIN:-${CARGO_TARGET_DIR:-target}/debug/inspecsub}
 art=ci-artifacts
 dive=$art/browser-dive
 rm -rf "$dive" && mkdir -p "$art"
