@@ -895,6 +895,25 @@ pub fn write_report(dive: &Path) -> Result<PathBuf, ReportError> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn shell_contrast_does_not_depend_on_the_mosaics_stretch() {
+        // A shell 30 % darker than its background, linear intensities, tone-mapped as the blend does
+        // (`(lin − lo) / (hi − lo) · 255`) with two different floors.
+        let (background, shell, hi) = (150.0f64, 105.0f64, 230.0f64);
+        for lo in [45.0, 76.0] {
+            let dn = |lin: f64| ((lin - lo) / (hi - lo) * 255.0) as f32;
+            let back = linear_intensity(&[dn(background), dn(shell)], (lo, hi));
+            assert!(
+                (1.0 - back[1] as f64 / back[0] as f64 - 0.3).abs() < 1e-4,
+                "lo {lo}: {back:?}"
+            );
+            // The stretched grey levels themselves would say otherwise.
+            assert!((1.0 - dn(shell) as f64 / dn(background) as f64 - 0.3).abs() > 0.1);
+        }
+        // No range (another tool's mosaic): the grey levels as they are.
+        assert_eq!(linear_intensity(&[10.0, 20.0], (0.0, 0.0)), vec![10.0, 20.0]);
+    }
+
     use super::*;
 
     #[test]
