@@ -170,7 +170,13 @@ pub fn run(args: MosaicArgs) -> Result<()> {
                         st.cells_filled,
                         config.relief.max_gap_m
                     );
-                    Some(map)
+                    Some(sweep_relief(
+                        map,
+                        &registration.placements,
+                        &inputs.camera,
+                        &config.relief,
+                        &bars,
+                    ))
                 }
                 // Too few tie points to grid (a dive of a few frames): the images keep their planes.
                 Err(e) => {
@@ -255,6 +261,44 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         out.with_extension("json").display()
     );
     Ok(())
+}
+
+/// The tie points' height map refined by the plane sweep over the images ([`mosaic::sweep`]) when
+/// `[relief.sweep]` asks for it; the map as it is when the sweep cannot run.
+fn sweep_relief(
+    map: mosaic::relief::HeightMap,
+    placements: &[mosaic::ImagePlacement],
+    camera: &types::CameraModel,
+    relief: &mosaic::relief::HeightMapConfig,
+    bars: &Bars,
+) -> mosaic::relief::HeightMap {
+    let cfg = &relief.sweep;
+    if !cfg.enabled {
+        return map;
+    }
+    let images = mosaic::sweep::load_images(placements, &FileImages, cfg.image_scale);
+    let out = match mosaic::sweep::refine_height_map(&map, &images, camera, relief, cfg) {
+        Ok((refined, st)) => {
+            eprintln!(
+                "height map sweep over {} images: {} nodes swept, {} accepted ({} confirmed the tie points, {} \
+                 corrected them, {} measured where they had none, {} dropped as lone)",
+                images.len(),
+                st.swept,
+                st.confident,
+                st.confirmed,
+                st.corrected,
+                st.added,
+                st.dropped
+            );
+            refined
+        }
+        Err(e) => {
+            eprintln!("height map sweep not run ({e}): the tie points' map is used");
+            map
+        }
+    };
+    bars.lap("height map sweep");
+    out
 }
 
 /// `DIR/STEM-ties.csv` beside `DIR/STEM.tif`.

@@ -2,12 +2,13 @@
 //! what the pixels look like.
 //!
 //! `cargo bench -p inspecsub-mosaic --bench geometry_rays -- DIVE [--ties FILE.csv] [--step PX]
-//! [--cell M] [--max-gap M]`
+//! [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML]`
 //!
 //! For mosaic pixels on a lattice (`--step`, default 24 px): the pixel's point on the estimated height
 //! map (the bundle adjustment's tie points `DIVE/mosaic-ties.csv`, or `--ties`, gridded as `inspecsub
 //! mosaic` grids them, [`mosaic::relief::HeightMap::from_tie_points`], with the default `[relief]` but
-//! for `--cell` and `--max-gap`; only where the map [`mosaic::relief::HeightMap::supports`] it, as the
+//! for `--cell` and `--max-gap`, refined by the plane sweep as the mosaic is unless `--no-sweep`,
+//! [`mosaic::sweep`]; only where the map [`mosaic::relief::HeightMap::supports`] it, as the
 //! blend draws),
 //! the image the blend would take there (the covering image whose pixel is nearest its centre among
 //! those that see the point over the map), that image's pixel, and where the TRUE camera of that image
@@ -24,12 +25,14 @@ use std::path::PathBuf;
 
 #[path = "common/dive_files.rs"]
 mod dive_files;
+#[path = "common/swept.rs"]
+mod swept;
 #[path = "common/ties.rs"]
 mod ties;
 use ties::csv_columns;
 
 fn run() -> Result<(), String> {
-    let usage = "usage: geometry_rays DIVE [--ties FILE.csv] [--step PX] [--cell M] [--max-gap M]";
+    let usage = "usage: geometry_rays DIVE [--ties FILE.csv] [--step PX] [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML]";
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
     let dive = PathBuf::from(args.next().ok_or(usage)?);
     let mut ties = dive.join("mosaic-ties.csv");
@@ -59,6 +62,12 @@ fn run() -> Result<(), String> {
                     .parse()
                     .map_err(|e| format!("--max-gap: {e}"))?
             }
+            "--no-sweep" => config.sweep.enabled = false,
+            // `--sweep-toml 'min_ncc = 0.8'`: the sweep's parameters, TOML, the others at their defaults.
+            "--sweep-toml" => {
+                config.sweep =
+                    toml::from_str(&args.next().ok_or(usage)?).map_err(|e| format!("--sweep-toml: {e}"))?
+            }
             other => return Err(format!("unknown argument {other}; {usage}")),
         }
     }
@@ -70,6 +79,11 @@ fn run() -> Result<(), String> {
     )?;
     let (map, _) = HeightMap::from_tie_points(&ties::read_ties(&ties)?, &config)
         .map_err(|e| format!("{}: {e}", ties.display()))?;
+    let map = if config.sweep.enabled {
+        swept::refine(&report, &camera, &map, &config)?.0
+    } else {
+        map
+    };
     let scen = dive.join("scenario.toml");
     let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
     let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;

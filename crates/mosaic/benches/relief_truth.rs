@@ -1,7 +1,7 @@
 //! The height map of a dive's tie points against the simulator's true bottom.
 //!
 //! `cargo bench -p inspecsub-mosaic --bench relief_truth -- DIVE [--ties FILE.csv] [--cell M]
-//! [--max-gap M] [--offset NORTH EAST]`
+//! [--max-gap M] [--offset NORTH EAST] [--sweep] [--sweep-toml TOML]`
 //!
 //! Grids the bundle adjustment's tie points (`DIVE/mosaic-ties.csv`, or `--ties`) as `inspecsub mosaic`
 //! does ([`mosaic::relief::HeightMap::from_tie_points`], default `[relief]` but for `--cell` and
@@ -9,7 +9,9 @@
 //! bottom (regenerated from `DIVE/scenario.toml`), by the true local slope: where the bottom is near
 //! level, and on the flanks of rocks, where the ortho-mosaic's parallax comes from. `--offset`: the
 //! estimate's horizontal offset from the truth, m (`geometry_truth` prints it), removed first; the
-//! depth offset (the median on level ground) is removed too.
+//! depth offset (the median on level ground) is removed too. `--sweep` (or `--sweep-toml` with the
+//! `[relief.sweep]` parameters) also measures the map refined by the plane sweep as `inspecsub mosaic`
+//! refines it ([`mosaic::sweep`], from the cameras in `DIVE/mosaic.json`).
 
 use inspecsub_mosaic as mosaic;
 use mosaic::relief::{HeightMap, HeightMapConfig};
@@ -17,6 +19,11 @@ use std::path::PathBuf;
 
 #[path = "common/ties.rs"]
 mod ties;
+
+#[path = "common/dive_files.rs"]
+mod dive_files;
+#[path = "common/swept.rs"]
+mod swept;
 
 fn stats(v: &mut [f64]) -> String {
     if v.is_empty() {
@@ -37,11 +44,12 @@ fn stats(v: &mut [f64]) -> String {
 
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let usage = "usage: relief_truth DIVE [--ties FILE.csv] [--cell M] [--max-gap M] [--offset NORTH EAST]";
+    let usage = "usage: relief_truth DIVE [--ties FILE.csv] [--cell M] [--max-gap M] [--offset NORTH EAST] [--sweep] [--sweep-toml TOML]";
     let dive = PathBuf::from(args.next().ok_or(usage)?);
     let mut ties = dive.join("mosaic-ties.csv");
     let mut config = HeightMapConfig::default();
     let mut offset = [0.0f64; 2];
+    let mut sweep = false;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--ties" => ties = PathBuf::from(args.next().ok_or(usage)?),
@@ -68,6 +76,13 @@ fn run() -> Result<(), String> {
                         .map_err(|e| format!("--offset: {e}"))?;
                 }
             }
+            "--sweep" => sweep = true,
+            // `--sweep-toml 'up_m = 0.45'`: the sweep's parameters, TOML, the others at their defaults.
+            "--sweep-toml" => {
+                sweep = true;
+                config.sweep = toml::from_str(&args.next().ok_or("--sweep-toml needs TOML")?)
+                    .map_err(|e| format!("--sweep-toml: {e}"))?
+            }
             other => return Err(format!("unknown argument {other}; {usage}")),
         }
     }
@@ -86,22 +101,41 @@ fn run() -> Result<(), String> {
         config.cell_m,
         t0.elapsed().as_secs_f64()
     );
-    // Nodes near a tie point (a 1 cm occupancy grid of the points, dilated by 3 cm).
+    let mut maps = vec![("tie points", map)];
+    if sweep {
+        let report = dive_files::read_report(&dive)?;
+        let camera = dive_files::read_camera(&dive)?;
+        let t0 = std::time::Instant::now();
+        let (refined, st) = swept::refine(&report, &camera, &maps[0].1, &config)?;
+        println!(
+            "sweep: {} nodes swept, {} accepted: {} confirmed, {} corrected, {} added, {} dropped ({:.2} s)",
+            st.swept,
+            st.confident,
+            st.confirmed,
+            st.corrected,
+            st.added,
+            st.dropped,
+            t0.elapsed().as_secs_f64()
+        );
+        maps.push(("swept", refined));
+    }
+    for (name, map) in &maps {
+        let [level, between, flank] = compare(map, &seabed, offset);
+        println!("{name}:");
+        println!("  level (slope < 0.3):   {level}");
+        println!("  moderate (0.3–1):      {between}");
+        println!("  flanks (slope > 1):    {flank}");
+    }
+    Ok(())
+}
+
+/// The map against the true bottom where it supports the mosaic, on a 2 mm lattice (between the nodes
+/// too, where the blend samples it), by the true slope; the depth offset on level ground removed.
+fn compare(map: &HeightMap, seabed: &sim::world::Seabed, offset: [f64; 2]) -> [String; 3] {
     let (n0, e0) = map.origin();
     let (cols, rows) = map.size();
     let cell = map.cell_m();
-    let occ_cell = 0.01;
-    let mut occupied = std::collections::HashSet::new();
-    for p in tie_points.iter().map(|t| t.position) {
-        let (r, c) = ((p[0] / occ_cell).floor() as i64, (p[1] / occ_cell).floor() as i64);
-        for dr in -3..=3 {
-            for dc in -3..=3 {
-                occupied.insert((r + dr, c + dc));
-            }
-        }
-    }
     let (mut level, mut flank, mut between) = (Vec::new(), Vec::new(), Vec::new());
-    // Evaluated on a 2 mm lattice (between the map's nodes too, where the blend samples it).
     let step = 0.002;
     let (nn, ne) = (
         ((rows - 1) as f64 * cell / step) as usize,
@@ -110,9 +144,7 @@ fn run() -> Result<(), String> {
     for i in 0..nn {
         for j in 0..ne {
             let (n, e) = (n0 + i as f64 * step, e0 + j as f64 * step);
-            if !map.supports(n, e)
-                || !occupied.contains(&((n / occ_cell).floor() as i64, (e / occ_cell).floor() as i64))
-            {
+            if !map.supports(n, e) {
                 continue;
             }
             let (tn, te) = (n - offset[0], e - offset[1]);
@@ -131,21 +163,13 @@ fn run() -> Result<(), String> {
             }
         }
     }
-    // The map's depth offset (the cameras' own, within the navigation's uncertainty) removed.
     let mut l: Vec<f64> = level.clone();
     l.sort_by(f64::total_cmp);
     let dz = if l.is_empty() { 0.0 } else { l[l.len() / 2] };
-    println!(
-        "depth offset (median on level ground) {:+.1} mm, removed",
-        dz * 1000.0
-    );
     for v in level.iter_mut().chain(between.iter_mut()).chain(flank.iter_mut()) {
         *v -= dz;
     }
-    println!("level (slope < 0.3):   {}", stats(&mut level));
-    println!("moderate (0.3–1):      {}", stats(&mut between));
-    println!("flanks (slope > 1):    {}", stats(&mut flank));
-    Ok(())
+    [stats(&mut level), stats(&mut between), stats(&mut flank)]
 }
 
 fn main() {

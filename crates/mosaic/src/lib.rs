@@ -25,6 +25,7 @@ pub mod pose;
 pub mod ransac;
 pub mod register;
 pub mod relief;
+pub mod sweep;
 pub mod truth_check;
 
 pub use register::{PairKind, PairReport, PoseInput, RegisterConfig, Registration, register};

@@ -65,6 +65,8 @@ pub struct HeightMap {
     max_m: f64,
     /// Per node, whether [`Self::supports`] trusts it (all, for a map given whole).
     trusted: Vec<bool>,
+    /// Per node, whether it was measured rather than filled (all, for a map given whole).
+    measured: Vec<bool>,
 }
 
 impl HeightMap {
@@ -111,6 +113,7 @@ impl HeightMap {
             cols,
             rows,
             trusted: vec![true; depth.len()],
+            measured: vec![true; depth.len()],
             depth,
             min_m,
             max_m,
@@ -153,6 +156,16 @@ impl HeightMap {
     /// The nodes, row-major.
     pub fn nodes(&self) -> &[f32] {
         &self.depth
+    }
+
+    /// Per node (row-major), whether it was measured (took points) rather than filled.
+    pub fn measured(&self) -> &[bool] {
+        &self.measured
+    }
+
+    /// Per node (row-major), whether [`Self::supports`] trusts it.
+    pub fn trusted(&self) -> &[bool] {
+        &self.trusted
     }
 
     /// Whether the map is measured near (north, east): its nearest node lies within
@@ -233,6 +246,8 @@ pub struct HeightMapConfig {
     /// the two-view points are 2 cm or more off the true bottom, against 0.1–0.3 % of those seen three
     /// times or more; their median error is 0.81 px against 0.13 px for the good ones).
     pub two_view_max_rms_px: f64,
+    /// The photometric refinement of the map ([`crate::sweep`]), `[relief.sweep]`.
+    pub sweep: crate::sweep::SweepConfig,
 }
 
 impl Default for HeightMapConfig {
@@ -246,6 +261,7 @@ impl Default for HeightMapConfig {
             outlier_min_m: 0.006,
             max_gap_m: 0.025,
             two_view_max_rms_px: 0.3,
+            sweep: crate::sweep::SweepConfig::default(),
         }
     }
 }
@@ -409,6 +425,59 @@ fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec
 }
 
 impl HeightMap {
+    /// A map from its measured cells (row-major, NaN where unmeasured, at least one measured): the
+    /// others filled by the membrane, trusted within `max_gap_m` of a measured one or in a hole they
+    /// enclose. Returns the map, the cells filled and the fill's multigrid cycles.
+    pub(crate) fn from_cells(
+        north0: f64,
+        east0: f64,
+        cell: f64,
+        cols: usize,
+        rows: usize,
+        med: &[f64],
+        max_gap_m: f64,
+    ) -> Result<(Self, usize, usize), ReliefError> {
+        let cells_measured = med.iter().filter(|v| !v.is_nan()).count();
+        // Membrane fill, about the measured cells' median so that f32 keeps sub-micrometre steps.
+        let mut known: Vec<f64> = med.iter().copied().filter(|v| !v.is_nan()).collect();
+        let reference = median(&mut known);
+        let kind: Vec<CellKind> = med
+            .iter()
+            .map(|v| {
+                if v.is_nan() {
+                    CellKind::Free
+                } else {
+                    CellKind::Fixed
+                }
+            })
+            .collect();
+        let mut x: Vec<f32> = med
+            .iter()
+            .map(|&v| if v.is_nan() { 0.0 } else { (v - reference) as f32 })
+            .collect();
+        let cells_filled = rows * cols - cells_measured;
+        let mut fill_cycles = 0;
+        if cells_filled > 0 {
+            let solver = PoissonSolver::new(PoissonConfig {
+                tolerance: 1e-6,
+                max_cycles: 200,
+                ..PoissonConfig::default()
+            });
+            let rhs = vec![0.0f32; rows * cols];
+            let st = solver
+                .solve(cols, rows, &kind, &rhs, 0.0, &mut x)
+                .map_err(|e| ReliefError::Fill(e.to_string()))?;
+            fill_cycles = st.cycles;
+        }
+        let depth = x.iter().map(|&v| (v as f64 + reference) as f32).collect();
+        let mut map = Self::new(north0, east0, cell, cols, rows, depth)?;
+        let measured: Vec<bool> = kind.iter().map(|k| *k == CellKind::Fixed).collect();
+        let gap = gap_distances(&measured, cols, rows, cell);
+        map.trusted = trusted_nodes(&gap, cols, rows, max_gap_m);
+        map.measured = measured;
+        Ok((map, cells_filled, fill_cycles))
+    }
+
     /// Grids the bundle adjustment's tie points ([`Self::from_points`]), those seen by two images only
     /// when they reproject within [`HeightMapConfig::two_view_max_rms_px`].
     pub fn from_tie_points(
@@ -546,42 +615,8 @@ impl HeightMap {
                 "every point was rejected as an outlier".into(),
             ));
         }
-        // Membrane fill, about the measured cells' median so that f32 keeps sub-micrometre steps.
-        let mut known: Vec<f64> = med.iter().copied().filter(|v| !v.is_nan()).collect();
-        let reference = median(&mut known);
-        let kind: Vec<CellKind> = med
-            .iter()
-            .map(|v| {
-                if v.is_nan() {
-                    CellKind::Free
-                } else {
-                    CellKind::Fixed
-                }
-            })
-            .collect();
-        let mut x: Vec<f32> = med
-            .iter()
-            .map(|&v| if v.is_nan() { 0.0 } else { (v - reference) as f32 })
-            .collect();
-        let cells_filled = rows * cols - cells_measured;
-        let mut fill_cycles = 0;
-        if cells_filled > 0 {
-            let solver = PoissonSolver::new(PoissonConfig {
-                tolerance: 1e-6,
-                max_cycles: 200,
-                ..PoissonConfig::default()
-            });
-            let rhs = vec![0.0f32; rows * cols];
-            let st = solver
-                .solve(cols, rows, &kind, &rhs, 0.0, &mut x)
-                .map_err(|e| ReliefError::Fill(e.to_string()))?;
-            fill_cycles = st.cycles;
-        }
-        let depth = x.iter().map(|&v| (v as f64 + reference) as f32).collect();
-        let mut map = Self::new(north0, east0, cell, cols, rows, depth)?;
-        let measured: Vec<bool> = kind.iter().map(|k| *k == CellKind::Fixed).collect();
-        let gap = gap_distances(&measured, cols, rows, cell);
-        map.trusted = trusted_nodes(&gap, cols, rows, config.max_gap_m);
+        let (map, cells_filled, fill_cycles) =
+            Self::from_cells(north0, east0, cell, cols, rows, &med, config.max_gap_m)?;
         Ok((
             map,
             HeightMapStats {
