@@ -2,7 +2,7 @@
 //! what the pixels look like.
 //!
 //! `cargo bench -p inspecsub-mosaic --bench geometry_rays -- DIVE [--ties FILE.csv] [--step PX]
-//! [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML]`
+//! [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML] [--unknown-relief M]`
 //!
 //! For mosaic pixels on a lattice (`--step`, default 24 px): the pixel's point on the estimated height
 //! map (the bundle adjustment's tie points `DIVE/mosaic-ties.csv`, or `--ties`, gridded as `inspecsub
@@ -32,7 +32,8 @@ mod ties;
 use ties::csv_columns;
 
 fn run() -> Result<(), String> {
-    let usage = "usage: geometry_rays DIVE [--ties FILE.csv] [--step PX] [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML]";
+    let usage = "usage: geometry_rays DIVE [--ties FILE.csv] [--step PX] [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML] [--unknown-relief M]";
+    let mut unknown_relief_m = mosaic::blend::BlendConfig::default().unknown_relief_m;
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
     let dive = PathBuf::from(args.next().ok_or(usage)?);
     let mut ties = dive.join("mosaic-ties.csv");
@@ -61,6 +62,13 @@ fn run() -> Result<(), String> {
                     .ok_or(usage)?
                     .parse()
                     .map_err(|e| format!("--max-gap: {e}"))?
+            }
+            "--unknown-relief" => {
+                unknown_relief_m = args
+                    .next()
+                    .ok_or(usage)?
+                    .parse()
+                    .map_err(|e| format!("--unknown-relief: {e}"))?
             }
             "--no-sweep" => config.sweep.enabled = false,
             // `--sweep-toml 'min_ncc = 0.8'`: the sweep's parameters, TOML, the others at their defaults.
@@ -153,7 +161,13 @@ fn run() -> Result<(), String> {
                     .take_while(|&s| s < len - 0.01)
                     .any(|s| {
                         let p = x + to_cam * (s / len);
-                        map.depth_at(p.x, p.y) < p.z - 0.002
+                        // The blend's occlusion test takes the bottom higher where the map is a guess.
+                        let raise = if map.supports(p.x, p.y) {
+                            0.0
+                        } else {
+                            unknown_relief_m
+                        };
+                        map.depth_at(p.x, p.y) - raise < p.z - 0.002
                     });
                 let score = ((u - cx) / w).hypot((vv - cy) / h) + if hidden { 10.0 } else { 0.0 };
                 if best.is_none_or(|b| score < b.0) {

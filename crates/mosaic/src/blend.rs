@@ -92,6 +92,11 @@ pub struct BlendConfig {
     pub flat_field: FlatFieldConfig,
     /// The multigrid solver.
     pub poisson: PoissonConfig,
+    /// The occlusion test of the ortho-rectification takes the bottom this much higher (m) where the
+    /// height map is not trusted ([`HeightMap::supports`]): nothing there is drawn, and a rock the tie
+    /// points and the sweep missed there (a top clipped white by the lights) would hide what lies
+    /// behind it from the views beyond it, which draw the rock instead. 0: the map's own depth.
+    pub unknown_relief_m: f64,
 }
 
 impl Default for BlendConfig {
@@ -107,6 +112,7 @@ impl Default for BlendConfig {
             level_scale_m: None,
             flat_field: FlatFieldConfig::default(),
             poisson: PoissonConfig::default(),
+            unknown_relief_m: 0.3,
         }
     }
 }
@@ -439,7 +445,7 @@ struct DepthBuffer {
 }
 
 impl DepthBuffer {
-    fn build(cam: &Cam, placed: &crate::PlacedCamera, map: &HeightMap) -> Self {
+    fn build(cam: &Cam, placed: &crate::PlacedCamera, map: &HeightMap, unknown_relief_m: f64) -> Self {
         let s = DEPTH_BUFFER_STEP;
         let n = 16;
         let mut border = Vec::with_capacity(4 * (n + 1));
@@ -468,7 +474,7 @@ impl DepthBuffer {
         let a = k * r_wc.transpose();
         // The cells any ray can meet: between the rays' points at the shallowest and deepest relief.
         let (lo, hi) = map.depth_range();
-        let near = lo.max(c.z + 1e-3);
+        let near = (lo - unknown_relief_m).max(c.z + 1e-3);
         let (mut n0, mut n1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for &(uu, vv) in &border {
             let ray = r_wc * nalgebra::Vector3::new((uu - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy, 1.0);
@@ -503,11 +509,12 @@ impl DepthBuffer {
         }
         // The nodes on the image: (u / s, v / s, distance), NaN where unknown or behind the camera.
         let nc = c1 - c0 + 1;
-        let nodes = map.nodes();
+        let (nodes, trusted) = (map.nodes(), map.trusted());
         let proj: Vec<[f64; 3]> = (r0..=r1)
             .flat_map(|r| (c0..=c1).map(move |cc| (r, cc)))
             .map(|(r, cc)| {
-                let d = nodes[r * cols + cc] as f64;
+                let k = r * cols + cc;
+                let d = nodes[k] as f64 - if trusted[k] { 0.0 } else { unknown_relief_m };
                 let x = nalgebra::Vector3::new(north0 + r as f64 * cell, east0 + cc as f64 * cell, d) - c;
                 let q = a * x;
                 if d.is_nan() || q.z <= 1e-6 {
@@ -1280,7 +1287,7 @@ pub fn blend(
     // The occlusion test's view of the relief, for the images that are ortho-rectified.
     let zbuf_for = |i: usize| -> Option<DepthBuffer> {
         let (map, placed) = (relief?, placements[i].camera.as_ref()?);
-        Some(DepthBuffer::build(&cam, placed, map))
+        Some(DepthBuffer::build(&cam, placed, map, config.unknown_relief_m))
     };
 
     // Pass 1: the flat field (and which images can be read at all).

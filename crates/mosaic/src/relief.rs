@@ -49,6 +49,16 @@ pub enum ReliefError {
     Fill(String),
 }
 
+/// A grid's nodes: node (col, row) at north = `north0 + row · cell`, east = `east0 + col · cell`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Lattice {
+    pub north0: f64,
+    pub east0: f64,
+    pub cell: f64,
+    pub cols: usize,
+    pub rows: usize,
+}
+
 /// Bottom depth on a regular north/east grid in {W}.
 ///
 /// Node (col, row) is at north = `north0_m + row · cell_m`, east = `east0_m + col · cell_m`; depths are
@@ -168,6 +178,15 @@ impl HeightMap {
         &self.trusted
     }
 
+    /// The node nearest (north, east), row-major, or None beyond the grid.
+    #[inline]
+    pub fn nearest_node(&self, north: f64, east: f64) -> Option<usize> {
+        let gr = ((north - self.north0_m) / self.cell_m).round();
+        let gc = ((east - self.east0_m) / self.cell_m).round();
+        (gr >= 0.0 && gc >= 0.0 && gr < self.rows as f64 && gc < self.cols as f64)
+            .then(|| gr as usize * self.cols + gc as usize)
+    }
+
     /// Whether the map is measured near (north, east): its nearest node lies within
     /// [`HeightMapConfig::max_gap_m`] of a node that took tie points, or in a hole that such nodes
     /// enclose (always, for a map given whole). Inside a hole the membrane interpolates its rim; beyond
@@ -175,12 +194,7 @@ impl HeightMap {
     /// centimetres to decimetres off (on the demo dive, 3–10 cm beyond 3 cm from the nearest tie point).
     #[inline]
     pub fn supports(&self, north: f64, east: f64) -> bool {
-        let gr = ((north - self.north0_m) / self.cell_m).round();
-        let gc = ((east - self.east0_m) / self.cell_m).round();
-        if !(gr >= 0.0 && gc >= 0.0 && gr < self.rows as f64 && gc < self.cols as f64) {
-            return false;
-        }
-        self.trusted[gr as usize * self.cols + gc as usize]
+        self.nearest_node(north, east).is_some_and(|k| self.trusted[k])
     }
 
     /// (shallowest, deepest) known depth, m.
@@ -427,16 +441,20 @@ fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec
 impl HeightMap {
     /// A map from its measured cells (row-major, NaN where unmeasured, at least one measured): the
     /// others filled by the membrane, trusted within `max_gap_m` of a measured one or in a hole they
-    /// enclose. Returns the map, the cells filled and the fill's multigrid cycles.
+    /// enclose, unless `distrust` (row-major, or empty) says otherwise for the latter. Returns the map, the cells filled and the fill's multigrid cycles.
     pub(crate) fn from_cells(
-        north0: f64,
-        east0: f64,
-        cell: f64,
-        cols: usize,
-        rows: usize,
+        lattice: Lattice,
         med: &[f64],
         max_gap_m: f64,
+        distrust: &[bool],
     ) -> Result<(Self, usize, usize), ReliefError> {
+        let Lattice {
+            north0,
+            east0,
+            cell,
+            cols,
+            rows,
+        } = lattice;
         let cells_measured = med.iter().filter(|v| !v.is_nan()).count();
         // Membrane fill, about the measured cells' median so that f32 keeps sub-micrometre steps.
         let mut known: Vec<f64> = med.iter().copied().filter(|v| !v.is_nan()).collect();
@@ -474,6 +492,13 @@ impl HeightMap {
         let measured: Vec<bool> = kind.iter().map(|k| *k == CellKind::Fixed).collect();
         let gap = gap_distances(&measured, cols, rows, cell);
         map.trusted = trusted_nodes(&gap, cols, rows, max_gap_m);
+        for (k, _) in distrust
+            .iter()
+            .enumerate()
+            .filter(|&(k, &d)| d && gap[k] as f64 > max_gap_m)
+        {
+            map.trusted[k] = false;
+        }
         map.measured = measured;
         Ok((map, cells_filled, fill_cycles))
     }
@@ -615,8 +640,18 @@ impl HeightMap {
                 "every point was rejected as an outlier".into(),
             ));
         }
-        let (map, cells_filled, fill_cycles) =
-            Self::from_cells(north0, east0, cell, cols, rows, &med, config.max_gap_m)?;
+        let (map, cells_filled, fill_cycles) = Self::from_cells(
+            Lattice {
+                north0,
+                east0,
+                cell,
+                cols,
+                rows,
+            },
+            &med,
+            config.max_gap_m,
+            &[],
+        )?;
         Ok((
             map,
             HeightMapStats {

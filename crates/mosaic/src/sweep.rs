@@ -353,6 +353,67 @@ pub fn load_images(
         .collect()
 }
 
+/// The images by their cameras' horizontal position, in cells of the largest footprint's radius.
+struct NearViews<'a> {
+    images: &'a [SweepImage],
+    cam: &'a CameraModel,
+    reach: f64,
+    cells: HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl<'a> NearViews<'a> {
+    fn new(images: &'a [SweepImage], cam: &'a CameraModel, map: &HeightMap, cfg: &SweepConfig) -> Self {
+        let (_, deepest) = map.depth_range();
+        let diag = ((cam.width as f64 / cam.fx).powi(2) + (cam.height as f64 / cam.fy).powi(2)).sqrt() * 0.5;
+        let reach = images
+            .iter()
+            .map(|im| (deepest + cfg.down_m - im.centre.z).max(0.0) * diag * 1.3)
+            .fold(0.05, f64::max);
+        let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        for (i, im) in images.iter().enumerate() {
+            cells
+                .entry((
+                    (im.centre.x / reach).floor() as i64,
+                    (im.centre.y / reach).floor() as i64,
+                ))
+                .or_default()
+                .push(i);
+        }
+        Self {
+            images,
+            cam,
+            reach,
+            cells,
+        }
+    }
+
+    /// The images holding bottom point `x` at least `margin` pixels inside their frame, as (horizontal
+    /// distance of the camera from `x`, image), nearest first.
+    fn of(&self, x: &Vector3<f64>, margin: f64) -> Vec<(f64, usize)> {
+        let (kn, ke) = (
+            (x.x / self.reach).floor() as i64,
+            (x.y / self.reach).floor() as i64,
+        );
+        let mut near = Vec::new();
+        for dn in -1..=1 {
+            for de in -1..=1 {
+                for &i in self.cells.get(&(kn + dn, ke + de)).map_or(&[][..], |v| &v[..]) {
+                    let im = &self.images[i];
+                    let Some((u, v)) = im.project(self.cam, x) else {
+                        continue;
+                    };
+                    let (w, h) = (im.width as f64 - 1.0 - margin, im.height as f64 - 1.0 - margin);
+                    if u >= margin && v >= margin && u < w && v < h {
+                        near.push(((im.centre.x - x.x).hypot(im.centre.y - x.y), i));
+                    }
+                }
+            }
+        }
+        near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        near
+    }
+}
+
 /// The map `map` refined by the sweep over `images` (module documentation); `relief` gives the trust
 /// rule of the rebuilt map ([`HeightMapConfig::max_gap_m`]).
 pub fn refine_height_map(
@@ -374,18 +435,7 @@ pub fn refine_height_map(
     let cell = map.cell_m();
     let nodes = map.nodes();
     let measured = map.measured();
-    // The cameras by their horizontal position, in cells of the largest footprint radius.
-    let (_, hi_map) = map.depth_range();
-    let diag = ((cam.width as f64 / cam.fx).powi(2) + (cam.height as f64 / cam.fy).powi(2)).sqrt() * 0.5;
-    let reach = images
-        .iter()
-        .map(|im| (hi_map + cfg.down_m - im.centre.z).max(0.0) * diag * 1.3)
-        .fold(0.05, f64::max);
-    let key = |n: f64, e: f64| ((n / reach).floor() as i64, (e / reach).floor() as i64);
-    let mut index: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
-    for (i, im) in images.iter().enumerate() {
-        index.entry(key(im.centre.x, im.centre.y)).or_default().push(i);
-    }
+    let near_views = NearViews::new(images, cam, map, cfg);
     let level = |k: usize| {
         if !measured[k] {
             return false;
@@ -421,24 +471,7 @@ pub fn refine_height_map(
                 east0 + (k % cols) as f64 * cell,
             );
             let x = Vector3::new(north, east, d0);
-            let (kn, ke) = key(north, east);
-            let mut near: Vec<(f64, usize)> = Vec::new();
-            for dn in -1..=1 {
-                for de in -1..=1 {
-                    for &i in index.get(&(kn + dn, ke + de)).map_or(&[][..], |v| &v[..]) {
-                        let im = &images[i];
-                        let Some((u, v)) = im.project(cam, &x) else {
-                            continue;
-                        };
-                        let m = 2.0;
-                        if u >= m && v >= m && u < im.width as f64 - 1.0 - m && v < im.height as f64 - 1.0 - m
-                        {
-                            near.push(((im.centre.x - north).hypot(im.centre.y - east), i));
-                        }
-                    }
-                }
-            }
-            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let near = near_views.of(&x, 2.0);
             let &(_, reference) = near.first()?;
             let rc = images[reference].centre;
             let mut views = vec![reference];
@@ -533,7 +566,20 @@ pub fn refine_height_map(
             stats.added += 1;
         }
     }
-    let (refined, _, _) = HeightMap::from_cells(north0, east0, cell, cols, rows, &cells, relief.max_gap_m)?;
+    // A hole the sweep could not measure either (its top clipped white by the lights, or no texture) is
+    // not trusted beyond the ties' reach just because ground ties ring it: a rock the ties missed is
+    // that too, and the membrane would lay it flat.
+    let distrust: Vec<bool> = (0..rows * cols)
+        .map(|k| cells[k].is_nan() && result[k].is_some_and(f64::is_nan))
+        .collect();
+    let lattice = crate::relief::Lattice {
+        north0,
+        east0,
+        cell,
+        cols,
+        rows,
+    };
+    let (refined, _, _) = HeightMap::from_cells(lattice, &cells, relief.max_gap_m, &distrust)?;
     Ok((refined, stats))
 }
 
@@ -549,8 +595,8 @@ mod tests {
         GROUND - 0.08 * (-(n * n + e * e) / (2.0 * 0.06f64.powi(2))).exp()
     }
 
-    /// Value noise on a 4 mm lattice: texture with no repeat.
-    struct Texture(Vec<f32>);
+    /// Value noise on a 4 mm lattice: texture with no repeat; flat within `.1` m of the origin.
+    struct Texture(Vec<f32>, f64);
 
     impl Texture {
         const N: usize = 200;
@@ -561,9 +607,13 @@ mod tests {
                 (0..Self::N * Self::N)
                     .map(|_| rng.random_range(40.0..220.0))
                     .collect(),
+                0.0,
             )
         }
         fn at(&self, n: f64, e: f64) -> f64 {
+            if n.hypot(e) < self.1 {
+                return 250.0;
+            }
             let h = Self::N as f64 / 2.0;
             let (x, y) = (
                 (e / Self::CELL + h).clamp(0.0, h * 2.0 - 2.0),
@@ -617,10 +667,9 @@ mod tests {
         })
     }
 
-    #[test]
-    fn the_sweep_finds_a_bump_the_tie_points_missed() {
-        let (cam, tex) = (camera(), Texture::new());
-        let images: Vec<SweepImage> = [
+    fn images(tex: &Texture) -> Vec<SweepImage> {
+        let cam = camera();
+        [
             (-0.06, -0.06),
             (-0.06, 0.06),
             (0.06, -0.06),
@@ -630,10 +679,14 @@ mod tests {
         .iter()
         .map(|&(n, e)| {
             let p = placed(n, e);
-            SweepImage::new(&p, &render(&p, &cam, &tex), 2)
+            SweepImage::new(&p, &render(&p, &cam, tex), 2)
         })
-        .collect();
-        // Tie points on the level ground around the bump only, as features that failed on its top leave it.
+        .collect()
+    }
+
+    /// Tie points on the level ground around the bump only, as features that failed on its top leave
+    /// it; the map with no margin.
+    fn ring_map() -> (HeightMap, HeightMapConfig) {
         let mut ties = Vec::new();
         for i in -15..=15 {
             for j in -15..=15 {
@@ -647,7 +700,13 @@ mod tests {
             margin_m: 0.0,
             ..HeightMapConfig::default()
         };
-        let (map, _) = HeightMap::from_points(&ties, &relief).unwrap();
+        (HeightMap::from_points(&ties, &relief).unwrap().0, relief)
+    }
+
+    #[test]
+    fn the_sweep_finds_a_bump_the_tie_points_missed() {
+        let (cam, images) = (camera(), images(&Texture::new()));
+        let (map, relief) = ring_map();
         assert!(
             (map.depth_at(0.0, 0.0) - bottom(0.0, 0.0)).abs() > 0.07,
             "the membrane bridges the bump"
@@ -671,5 +730,24 @@ mod tests {
             errors.len()
         );
         assert!((refined.depth_at(0.0, 0.0) - bottom(0.0, 0.0)).abs() < 0.004);
+        assert!(refined.supports(0.0, 0.0));
+    }
+
+    #[test]
+    fn a_blank_bump_is_no_longer_trusted() {
+        let mut tex = Texture::new();
+        tex.1 = 0.07;
+        let (map, relief) = ring_map();
+        // The ring of ties encloses the bump: the membrane's flat guess is trusted …
+        assert!(map.supports(0.0, 0.0));
+        let (refined, st) =
+            refine_height_map(&map, &images(&tex), &camera(), &relief, &SweepConfig::default()).unwrap();
+        // … until the sweep finds no texture there either (it still measures the blank's rim, where its
+        // patch reaches texture).
+        assert!(
+            !refined.supports(0.0, 0.0) && !refined.supports(0.01, -0.01),
+            "{st:?}"
+        );
+        assert!(refined.supports(0.13, 0.0) && refined.supports(0.0, -0.14));
     }
 }
