@@ -272,10 +272,6 @@ pub struct ImageEntry {
     pub image_to_world: [f64; 9],
     /// Undistorted pixel → mosaic pixel (column, row), row-major 3×3.
     pub image_to_mosaic: [f64; 9],
-    /// The camera's exterior orientation, when the bundle adjustment estimated it: the image was
-    /// ortho-rectified through the height map from there.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub camera: Option<crate::PlacedCamera>,
 }
 
 /// The content of `mosaic.json`.
@@ -385,7 +381,6 @@ pub fn write_products(
             time: p.time,
             image_to_world: flat(&p.image_to_world),
             image_to_mosaic: flat(&(m_inv * p.image_to_world)),
-            camera: p.camera,
         })
         .collect();
     let report = MosaicReport {

@@ -171,21 +171,6 @@ impl SweepImage {
         Some(((u + 0.5) / self.scale - 0.5, (v + 0.5) / self.scale - 0.5))
     }
 
-    /// Bilinear sample at (u, v); None outside the image.
-    #[inline]
-    fn sample(&self, u: f64, v: f64) -> Option<f32> {
-        if !(u >= 0.0 && v >= 0.0 && u < (self.width - 1) as f64 && v < (self.height - 1) as f64) {
-            return None;
-        }
-        let (x, y) = (u as usize, v as usize);
-        let (fx, fy) = ((u - x as f64) as f32, (v - y as f64) as f32);
-        let k = y * self.width + x;
-        let p = &self.pixels;
-        let top = p[k] + fx * (p[k + 1] - p[k]);
-        let bottom = p[k + self.width] + fx * (p[k + self.width + 1] - p[k + self.width]);
-        Some(top + fy * (bottom - top))
-    }
-
     /// The level patch centred on `x`, `half` m a side from its centre with `n`² samples, into `out`;
     /// false when part of it falls outside the image. The patch is mapped by the projection's affine
     /// approximation about its centre (a 2.4 cm patch bends by a hundredth of a pixel).
@@ -199,14 +184,30 @@ impl SweepImage {
             return false;
         };
         let (dn, de) = ((pn.0 - c.0, pn.1 - c.1), (pe.0 - c.0, pe.1 - c.1));
-        let t = |i: usize| 2.0 * i as f64 / (n - 1).max(1) as f64 - 1.0;
+        // The patch is a parallelogram on the image: inside when its corners are (with a margin for
+        // rounding along the rows), and then every sample's 2 × 2 neighbourhood is.
+        let (umax, vmax) = (self.width as f64 - 1.001, self.height as f64 - 1.001);
+        let inside = |a: f64, b: f64| {
+            let (u, v) = (c.0 + a * dn.0 + b * de.0, c.1 + a * dn.1 + b * de.1);
+            u >= 0.0 && v >= 0.0 && u < umax && v < vmax
+        };
+        if !(inside(-1.0, -1.0) && inside(-1.0, 1.0) && inside(1.0, -1.0) && inside(1.0, 1.0)) {
+            return false;
+        }
+        let step = 2.0 / (n - 1).max(1) as f64;
+        let (w, p) = (self.width, &self.pixels);
         for i in 0..n {
+            let a = -1.0 + i as f64 * step;
+            let (u0, v0) = (c.0 + a * dn.0 - de.0, c.1 + a * dn.1 - de.1);
             for j in 0..n {
-                let (a, b) = (t(i), t(j));
-                match self.sample(c.0 + a * dn.0 + b * de.0, c.1 + a * dn.1 + b * de.1) {
-                    Some(v) => out.push(v),
-                    None => return false,
-                }
+                let b = j as f64 * step;
+                let (u, v) = ((u0 + b * de.0).max(0.0), (v0 + b * de.1).max(0.0));
+                let (x, y) = (u as usize, v as usize);
+                let (fx, fy) = ((u - x as f64) as f32, (v - y as f64) as f32);
+                let k = y * w + x;
+                let top = p[k] + fx * (p[k + 1] - p[k]);
+                let bottom = p[k + w] + fx * (p[k + w + 1] - p[k + w]);
+                out.push(top + fy * (bottom - top));
             }
         }
         true
@@ -252,14 +253,14 @@ struct NodeSweep<'a> {
 impl NodeSweep<'_> {
     /// Mean correlation of the other views with the reference at `depth`, and the reference patch's
     /// standard deviation; None where the reference does not hold the patch or no other view does.
-    fn score(&self, depth: f64, a: &mut Vec<f32>, b: &mut Vec<f32>) -> Option<(f64, f64)> {
+    fn score(&self, depth: f64, n: usize, a: &mut Vec<f32>, b: &mut Vec<f32>) -> Option<(f64, f64)> {
         let x = Vector3::new(self.north, self.east, depth);
-        if !self.images[self.views[0]].patch(self.cam, &x, self.half, self.n, a) {
+        if !self.images[self.views[0]].patch(self.cam, &x, self.half, n, a) {
             return None;
         }
         let (mut sum, mut count) = (0.0, 0usize);
         for &v in &self.views[1..] {
-            if self.images[v].patch(self.cam, &x, self.half, self.n, b)
+            if self.images[v].patch(self.cam, &x, self.half, n, b)
                 && let Some(c) = ncc(a, b)
             {
                 sum += c;
@@ -294,9 +295,11 @@ impl NodeSweep<'_> {
         let step = (cfg.step_px / rate).clamp(0.001, 0.01);
         let steps = ((hi - lo) / step).ceil() as usize;
         let (mut a, mut b) = (Vec::new(), Vec::new());
+        // The coarse scan on every other sample of the patch: a quarter of the cost, the same peak.
+        let coarse_n = if self.n >= 7 { self.n.div_ceil(2) } else { self.n };
         let coarse: Vec<f64> = (0..=steps)
             .map(|k| {
-                self.score(lo + k as f64 * step, &mut a, &mut b)
+                self.score(lo + k as f64 * step, coarse_n, &mut a, &mut b)
                     .map_or(f64::NEG_INFINITY, |s| s.0)
             })
             .collect();
@@ -315,7 +318,8 @@ impl NodeSweep<'_> {
                 let d = d0 + k as f64 * fine_step;
                 (
                     d,
-                    self.score(d, &mut a, &mut b).map_or(f64::NEG_INFINITY, |s| s.0),
+                    self.score(d, self.n, &mut a, &mut b)
+                        .map_or(f64::NEG_INFINITY, |s| s.0),
                 )
             })
             .collect();
@@ -328,7 +332,7 @@ impl NodeSweep<'_> {
                 d += (0.5 * (sm - sp) / curv).clamp(-0.5, 0.5) * fine_step;
             }
         }
-        let (score, contrast) = self.score(d, &mut a, &mut b)?;
+        let (score, contrast) = self.score(d, self.n, &mut a, &mut b)?;
         let score = score.max(s);
         (score >= cfg.min_ncc && contrast >= cfg.min_contrast && score - second >= cfg.min_margin)
             .then_some(d)
