@@ -1866,3 +1866,78 @@ mod level_tests {
         assert!((depth + 0.3).abs() < 0.03, "blob depth {depth}");
     }
 }
+
+#[cfg(test)]
+mod occlusion_tests {
+    use super::*;
+    use crate::relief::Lattice;
+
+    /// Level ground at 10 m with a 12 cm hole at (0, 0.12) that nothing measured and that is not
+    /// trusted ([`HeightMap::supports`]), as the sweep leaves a rock's blank top.
+    fn ground_with_blank_hole() -> HeightMap {
+        let (cols, rows, cell) = (61, 61, 0.02);
+        let (north0, east0) = (-0.6, -0.6);
+        let at = |k: usize| {
+            (
+                north0 + (k / cols) as f64 * cell,
+                east0 + (k % cols) as f64 * cell,
+            )
+        };
+        let inside = |k: usize| {
+            let (n, e) = at(k);
+            n.hypot(e - 0.12) < 0.06
+        };
+        let cells: Vec<f64> = (0..cols * rows)
+            .map(|k| if inside(k) { f64::NAN } else { 10.0 })
+            .collect();
+        let distrust: Vec<bool> = (0..cols * rows).map(inside).collect();
+        let lattice = Lattice {
+            north0,
+            east0,
+            cell,
+            cols,
+            rows,
+        };
+        let (map, _, _) = HeightMap::from_cells(lattice, &cells, 0.025, &distrust).unwrap();
+        assert!(!map.supports(0.0, 0.12) && map.supports(0.0, 0.0));
+        map
+    }
+
+    /// Whether the relief hides ground point (north, east, 10) from a camera 0.5 m above (0, `east`).
+    fn hidden_from(map: &HeightMap, camera_east: f64, unknown_relief_m: f64) -> bool {
+        let model = CameraModel {
+            width: 320,
+            height: 240,
+            fx: 200.0,
+            fy: 200.0,
+            cx: 159.5,
+            cy: 119.5,
+            k1: 0.0,
+            k2: 0.0,
+            offset_m: [0.0; 3],
+        };
+        let cam = Cam::new(&model);
+        // Looking down, image u along east.
+        let placed = crate::PlacedCamera {
+            centre: [0.0, camera_east, 9.5],
+            r_wc: [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        };
+        let zbuf = DepthBuffer::build(&cam, &placed, map, unknown_relief_m);
+        // The ground point (0, 0, 10) in the camera: x = east offset, y = −north offset, z = 0.5 m.
+        let (x, y, z) = (-camera_east, 0.0, 0.5);
+        let (uu, vv) = (cam.cx + cam.fx * x / z, cam.cy + cam.fy * y / z);
+        assert!(uu >= 0.0 && uu < cam.w);
+        zbuf.hides(uu, vv, z)
+    }
+
+    #[test]
+    fn unknown_bottom_hides_what_lies_behind_it() {
+        let map = ground_with_blank_hole();
+        // Seen from beyond the hole, its line of sight passes 0.17–0.31 m over the hole's unknown
+        // bottom: hidden when that may be a 0.3 m rock, not when the membrane's guess is believed …
+        assert!(hidden_from(&map, 0.25, 0.3));
+        assert!(!hidden_from(&map, 0.25, 0.0));
+        // … and seen from the other side, where the hole is not in the way, never.
+        assert!(!hidden_from(&map, -0.25, 0.3));
+    }
+}
