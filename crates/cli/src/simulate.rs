@@ -52,6 +52,9 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         .as_ref()
         .map_or_else(|| format!("preset `{}`", cfg.name), |p| p.display().to_string());
     cfg.validate(&source)?;
+    if let Some(w) = lane_overlap_warning(&cfg) {
+        eprintln!("warning: {source}: {w}");
+    }
 
     let bar = if args.quiet {
         ProgressBar::hidden()
@@ -101,4 +104,46 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         dropouts
     );
     Ok(())
+}
+
+/// The survey's side overlap, when the camera is on and its lanes leave neighbouring images too little
+/// of each other (under 20 % of the footprint across) to register: the mosaic's strips then sit where the
+/// navigation puts them, centimetres apart. Pinhole footprint across the lanes (image u is starboard),
+/// from the camera's height over the bottom: the survey's altitude less the camera's mounting below the
+/// vehicle's origin.
+fn lane_overlap_warning(cfg: &sim::ScenarioConfig) -> Option<String> {
+    let (sv, cam) = (&cfg.survey, &cfg.camera.model);
+    let height = sv.altitude_m - cam.offset_m[2];
+    let across = height * cam.width as f64 / cam.fx;
+    let overlap = 1.0 - sv.lane_spacing_m / across;
+    let lanes = (sv.width_m / sv.lane_spacing_m).floor() as usize + 1;
+    (cfg.camera.enabled && lanes > 1 && height > 0.0 && overlap < 0.2).then(|| {
+        format!(
+            "the survey's lanes are {:.2} m apart and the camera sees {across:.2} m across from {height:.2} m over \
+             the bottom: {:.0} % side overlap. Neighbouring lanes will not register with each other and the \
+             mosaic's strips will sit where the navigation puts them; lanes at most {:.2} m apart give 30 %",
+            sv.lane_spacing_m,
+            100.0 * overlap,
+            0.7 * across
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lanes_wider_than_the_footprint_are_warned_of() {
+        let mut cfg = sim::ScenarioConfig::preset("mequinenza").unwrap();
+        // 0.5 m lanes, the camera 0.45 m over the bottom seeing 0.52 m across.
+        let w = lane_overlap_warning(&cfg).expect("a warning");
+        assert!(w.contains("0.50 m apart") && w.contains("0.52 m across"), "{w}");
+        // The operator's script's 0.26 m lanes overlap by half.
+        cfg.survey.lane_spacing_m = 0.26;
+        assert!(lane_overlap_warning(&cfg).is_none());
+        cfg.survey.lane_spacing_m = 0.5;
+        cfg.camera.enabled = false;
+        assert!(lane_overlap_warning(&cfg).is_none());
+    }
 }
