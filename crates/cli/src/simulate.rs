@@ -107,7 +107,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
 }
 
 /// The survey's side overlap, when the camera is on and its lanes leave neighbouring images too little
-/// of each other (under 20 % of the footprint across) to register: the mosaic's strips then sit where the
+/// of each other (under 10 % of the footprint across) to register: the mosaic's strips then sit where the
 /// navigation puts them, centimetres apart. Pinhole footprint across the lanes (image u is starboard),
 /// from the camera's height over the bottom: the survey's altitude less the camera's mounting below the
 /// vehicle's origin.
@@ -117,7 +117,7 @@ fn lane_overlap_warning(cfg: &sim::ScenarioConfig) -> Option<String> {
     let across = height * cam.width as f64 / cam.fx;
     let overlap = 1.0 - sv.lane_spacing_m / across;
     let lanes = (sv.width_m / sv.lane_spacing_m).floor() as usize + 1;
-    (cfg.camera.enabled && lanes > 1 && height > 0.0 && overlap < 0.2).then(|| {
+    (cfg.camera.enabled && lanes > 1 && height > 0.0 && overlap < 0.1).then(|| {
         format!(
             "the survey's lanes are {:.2} m apart and the camera sees {across:.2} m across from {height:.2} m over \
              the bottom: {:.0} % side overlap. Neighbouring lanes will not register with each other and the \
@@ -142,6 +142,8 @@ mod tests {
         // The operator's script's 0.26 m lanes overlap by half.
         cfg.survey.lane_spacing_m = 0.26;
         assert!(lane_overlap_warning(&cfg).is_none());
+        // The clear preset's 1.2 m lanes leave 17 % of its 1.44 m footprint: enough in clear water.
+        assert!(lane_overlap_warning(&sim::ScenarioConfig::preset("clear").unwrap()).is_none());
         cfg.survey.lane_spacing_m = 0.5;
         cfg.camera.enabled = false;
         assert!(lane_overlap_warning(&cfg).is_none());
