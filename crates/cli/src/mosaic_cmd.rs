@@ -151,6 +151,24 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         registration.stats.rms_px,
         registration.stats.loop_iterations
     );
+    // Placements the blend cannot draw are left out here, before they size the grid.
+    let problems = mosaic::output::screen_placements(&registration.placements, &inputs.camera);
+    let drawable_index: Vec<usize> = (0..registration.placements.len())
+        .filter(|&i| match &problems[i] {
+            Some(why) => {
+                eprintln!(
+                    "left out of the mosaic: {}: {why}",
+                    registration.placements[i].file.display()
+                );
+                false
+            }
+            None => true,
+        })
+        .collect();
+    let drawable: Vec<mosaic::ImagePlacement> = drawable_index
+        .iter()
+        .map(|&i| registration.placements[i].clone())
+        .collect();
     let relief = match registration.stats.bundle.as_ref() {
         Some(b) if !registration.tie_points.is_empty() => {
             eprintln!(
@@ -172,7 +190,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
                     );
                     Some(sweep_relief(
                         map,
-                        &registration.placements,
+                        &drawable,
                         &inputs.camera,
                         &config.relief,
                         &bars,
@@ -187,7 +205,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         }
         _ => None,
     };
-    let mut placements = registration.placements.clone();
+    let mut placements = drawable;
     if !args.keep_unlinked && relief.is_none() {
         let part = registration.linked_parts();
         let mut size: HashMap<usize, usize> = HashMap::new();
@@ -203,8 +221,9 @@ pub fn run(args: MosaicArgs) -> Result<()> {
                  least {} images (placed by the navigation alone; --keep-unlinked blends them)",
                 largest.div_ceil(5)
             );
-            let mut k = keep.iter();
-            placements.retain(|_| *k.next().expect("one flag per placement"));
+            // `keep` follows the registration's placements, `placements` only the drawable ones.
+            let mut k = drawable_index.iter().map(|&i| keep[i]);
+            placements.retain(|_| k.next().expect("one flag per placement"));
         }
     }
     let grid = plan_grid(

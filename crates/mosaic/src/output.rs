@@ -85,6 +85,59 @@ fn apply(h: &Matrix3<f64>, u: f64, v: f64) -> Option<(f64, f64)> {
     (p.z.abs() > 1e-12 && p.x.is_finite() && p.y.is_finite()).then(|| (p.x / p.z, p.y / p.z))
 }
 
+/// Why each placement cannot be drawn, or None when it can: its homography must map the whole image
+/// border (and a margin beyond it, which the blend's undistortion reaches) in front of the camera to
+/// finite points, its footprint must be within a factor 5 of the placements' median size, and a 3D
+/// camera must look down (within 60° of the vertical). A registration that failed for one image (a
+/// plane fitted through too few tie points, a camera turned by the adjustment) then leaves that image
+/// out instead of stopping the mosaic or stretching its grid over hectares.
+pub fn screen_placements(placements: &[ImagePlacement], camera: &CameraModel) -> Vec<Option<String>> {
+    let border = border_points(camera, 8);
+    let (cx, cy) = (camera.cx, camera.cy);
+    // The border pushed 10 % further from the principal point.
+    let wide: Vec<(f64, f64)> = border
+        .iter()
+        .map(|&(u, v)| (cx + 1.1 * (u - cx), cy + 1.1 * (v - cy)))
+        .collect();
+    let diameter = |p: &ImagePlacement| -> Result<f64, String> {
+        let mut pts = Vec::with_capacity(wide.len());
+        // The homography's scale is free: the principal point fixes which sign of w is in front.
+        let front = (p.image_to_world * Vector3::new(cx, cy, 1.0)).z.signum();
+        for &(u, v) in &wide {
+            let q = p.image_to_world * Vector3::new(u, v, 1.0);
+            let w = q.z * front;
+            if !(w > 1e-12 && q.x.is_finite() && q.y.is_finite()) {
+                return Err("its placement maps part of the image beyond the horizon".into());
+            }
+            pts.push((q.x / q.z, q.y / q.z));
+        }
+        Ok(pts
+            .iter()
+            .flat_map(|a| pts.iter().map(move |b| (a.0 - b.0).hypot(a.1 - b.1)))
+            .fold(0.0, f64::max))
+    };
+    let sizes: Vec<Result<f64, String>> = placements.iter().map(diameter).collect();
+    let mut ok: Vec<f64> = sizes.iter().filter_map(|s| s.as_ref().ok().copied()).collect();
+    ok.sort_by(f64::total_cmp);
+    let median = ok.get(ok.len() / 2).copied().unwrap_or(f64::NAN);
+    placements
+        .iter()
+        .zip(&sizes)
+        .map(|(p, size)| match size {
+            Err(e) => Some(e.clone()),
+            Ok(d) if median > 0.0 && (*d > 5.0 * median || *d < 0.2 * median) => Some(format!(
+                "its footprint is {d:.2} m across against the images' median {median:.2} m"
+            )),
+            _ => p.camera.as_ref().filter(|c| c.r_wc[8] < 0.5).map(|c| {
+                format!(
+                    "its camera looks {:.0}° off the vertical",
+                    c.r_wc[8].clamp(-1.0, 1.0).acos().to_degrees()
+                )
+            }),
+        })
+        .collect()
+}
+
 /// Median ground sampling distance of the placements: metres per undistorted pixel at the principal
 /// point. `None` without placements.
 pub fn ground_sampling_distance(placements: &[ImagePlacement], camera: &CameraModel) -> Option<f64> {
@@ -457,5 +510,73 @@ impl Preview {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn placement(h: Matrix3<f64>, camera: Option<crate::PlacedCamera>) -> ImagePlacement {
+        ImagePlacement {
+            file: "x.png".into(),
+            time: 0.0,
+            image_to_world: h,
+            camera,
+        }
+    }
+
+    #[test]
+    fn placements_that_cannot_be_drawn_are_named() {
+        let cam = CameraModel::ictineu_downward();
+        // 1 mm per pixel about the principal point, north along −v, east along u.
+        let good = |n0: f64| {
+            let (cx, cy) = (cam.cx, cam.cy);
+            Matrix3::new(
+                0.0,
+                -0.001,
+                n0 + 0.001 * cy,
+                0.001,
+                0.0,
+                -0.001 * cx,
+                0.0,
+                0.0,
+                1.0,
+            )
+        };
+        let down = crate::PlacedCamera {
+            centre: [0.0, 0.0, 9.5],
+            r_wc: [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        };
+        // Tilted 70° about the east axis.
+        let (s, c) = 70f64.to_radians().sin_cos();
+        let tilted = crate::PlacedCamera {
+            r_wc: [0.0, -c, s, 1.0, 0.0, 0.0, 0.0, -s, c],
+            ..down
+        };
+        let mut horizon = good(0.0);
+        // w crosses zero inside the image: part of it maps beyond the horizon.
+        horizon[(2, 1)] = -1.5 / cam.height as f64;
+        let mut huge = good(0.0);
+        huge.fixed_view_mut::<2, 3>(0, 0).scale_mut(20.0);
+        let placements = [
+            placement(good(0.0), Some(down)),
+            placement(good(0.3), None),
+            placement(good(0.6), None),
+            placement(horizon, None),
+            placement(huge, None),
+            placement(good(0.9), Some(tilted)),
+        ];
+        let why = screen_placements(&placements, &cam);
+        assert!(why[..3].iter().all(Option::is_none), "{why:?}");
+        assert!(
+            why[3].as_deref().is_some_and(|w| w.contains("horizon")),
+            "{why:?}"
+        );
+        assert!(
+            why[4].as_deref().is_some_and(|w| w.contains("footprint")),
+            "{why:?}"
+        );
+        assert!(why[5].as_deref().is_some_and(|w| w.contains("70°")), "{why:?}");
     }
 }
