@@ -178,6 +178,27 @@ impl HeightMap {
         &self.trusted
     }
 
+    /// The grid's nodes.
+    pub(crate) fn lattice(&self) -> Lattice {
+        Lattice {
+            north0: self.north0_m,
+            east0: self.east0_m,
+            cell: self.cell_m,
+            cols: self.cols,
+            rows: self.rows,
+        }
+    }
+
+    /// Row-major indices of the nodes within `radius` nodes of node `k` (a square window clipped to the
+    /// grid), `k` itself included.
+    pub(crate) fn window(&self, k: usize, radius: usize) -> impl Iterator<Item = usize> + use<> {
+        let (cols, rows) = (self.cols, self.rows);
+        let (r, c) = (k / cols, k % cols);
+        let (r0, r1) = (r.saturating_sub(radius), (r + radius).min(rows - 1));
+        let (c0, c1) = (c.saturating_sub(radius), (c + radius).min(cols - 1));
+        (r0..=r1).flat_map(move |rr| (c0..=c1).map(move |cc| rr * cols + cc))
+    }
+
     /// The node nearest (north, east), row-major, or None beyond the grid.
     #[inline]
     pub fn nearest_node(&self, north: f64, east: f64) -> Option<usize> {
@@ -295,7 +316,8 @@ pub struct HeightMapStats {
     pub fill_cycles: usize,
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The median of `v` (reordered), the mean of the middle two for an even count; `v` not empty.
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     let mid = v.len() / 2;
     let (_, &mut m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
     if v.len() % 2 == 1 {
@@ -441,7 +463,8 @@ fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec
 impl HeightMap {
     /// A map from its measured cells (row-major, NaN where unmeasured, at least one measured): the
     /// others filled by the membrane, trusted within `max_gap_m` of a measured one or in a hole they
-    /// enclose, unless `distrust` (row-major, or empty) says otherwise for the latter. Returns the map, the cells filled and the fill's multigrid cycles.
+    /// enclose, unless `distrust` (row-major, or empty) says otherwise for the latter. Returns the map,
+    /// the cells filled and the fill's multigrid cycles.
     pub(crate) fn from_cells(
         lattice: Lattice,
         med: &[f64],

@@ -35,7 +35,7 @@
 
 use crate::PlacedCamera;
 use crate::blend::ImageSource;
-use crate::relief::{HeightMap, HeightMapConfig, ReliefError};
+use crate::relief::{HeightMap, HeightMapConfig, ReliefError, median};
 use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -444,20 +444,10 @@ pub fn refine_height_map(
         if !measured[k] {
             return false;
         }
-        let (r, c) = ((k / cols) as isize, (k % cols) as isize);
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for dr in -2..=2 {
-            for dc in -2..=2 {
-                let (rr, cc) = (r + dr, c + dc);
-                if rr < 0 || cc < 0 || rr >= rows as isize || cc >= cols as isize {
-                    continue;
-                }
-                let kk = rr as usize * cols + cc as usize;
-                if measured[kk] {
-                    lo = lo.min(nodes[kk]);
-                    hi = hi.max(nodes[kk]);
-                }
-            }
+        for kk in map.window(k, 2).filter(|&kk| measured[kk]) {
+            lo = lo.min(nodes[kk]);
+            hi = hi.max(nodes[kk]);
         }
         ((hi - lo) as f64) < cfg.smooth_range_m
     };
@@ -537,30 +527,14 @@ pub fn refine_height_map(
     let before = cells.clone();
     let mut nb = Vec::with_capacity(8);
     for k in (0..rows * cols).filter(|&k| from_sweep[k]) {
-        let (r, c) = ((k / cols) as isize, (k % cols) as isize);
         nb.clear();
-        for dr in -1..=1isize {
-            for dc in -1..=1isize {
-                let (rr, cc) = (r + dr, c + dc);
-                if (dr, dc) == (0, 0) || rr < 0 || cc < 0 || rr >= rows as isize || cc >= cols as isize {
-                    continue;
-                }
-                let v = before[rr as usize * cols + cc as usize];
-                if !v.is_nan() {
-                    nb.push(v);
-                }
-            }
-        }
-        let keep = nb.len() >= 2 && {
-            nb.sort_by(f64::total_cmp);
-            let m = nb.len() / 2;
-            let med = if nb.len() % 2 == 1 {
-                nb[m]
-            } else {
-                0.5 * (nb[m - 1] + nb[m])
-            };
-            (before[k] - med).abs() <= cfg.max_median_dev_m
-        };
+        nb.extend(
+            map.window(k, 1)
+                .filter(|&kk| kk != k)
+                .map(|kk| before[kk])
+                .filter(|v| !v.is_nan()),
+        );
+        let keep = nb.len() >= 2 && (before[k] - median(&mut nb)).abs() <= cfg.max_median_dev_m;
         if !keep {
             stats.dropped += 1;
             cells[k] = if measured[k] { nodes[k] as f64 } else { f64::NAN };
@@ -576,14 +550,7 @@ pub fn refine_height_map(
     let distrust: Vec<bool> = (0..rows * cols)
         .map(|k| cells[k].is_nan() && result[k].is_some_and(f64::is_nan))
         .collect();
-    let lattice = crate::relief::Lattice {
-        north0,
-        east0,
-        cell,
-        cols,
-        rows,
-    };
-    let (refined, _, _) = HeightMap::from_cells(lattice, &cells, relief.max_gap_m, &distrust)?;
+    let (refined, _, _) = HeightMap::from_cells(map.lattice(), &cells, relief.max_gap_m, &distrust)?;
     Ok((refined, stats))
 }
 
