@@ -172,8 +172,9 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     let relief = match registration.stats.bundle.as_ref() {
         Some(b) if !registration.tie_points.is_empty() => {
             eprintln!(
-                "bundle adjustment: {} tie points in {} images, RMS {:.2} px",
-                b.points, b.cameras_tied, b.rms_px
+                "bundle adjustment: {} tie points in {} images, RMS {:.2} px; scale from {} soundings ({} dropped: \
+                 their first return is not on the bottom the tie points describe)",
+                b.points, b.cameras_tied, b.rms_px, b.soundings, b.soundings_rejected
             );
             match mosaic::relief::HeightMap::from_tie_points(&registration.tie_points, &config.relief) {
                 Ok((map, st)) => {

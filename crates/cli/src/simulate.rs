@@ -136,7 +136,10 @@ mod tests {
     #[test]
     fn lanes_wider_than_the_footprint_are_warned_of() {
         let mut cfg = sim::ScenarioConfig::preset("mequinenza").unwrap();
+        // The preset's own 0.375 m lanes share 28 % of the footprint.
+        assert!(lane_overlap_warning(&cfg).is_none());
         // 0.5 m lanes, the camera 0.45 m over the bottom seeing 0.52 m across.
+        cfg.survey.lane_spacing_m = 0.5;
         let w = lane_overlap_warning(&cfg).expect("a warning");
         assert!(w.contains("0.50 m apart") && w.contains("0.52 m across"), "{w}");
         // The operator's script's 0.26 m lanes overlap by half.

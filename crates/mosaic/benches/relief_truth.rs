@@ -130,7 +130,8 @@ fn run() -> Result<(), String> {
 }
 
 /// The map against the true bottom where it supports the mosaic, on a 2 mm lattice (between the nodes
-/// too, where the blend samples it), by the true slope; the depth offset on level ground removed.
+/// too, where the blend samples it), by the true slope; the depth offset on level ground (its median,
+/// map − truth: a bias of the scale shows here) removed and reported.
 fn compare(map: &HeightMap, seabed: &sim::world::Seabed, offset: [f64; 2]) -> [String; 3] {
     let (n0, e0) = map.origin();
     let (cols, rows) = map.size();
@@ -169,7 +170,11 @@ fn compare(map: &HeightMap, seabed: &sim::world::Seabed, offset: [f64; 2]) -> [S
     for v in level.iter_mut().chain(between.iter_mut()).chain(flank.iter_mut()) {
         *v -= dz;
     }
-    [stats(&mut level), stats(&mut between), stats(&mut flank)]
+    [
+        format!("{} (offset {:+.1} mm removed)", stats(&mut level), dz * 1000.0),
+        stats(&mut between),
+        stats(&mut flank),
+    ]
 }
 
 fn main() {

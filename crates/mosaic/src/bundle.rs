@@ -33,7 +33,9 @@
 //!    (Schur complement) and the reduced camera system, sparse by the
 //!    covisibility graph, is solved by faer's sparse Cholesky: the cost of a step grows with the number of
 //!    images and observations, not its square. Observations off by more than
-//!    [`BundleConfig::outlier_px`] are dropped and the adjustment run again.
+//!    [`BundleConfig::outlier_px`], and soundings off their modelled first return by more than
+//!    [`BundleConfig::range_outlier_sigma`] (a beam that caught a featureless boulder top), are dropped
+//!    and the adjustment run again.
 //! 5. **Two passes**: the first matches with the starting cameras (the navigation's: the planar
 //!    alignment's carry the relief's parallax, and started there the epipolar check verified 317 of the
 //!    demo dive's 908 pairs, against 545), the second again with the adjusted ones, *guided*: a feature's
@@ -65,7 +67,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 type M23 = SMatrix<f64, 2, 3>;
 type M26 = SMatrix<f64, 2, 6>;
@@ -147,6 +149,14 @@ pub struct BundleConfig {
     pub echosounder_offset_m: [f64; 3],
     /// Observations off by more than this after an adjustment are dropped, pixels.
     pub outlier_px: f64,
+    /// A sounding off its modelled first return by more than this many of its σ after an adjustment is
+    /// dropped for the rest of the pass. Such a sounding is one the tie points cannot explain: the beam
+    /// caught a boulder's top that the lights clip white, where no feature sits, and it reads centimetres
+    /// shorter than any first return on the bottom the tie points describe. Held under the Huber loss, each
+    /// pulled the whole bottom towards the cameras by a constant amount, and every length of the
+    /// mosaic shrank with it (the 150 s `mequinenza` survey: the bottom 2.3 mm high, the lanes 0.5 %
+    /// short).
+    pub range_outlier_sigma: f64,
     /// Adjustments (each followed by the outlier rejection), at most.
     pub rounds: usize,
     /// Levenberg–Marquardt iterations per adjustment, at most.
@@ -187,6 +197,7 @@ impl Default for BundleConfig {
             echosounder_beam_deg: 10.0,
             echosounder_offset_m: [0.0; 3],
             outlier_px: 3.0,
+            range_outlier_sigma: 3.0,
             rounds: 3,
             max_iterations: 100,
             tolerance: 1e-7,
@@ -273,6 +284,12 @@ pub struct BundleStats {
     pub iterations: usize,
     /// Observations dropped as outliers.
     pub outliers: usize,
+    /// Soundings held as the last pass ended.
+    #[serde(default)]
+    pub soundings: usize,
+    /// Soundings the last pass dropped ([`BundleConfig::range_outlier_sigma`]).
+    #[serde(default)]
+    pub soundings_rejected: usize,
 }
 
 /// The adjusted poses and points.
@@ -656,6 +673,8 @@ struct Problem<'a> {
     echo: Vector3<f64>,
     obs: Vec<Obs>,
     ranges: Vec<RangeObs>,
+    /// Cameras whose sounding this pass dropped ([`BundleConfig::range_outlier_sigma`]).
+    range_outliers: HashSet<u32>,
     /// (i, j = i + 1, σ) of each odometry term.
     odometry: Vec<(usize, usize, f64)>,
     cfg: &'a BundleConfig,
@@ -778,10 +797,23 @@ impl Problem<'_> {
             .map(|(o, _)| *o)
             .collect();
         stats.outliers += before - keep.len();
+        // Soundings, against the points as the adjustment left them (before compaction renumbers them).
+        let cams: Vec<_> = q.iter().map(|q| camera_of(q, &self.offset)).collect();
+        let mut dropped_ranges = 0;
+        for ro in &self.ranges {
+            let (c, r) = &cams[ro.cam as usize];
+            let s = (r.transpose() * (x[ro.point as usize] - c) - self.echo).norm();
+            if (s - ro.range).abs() > self.cfg.range_outlier_sigma * ro.sigma
+                && self.range_outliers.insert(ro.cam)
+            {
+                dropped_ranges += 1;
+            }
+        }
+        self.ranges.retain(|ro| !self.range_outliers.contains(&ro.cam));
         let (xs, os) = compact(x, keep);
         *x = xs;
         self.obs = os;
-        before - self.obs.len()
+        before - self.obs.len() + dropped_ranges
     }
 
     /// Levenberg–Marquardt; returns the iterations taken.
@@ -1515,6 +1547,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         echo,
         obs: Vec::new(),
         ranges: Vec::new(),
+        range_outliers: HashSet::new(),
         odometry,
         cfg,
     };
@@ -1536,11 +1569,14 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         let (points, obs) = tracks(inp, &cams, &guides, threshold, homographies, cfg, &mut stats);
         x = points;
         prob.obs = obs;
+        prob.range_outliers.clear();
         if pass == 0 {
             stats.rms_px_initial = rms(&prob, &q, &x).0;
         }
         stats.iterations += prob.adjust(&mut q, &mut x, &mut stats)?;
     }
+    stats.soundings = prob.ranges.len();
+    stats.soundings_rejected = prob.range_outliers.len();
     // The last round's outliers, and the points that drifted out of sight, leave the result.
     prob.drop_outliers(&q, &mut x, &mut stats);
     let (rms_px, errs) = rms(&prob, &q, &x);
@@ -1641,7 +1677,7 @@ fn range_terms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Ve
     // Per camera: its points (transducer-centred camera frame) around the beam.
     let mut near: HashMap<u32, Vec<(u32, Vector3<f64>)>> = HashMap::new();
     for o in &prob.obs {
-        if !prob.inp.cameras[o.cam as usize].altitude_m.is_finite() {
+        if !prob.inp.cameras[o.cam as usize].altitude_m.is_finite() || prob.range_outliers.contains(&o.cam) {
             continue;
         }
         let (c, r) = &cams[o.cam as usize];
@@ -1672,6 +1708,21 @@ fn range_terms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Ve
         .collect();
     v.sort_unstable_by_key(|r| r.cam);
     v
+}
+
+/// The range to the first return the adjustment models for an echosounder of full width `beam_deg`
+/// over bottom points given in the transducer's frame (the beam along +z), m: the points within the fit's
+/// cone ([`FIT_BEAM`] × the half-angle), a quadric through them and the beam's rays against it, as each
+/// sounding's term is built. For benches that hold the model against a simulator's true bottom.
+pub fn modelled_first_return(points: &[Vector3<f64>], beam_deg: f64) -> Option<f64> {
+    let half = 0.5 * beam_deg.to_radians();
+    let cos_fit = (FIT_BEAM * half).min(1.4).cos();
+    let pts: Vec<(u32, Vector3<f64>)> = (0u32..)
+        .zip(points.iter().copied())
+        .filter(|(_, u)| u.z > 0.0 && u.z >= cos_fit * u.norm())
+        .collect();
+    let (p, dist) = first_return(&pts, half)?;
+    Some(points[p as usize].norm() - dist)
 }
 
 /// The first return among points around a beam (transducer-centred, the beam along +z): the point to
@@ -1923,23 +1974,39 @@ mod tests {
         assert_eq!(g.range(0, 110.0, 10.0), None);
     }
 
-    /// Cameras over a bumpy bottom (a 0.25 m bump seen from 0.45 m) seeing a lattice of points with unique
-    /// descriptors, started 2 cm off along the track and level (they are tilted by up to 0.6°): the
-    /// adjustment must recover the baselines and put the points on the bottom.
-    #[test]
-    fn the_adjustment_recovers_cameras_over_relief() {
+    /// The relief scenes' bottom: a 0.25 m bump on a level floor 10 m down.
+    fn bump_bottom(n: f64, e: f64) -> f64 {
+        10.0 - 0.25 * (-((n - 0.3).powi(2) + e * e) / 0.02).exp()
+    }
+
+    /// The relief scenes' vehicle attitudes (roll, pitch, yaw): tilted by up to 0.6°.
+    fn bump_attitude(i: usize) -> [f64; 3] {
+        [0.01 * (i as f64).sin(), 0.008 * (i as f64).cos(), 0.02]
+    }
+
+    /// Sixteen cameras in two lanes 0.3 m apart (the second flown back) over [`bump_bottom`], 0.7 m up,
+    /// seeing a 0.02 m lattice of bottom points, each with its own descriptor; and each camera's true
+    /// first return: the nearest bottom inside the echosounder's 10° cone at the vehicle's origin, found on
+    /// a 2 mm grid of the continuous bottom (finer than the tie points).
+    struct BumpScene {
+        camera: types::CameraModel,
+        k: Matrix3<f64>,
+        world: Vec<Vector3<f64>>,
+        truth: Vec<[f64; 3]>,
+        sets: Vec<FeatureSet>,
+        first_returns: Vec<f64>,
+    }
+
+    fn bump_scene() -> BumpScene {
         let camera = types::CameraModel::ictineu_downward();
         let k = crate::register::camera_matrix(&camera);
-        let bottom = |n: f64, e: f64| 10.0 - 0.25 * (-((n - 0.3).powi(2) + e * e) / 0.02).exp();
-        // A 0.02 m lattice of bottom points, each with its own descriptor.
         let mut world = Vec::new();
         for a in -40..=60 {
             for b in -45..=45 {
                 let (n, e) = (a as f64 * 0.02 + 0.003 * (b % 3) as f64, b as f64 * 0.02);
-                world.push(Vector3::new(n, e, bottom(n, e)));
+                world.push(Vector3::new(n, e, bump_bottom(n, e)));
             }
         }
-        // Two lanes 0.3 m apart, the second flown back.
         let truth: Vec<[f64; 3]> = (0..16)
             .map(|i| {
                 let (lane, k) = (i / 8, i % 8);
@@ -1947,62 +2014,111 @@ mod tests {
                 [n, lane as f64 * 0.3 - 0.15, 9.3]
             })
             .collect();
-        let att = |i: usize| [0.01 * (i as f64).sin(), 0.008 * (i as f64).cos(), 0.02];
         let mut sets = Vec::new();
         for (i, t) in truth.iter().enumerate() {
-            let a = att(i);
+            let a = bump_attitude(i);
             let cam = CameraPose::from_vehicle(&camera, t[0], t[1], t[2], a[0], a[1], a[2]);
             sets.push(view(&camera, &k, (Vector3::from(cam.centre), cam.r_wc), &world));
         }
-        // The echosounder at the vehicle's origin: its first return is the nearest bottom inside its 10°
-        // cone, found on a 2 mm grid of the continuous bottom (finer than the 2 cm tie points).
         let cos_half = 5f64.to_radians().cos();
-        let first_return = |i: usize| {
-            let (t, a) = (Vector3::from(truth[i]), att(i));
-            let axis = vehicle_rotation(a[0], a[1], a[2]) * Vector3::z();
-            let mut best = f64::INFINITY;
-            for gn in -50..=50 {
-                for ge in -50..=50 {
-                    let (n, e) = (t.x + gn as f64 * 0.002, t.y + ge as f64 * 0.002);
-                    let d = Vector3::new(n, e, bottom(n, e)) - t;
-                    if d.dot(&axis) >= cos_half * d.norm() {
-                        best = best.min(d.norm());
+        let first_returns = (0..truth.len())
+            .map(|i| {
+                let (t, a) = (Vector3::from(truth[i]), bump_attitude(i));
+                let axis = vehicle_rotation(a[0], a[1], a[2]) * Vector3::z();
+                let mut best = f64::INFINITY;
+                for gn in -50..=50 {
+                    for ge in -50..=50 {
+                        let (n, e) = (t.x + gn as f64 * 0.002, t.y + ge as f64 * 0.002);
+                        let d = Vector3::new(n, e, bump_bottom(n, e)) - t;
+                        if d.dot(&axis) >= cos_half * d.norm() {
+                            best = best.min(d.norm());
+                        }
                     }
                 }
-            }
-            best
-        };
-        let cams: Vec<BundleCamera> = truth
-            .iter()
-            .enumerate()
-            .map(|(i, t)| BundleCamera {
-                // Starts off by up to 2 cm along the track and level.
-                position: [t[0] + 0.02 * ((i % 3) as f64 - 1.0), t[1] + 0.005, t[2]],
-                attitude: [0.0, 0.0, 0.02],
-                prior_position: [t[0] + 0.02 * ((i % 3) as f64 - 1.0), t[1] + 0.005, t[2]],
-                sigma_position: [0.05, 0.05, 0.005],
-                prior_attitude: [0.0, 0.0, 0.02],
-                sigma_attitude: [0.03, 0.03, 0.01],
-                // The sounding less the camera's mounting depth below the transducer.
-                altitude_m: first_return(i) - camera.offset_m[2],
-                // Each sounding's own σ, which the adjustment must use: the configured fallback below is
-                // too loose to hold the scale.
-                sigma_altitude_m: 0.0015,
-                dead_reckoning: [f64::NAN; 2],
+                best
             })
             .collect();
-        let input = BundleInput {
-            features: sets.iter().collect(),
+        BumpScene {
+            camera,
             k,
-            camera: &camera,
-            cameras: cams,
-            pairs: (0..16)
-                .flat_map(|i| (i + 1..16).map(move |j| (i, j)))
-                .filter(|&(i, j)| (truth[i][0] - truth[j][0]).hypot(truth[i][1] - truth[j][1]) < 0.35)
-                .collect(),
-            homographies: Vec::new(),
-            seed: 1,
-        };
+            world,
+            truth,
+            sets,
+            first_returns,
+        }
+    }
+
+    impl BumpScene {
+        /// The adjustment's input: cameras started off by up to 2 cm along the track and level, and
+        /// `sounding(i)` = (range, σ) of camera i's echosounder.
+        fn input(&self, sounding: impl Fn(usize) -> (f64, f64)) -> BundleInput<'_> {
+            let truth = &self.truth;
+            let cameras = truth
+                .iter()
+                .enumerate()
+                .map(|(i, t)| {
+                    let start = [t[0] + 0.02 * ((i % 3) as f64 - 1.0), t[1] + 0.005, t[2]];
+                    let (range, sigma) = sounding(i);
+                    BundleCamera {
+                        position: start,
+                        attitude: [0.0, 0.0, 0.02],
+                        prior_position: start,
+                        sigma_position: [0.05, 0.05, 0.005],
+                        prior_attitude: [0.0, 0.0, 0.02],
+                        sigma_attitude: [0.03, 0.03, 0.01],
+                        // The sounding less the camera's mounting depth below the transducer.
+                        altitude_m: range - self.camera.offset_m[2],
+                        sigma_altitude_m: sigma,
+                        dead_reckoning: [f64::NAN; 2],
+                    }
+                })
+                .collect();
+            BundleInput {
+                features: self.sets.iter().collect(),
+                k: self.k,
+                camera: &self.camera,
+                cameras,
+                pairs: (0..16)
+                    .flat_map(|i| (i + 1..16).map(move |j| (i, j)))
+                    .filter(|&(i, j)| (truth[i][0] - truth[j][0]).hypot(truth[i][1] - truth[j][1]) < 0.35)
+                    .collect(),
+                homographies: Vec::new(),
+                seed: 1,
+            }
+        }
+
+        /// The reconstruction's points against the true bottom once the gauge is removed (the priors
+        /// started 5 mm east and up to 2 cm along the track of the truth, so the whole reconstruction
+        /// may sit off by a translation, the cameras' mean offset): signed height errors, m (negative:
+        /// the point lies above the bottom, nearer the cameras).
+        fn point_errors(&self, res: &BundleResult) -> Vec<f64> {
+            let shift = self
+                .truth
+                .iter()
+                .zip(&res.positions)
+                .map(|(t, p)| Vector3::from(*p) - Vector3::from(*t))
+                .sum::<Vector3<f64>>()
+                / self.truth.len() as f64;
+            res.points
+                .iter()
+                .map(|p| {
+                    let q = Vector3::from(p.position) - shift;
+                    q.z - bump_bottom(q.x, q.y)
+                })
+                .collect()
+        }
+    }
+
+    /// Cameras over a bumpy bottom (a 0.25 m bump seen from 0.45 m) seeing a lattice of points with unique
+    /// descriptors, started 2 cm off along the track and level (they are tilted by up to 0.6°): the
+    /// adjustment must recover the baselines and put the points on the bottom.
+    #[test]
+    fn the_adjustment_recovers_cameras_over_relief() {
+        let scene = bump_scene();
+        let (camera, world, truth) = (&scene.camera, &scene.world, &scene.truth);
+        // Exact soundings, each with its own σ, which the adjustment must use: the configured fallback
+        // below is too loose to hold the scale.
+        let input = scene.input(|i| (scene.first_returns[i], 0.0015));
         let cfg = BundleConfig {
             odometry_sigma_min_m: 0.05,
             // Exact soundings in this test; the tie points sample the bump 2 cm apart, so the first return
@@ -2016,19 +2132,19 @@ mod tests {
         // The first return modelled from the true tie points (a quadric over them) is within 2.5 mm of the
         // true one on every camera; the nearest tie point inside the beam is up to 23 mm long.
         for (i, t) in truth.iter().enumerate() {
-            let a = att(i);
-            let cam = CameraPose::from_vehicle(&camera, t[0], t[1], t[2], a[0], a[1], a[2]);
+            let a = bump_attitude(i);
+            let cam = CameraPose::from_vehicle(camera, t[0], t[1], t[2], a[0], a[1], a[2]);
             let (c, r) = (Vector3::from(cam.centre), cam.r_wc);
             let echo = camera_to_vehicle().transpose() * (-Vector3::from(camera.offset_m));
             let half = 0.5 * cfg.echosounder_beam_deg.to_radians();
             let pts: Vec<(u32, Vector3<f64>)> = (0u32..)
-                .zip(&world)
+                .zip(world)
                 .map(|(k, w)| (k, r.transpose() * (w - c) - echo))
                 .filter(|(_, u)| u.z >= (FIT_BEAM * half).cos() * u.norm())
                 .collect();
             let (p, beyond) = super::first_return(&pts, half).unwrap();
             let modelled = pts.iter().find(|q| q.0 == p).unwrap().1.norm() - beyond;
-            let err = modelled - first_return(i);
+            let err = modelled - scene.first_returns[i];
             assert!(err.abs() < 2.5e-3, "camera {i}: first return off by {err} m");
         }
         let res = bundle_adjust(&input, &cfg).unwrap();
@@ -2038,26 +2154,11 @@ mod tests {
         // The reconstruction's relative geometry: consecutive baselines to a millimetre.
         for i in 1..16 {
             let d = |v: &[[f64; 3]], i: usize| Vector3::from(v[i]) - Vector3::from(v[i - 1]);
-            let err = (d(&res.positions, i) - d(&truth, i)).norm();
+            let err = (d(&res.positions, i) - d(truth, i)).norm();
             assert!(err < 1e-3, "baseline {i}: {err} m; {:?}", res.stats);
         }
-        // Points on the bump lie on the true bottom, once the gauge is removed: the priors started 5 mm
-        // east and up to 2 cm along the track of the truth, so the whole reconstruction may sit off by a
-        // translation (the cameras' mean offset).
-        let shift = truth
-            .iter()
-            .zip(&res.positions)
-            .map(|(t, p)| Vector3::from(*p) - Vector3::from(*t))
-            .sum::<Vector3<f64>>()
-            / truth.len() as f64;
-        let mut errs: Vec<f64> = res
-            .points
-            .iter()
-            .map(|p| {
-                let q = Vector3::from(p.position) - shift;
-                (q.z - bottom(q.x, q.y)).abs()
-            })
-            .collect();
+        // Points on the bump lie on the true bottom.
+        let mut errs: Vec<f64> = scene.point_errors(&res).iter().map(|e| e.abs()).collect();
         errs.sort_by(f64::total_cmp);
         let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
         let p99 = errs[errs.len() * 99 / 100];
@@ -2066,5 +2167,42 @@ mod tests {
             "rms {rms}, p99 {p99}, max {}",
             errs[errs.len() - 1]
         );
+    }
+
+    /// The same scene with centimetre soundings, three of which caught something the tie points do not
+    /// describe (a boulder top the lights clip white) and read 6 cm short. Held under the Huber loss they
+    /// pull the whole bottom towards the cameras, and the scale with it; dropped, they leave the bottom
+    /// where the other soundings put it.
+    #[test]
+    fn soundings_the_tie_points_cannot_explain_are_dropped() {
+        let scene = bump_scene();
+        let short = [2usize, 7, 11];
+        let input = scene.input(|i| {
+            let r = scene.first_returns[i];
+            (if short.contains(&i) { r - 0.06 } else { r }, 0.01)
+        });
+        let cfg = BundleConfig {
+            odometry_sigma_min_m: 0.05,
+            sigma_first_return_m: 0.0015,
+            sigma_tilt_rad: 2f64.to_radians(),
+            ..BundleConfig::default()
+        };
+        let bias = |cfg: &BundleConfig| {
+            let res = bundle_adjust(&input, cfg).unwrap();
+            let e = scene.point_errors(&res);
+            (e.iter().sum::<f64>() / e.len() as f64, res.stats)
+        };
+        let (kept, stats) = bias(&BundleConfig {
+            range_outlier_sigma: f64::INFINITY,
+            ..cfg.clone()
+        });
+        assert_eq!(stats.soundings_rejected, 0);
+        assert!(
+            kept < -3e-3,
+            "held, the short soundings lift the bottom {kept} m; {stats:?}"
+        );
+        let (dropped, stats) = bias(&cfg);
+        assert_eq!((stats.soundings, stats.soundings_rejected), (13, 3), "{stats:?}");
+        assert!(dropped.abs() < 1e-3, "bottom {dropped} m off; {stats:?}");
     }
 }

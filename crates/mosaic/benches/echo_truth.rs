@@ -1,0 +1,174 @@
+//! The echosounder model of the bundle adjustment against the simulator's true bottom: what bias of the
+//! scale the modelled first return carries.
+//!
+//! The adjustment's scale comes from each image's sounding: the echosounder reports the nearest bottom
+//! in its beam (the first return), and the adjustment models it on a quadric fitted to the tie points
+//! around the beam ([`bundle::modelled_first_return`]). Here, at every image of a simulated dive, from
+//! the true vehicle pose:
+//! - the true first return, on 331 rays through the beam (denser than the simulator's own 19);
+//! - the simulator's sounding without its noise (`Echosounder::true_range`);
+//! - the model on the true bottom, sampled where the mosaic's tie points lie (their horizontal place,
+//!   less the mosaic's absolute offset, at the true height): the model's own bias, free of the tie
+//!   points' noise;
+//! - the model on the tie points as the adjustment left them, moved by the offset, in the true pose's
+//!   frame.
+//!
+//! A first return modelled longer than the truth makes the adjustment pull the bottom towards the
+//! camera, and every length of the mosaic shrinks by the same fraction of the camera's height.
+//!
+//! `cargo bench -p inspecsub-mosaic --bench echo_truth -- DIVE [--offset NORTH EAST]` after
+//! `inspecsub mosaic DIVE` (the offset: `geometry_truth`'s absolute offset, mosaic − truth).
+
+use inspecsub_mosaic as mosaic;
+use mosaic::bundle;
+use nalgebra::{Rotation3, Vector3};
+use std::path::PathBuf;
+
+#[path = "common/ties.rs"]
+mod ties;
+
+// Only its `read_report`.
+#[allow(dead_code)]
+#[path = "common/dive_files.rs"]
+mod dive_files;
+
+fn summary(name: &str, v: &mut [f64]) {
+    if v.is_empty() {
+        println!("{name}: none");
+        return;
+    }
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    v.sort_by(f64::total_cmp);
+    let q = |f: f64| v[((v.len() - 1) as f64 * f) as usize] * 1000.0;
+    println!(
+        "{name}: {} soundings, mean {:+.2} mm, median {:+.2}, RMS {:.2}, p5 {:+.2}, p95 {:+.2} mm",
+        v.len(),
+        mean * 1000.0,
+        q(0.5),
+        rms * 1000.0,
+        q(0.05),
+        q(0.95)
+    );
+}
+
+fn run() -> Result<(), String> {
+    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
+    let usage = "usage: echo_truth DIVE [--offset NORTH EAST]";
+    let dive = PathBuf::from(args.next().ok_or(usage)?);
+    let mut offset = [0.0f64; 2];
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--offset" => {
+                for o in offset.iter_mut() {
+                    *o = args
+                        .next()
+                        .ok_or("--offset needs north and east metres")?
+                        .parse()
+                        .map_err(|e| format!("--offset: {e}"))?;
+                }
+            }
+            other => return Err(format!("unknown argument {other}; {usage}")),
+        }
+    }
+    let scen = dive.join("scenario.toml");
+    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
+    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let report = dive_files::read_report(&dive)?;
+    let placements = &report
+        .registration
+        .as_ref()
+        .ok_or("mosaic.json has no registration")?
+        .placements;
+    let traj_path = dive.join("truth/trajectory.csv");
+    let traj = ties::csv_columns::read_columns(&traj_path, ["time", "x", "y", "z", "roll", "pitch", "yaw"])?;
+    let tie_points = ties::read_ties(&dive.join("mosaic-ties.csv"))?;
+    let echo_cfg = cfg.sensors.echosounder.clone();
+    let beam = echo_cfg.beam_width_deg;
+    let echo = sim::sensors::Echosounder::new(echo_cfg.clone(), 0);
+    let half = 0.5 * beam.to_radians();
+    // Tie points by 5 cm bins for the search around each beam.
+    let bin = 0.05;
+    let mut grid: std::collections::HashMap<(i64, i64), Vec<[f64; 3]>> = Default::default();
+    for t in &tie_points {
+        let p = [
+            t.position[0] - offset[0],
+            t.position[1] - offset[1],
+            t.position[2],
+        ];
+        grid.entry(((p[0] / bin).floor() as i64, (p[1] / bin).floor() as i64))
+            .or_default()
+            .push(p);
+    }
+    let (mut sim_err, mut model_true, mut model_ties) = (Vec::new(), Vec::new(), Vec::new());
+    for pl in placements {
+        let k = traj.partition_point(|r| r[0] < pl.time).clamp(1, traj.len() - 1);
+        let (a, b) = (&traj[k - 1], &traj[k]);
+        let f = ((pl.time - a[0]) / (b[0] - a[0]).max(1e-9)).clamp(0.0, 1.0);
+        let lerp = |i: usize| a[i] + f * (b[i] - a[i]);
+        let dyaw =
+            (b[6] - a[6] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let eta = [lerp(1), lerp(2), lerp(3), lerp(4), lerp(5), a[6] + f * dyaw];
+        let truth = sim::VehicleTruth {
+            time: pl.time,
+            eta,
+            nu: [0.0; 6],
+        };
+        let rot: Rotation3<f64> = truth.rotation();
+        let origin = truth.position();
+        let mut dense = f64::INFINITY;
+        for ring in 0..=10 {
+            let n = if ring == 0 { 1 } else { 6 * ring };
+            let al = half * ring as f64 / 10.0;
+            for j in 0..n {
+                let az = std::f64::consts::TAU * j as f64 / n as f64;
+                let d = Vector3::new(al.sin() * az.cos(), al.sin() * az.sin(), al.cos());
+                if let Some(r) = sim::relief::ray_cast(&seabed, origin, rot * d, echo_cfg.max_range_m) {
+                    dense = dense.min(r);
+                }
+            }
+        }
+        if !dense.is_finite() {
+            continue;
+        }
+        if let Some(r) = echo.true_range(&truth, &seabed) {
+            sim_err.push(r - dense);
+        }
+        // Points around the beam's footprint.
+        let reach = dense * (1.5 * half).tan() + bin;
+        let (cn, ce) = ((origin.x / bin).floor() as i64, (origin.y / bin).floor() as i64);
+        let nb = (reach / bin).ceil() as i64 + 1;
+        let (mut on_truth, mut as_tied) = (Vec::new(), Vec::new());
+        for i in -nb..=nb {
+            for j in -nb..=nb {
+                for p in grid.get(&(cn + i, ce + j)).into_iter().flatten() {
+                    let h = seabed.height_at(p[0], p[1]);
+                    on_truth.push(rot.inverse() * (Vector3::new(p[0], p[1], h) - origin));
+                    as_tied.push(rot.inverse() * (Vector3::new(p[0], p[1], p[2]) - origin));
+                }
+            }
+        }
+        if let Some(r) = bundle::modelled_first_return(&on_truth, beam) {
+            model_true.push(r - dense);
+        }
+        if let Some(r) = bundle::modelled_first_return(&as_tied, beam) {
+            model_ties.push(r - dense);
+        }
+    }
+    println!(
+        "{}: {} placements, beam {beam}°, errors against the true first return (331 rays):",
+        dive.display(),
+        placements.len()
+    );
+    summary("simulator's sounding (19 rays, no noise)", &mut sim_err);
+    summary("model on the true bottom at the tie points", &mut model_true);
+    summary("model on the tie points as adjusted", &mut model_ties);
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("echo_truth: {e}");
+        std::process::exit(1);
+    }
+}
