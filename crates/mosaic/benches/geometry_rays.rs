@@ -14,7 +14,7 @@
 //! those that see the point over the map), that image's pixel, and where the TRUE camera of that image
 //! (`DIVE/truth/trajectory.csv`) sees through that pixel on the TRUE bottom (`DIVE/scenario.toml`): the
 //! mosaic draws that true point at the pixel's place. Prints the displacement's RMS after the best
-//! similarity in mosaic pixels, and the worst places.
+//! similarity in mosaic pixels, and the worst places (one per 96 px patch).
 
 use inspecsub_mosaic as mosaic;
 use mosaic::output::MosaicReport;
@@ -261,7 +261,13 @@ fn run() -> Result<(), String> {
         over(10.0),
         over(30.0)
     );
-    for r in res.iter().rev().take(15) {
+    // The worst places, one per 96 px patch (a bad spot covers many samples).
+    let mut seen = std::collections::HashSet::new();
+    let worst = res
+        .iter()
+        .rev()
+        .filter(|r| seen.insert((r.1[0] as usize / patch, r.1[1] as usize / patch)));
+    for r in worst.take(15) {
         let (n, e) = grid.world(r.1[0], r.1[1]);
         let (tn, te) = (n - (mb[0] - ma[0]), e - (mb[1] - ma[1]));
         println!(
