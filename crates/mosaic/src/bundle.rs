@@ -161,8 +161,15 @@ pub struct BundleConfig {
     pub rounds: usize,
     /// Levenberg–Marquardt iterations per adjustment, at most.
     pub max_iterations: usize,
-    /// Stop when the relative cost decrease falls below this.
+    /// Stop when the relative cost decrease falls below this (the last adjustment of the last pass).
     pub tolerance: f64,
+    /// … and the adjustments before it, each followed by dropping outliers (and, after the first pass,
+    /// matching again), which need the cameras to a fraction of a pixel, not to the last digit. The robust
+    /// loss's reweighting converges linearly: on the 301-image survey three of the six adjustments ran
+    /// into `max_iterations`, the last 50 iterations of each gaining 10⁻⁵ to 5·10⁻⁶ of the cost apiece,
+    /// half of the adjustment's time; at 10⁻⁵ they stop, and the geometry measured against the truth
+    /// is unchanged on five dives (within ±0.2 px, both ways).
+    pub coarse_tolerance: f64,
 }
 
 impl Default for BundleConfig {
@@ -201,6 +208,7 @@ impl Default for BundleConfig {
             rounds: 3,
             max_iterations: 100,
             tolerance: 1e-7,
+            coarse_tolerance: 1e-5,
         }
     }
 }
@@ -758,21 +766,32 @@ impl Problem<'_> {
     }
 
     /// Rounds of Levenberg–Marquardt, each followed by dropping the outliers; returns the iterations.
+    /// The last pass ends with an adjustment to [`BundleConfig::tolerance`], the others stop at
+    /// [`BundleConfig::coarse_tolerance`].
     fn adjust(
         &mut self,
         q: &mut [Vector6<f64>],
         x: &mut Vec<Vector3<f64>>,
         stats: &mut BundleStats,
+        last_pass: bool,
     ) -> Result<usize, String> {
         let cfg = self.cfg;
+        let rounds = cfg.rounds.max(1);
         let mut iterations = 0;
-        for round in 0..cfg.rounds.max(1) {
+        for round in 0..rounds {
             self.ranges = range_terms(self, q, x);
-            iterations += self.solve(q, x)?;
-            if round + 1 == cfg.rounds.max(1) {
+            let last_round = round + 1 == rounds;
+            let fine = last_pass && last_round;
+            let tol = if fine { cfg.tolerance } else { cfg.coarse_tolerance };
+            iterations += self.solve(q, x, tol)?;
+            if last_round {
                 break;
             }
             if self.drop_outliers(q, x, stats) == 0 {
+                // Nothing left to drop: this round was the last, so finish it to the fine tolerance.
+                if last_pass {
+                    iterations += self.solve(q, x, cfg.tolerance)?;
+                }
                 break;
             }
         }
@@ -817,7 +836,7 @@ impl Problem<'_> {
     }
 
     /// Levenberg–Marquardt; returns the iterations taken.
-    fn solve(&self, q: &mut [Vector6<f64>], x: &mut [Vector3<f64>]) -> Result<usize, String> {
+    fn solve(&self, q: &mut [Vector6<f64>], x: &mut [Vector3<f64>], tolerance: f64) -> Result<usize, String> {
         let n = q.len();
         let cfg = self.cfg;
         let mut lambda = 1e-3;
@@ -840,7 +859,7 @@ impl Problem<'_> {
                             x.copy_from_slice(&xn);
                             cost = c1;
                             lambda = (lambda * 0.3).max(1e-9);
-                            accepted = rel > cfg.tolerance;
+                            accepted = rel > tolerance;
                             break;
                         }
                         lambda *= 10.0;
@@ -1573,7 +1592,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         if pass == 0 {
             stats.rms_px_initial = rms(&prob, &q, &x).0;
         }
-        stats.iterations += prob.adjust(&mut q, &mut x, &mut stats)?;
+        stats.iterations += prob.adjust(&mut q, &mut x, &mut stats, pass + 1 == cfg.passes.max(1))?;
     }
     stats.soundings = prob.ranges.len();
     stats.soundings_rejected = prob.range_outliers.len();
