@@ -16,8 +16,9 @@
 //! A first return modelled longer than the truth makes the adjustment pull the bottom towards the
 //! camera, and every length of the mosaic shrinks by the same fraction of the camera's height.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench echo_truth -- DIVE [--offset NORTH EAST]` after
-//! `inspecsub mosaic DIVE` (the offset: `geometry_truth`'s absolute offset, mosaic − truth).
+//! `cargo bench -p inspecsub-mosaic --bench echo_truth -- DIVE [--offset NORTH EAST] [--each]` after
+//! `inspecsub mosaic DIVE` (the offset: `geometry_truth`'s absolute offset, mosaic − truth; `--each`: a
+//! line per sounding).
 
 use inspecsub_mosaic as mosaic;
 use mosaic::bundle;
@@ -54,11 +55,13 @@ fn summary(name: &str, v: &mut [f64]) {
 
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let usage = "usage: echo_truth DIVE [--offset NORTH EAST]";
+    let usage = "usage: echo_truth DIVE [--offset NORTH EAST] [--each]";
     let dive = PathBuf::from(args.next().ok_or(usage)?);
     let mut offset = [0.0f64; 2];
+    let mut each = false;
     while let Some(a) = args.next() {
         match a.as_str() {
+            "--each" => each = true,
             "--offset" => {
                 for o in offset.iter_mut() {
                     *o = args
@@ -148,11 +151,21 @@ fn run() -> Result<(), String> {
                 }
             }
         }
-        if let Some(r) = bundle::modelled_first_return(&on_truth, beam) {
-            model_true.push(r - dense);
-        }
-        if let Some(r) = bundle::modelled_first_return(&as_tied, beam) {
-            model_ties.push(r - dense);
+        let on_truth = bundle::modelled_first_return(&on_truth, beam);
+        let as_tied = bundle::modelled_first_return(&as_tied, beam);
+        model_true.extend(on_truth.map(|r| r - dense));
+        model_ties.extend(as_tied.map(|r| r - dense));
+        if each {
+            let mm = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{:+.1}", (r - dense) * 1000.0));
+            println!(
+                "{} t {:.1} N {:+.2} E {:+.2}: first return {dense:.3} m; model on the true bottom {} mm, as adjusted {} mm",
+                pl.file.display(),
+                pl.time,
+                origin.x,
+                origin.y,
+                mm(on_truth),
+                mm(as_tied)
+            );
         }
     }
     println!(
