@@ -133,7 +133,12 @@ pub struct BundleConfig {
     pub sigma_yaw_min_rad: f64,
     /// Consecutive displacement: standard deviation per metre travelled (relative).
     pub odometry_sigma_rel: f64,
-    /// Consecutive displacement: smallest standard deviation, m.
+    /// Consecutive displacement: smallest standard deviation, m. The dead reckoning of the smoothed
+    /// navigation on the 150 s `mequinenza` survey is off the truth by 1.6 mm RMS over 0.5 s, 2.7 mm over
+    /// 1 s and 9 mm over 8 s; 3 mm keeps it honest for the survey's 0.5 s steps. Where no image links
+    /// two stretches of a lane (a boulder whose top the lights clip white) the odometry alone places
+    /// them: at 4 mm the neighbouring lane's chain outweighed it and put that dive's southern end 1 cm
+    /// off (2.01 px against the truth; 1.62 px at 3 mm).
     pub odometry_sigma_min_m: f64,
     /// Standard deviation of an echosounder range against its first return among the tie points, m, for
     /// a camera whose sounding comes without its own.
@@ -198,7 +203,7 @@ impl Default for BundleConfig {
             sigma_position_min_m: 0.01,
             sigma_yaw_min_rad: 0.2f64.to_radians(),
             odometry_sigma_rel: 0.02,
-            odometry_sigma_min_m: 0.004,
+            odometry_sigma_min_m: 0.003,
             sigma_altitude_m: 0.02,
             sigma_first_return_m: 0.003,
             echosounder_beam_deg: 10.0,
