@@ -25,6 +25,8 @@ use mosaic::bundle;
 use nalgebra::{Rotation3, Vector3};
 use std::path::PathBuf;
 
+#[path = "common/offset_arg.rs"]
+mod offset_arg;
 #[path = "common/ties.rs"]
 mod ties;
 
@@ -62,15 +64,7 @@ fn run() -> Result<(), String> {
     while let Some(a) = args.next() {
         match a.as_str() {
             "--each" => each = true,
-            "--offset" => {
-                for o in offset.iter_mut() {
-                    *o = args
-                        .next()
-                        .ok_or("--offset needs north and east metres")?
-                        .parse()
-                        .map_err(|e| format!("--offset: {e}"))?;
-                }
-            }
+            "--offset" => offset = offset_arg::parse(&mut args)?,
             other => return Err(format!("unknown argument {other}; {usage}")),
         }
     }

@@ -17,6 +17,8 @@ use inspecsub_mosaic as mosaic;
 use mosaic::relief::{HeightMap, HeightMapConfig};
 use std::path::PathBuf;
 
+#[path = "common/offset_arg.rs"]
+mod offset_arg;
 #[path = "common/ties.rs"]
 mod ties;
 
@@ -67,15 +69,7 @@ fn run() -> Result<(), String> {
                     .parse()
                     .map_err(|e| format!("--cell: {e}"))?
             }
-            "--offset" => {
-                for o in offset.iter_mut() {
-                    *o = args
-                        .next()
-                        .ok_or("--offset needs north and east metres")?
-                        .parse()
-                        .map_err(|e| format!("--offset: {e}"))?;
-                }
-            }
+            "--offset" => offset = offset_arg::parse(&mut args)?,
             "--sweep" => sweep = true,
             // `--sweep-toml 'up_m = 0.45'`: the sweep's parameters, TOML, the others at their defaults.
             "--sweep-toml" => {
