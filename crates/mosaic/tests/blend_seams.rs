@@ -163,6 +163,10 @@ fn two_views_with_different_gains_blend_without_a_seam_and_match_the_texture() {
     assert_eq!(out.stats.images_used, 2);
     let before = seam_step(&out.composite, &out.labels, g.width, g.height);
     let after = seam_step(&out.log, &out.labels, g.width, g.height);
+    eprintln!(
+        "seam step before blending {before:.4}, after {after:.4} ({:.1} % of it)",
+        100.0 * after / before
+    );
     assert!(
         before > 0.3,
         "the composite should show the exposure step, got {before}"
@@ -213,6 +217,10 @@ fn zero_seam_gradients_also_remove_the_step() {
     .unwrap();
     let before = seam_step(&out.composite, &out.labels, g.width, g.height);
     let after = seam_step(&out.log, &out.labels, g.width, g.height);
+    eprintln!(
+        "seam step before blending {before:.4}, after {after:.4} ({:.1} % of it)",
+        100.0 * after / before
+    );
     assert!(after < 0.2 * before, "seam step after {after} vs before {before}");
 }
 
