@@ -29,6 +29,10 @@ use std::path::PathBuf;
 mod offset_arg;
 #[path = "common/ties.rs"]
 mod ties;
+// It reads its CSV with the same helper as `ties` (a second copy of that small module).
+#[allow(clippy::duplicate_mod)]
+#[path = "common/truth_poses.rs"]
+mod truth_poses;
 
 // Only its `read_report`.
 #[allow(dead_code)]
@@ -77,8 +81,7 @@ fn run() -> Result<(), String> {
         .as_ref()
         .ok_or("mosaic.json has no registration")?
         .placements;
-    let traj_path = dive.join("truth/trajectory.csv");
-    let traj = ties::csv_columns::read_columns(&traj_path, ["time", "x", "y", "z", "roll", "pitch", "yaw"])?;
+    let traj = truth_poses::TruthPoses::read(&dive)?;
     let tie_points = ties::read_ties(&dive.join("mosaic-ties.csv"))?;
     let echo_cfg = cfg.sensors.echosounder.clone();
     let beam = echo_cfg.beam_width_deg;
@@ -99,13 +102,9 @@ fn run() -> Result<(), String> {
     }
     let (mut sim_err, mut model_true, mut model_ties) = (Vec::new(), Vec::new(), Vec::new());
     for pl in placements {
-        let k = traj.partition_point(|r| r[0] < pl.time).clamp(1, traj.len() - 1);
-        let (a, b) = (&traj[k - 1], &traj[k]);
-        let f = ((pl.time - a[0]) / (b[0] - a[0]).max(1e-9)).clamp(0.0, 1.0);
-        let lerp = |i: usize| a[i] + f * (b[i] - a[i]);
-        let dyaw =
-            (b[6] - a[6] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        let eta = [lerp(1), lerp(2), lerp(3), lerp(4), lerp(5), a[6] + f * dyaw];
+        let Some(eta) = traj.at(pl.time) else {
+            continue;
+        };
         let truth = sim::VehicleTruth {
             time: pl.time,
             eta,

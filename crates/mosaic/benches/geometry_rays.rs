@@ -29,7 +29,10 @@ mod dive_files;
 mod swept;
 #[path = "common/ties.rs"]
 mod ties;
-use ties::csv_columns;
+// It reads its CSV with the same helper as `ties` (a second copy of that small module).
+#[allow(clippy::duplicate_mod)]
+#[path = "common/truth_poses.rs"]
+mod truth_poses;
 
 fn run() -> Result<(), String> {
     let usage = "usage: geometry_rays DIVE [--ties FILE.csv] [--step PX] [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML] [--unknown-relief M]";
@@ -81,10 +84,7 @@ fn run() -> Result<(), String> {
     }
     let report: MosaicReport = dive_files::read_report(&dive)?;
     let camera = dive_files::read_camera(&dive)?;
-    let truth = csv_columns::read_columns(
-        &dive.join("truth").join("trajectory.csv"),
-        ["time", "x", "y", "z", "roll", "pitch", "yaw"],
-    )?;
+    let truth = truth_poses::TruthPoses::read(&dive)?;
     let (map, _) = HeightMap::from_tie_points(&ties::read_ties(&ties)?, &config)
         .map_err(|e| format!("{}: {e}", ties.display()))?;
     let map = if config.sweep.enabled {
@@ -99,18 +99,6 @@ fn run() -> Result<(), String> {
         .registration
         .as_ref()
         .ok_or("mosaic.json has no registration")?;
-    let truth_at = |t: f64| -> Option<[f64; 6]> {
-        let k = truth.partition_point(|r| r[0] <= t).clamp(1, truth.len() - 1);
-        let (a, b) = (&truth[k - 1], &truth[k]);
-        let f = ((t - a[0]) / (b[0] - a[0]).max(1e-12)).clamp(0.0, 1.0);
-        (t >= a[0] - 0.2 && t <= b[0] + 0.2).then(|| {
-            std::array::from_fn(|i| {
-                let d = b[i + 1] - a[i + 1];
-                let d = if i >= 3 { types::wrap_angle(d) } else { d };
-                a[i + 1] + f * d
-            })
-        })
-    };
     struct View {
         centre: Vector3<f64>,
         r_wc: Matrix3<f64>,
@@ -121,7 +109,7 @@ fn run() -> Result<(), String> {
         .iter()
         .filter_map(|p| {
             let c = p.camera.as_ref()?;
-            let t = truth_at(p.time)?;
+            let t = truth.at(p.time)?;
             Some(View {
                 centre: Vector3::from(c.centre),
                 r_wc: Matrix3::from_row_slice(&c.r_wc),
