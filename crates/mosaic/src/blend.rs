@@ -1898,7 +1898,7 @@ mod occlusion_tests {
             cols,
             rows,
         };
-        let (map, _, _) = HeightMap::from_cells(lattice, &cells, 0.025, &distrust).unwrap();
+        let (map, _, _) = HeightMap::from_cells(lattice, &cells, 0.025, 0.0, &distrust).unwrap();
         assert!(!map.supports(0.0, 0.12) && map.supports(0.0, 0.0));
         map
     }

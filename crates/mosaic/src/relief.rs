@@ -275,6 +275,12 @@ pub struct HeightMapConfig {
     /// ortho-mosaic leaves the bottom beyond it uncovered rather than draw it off by the membrane's
     /// error times the view's obliquity. About the points' spacing plus a cell.
     pub max_gap_m: f64,
+    /// A trusted patch of the map smaller than this, m², that no trusted node links to the rest
+    /// (8-connected) is not trusted: a few tie points alone in a hole neither they nor the sweep could
+    /// measure, with no neighbour to check them against. On the 150 s `mequinenza` survey such islands
+    /// sat on a boulder top clipped white, 10–18 cm off the true bottom, and the mosaic drew clipped white
+    /// in them 250–320 px off. 0 keeps them.
+    pub min_island_m2: f64,
     /// [`HeightMap::from_tie_points`] keeps a tie point that only two images see when its reprojection
     /// error is at most this, px. Two rays always meet somewhere: a false match along the epipolar line
     /// reprojects as well as a true one, so its error is the only check it gets (on the demo dive 4 % of
@@ -295,6 +301,7 @@ impl Default for HeightMapConfig {
             outlier_k: 4.0,
             outlier_min_m: 0.006,
             max_gap_m: 0.025,
+            min_island_m2: 0.01,
             two_view_max_rms_px: 0.3,
             sweep: crate::sweep::SweepConfig::default(),
         }
@@ -460,15 +467,59 @@ fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec
     outside.iter().map(|o| !o).collect()
 }
 
+/// Untrusts every 8-connected patch of trusted nodes with fewer than `min_nodes` nodes.
+fn drop_islands(trusted: &mut [bool], cols: usize, rows: usize, min_nodes: usize) {
+    let mut seen = vec![false; trusted.len()];
+    for start in 0..trusted.len() {
+        if !trusted[start] || seen[start] {
+            continue;
+        }
+        seen[start] = true;
+        let mut patch = vec![start];
+        let mut i = 0;
+        while i < patch.len() {
+            let (r, c) = ((patch[i] / cols) as i64, (patch[i] % cols) as i64);
+            i += 1;
+            for (dr, dc) in [
+                (-1, -1),
+                (-1, 0),
+                (-1, 1),
+                (0, -1),
+                (0, 1),
+                (1, -1),
+                (1, 0),
+                (1, 1),
+            ] {
+                let (rr, cc) = (r + dr, c + dc);
+                if rr < 0 || cc < 0 || rr >= rows as i64 || cc >= cols as i64 {
+                    continue;
+                }
+                let j = rr as usize * cols + cc as usize;
+                if trusted[j] && !seen[j] {
+                    seen[j] = true;
+                    patch.push(j);
+                }
+            }
+        }
+        if patch.len() < min_nodes {
+            for k in patch {
+                trusted[k] = false;
+            }
+        }
+    }
+}
+
 impl HeightMap {
     /// A map from its measured cells (row-major, NaN where unmeasured, at least one measured): the
     /// others filled by the membrane, trusted within `max_gap_m` of a measured one or in a hole they
-    /// enclose, unless `distrust` (row-major, or empty) says otherwise for the latter. Returns the map,
+    /// enclose, unless `distrust` (row-major, or empty) says otherwise for the latter, and not in a
+    /// trusted patch smaller than `min_island_m2` ([`HeightMapConfig::min_island_m2`]). Returns the map,
     /// the cells filled and the fill's multigrid cycles.
     pub(crate) fn from_cells(
         lattice: Lattice,
         med: &[f64],
         max_gap_m: f64,
+        min_island_m2: f64,
         distrust: &[bool],
     ) -> Result<(Self, usize, usize), ReliefError> {
         let Lattice {
@@ -521,6 +572,10 @@ impl HeightMap {
             .filter(|&(k, &d)| d && gap[k] as f64 > max_gap_m)
         {
             map.trusted[k] = false;
+        }
+        let min_nodes = (min_island_m2 / (cell * cell)).ceil();
+        if min_nodes > 1.0 {
+            drop_islands(&mut map.trusted, cols, rows, min_nodes.min(1e9) as usize);
         }
         map.measured = measured;
         Ok((map, cells_filled, fill_cycles))
@@ -673,6 +728,7 @@ impl HeightMap {
             },
             &med,
             config.max_gap_m,
+            config.min_island_m2,
             &[],
         )?;
         Ok((
@@ -806,6 +862,36 @@ mod tests {
         let (lo, hi) = map.depth_range();
         assert!(lo >= 4.9 - 1e-6 && hi <= 5.1 + 1e-6);
         assert!(HeightMap::from_points(&[[f64::NAN, 0.0, 0.0]], &cfg).is_err());
+    }
+
+    #[test]
+    fn a_small_patch_of_ties_alone_is_not_trusted() {
+        // A 0.4 m square of ground ties, and 0.3 m beside it a 4 cm cluster 15 cm higher (a few ties on
+        // a boulder's top): the cluster is measured, but alone.
+        let mut pts = Vec::new();
+        for i in 0..=40 {
+            for j in 0..=40 {
+                pts.push([i as f64 * 0.01, j as f64 * 0.01, 5.0]);
+            }
+        }
+        for i in 0..=4 {
+            for j in 0..=4 {
+                pts.push([0.2 + i as f64 * 0.01, 0.7 + j as f64 * 0.01, 4.85]);
+            }
+        }
+        let cfg = HeightMapConfig {
+            margin_m: 0.1,
+            ..HeightMapConfig::default()
+        };
+        let (map, _) = HeightMap::from_points(&pts, &cfg).unwrap();
+        assert!((map.depth_at(0.22, 0.72) - 4.85).abs() < 1e-3, "the cluster is gridded");
+        assert!(map.supports(0.2, 0.2) && !map.supports(0.22, 0.72));
+        let keep = HeightMapConfig {
+            min_island_m2: 0.0,
+            ..cfg
+        };
+        let (map, _) = HeightMap::from_points(&pts, &keep).unwrap();
+        assert!(map.supports(0.2, 0.2) && map.supports(0.22, 0.72));
     }
 
     #[test]

@@ -550,7 +550,13 @@ pub fn refine_height_map(
     let distrust: Vec<bool> = (0..rows * cols)
         .map(|k| cells[k].is_nan() && result[k].is_some_and(f64::is_nan))
         .collect();
-    let (refined, _, _) = HeightMap::from_cells(map.lattice(), &cells, relief.max_gap_m, &distrust)?;
+    let (refined, _, _) = HeightMap::from_cells(
+        map.lattice(),
+        &cells,
+        relief.max_gap_m,
+        relief.min_island_m2,
+        &distrust,
+    )?;
     Ok((refined, stats))
 }
 
