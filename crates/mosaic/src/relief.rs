@@ -884,7 +884,10 @@ mod tests {
             ..HeightMapConfig::default()
         };
         let (map, _) = HeightMap::from_points(&pts, &cfg).unwrap();
-        assert!((map.depth_at(0.22, 0.72) - 4.85).abs() < 1e-3, "the cluster is gridded");
+        assert!(
+            (map.depth_at(0.22, 0.72) - 4.85).abs() < 1e-3,
+            "the cluster is gridded"
+        );
         assert!(map.supports(0.2, 0.2) && !map.supports(0.22, 0.72));
         let keep = HeightMapConfig {
             min_island_m2: 0.0,
