@@ -763,11 +763,16 @@ impl Problem<'_> {
             }
         }
         for ro in &self.ranges {
-            let (c, r) = &cams[ro.cam as usize];
-            let s = (r.transpose() * (x[ro.point as usize] - c) - self.echo).norm();
+            let s = self.sounding_range(&cams[ro.cam as usize], &x[ro.point as usize]);
             cost += huber((s - ro.range) / ro.sigma, self.cfg.huber).1;
         }
         cost
+    }
+
+    /// The distance from the echosounder's transducer of camera `cam` (centre, rotation) to point `x`.
+    fn sounding_range(&self, cam: &(Vector3<f64>, Matrix3<f64>), x: &Vector3<f64>) -> f64 {
+        let (c, r) = cam;
+        (r.transpose() * (x - c) - self.echo).norm()
     }
 
     /// Rounds of Levenberg–Marquardt, each followed by dropping the outliers; returns the iterations.
@@ -825,15 +830,14 @@ impl Problem<'_> {
         let cams: Vec<_> = q.iter().map(|q| camera_of(q, &self.offset)).collect();
         let mut dropped_ranges = 0;
         for ro in &self.ranges {
-            let (c, r) = &cams[ro.cam as usize];
-            let s = (r.transpose() * (x[ro.point as usize] - c) - self.echo).norm();
+            let s = self.sounding_range(&cams[ro.cam as usize], &x[ro.point as usize]);
             if (s - ro.range).abs() > self.cfg.range_outlier_sigma * ro.sigma
                 && self.range_outliers.insert(ro.cam)
             {
                 dropped_ranges += 1;
             }
         }
-        self.ranges.retain(|ro| !self.range_outliers.contains(&ro.cam));
+        // The next round's `range_terms` leaves the dropped soundings out.
         let (xs, os) = compact(x, keep);
         *x = xs;
         self.obs = os;
@@ -1707,7 +1711,7 @@ fn range_terms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Ve
         let (c, r) = &cams[o.cam as usize];
         // The camera looks along {V} z, the beam's axis.
         let u = r.transpose() * (x[o.point as usize] - c) - prob.echo;
-        if u.z > 0.0 && u.z >= (FIT_BEAM * half).min(1.4).cos() * u.norm() {
+        if in_fit_cone(&u, half) {
             near.entry(o.cam).or_default().push((o.point, u));
         }
     }
@@ -1740,13 +1744,18 @@ fn range_terms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Ve
 /// sounding's term is built. For benches that hold the model against a simulator's true bottom.
 pub fn modelled_first_return(points: &[Vector3<f64>], beam_deg: f64) -> Option<f64> {
     let half = 0.5 * beam_deg.to_radians();
-    let cos_fit = (FIT_BEAM * half).min(1.4).cos();
     let pts: Vec<(u32, Vector3<f64>)> = (0u32..)
         .zip(points.iter().copied())
-        .filter(|(_, u)| u.z > 0.0 && u.z >= cos_fit * u.norm())
+        .filter(|(_, u)| in_fit_cone(u, half))
         .collect();
     let (p, dist) = first_return(&pts, half)?;
     Some(points[p as usize].norm() - dist)
+}
+
+/// Whether a point (transducer-centred, the beam along +z) lies in the cone the bottom under a beam of
+/// half-angle `half` is fitted over ([`FIT_BEAM`] × it).
+fn in_fit_cone(u: &Vector3<f64>, half: f64) -> bool {
+    u.z > 0.0 && u.z >= (FIT_BEAM * half).min(1.4).cos() * u.norm()
 }
 
 /// The first return among points around a beam (transducer-centred, the beam along +z): the point to
@@ -2160,14 +2169,8 @@ mod tests {
             let cam = CameraPose::from_vehicle(camera, t[0], t[1], t[2], a[0], a[1], a[2]);
             let (c, r) = (Vector3::from(cam.centre), cam.r_wc);
             let echo = camera_to_vehicle().transpose() * (-Vector3::from(camera.offset_m));
-            let half = 0.5 * cfg.echosounder_beam_deg.to_radians();
-            let pts: Vec<(u32, Vector3<f64>)> = (0u32..)
-                .zip(world)
-                .map(|(k, w)| (k, r.transpose() * (w - c) - echo))
-                .filter(|(_, u)| u.z >= (FIT_BEAM * half).cos() * u.norm())
-                .collect();
-            let (p, beyond) = super::first_return(&pts, half).unwrap();
-            let modelled = pts.iter().find(|q| q.0 == p).unwrap().1.norm() - beyond;
+            let pts: Vec<Vector3<f64>> = world.iter().map(|w| r.transpose() * (w - c) - echo).collect();
+            let modelled = modelled_first_return(&pts, cfg.echosounder_beam_deg).unwrap();
             let err = modelled - scene.first_returns[i];
             assert!(err.abs() < 2.5e-3, "camera {i}: first return off by {err} m");
         }

@@ -199,6 +199,33 @@ impl HeightMap {
         (r0..=r1).flat_map(move |rr| (c0..=c1).map(move |cc| rr * cols + cc))
     }
 
+    /// Untrusts every 8-connected patch of trusted nodes with fewer than `min_nodes` nodes.
+    fn drop_islands(&mut self, min_nodes: usize) {
+        let mut seen = vec![false; self.trusted.len()];
+        for start in 0..self.trusted.len() {
+            if !self.trusted[start] || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            let mut patch = vec![start];
+            let mut i = 0;
+            while i < patch.len() {
+                for j in self.window(patch[i], 1) {
+                    if self.trusted[j] && !seen[j] {
+                        seen[j] = true;
+                        patch.push(j);
+                    }
+                }
+                i += 1;
+            }
+            if patch.len() < min_nodes {
+                for k in patch {
+                    self.trusted[k] = false;
+                }
+            }
+        }
+    }
+
     /// The node nearest (north, east), row-major, or None beyond the grid.
     #[inline]
     pub fn nearest_node(&self, north: f64, east: f64) -> Option<usize> {
@@ -467,48 +494,6 @@ fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec
     outside.iter().map(|o| !o).collect()
 }
 
-/// Untrusts every 8-connected patch of trusted nodes with fewer than `min_nodes` nodes.
-fn drop_islands(trusted: &mut [bool], cols: usize, rows: usize, min_nodes: usize) {
-    let mut seen = vec![false; trusted.len()];
-    for start in 0..trusted.len() {
-        if !trusted[start] || seen[start] {
-            continue;
-        }
-        seen[start] = true;
-        let mut patch = vec![start];
-        let mut i = 0;
-        while i < patch.len() {
-            let (r, c) = ((patch[i] / cols) as i64, (patch[i] % cols) as i64);
-            i += 1;
-            for (dr, dc) in [
-                (-1, -1),
-                (-1, 0),
-                (-1, 1),
-                (0, -1),
-                (0, 1),
-                (1, -1),
-                (1, 0),
-                (1, 1),
-            ] {
-                let (rr, cc) = (r + dr, c + dc);
-                if rr < 0 || cc < 0 || rr >= rows as i64 || cc >= cols as i64 {
-                    continue;
-                }
-                let j = rr as usize * cols + cc as usize;
-                if trusted[j] && !seen[j] {
-                    seen[j] = true;
-                    patch.push(j);
-                }
-            }
-        }
-        if patch.len() < min_nodes {
-            for k in patch {
-                trusted[k] = false;
-            }
-        }
-    }
-}
-
 impl HeightMap {
     /// A map from its measured cells (row-major, NaN where unmeasured, at least one measured): the
     /// others filled by the membrane, trusted within `max_gap_m` of a measured one or in a hole they
@@ -575,7 +560,7 @@ impl HeightMap {
         }
         let min_nodes = (min_island_m2 / (cell * cell)).ceil();
         if min_nodes > 1.0 {
-            drop_islands(&mut map.trusted, cols, rows, min_nodes.min(1e9) as usize);
+            map.drop_islands(min_nodes.min(1e9) as usize);
         }
         map.measured = measured;
         Ok((map, cells_filled, fill_cycles))
@@ -617,6 +602,12 @@ impl HeightMap {
             return Err(ReliefError::BadPoints(format!(
                 "relief.outlier_k ({}) must be positive and relief.outlier_min_m ({}) non-negative",
                 config.outlier_k, config.outlier_min_m
+            )));
+        }
+        if config.min_island_m2.is_nan() || config.min_island_m2 < 0.0 {
+            return Err(ReliefError::BadPoints(format!(
+                "relief.min_island_m2 must be a non-negative area in m² (0: keep every patch), got {}",
+                config.min_island_m2
             )));
         }
         if config.max_gap_m.is_nan() || config.max_gap_m < 0.0 {
@@ -930,5 +921,11 @@ mod tests {
             ..HeightMapConfig::default()
         };
         assert!(HeightMap::from_tie_points(&ties, &bad).is_err());
+        let bad = HeightMapConfig {
+            min_island_m2: f64::NAN,
+            ..HeightMapConfig::default()
+        };
+        let err = HeightMap::from_tie_points(&ties, &bad).unwrap_err().to_string();
+        assert!(err.contains("min_island_m2"), "{err}");
     }
 }
