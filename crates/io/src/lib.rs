@@ -1,4 +1,5 @@
-//! The dive folder (paper §3.1): the MCAP dive log, CSV export, and imports of real device captures.
+//! The dive folder (paper §3.1): its files' paths and typed readers and writers, the MCAP dive log, CSV
+//! export, and imports of real device captures.
 //!
 //! A dive is a folder (`docs/dive-format.md`): `log.mcap` holds every message of the dive on one
 //! clock, `images/` the pictures its image events name, and each offline step writes its output
@@ -12,8 +13,11 @@
 //! costs one chunk, and the reader reports exactly what was lost and where.
 #![deny(missing_docs)]
 
+pub mod folder;
 pub mod import;
 pub mod log;
+
+pub use folder::{DiveFolder, FolderError};
 
 pub use log::{
     DiveError, DiveReader, DiveSummary, DiveWriter, LogStats, RecoveryReport, WriteConfig, export_csv,
