@@ -2,6 +2,8 @@
 //!
 //! - [`to_utm`] / [`from_utm`]: WGS84 ↔ UTM, any zone, both hemispheres.
 //! - [`LocalFrame`]: WGS84 ↔ the local NED frame {W} around a geodetic origin, exact through ECEF.
+//! - [`geotiff`]: GeoTIFF read (any affine georeference, grey/RGB ± alpha, 8/16-bit, JPEG) and written
+//!   (the mosaic's COG, plain strip rasters).
 //! - [`surface_unit`]: DGPS + MRU attitude + USBL → vehicle position in {W} with its full 3×3 covariance.
 //!
 //! Key decisions. (1) UTM is Karney's 6th-order Krüger series written here, because no well-kept Rust crate
@@ -12,6 +14,7 @@
 //! first-order propagation with analytic Jacobians of all ten inputs, checked against Monte Carlo.
 #![deny(missing_docs)]
 
+pub mod geotiff;
 mod local;
 pub mod surface_unit;
 mod utm;
