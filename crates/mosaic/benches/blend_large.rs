@@ -24,7 +24,7 @@ fn albedo(n: f64, e: f64) -> f64 {
 }
 
 impl ImageSource for Procedural {
-    fn load(&self, index: usize, _file: &Path) -> Result<image::GrayImage, BlendError> {
+    fn load(&self, index: usize, _file: &Path) -> Result<image::GrayImage, mosaic::images::ImageError> {
         let h = self.placements[index].image_to_world;
         let cam = &self.camera;
         let gain = 0.8 + 0.4 * ((index * 7919) % 100) as f64 / 100.0;

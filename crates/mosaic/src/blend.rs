@@ -37,9 +37,11 @@
 //! the homography, and without a relief the blend is what it was, to the byte.
 
 use crate::ImagePlacement;
+pub use crate::images::{FileImages, ImageSource, MemoryImages};
+use crate::images::{ImageCache, ImageError};
 use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator, SATURATED_DN};
 use crate::poisson::{CellKind, PoissonConfig, PoissonError, PoissonSolver};
-use crate::relief::HeightMap;
+use crate::surface::HeightMap;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -121,13 +123,8 @@ impl Default for BlendConfig {
 #[derive(Debug, Error)]
 pub enum BlendError {
     /// An image could not be read.
-    #[error("cannot read image {file}: {reason}")]
-    Image {
-        /// The file.
-        file: PathBuf,
-        /// Why.
-        reason: String,
-    },
+    #[error(transparent)]
+    Image(#[from] ImageError),
     /// The inputs are unusable.
     #[error("blend: {0}")]
     BadInput(String),
@@ -191,40 +188,6 @@ impl MosaicGrid {
             height: self.height.div_ceil(factor),
             pixel_to_world: [row(m[0]), row(m[1])],
         }
-    }
-}
-
-/// Where the blender gets its images: 8-bit grey, the size of the camera model.
-pub trait ImageSource: Sync {
-    /// Loads image `index` (its placement's `file` is given for messages and file-based sources).
-    fn load(&self, index: usize, file: &Path) -> Result<image::GrayImage, BlendError>;
-}
-
-/// Reads image files (any format the `image` crate decodes; colour is converted to luma).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct FileImages;
-
-impl ImageSource for FileImages {
-    fn load(&self, _index: usize, file: &Path) -> Result<image::GrayImage, BlendError> {
-        image::open(file)
-            .map(|i| i.to_luma8())
-            .map_err(|e| BlendError::Image {
-                file: file.to_path_buf(),
-                reason: e.to_string(),
-            })
-    }
-}
-
-/// Images already in memory, indexed like the placements.
-#[derive(Debug, Clone, Default)]
-pub struct MemoryImages(pub Vec<image::GrayImage>);
-
-impl ImageSource for MemoryImages {
-    fn load(&self, index: usize, file: &Path) -> Result<image::GrayImage, BlendError> {
-        self.0.get(index).cloned().ok_or_else(|| BlendError::Image {
-            file: file.to_path_buf(),
-            reason: format!("no image {index} in memory"),
-        })
     }
 }
 
@@ -709,53 +672,8 @@ impl SourceImage {
     }
 }
 
-/// The loaded source images, by placement index (a plain vector: the compositing looks an image up
-/// once per candidate view and pixel, where a hash was 5 % of the whole run).
-#[derive(Default)]
-struct Cache(Vec<Option<Arc<SourceImage>>>);
-
-impl Cache {
-    fn contains_key(&self, i: &usize) -> bool {
-        self.0.get(*i).is_some_and(|s| s.is_some())
-    }
-
-    /// Keeps only the images `keep` says.
-    fn retain(&mut self, mut keep: impl FnMut(&usize) -> bool) {
-        for (i, s) in self.0.iter_mut().enumerate() {
-            if s.is_some() && !keep(&i) {
-                *s = None;
-            }
-        }
-    }
-}
-
-impl Extend<(usize, Arc<SourceImage>)> for Cache {
-    fn extend<T: IntoIterator<Item = (usize, Arc<SourceImage>)>>(&mut self, iter: T) {
-        for (i, s) in iter {
-            if self.0.len() <= i {
-                self.0.resize(i + 1, None);
-            }
-            self.0[i] = Some(s);
-        }
-    }
-}
-
-impl FromIterator<(usize, Arc<SourceImage>)> for Cache {
-    fn from_iter<T: IntoIterator<Item = (usize, Arc<SourceImage>)>>(iter: T) -> Self {
-        let mut c = Cache::default();
-        c.extend(iter);
-        c
-    }
-}
-
-impl std::ops::Index<&usize> for Cache {
-    type Output = SourceImage;
-
-    #[inline]
-    fn index(&self, i: &usize) -> &SourceImage {
-        self.0[*i].as_deref().expect("image loaded")
-    }
-}
+/// The loaded source images, by placement index.
+type Cache = ImageCache<SourceImage>;
 
 /// The views of every usable placement on `grid`, or an error naming a degenerate placement.
 fn views_for(
@@ -1870,7 +1788,7 @@ mod level_tests {
 #[cfg(test)]
 mod occlusion_tests {
     use super::*;
-    use crate::relief::Lattice;
+    use crate::surface::Lattice;
 
     /// Level ground at 10 m with a 12 cm hole at (0, 0.12) that nothing measured and that is not
     /// trusted ([`HeightMap::supports`]), as the sweep leaves a rock's blank top.

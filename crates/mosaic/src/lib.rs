@@ -16,6 +16,7 @@ pub mod direct;
 pub mod features;
 pub mod geotiff;
 pub mod homography;
+pub mod images;
 pub mod lighting;
 pub mod matching;
 pub mod output;
@@ -25,6 +26,7 @@ pub mod pose;
 pub mod ransac;
 pub mod register;
 pub mod relief;
+pub mod surface;
 pub mod sweep;
 pub mod truth_check;
 

@@ -1,52 +1,12 @@
-//! A camera in {W} and the homography that carries its normalised image coordinates onto a bottom plane.
+//! The homography that carries a camera's normalised image coordinates onto a bottom plane.
 //!
-//! The geometry floor (`benches/geometry_floor.rs`) places a dive's images from the simulator's true
-//! poses with these; a pose-based placement elsewhere should use them too, so the camera's axes ({V} +y =
-//! image u, {V} −x = image v, {V} +z = optical axis, as [`types::CameraModel`] documents them) are written
+//! The camera in {W} itself — its pose from the vehicle's, the axes ({V} +y = image u, {V} −x = image v,
+//! {V} +z = optical axis, as [`types::CameraModel`] documents them) — is [`types::geometry`]'s, shared
+//! with the simulator and re-exported here; a pose-based placement uses these, so the axes are written
 //! once.
 
 use nalgebra::{Matrix3, Vector3};
-
-/// A camera's centre in {W} (north, east, down, m) and its rotation camera → {W}.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CameraPose {
-    /// North, east, down of the optical centre, m.
-    pub centre: [f64; 3],
-    /// Camera frame → {W}.
-    pub r_wc: Matrix3<f64>,
-}
-
-/// Camera frame → {V}: camera x (image u) is {V} +y, camera y (image v) is {V} −x, z is {V} +z.
-pub fn camera_to_vehicle() -> Matrix3<f64> {
-    Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-}
-
-/// {V} → {W} for ZYX Euler angles (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll), nalgebra's
-/// roll–pitch–yaw order.
-pub fn vehicle_rotation(roll: f64, pitch: f64, yaw: f64) -> Matrix3<f64> {
-    nalgebra::Rotation3::from_euler_angles(roll, pitch, yaw).into_inner()
-}
-
-impl CameraPose {
-    /// The camera of a vehicle at (north, east, down) with the given attitude (radians), mounted as
-    /// `camera` says ([`types::CameraModel::offset_m`] in {V}).
-    pub fn from_vehicle(
-        camera: &types::CameraModel,
-        north: f64,
-        east: f64,
-        down: f64,
-        roll: f64,
-        pitch: f64,
-        yaw: f64,
-    ) -> Self {
-        let r_wv = vehicle_rotation(roll, pitch, yaw);
-        let c = Vector3::new(north, east, down) + r_wv * Vector3::from(camera.offset_m);
-        Self {
-            centre: [c[0], c[1], c[2]],
-            r_wc: r_wv * camera_to_vehicle(),
-        }
-    }
-}
+pub use types::geometry::{CameraPose, camera_to_vehicle, vehicle_rotation};
 
 /// Normalised camera coordinates (x_n, y_n, 1) → {W} (north, east, 1) through the plane whose depth is
 /// `depth` under the camera centre and rises by `slope` = (∂depth/∂north, ∂depth/∂east).
@@ -73,20 +33,6 @@ pub fn plane_homography(pose: &CameraPose, depth: f64, slope: [f64; 2]) -> Matri
 
 #[cfg(test)]
 mod tests {
-    #[test]
-    fn the_vehicle_rotation_is_fossens_zyx() {
-        use nalgebra::{Rotation3, Vector3};
-        let (roll, pitch, yaw) = (0.05, -0.08, 2.0);
-        let z = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
-        let y = Rotation3::from_axis_angle(&Vector3::y_axis(), pitch);
-        let x = Rotation3::from_axis_angle(&Vector3::x_axis(), roll);
-        let r = vehicle_rotation(roll, pitch, yaw);
-        assert!((r - (z * y * x).into_inner()).abs().max() < 1e-12);
-        // Level, the bow points along the heading, clockwise from north.
-        let bow = vehicle_rotation(0.0, 0.0, yaw) * Vector3::x();
-        assert!((bow - Vector3::new(yaw.cos(), yaw.sin(), 0.0)).norm() < 1e-12);
-    }
-
     use super::*;
 
     #[test]

@@ -31,309 +31,10 @@
 //! (`--plane dem-truth|dem-sparse`) measures what the demo dive's ortho-mosaic gets from a true and from a
 //! sparse, noisy map.
 
-use crate::poisson::{CellKind, PoissonConfig, PoissonSolver};
+use crate::surface::Lattice;
+pub use crate::surface::{HeightMap, HeightMapConfig, ReliefError};
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
-
-/// What makes a height map unusable.
-#[derive(Debug, Error, PartialEq)]
-pub enum ReliefError {
-    /// The grid's description is inconsistent (sizes, cell, origin).
-    #[error("height map: {0}")]
-    BadGrid(String),
-    /// No usable point to grid.
-    #[error("height map from points: {0}")]
-    BadPoints(String),
-    /// The hole filling's solver refused the problem (a bug if it happens).
-    #[error("height map hole filling: {0}")]
-    Fill(String),
-}
-
-/// A grid's nodes: node (col, row) at north = `north0 + row · cell`, east = `east0 + col · cell`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Lattice {
-    pub north0: f64,
-    pub east0: f64,
-    pub cell: f64,
-    pub cols: usize,
-    pub rows: usize,
-}
-
-/// Bottom depth on a regular north/east grid in {W}.
-///
-/// Node (col, row) is at north = `north0_m + row · cell_m`, east = `east0_m + col · cell_m`; depths are
-/// NED down, m; NaN is unknown.
-#[derive(Debug, Clone, PartialEq)]
-pub struct HeightMap {
-    north0_m: f64,
-    east0_m: f64,
-    cell_m: f64,
-    cols: usize,
-    rows: usize,
-    depth: Vec<f32>,
-    min_m: f64,
-    max_m: f64,
-    /// Per node, whether [`Self::supports`] trusts it (all, for a map given whole).
-    trusted: Vec<bool>,
-    /// Per node, whether it was measured rather than filled (all, for a map given whole).
-    measured: Vec<bool>,
-}
-
-impl HeightMap {
-    /// A map from its nodes (row-major: `depth[row · cols + col]`); NaN nodes are unknown.
-    pub fn new(
-        north0_m: f64,
-        east0_m: f64,
-        cell_m: f64,
-        cols: usize,
-        rows: usize,
-        depth: Vec<f32>,
-    ) -> Result<Self, ReliefError> {
-        if !(cell_m.is_finite() && cell_m > 0.0) {
-            return Err(ReliefError::BadGrid(format!(
-                "cell_m must be a positive number of metres, got {cell_m}"
-            )));
-        }
-        if !(north0_m.is_finite() && east0_m.is_finite()) {
-            return Err(ReliefError::BadGrid(format!(
-                "origin ({north0_m}, {east0_m}) is not finite"
-            )));
-        }
-        if cols < 2 || rows < 2 || depth.len() != cols * rows {
-            return Err(ReliefError::BadGrid(format!(
-                "{cols} × {rows} nodes (at least 2 × 2) with {} depths",
-                depth.len()
-            )));
-        }
-        if depth.iter().any(|d| d.is_infinite()) {
-            return Err(ReliefError::BadGrid("an infinite depth (unknown is NaN)".into()));
-        }
-        let (mut min_m, mut max_m) = (f64::INFINITY, f64::NEG_INFINITY);
-        for &d in depth.iter().filter(|d| d.is_finite()) {
-            min_m = min_m.min(d as f64);
-            max_m = max_m.max(d as f64);
-        }
-        if !min_m.is_finite() {
-            return Err(ReliefError::BadGrid("every node is unknown".into()));
-        }
-        Ok(Self {
-            north0_m,
-            east0_m,
-            cell_m,
-            cols,
-            rows,
-            trusted: vec![true; depth.len()],
-            measured: vec![true; depth.len()],
-            depth,
-            min_m,
-            max_m,
-        })
-    }
-
-    /// A map sampling `depth(north, east)` on its nodes.
-    pub fn from_fn(
-        north0_m: f64,
-        east0_m: f64,
-        cell_m: f64,
-        cols: usize,
-        rows: usize,
-        depth: impl Fn(f64, f64) -> f64,
-    ) -> Result<Self, ReliefError> {
-        let d = (0..rows * cols)
-            .map(|k| {
-                let (r, c) = (k / cols, k % cols);
-                depth(north0_m + r as f64 * cell_m, east0_m + c as f64 * cell_m) as f32
-            })
-            .collect();
-        Self::new(north0_m, east0_m, cell_m, cols, rows, d)
-    }
-
-    /// North, east of node (0, 0), m.
-    pub fn origin(&self) -> (f64, f64) {
-        (self.north0_m, self.east0_m)
-    }
-
-    /// Node spacing, m.
-    pub fn cell_m(&self) -> f64 {
-        self.cell_m
-    }
-
-    /// Columns (along east) and rows (along north) of nodes.
-    pub fn size(&self) -> (usize, usize) {
-        (self.cols, self.rows)
-    }
-
-    /// The nodes, row-major.
-    pub fn nodes(&self) -> &[f32] {
-        &self.depth
-    }
-
-    /// Per node (row-major), whether it was measured (took points) rather than filled.
-    pub fn measured(&self) -> &[bool] {
-        &self.measured
-    }
-
-    /// Per node (row-major), whether [`Self::supports`] trusts it.
-    pub fn trusted(&self) -> &[bool] {
-        &self.trusted
-    }
-
-    /// The grid's nodes.
-    pub(crate) fn lattice(&self) -> Lattice {
-        Lattice {
-            north0: self.north0_m,
-            east0: self.east0_m,
-            cell: self.cell_m,
-            cols: self.cols,
-            rows: self.rows,
-        }
-    }
-
-    /// Row-major indices of the nodes within `radius` nodes of node `k` (a square window clipped to the
-    /// grid), `k` itself included.
-    pub(crate) fn window(&self, k: usize, radius: usize) -> impl Iterator<Item = usize> + use<> {
-        let (cols, rows) = (self.cols, self.rows);
-        let (r, c) = (k / cols, k % cols);
-        let (r0, r1) = (r.saturating_sub(radius), (r + radius).min(rows - 1));
-        let (c0, c1) = (c.saturating_sub(radius), (c + radius).min(cols - 1));
-        (r0..=r1).flat_map(move |rr| (c0..=c1).map(move |cc| rr * cols + cc))
-    }
-
-    /// Untrusts every 8-connected patch of trusted nodes with fewer than `min_nodes` nodes.
-    fn drop_islands(&mut self, min_nodes: usize) {
-        let mut seen = vec![false; self.trusted.len()];
-        for start in 0..self.trusted.len() {
-            if !self.trusted[start] || seen[start] {
-                continue;
-            }
-            seen[start] = true;
-            let mut patch = vec![start];
-            let mut i = 0;
-            while i < patch.len() {
-                for j in self.window(patch[i], 1) {
-                    if self.trusted[j] && !seen[j] {
-                        seen[j] = true;
-                        patch.push(j);
-                    }
-                }
-                i += 1;
-            }
-            if patch.len() < min_nodes {
-                for k in patch {
-                    self.trusted[k] = false;
-                }
-            }
-        }
-    }
-
-    /// The node nearest (north, east), row-major, or None beyond the grid.
-    #[inline]
-    pub fn nearest_node(&self, north: f64, east: f64) -> Option<usize> {
-        let gr = ((north - self.north0_m) / self.cell_m).round();
-        let gc = ((east - self.east0_m) / self.cell_m).round();
-        (gr >= 0.0 && gc >= 0.0 && gr < self.rows as f64 && gc < self.cols as f64)
-            .then(|| gr as usize * self.cols + gc as usize)
-    }
-
-    /// Whether the map is measured near (north, east): its nearest node lies within
-    /// [`HeightMapConfig::max_gap_m`] of a node that took tie points, or in a hole that such nodes
-    /// enclose (always, for a map given whole). Inside a hole the membrane interpolates its rim; beyond
-    /// the points' outer edge it only extrapolates, and a view far from its nadir draws the bottom there
-    /// centimetres to decimetres off (on the demo dive, 3–10 cm beyond 3 cm from the nearest tie point).
-    #[inline]
-    pub fn supports(&self, north: f64, east: f64) -> bool {
-        self.nearest_node(north, east).is_some_and(|k| self.trusted[k])
-    }
-
-    /// (shallowest, deepest) known depth, m.
-    pub fn depth_range(&self) -> (f64, f64) {
-        (self.min_m, self.max_m)
-    }
-
-    /// Bilinear depth at (north, east), m: NaN beyond half a cell outside the nodes or where a node it
-    /// needs is unknown.
-    #[inline]
-    pub fn depth_at(&self, north: f64, east: f64) -> f64 {
-        let gr = (north - self.north0_m) / self.cell_m;
-        let gc = (east - self.east0_m) / self.cell_m;
-        let (rmax, cmax) = ((self.rows - 1) as f64, (self.cols - 1) as f64);
-        // The comparisons are false for NaN too.
-        if !(gr >= -0.5 && gr <= rmax + 0.5 && gc >= -0.5 && gc <= cmax + 0.5) {
-            return f64::NAN;
-        }
-        let (gr, gc) = (gr.clamp(0.0, rmax), gc.clamp(0.0, cmax));
-        let (r0, c0) = ((gr as usize).min(self.rows - 2), (gc as usize).min(self.cols - 2));
-        let (fr, fc) = (gr - r0 as f64, gc - c0 as f64);
-        let k = r0 * self.cols + c0;
-        let d = &self.depth;
-        let (a, b, c, e) = (
-            d[k] as f64,
-            d[k + 1] as f64,
-            d[k + self.cols] as f64,
-            d[k + self.cols + 1] as f64,
-        );
-        let south = a + fc * (b - a);
-        let north = c + fc * (e - c);
-        south + fr * (north - south)
-    }
-}
-
-/// How [`HeightMap::from_points`] grids points; TOML section `[relief]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct HeightMapConfig {
-    /// Node spacing, m: about the points' spacing (module documentation).
-    pub cell_m: f64,
-    /// Margin of the grid beyond the points' extent, m (filled smoothly from the nearest points): cover the
-    /// parts of the images no tie point reaches.
-    pub margin_m: f64,
-    /// Radius of the neighbourhood a point is judged against, cells.
-    pub outlier_radius_cells: usize,
-    /// A cell's points are rejected when fewer than this many other measured cells lie in that
-    /// neighbourhood: nothing can tell a lone false match from the bottom.
-    pub min_neighbours: usize,
-    /// A point further from its neighbourhood's median than this many robust deviations (1.4826 · MAD of
-    /// the neighbourhood's cell medians) is an outlier …
-    pub outlier_k: f64,
-    /// … and at least this far, m (so that a flat, noise-free neighbourhood does not reject its noise):
-    /// about three times the points' own noise.
-    pub outlier_min_m: f64,
-    /// How far from the nearest measured node the map is trusted, m ([`HeightMap::supports`]): the
-    /// ortho-mosaic leaves the bottom beyond it uncovered rather than draw it off by the membrane's
-    /// error times the view's obliquity. About the points' spacing plus a cell.
-    pub max_gap_m: f64,
-    /// A trusted patch of the map smaller than this, m², that no trusted node links to the rest
-    /// (8-connected) is not trusted: a few tie points alone in a hole neither they nor the sweep could
-    /// measure, with no neighbour to check them against. On the 150 s `mequinenza` survey such islands
-    /// sat on a boulder top clipped white, 10–18 cm off the true bottom, and the mosaic drew clipped white
-    /// in them 250–320 px off. 0 keeps them.
-    pub min_island_m2: f64,
-    /// [`HeightMap::from_tie_points`] keeps a tie point that only two images see when its reprojection
-    /// error is at most this, px. Two rays always meet somewhere: a false match along the epipolar line
-    /// reprojects as well as a true one, so its error is the only check it gets (on the demo dive 4 % of
-    /// the two-view points are 2 cm or more off the true bottom, against 0.1–0.3 % of those seen three
-    /// times or more; their median error is 0.81 px against 0.13 px for the good ones).
-    pub two_view_max_rms_px: f64,
-    /// The photometric refinement of the map ([`crate::sweep`]), `[relief.sweep]`.
-    pub sweep: crate::sweep::SweepConfig,
-}
-
-impl Default for HeightMapConfig {
-    fn default() -> Self {
-        Self {
-            cell_m: 0.02,
-            margin_m: 0.3,
-            outlier_radius_cells: 2,
-            min_neighbours: 2,
-            outlier_k: 4.0,
-            outlier_min_m: 0.006,
-            max_gap_m: 0.025,
-            min_island_m2: 0.01,
-            two_view_max_rms_px: 0.3,
-            sweep: crate::sweep::SweepConfig::default(),
-        }
-    }
-}
+use types::stats::median;
 
 /// What [`HeightMap::from_points`] did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -350,16 +51,11 @@ pub struct HeightMapStats {
     pub fill_cycles: usize,
 }
 
-/// The median of `v` (reordered), the mean of the middle two for an even count; `v` not empty.
-pub(crate) fn median(v: &mut [f64]) -> f64 {
-    let mid = v.len() / 2;
-    let (_, &mut m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
-    if v.len() % 2 == 1 {
-        m
-    } else {
-        let lo = v[..mid].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        0.5 * (lo + m)
-    }
+/// `scratch` holding `values` only.
+fn scratch_of(scratch: &mut Vec<f64>, values: impl Iterator<Item = f64>) -> &mut Vec<f64> {
+    scratch.clear();
+    scratch.extend(values);
+    scratch
 }
 
 /// The value at the origin of a surface fitted to `pts` ([x, y, value]) and the outlier bound about it:
@@ -368,13 +64,14 @@ pub(crate) fn median(v: &mut [f64]) -> f64 {
 /// outliers), its residuals' robust deviation setting the bound.
 fn robust_plane(pts: &[[f64; 3]], scratch: &mut Vec<f64>, config: &HeightMapConfig) -> (f64, f64) {
     let bound = |mad: f64| (config.outlier_k * 1.4826 * mad).max(config.outlier_min_m);
-    scratch.clear();
-    scratch.extend(pts.iter().map(|p| p[2]));
-    let centre = median(scratch);
+    // No point, no judgement: a NaN bound rejects nothing it is compared with.
+    let Some(centre) = median(scratch_of(scratch, pts.iter().map(|p| p[2]))) else {
+        return (f64::NAN, f64::NAN);
+    };
     for v in scratch.iter_mut() {
         *v = (*v - centre).abs();
     }
-    let mad = median(scratch);
+    let mad = median(scratch).unwrap_or(f64::NAN);
     if pts.len() < 6 {
         return (centre, bound(mad));
     }
@@ -400,172 +97,15 @@ fn robust_plane(pts: &[[f64; 3]], scratch: &mut Vec<f64>, config: &HeightMapConf
         let b = basis(x, y);
         (0..terms).map(|i| sol[i] * b[i]).sum::<f64>()
     };
-    scratch.clear();
-    scratch.extend(pts.iter().map(|p| (p[2] - centre - fit(p[0], p[1])).abs()));
-    let mad_fit = median(scratch);
+    let mad_fit = median(scratch_of(
+        scratch,
+        pts.iter().map(|p| (p[2] - centre - fit(p[0], p[1])).abs()),
+    ))
+    .unwrap_or(f64::NAN);
     (centre + sol[0], bound(mad_fit))
 }
 
-/// Distance of every node to the nearest node flagged in `from`, m: the two-pass chamfer transform
-/// with steps 1 and √2 (Borgefors 1986), within 8 % of the Euclidean distance, which is all a trust
-/// radius needs (written here: a few lines, no crate of ours has it).
-fn gap_distances(from: &[bool], cols: usize, rows: usize, cell: f64) -> Vec<f32> {
-    let diag = std::f32::consts::SQRT_2;
-    let mut d: Vec<f32> = from
-        .iter()
-        .map(|&f| if f { 0.0 } else { f32::INFINITY })
-        .collect();
-    for r in 0..rows {
-        for c in 0..cols {
-            let k = r * cols + c;
-            let mut v = d[k];
-            if c > 0 {
-                v = v.min(d[k - 1] + 1.0);
-            }
-            if r > 0 {
-                v = v.min(d[k - cols] + 1.0);
-                if c > 0 {
-                    v = v.min(d[k - cols - 1] + diag);
-                }
-                if c + 1 < cols {
-                    v = v.min(d[k - cols + 1] + diag);
-                }
-            }
-            d[k] = v;
-        }
-    }
-    for r in (0..rows).rev() {
-        for c in (0..cols).rev() {
-            let k = r * cols + c;
-            let mut v = d[k];
-            if c + 1 < cols {
-                v = v.min(d[k + 1] + 1.0);
-            }
-            if r + 1 < rows {
-                v = v.min(d[k + cols] + 1.0);
-                if c + 1 < cols {
-                    v = v.min(d[k + cols + 1] + diag);
-                }
-                if c > 0 {
-                    v = v.min(d[k + cols - 1] + diag);
-                }
-            }
-            d[k] = v;
-        }
-    }
-    d.iter().map(|v| v * cell as f32).collect()
-}
-
-/// The nodes within `max_gap_m` of a measured node, and those beyond it that the near ones enclose (not
-/// reached from the grid's border through far nodes: a 4-connected flood fill).
-fn trusted_nodes(gap_m: &[f32], cols: usize, rows: usize, max_gap_m: f64) -> Vec<bool> {
-    let far = |k: usize| gap_m[k] as f64 > max_gap_m;
-    let mut outside = vec![false; gap_m.len()];
-    let mut stack: Vec<usize> = (0..gap_m.len())
-        .filter(|&k| {
-            let (r, c) = (k / cols, k % cols);
-            (r == 0 || c == 0 || r + 1 == rows || c + 1 == cols) && far(k)
-        })
-        .collect();
-    for &k in &stack {
-        outside[k] = true;
-    }
-    while let Some(k) = stack.pop() {
-        let (r, c) = (k / cols, k % cols);
-        let mut visit = |j: usize| {
-            if !outside[j] && far(j) {
-                outside[j] = true;
-                stack.push(j);
-            }
-        };
-        if c > 0 {
-            visit(k - 1);
-        }
-        if c + 1 < cols {
-            visit(k + 1);
-        }
-        if r > 0 {
-            visit(k - cols);
-        }
-        if r + 1 < rows {
-            visit(k + cols);
-        }
-    }
-    outside.iter().map(|o| !o).collect()
-}
-
 impl HeightMap {
-    /// A map from its measured cells (row-major, NaN where unmeasured, at least one measured): the
-    /// others filled by the membrane, trusted within `max_gap_m` of a measured one or in a hole they
-    /// enclose, unless `distrust` (row-major, or empty) says otherwise for the latter, and not in a
-    /// trusted patch smaller than `min_island_m2` ([`HeightMapConfig::min_island_m2`]). Returns the map,
-    /// the cells filled and the fill's multigrid cycles.
-    pub(crate) fn from_cells(
-        lattice: Lattice,
-        med: &[f64],
-        max_gap_m: f64,
-        min_island_m2: f64,
-        distrust: &[bool],
-    ) -> Result<(Self, usize, usize), ReliefError> {
-        let Lattice {
-            north0,
-            east0,
-            cell,
-            cols,
-            rows,
-        } = lattice;
-        let cells_measured = med.iter().filter(|v| !v.is_nan()).count();
-        // Membrane fill, about the measured cells' median so that f32 keeps sub-micrometre steps.
-        let mut known: Vec<f64> = med.iter().copied().filter(|v| !v.is_nan()).collect();
-        let reference = median(&mut known);
-        let kind: Vec<CellKind> = med
-            .iter()
-            .map(|v| {
-                if v.is_nan() {
-                    CellKind::Free
-                } else {
-                    CellKind::Fixed
-                }
-            })
-            .collect();
-        let mut x: Vec<f32> = med
-            .iter()
-            .map(|&v| if v.is_nan() { 0.0 } else { (v - reference) as f32 })
-            .collect();
-        let cells_filled = rows * cols - cells_measured;
-        let mut fill_cycles = 0;
-        if cells_filled > 0 {
-            let solver = PoissonSolver::new(PoissonConfig {
-                tolerance: 1e-6,
-                max_cycles: 200,
-                ..PoissonConfig::default()
-            });
-            let rhs = vec![0.0f32; rows * cols];
-            let st = solver
-                .solve(cols, rows, &kind, &rhs, 0.0, &mut x)
-                .map_err(|e| ReliefError::Fill(e.to_string()))?;
-            fill_cycles = st.cycles;
-        }
-        let depth = x.iter().map(|&v| (v as f64 + reference) as f32).collect();
-        let mut map = Self::new(north0, east0, cell, cols, rows, depth)?;
-        let measured: Vec<bool> = kind.iter().map(|k| *k == CellKind::Fixed).collect();
-        let gap = gap_distances(&measured, cols, rows, cell);
-        map.trusted = trusted_nodes(&gap, cols, rows, max_gap_m);
-        for (k, _) in distrust
-            .iter()
-            .enumerate()
-            .filter(|&(k, &d)| d && gap[k] as f64 > max_gap_m)
-        {
-            map.trusted[k] = false;
-        }
-        let min_nodes = (min_island_m2 / (cell * cell)).ceil();
-        if min_nodes > 1.0 {
-            map.drop_islands(min_nodes.min(1e9) as usize);
-        }
-        map.measured = measured;
-        Ok((map, cells_filled, fill_cycles))
-    }
-
     /// Grids the bundle adjustment's tie points ([`Self::from_points`]), those seen by two images only
     /// when they reproject within [`HeightMapConfig::two_view_max_rms_px`].
     pub fn from_tie_points(

@@ -34,73 +34,16 @@
 //! count.
 
 use crate::PlacedCamera;
-use crate::blend::ImageSource;
-use crate::relief::{HeightMap, HeightMapConfig, ReliefError, median};
+use crate::images::ImageSource;
+pub use crate::surface::SweepConfig;
+use crate::surface::{HeightMap, HeightMapConfig, ReliefError};
 use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use types::CameraModel;
-
-/// Parameters of the sweep; TOML section `[relief.sweep]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct SweepConfig {
-    /// Run the sweep (false: the tie points' map as it is).
-    pub enabled: bool,
-    /// The images are averaged over blocks of this many pixels a side first.
-    pub image_scale: u32,
-    /// Side of the bottom patch compared, m.
-    pub patch_m: f64,
-    /// Samples along each side of the patch.
-    pub patch_samples: usize,
-    /// Views compared per node, the reference included.
-    pub max_views: usize,
-    /// Least horizontal distance of another view's camera from the reference's, m.
-    pub min_baseline_m: f64,
-    /// How far above the map's depth the sweep looks, m.
-    pub up_m: f64,
-    /// How far below it, m.
-    pub down_m: f64,
-    /// Parallax of the most oblique view per coarse step, pixels of the averaged image.
-    pub step_px: f64,
-    /// Least mean correlation of the best depth.
-    pub min_ncc: f64,
-    /// Least standard deviation of the reference patch, grey levels.
-    pub min_contrast: f64,
-    /// Least margin of the best score over the best one more than two coarse steps away.
-    pub min_margin: f64,
-    /// A measured node keeps its depth when the sweep's is this close, m.
-    pub agree_m: f64,
-    /// Measured nodes whose 5 × 5 neighbourhood of measured nodes spans less depth than this are level
-    /// ground the sweep skips, m.
-    pub smooth_range_m: f64,
-    /// A sweep depth further than this from its neighbours' median is dropped, m.
-    pub max_median_dev_m: f64,
-}
-
-impl Default for SweepConfig {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            image_scale: 2,
-            patch_m: 0.024,
-            patch_samples: 9,
-            max_views: 4,
-            min_baseline_m: 0.03,
-            up_m: 0.3,
-            down_m: 0.08,
-            step_px: 2.0,
-            min_ncc: 0.85,
-            min_contrast: 2.0,
-            min_margin: 0.05,
-            agree_m: 0.006,
-            smooth_range_m: 0.01,
-            max_median_dev_m: 0.02,
-        }
-    }
-}
+use types::stats::median;
 
 /// What the sweep did.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -534,7 +477,8 @@ pub fn refine_height_map(
                 .map(|kk| before[kk])
                 .filter(|v| !v.is_nan()),
         );
-        let keep = nb.len() >= 2 && (before[k] - median(&mut nb)).abs() <= cfg.max_median_dev_m;
+        let keep =
+            nb.len() >= 2 && median(&mut nb).is_some_and(|m| (before[k] - m).abs() <= cfg.max_median_dev_m);
         if !keep {
             stats.dropped += 1;
             cells[k] = if measured[k] { nodes[k] as f64 } else { f64::NAN };

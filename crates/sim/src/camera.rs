@@ -20,7 +20,7 @@ use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use types::{CameraModel, TruthPose};
+use types::{CameraModel, TruthPose, geometry};
 
 use crate::world::Seabed;
 
@@ -70,20 +70,12 @@ impl CameraPose {
 
     /// Rotation {V} → {W}, ZYX Euler (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll).
     pub fn rotation(&self) -> Matrix3<f64> {
-        let (sr, cr) = self.roll.sin_cos();
-        let (sp, cp) = self.pitch.sin_cos();
-        let (sy, cy) = self.yaw.sin_cos();
-        Matrix3::new(
-            cy * cp,
-            cy * sp * sr - sy * cr,
-            cy * sp * cr + sy * sr,
-            sy * cp,
-            sy * sp * sr + cy * cr,
-            sy * sp * cr - cy * sr,
-            -sp,
-            cp * sr,
-            cp * cr,
-        )
+        geometry::vehicle_rotation(self.roll, self.pitch, self.yaw)
+    }
+
+    /// The camera of this vehicle pose, mounted as `camera` says.
+    pub fn camera(&self, camera: &CameraModel) -> geometry::CameraPose {
+        geometry::CameraPose::from_vehicle(camera, self.x, self.y, self.z, self.roll, self.pitch, self.yaw)
     }
 
     /// The vehicle's origin in {W}.
@@ -95,21 +87,11 @@ impl CameraPose {
 /// Side of the pixel tiles whose rays are cast as one bundle, pixels.
 const TILE_PX: usize = 8;
 
-/// Rotation camera frame → {V}: camera x (image u) is {V} +y, camera y (image v) is {V} −x, camera z
-/// (optical axis) is {V} +z.
-pub fn camera_to_vehicle() -> Matrix3<f64> {
-    Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-}
+pub use types::geometry::camera_to_vehicle;
 
 /// Where a {W} point appears in the image (distorted pixel), or `None` behind the camera.
 pub fn project(camera: &CameraModel, pose: &CameraPose, p_w: &Vector3<f64>) -> Option<(f64, f64)> {
-    let r_wv = pose.rotation();
-    let o = pose.position() + r_wv * Vector3::from(camera.offset_m);
-    let pc = (r_wv * camera_to_vehicle()).transpose() * (p_w - o);
-    if pc.z <= 1e-9 {
-        return None;
-    }
-    Some(camera.project_normalised(pc.x / pc.z, pc.y / pc.z))
+    pose.camera(camera).project(camera, p_w)
 }
 
 /// One halogen spot on its arm (the paper's Aqualex Vario Pro S80).
@@ -562,7 +544,7 @@ impl Renderer {
     fn frame(&self, pose: &CameraPose) -> Frame {
         let r_wv = pose.rotation();
         let p = pose.position();
-        let origin = p + r_wv * Vector3::from(self.camera.offset_m);
+        let camera = pose.camera(&self.camera);
         let lights = self
             .cfg
             .lights
@@ -570,8 +552,8 @@ impl Renderer {
             .map(|l| water::LightW::new(l, &p, &r_wv))
             .collect();
         Frame {
-            origin,
-            r_wc: r_wv * camera_to_vehicle(),
+            origin: Vector3::from(camera.centre),
+            r_wc: camera.r_wc,
             lights,
         }
     }

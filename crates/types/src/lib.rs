@@ -11,7 +11,9 @@
 mod camera;
 mod frames;
 mod gaussian;
+pub mod geometry;
 mod messages;
+pub mod stats;
 
 pub use camera::CameraModel;
 pub use frames::{DiveInfo, Geodetic, wrap_angle};
