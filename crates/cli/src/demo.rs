@@ -77,17 +77,6 @@ fn world_file(args: &DemoArgs) -> Result<String> {
     Ok(file.display().to_string())
 }
 
-/// Builds a subcommand's arguments the way its command line would, so the demo keeps every default.
-fn parse_args<A: clap::Args>(argv: &[&std::ffi::OsStr]) -> Result<A> {
-    #[derive(clap::Parser)]
-    struct Wrap<A: clap::Args> {
-        #[command(flatten)]
-        inner: A,
-    }
-    let argv = std::iter::once(std::ffi::OsStr::new("inspecsub")).chain(argv.iter().copied());
-    Ok(<Wrap<A> as clap::Parser>::try_parse_from(argv)?.inner)
-}
-
 /// Runs the demo.
 pub fn run(args: DemoArgs) -> Result<()> {
     let dive = args.out.clone();
@@ -144,7 +133,17 @@ pub fn run(args: DemoArgs) -> Result<()> {
         })
     })?;
     step("mosaic", &mut || {
-        mosaic_cmd::run(parse_args::<mosaic_cmd::MosaicArgs>(&[dive.as_os_str()])?)
+        let inputs = mosaic::inputs::dive_inputs(&dive)?;
+        let out = dive.join("mosaic.tif");
+        let mut progress = mosaic_cmd::Progress::new(false);
+        mosaic::pipeline::run(
+            &inputs,
+            &mosaic::pipeline::MosaicConfig::default(),
+            &out,
+            &mut progress,
+        )?;
+        progress.finish();
+        Ok(())
     })?;
     let mut outcome = None;
     step("count mussels", &mut || {
