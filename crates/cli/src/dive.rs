@@ -14,11 +14,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::simulation::{SimPlant, control_config};
 use control::{ControlSystem, Mode, OperatorScript};
+use dive_io::DiveFolder;
+use dive_io::folder::{TruthPoseRow, write_atomic, write_toml};
 use indicatif::{ProgressBar, ProgressStyle};
 use sim::camera::Renderer;
 use sim::suite::ImageRequest;
 use sim::{ScenarioConfig, VehicleState};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use types::Message;
 
@@ -234,20 +235,15 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
 
     let out = &args.out;
     let mut writer = dive_io::DiveWriter::create(out, &sim::dive_info(&cfg))?;
-    std::fs::write(out.join("camera.toml"), toml::to_string(&cfg.camera.model)?)?;
-    std::fs::write(out.join("scenario.toml"), cfg.to_toml())?;
-    std::fs::write(out.join("mission.mcl"), src)?;
+    let dive = DiveFolder::new(out);
+    dive.write_camera(&cfg.camera.model)?;
+    write_atomic(&dive.scenario_toml(), cfg.to_toml().as_bytes())?;
+    write_atomic(&dive.mission_mcl(), src.as_bytes())?;
     // The navigator configuration the vehicle ran with: `navigate --config DIVE/nav.toml` reruns it
     // offline with the same process noise (a controlled vehicle accelerates more than the offline
     // default expects).
-    std::fs::write(out.join("nav.toml"), toml::to_string(&sys.config().nav)?)?;
-    std::fs::create_dir_all(out.join("truth"))?;
-    std::fs::create_dir_all(out.join("images"))?;
-    let traj_path = out.join("truth/trajectory.csv");
-    let mut traj = std::io::BufWriter::new(
-        std::fs::File::create(&traj_path).with_context(|| traj_path.display().to_string())?,
-    );
-    writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r")?;
+    write_toml(&dive.nav_toml(), &sys.config().nav)?;
+    let mut traj = dive.create_truth_trajectory()?;
 
     // The simulator behind the control crate's interface; truth goes to the log, not to the control.
     let start = VehicleState::at_rest([x0, y0, z0], h0.to_radians());
@@ -301,12 +297,8 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         });
         log.hold(plant.truth.drain(..));
         let s = *plant.vehicle.state();
-        let [x, y, z, roll, pitch, yaw] = s.eta;
-        let [u, v, w, _, _, r] = s.nu;
-        writeln!(
-            traj,
-            "{now:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}"
-        )?;
+        traj.write(&TruthPoseRow::of_state(now, s.eta, s.nu))?;
+        let [x, y, ..] = s.eta;
         bounds = [
             bounds[0].min(x),
             bounds[1].max(x),
@@ -347,8 +339,7 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
     if let Some(r) = &renderer {
         images += render(r, &pending, &mut log)?;
     }
-    traj.flush()?;
-    drop(traj);
+    traj.finish()?;
     let end = k as f64 * period;
     log.hold(
         plant

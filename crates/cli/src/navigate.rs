@@ -4,9 +4,10 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
+use dive_io::DiveFolder;
+use dive_io::folder::NavRow;
 use nav::model::{R, STATE_DIM, U, V, W, X, Y, YAW, Z};
 use nav::{Evaluation, NavConfig, NavEstimate, Sensor, Truth};
-use std::io::Write;
 use std::path::PathBuf;
 use types::Message;
 
@@ -23,10 +24,6 @@ pub struct NavigateArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
-
-/// The header of `nav.csv`. Angles in degrees (yaw clockwise from north), r in degrees per second,
-/// lengths in metres, times in seconds on the dive clock.
-pub const NAV_CSV_HEADER: &str = "time,x,y,z,yaw,u,v,w,r,latitude,longitude,std_x,std_y,std_z,std_yaw";
 
 /// Runs the command.
 pub fn run(args: NavigateArgs) -> Result<()> {
@@ -93,8 +90,10 @@ pub fn run(args: NavigateArgs) -> Result<()> {
     } else {
         &run.filtered
     };
-    let out = args.dive.join("nav.csv");
-    write_csv(&out, written, &frame).with_context(|| format!("writing {}", out.display()))?;
+    let dive = DiveFolder::new(&args.dive);
+    let out = dive.nav_csv();
+    let rows: Vec<NavRow> = written.iter().map(|e| nav_row(e, &frame)).collect();
+    dive.write_nav(&rows)?;
 
     // Summary.
     let rep = &run.report;
@@ -222,35 +221,29 @@ fn output_times(images: &[f64], t_min: f64, t_max: f64, rate_hz: f64) -> Vec<f64
     times
 }
 
-fn write_csv(path: &std::path::Path, rows: &[NavEstimate], frame: &geo::LocalFrame) -> std::io::Result<()> {
-    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(w, "{NAV_CSV_HEADER}")?;
-    for e in rows {
-        let m = &e.state.mean;
-        debug_assert_eq!(m.len(), STATE_DIM);
-        let g = frame.to_geodetic([m[X], m[Y], m[Z]]);
-        let yaw_deg = m[YAW].to_degrees().rem_euclid(360.0);
-        writeln!(
-            w,
-            "{:.6},{:.4},{:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{:.4},{:.4},{:.4},{:.4}",
-            e.time,
-            m[X],
-            m[Y],
-            m[Z],
-            yaw_deg,
-            m[U],
-            m[V],
-            m[W],
-            m[R].to_degrees(),
-            g.latitude_deg,
-            g.longitude_deg,
-            e.std(X),
-            e.std(Y),
-            e.std(Z),
-            e.std(YAW).to_degrees(),
-        )?;
+/// The `nav.csv` row of an estimate: angles in degrees at the file's edge (yaw in [0, 360)), the
+/// position also as WGS84 latitude and longitude.
+fn nav_row(e: &NavEstimate, frame: &geo::LocalFrame) -> NavRow {
+    let m = &e.state.mean;
+    debug_assert_eq!(m.len(), STATE_DIM);
+    let g = frame.to_geodetic([m[X], m[Y], m[Z]]);
+    NavRow {
+        time: e.time,
+        x: m[X],
+        y: m[Y],
+        z: m[Z],
+        yaw_deg: m[YAW].to_degrees().rem_euclid(360.0),
+        u: m[U],
+        v: m[V],
+        w: m[W],
+        r_deg_s: m[R].to_degrees(),
+        latitude_deg: g.latitude_deg,
+        longitude_deg: g.longitude_deg,
+        std_x: e.std(X),
+        std_y: e.std(Y),
+        std_z: e.std(Z),
+        std_yaw_deg: e.std(YAW).to_degrees(),
     }
-    w.flush()
 }
 
 #[cfg(test)]

@@ -13,10 +13,10 @@ use crate::suite::{ImageRequest, SensorSuite};
 use crate::survey::SurveyFlyer;
 use crate::truth_geotiff::{TruthError, write_utm_orthophoto};
 use crate::world::{Area, OrthoView, Seabed, WorldError};
-use dive_io::{DiveError, DiveSummary, DiveWriter};
+use dive_io::folder::{TruthPoseRow, write_atomic};
+use dive_io::{DiveError, DiveFolder, DiveSummary, DiveWriter, FolderError};
 use nalgebra::Vector3;
 use rayon::prelude::*;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use types::{DiveInfo, Message};
 
@@ -53,17 +53,12 @@ pub enum SimError {
     /// The dive log could not be written.
     #[error(transparent)]
     Dive(#[from] DiveError),
+    /// Another file of the dive folder could not be written.
+    #[error(transparent)]
+    Folder(#[from] FolderError),
     /// The truth GeoTIFF could not be written.
     #[error(transparent)]
     Truth(#[from] TruthError),
-    /// A file could not be written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
     /// An image could not be encoded or written.
     #[error("{path}: {source}")]
     Image {
@@ -188,23 +183,10 @@ pub fn run_scenario(
     };
 
     let mut writer = DiveWriter::create(out, &dive_info(cfg))?;
-    write_file(
-        &out.join("camera.toml"),
-        toml::to_string(&cfg.camera.model).unwrap_or_default().as_bytes(),
-    )?;
-    write_file(&out.join("scenario.toml"), cfg.to_toml().as_bytes())?;
-    let truth_dir = out.join("truth");
-    std::fs::create_dir_all(&truth_dir).map_err(|source| SimError::Io {
-        path: truth_dir.clone(),
-        source,
-    })?;
-    let traj_path = truth_dir.join("trajectory.csv");
-    let io_traj = |source| SimError::Io {
-        path: traj_path.clone(),
-        source,
-    };
-    let mut traj = std::io::BufWriter::new(std::fs::File::create(&traj_path).map_err(io_traj)?);
-    writeln!(traj, "time,x,y,z,roll,pitch,yaw,u,v,w,r").map_err(io_traj)?;
+    let dive = DiveFolder::new(out);
+    dive.write_camera(&cfg.camera.model)?;
+    write_atomic(&dive.scenario_toml(), cfg.to_toml().as_bytes())?;
+    let mut traj = dive.create_truth_trajectory()?;
 
     let mut flyer = SurveyFlyer::new(cfg.survey.clone(), &seabed, cfg.seed);
     let mut suite = SensorSuite::new(cfg, &seabed);
@@ -245,13 +227,7 @@ pub fn run_scenario(
                 };
                 suite.advance(truth);
                 if i.is_multiple_of(traj_every) {
-                    let [x, y, z, roll, pitch, yaw] = s.eta;
-                    let [u, v, w, _, _, r] = s.nu;
-                    writeln!(
-                        traj,
-                        "{t:.3},{x:.5},{y:.5},{z:.5},{roll:.6},{pitch:.6},{yaw:.6},{u:.5},{v:.5},{w:.5},{r:.6}"
-                    )
-                    .map_err(io_traj)?;
+                    traj.write(&TruthPoseRow::of_state(t, s.eta, s.nu))?;
                 }
                 // Nothing produced later can be more than a couple of seconds older than the tick.
                 log.hold(suite.drain(t - 2.0));
@@ -291,8 +267,7 @@ pub fn run_scenario(
     );
     log.flush(&mut writer)?;
     log.finish(&mut writer)?;
-    traj.flush().map_err(io_traj)?;
-    drop(traj);
+    traj.finish()?;
     let pings = suite.pings();
     let ping_counts = (
         pings.len() as u64,
@@ -387,7 +362,7 @@ pub fn render_batch_exposed(
                 path: path.clone(),
                 source,
             })?;
-            write_file(&path, &png)?;
+            write_atomic(&path, &png)?;
             Ok((req.index, exposure_s))
         })
         .collect()
@@ -456,11 +431,4 @@ impl ExposureLog {
         }
         Ok(())
     }
-}
-
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SimError> {
-    std::fs::write(path, bytes).map_err(|source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
 }

@@ -488,7 +488,7 @@ impl<'a> SensorSuite<'a> {
     }
 }
 
-/// The file name of image `index`, relative to the dive folder.
+/// The file name of image `index`, relative to the dive folder ([`dive_io::DiveFolder::image_name`]).
 pub fn image_file(index: u64) -> String {
-    format!("images/{index:06}.png")
+    dive_io::DiveFolder::image_name(index)
 }

@@ -7,15 +7,16 @@
 //! the shell's outline the camera saw: each of a few points of the outline inside the image and not
 //! behind the relief, by the same exact ray–relief intersection the renderer uses.
 
-use std::io::Write;
 use std::path::Path;
 
+use dive_io::DiveFolder;
+use dive_io::folder::TargetViewRow;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use types::CameraModel;
 
 use crate::camera::{CameraPose, project};
-use crate::world::{OrthoView, Seabed, TruthCsv, WorldError};
+use crate::world::{OrthoView, Seabed, WorldError};
 
 /// Width of a shell over its length, as the renderer draws it.
 const SHELL_ASPECT: f64 = 0.55;
@@ -167,26 +168,19 @@ pub fn target_views(
 /// Writes `truth/target_views.csv` under the dive folder `dir`:
 /// `image,time,target,col,row,range_m,visible_fraction` ([`TargetView`]), one row per shell per picture.
 pub fn write_target_views(dir: &Path, views: &[TargetView]) -> Result<(), WorldError> {
-    let mut csv = TruthCsv::create(
-        dir,
-        "target_views.csv",
-        "image,time,target,col,row,range_m,visible_fraction",
-    )?;
-    for v in views {
-        writeln!(
-            csv.out,
-            "{},{:.3},{},{:.2},{:.2},{:.4},{:.3}",
-            crate::suite::image_file(v.index),
-            v.time,
-            v.target,
-            v.pixel[0],
-            v.pixel[1],
-            v.range_m,
-            v.visible_fraction
-        )
-        .map_err(|e| csv.err(e))?;
-    }
-    csv.finish()
+    let rows: Vec<TargetViewRow> = views
+        .iter()
+        .map(|v| TargetViewRow {
+            image: DiveFolder::image_name(v.index),
+            time: v.time,
+            target: v.target,
+            col: v.pixel[0],
+            row: v.pixel[1],
+            range_m: v.range_m,
+            visible_fraction: v.visible_fraction,
+        })
+        .collect();
+    Ok(DiveFolder::new(dir).write_target_views(&rows)?)
 }
 
 #[cfg(test)]

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 pub use grid::RayHit;
 pub use raster::{AlbedoRaster, HeightRaster, OrthophotoSpec};
-pub use truth::{OrthoView, OrthophotoInfo, TruthCsv};
+pub use truth::{OrthoView, OrthophotoInfo};
 
 use grid::HeightGrid;
 
@@ -407,6 +407,9 @@ pub enum WorldError {
         /// What is wrong.
         reason: String,
     },
+    /// A file of the dive folder could not be written.
+    #[error(transparent)]
+    Folder(#[from] dive_io::FolderError),
 }
 
 /// The bottom: relief, albedo and the mussels that are on it.

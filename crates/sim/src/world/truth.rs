@@ -1,8 +1,9 @@
 //! Truth products of a seabed: the orthophoto of an area and the mussel targets in it.
 
-use std::io::Write;
 use std::path::Path;
 
+use dive_io::DiveFolder;
+use dive_io::folder::{TruthTargetRow, write_atomic, write_json_pretty};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -68,7 +69,8 @@ pub fn orthophoto(seabed: &Seabed, view: &OrthoView) -> image::GrayImage {
     image::GrayImage::from_raw(info.width, info.height, buf).expect("buffer sized to the image")
 }
 
-/// Writes the truth files under `dir/truth/`.
+/// Writes the truth files of the dive folder `dir`: `truth/orthophoto.png`, `truth/orthophoto.json`
+/// and the mussels inside the view, `truth/targets.csv`.
 pub fn write(seabed: &Seabed, dir: &Path, view: &OrthoView) -> Result<OrthophotoInfo, WorldError> {
     if !(view.metres_per_pixel.is_finite() && view.metres_per_pixel > 0.0) {
         return Err(WorldError::Config {
@@ -76,71 +78,29 @@ pub fn write(seabed: &Seabed, dir: &Path, view: &OrthoView) -> Result<Orthophoto
             reason: "must be positive".into(),
         });
     }
-    let truth = dir.join("truth");
-    std::fs::create_dir_all(&truth).map_err(|source| WorldError::Io {
-        path: truth.clone(),
-        source,
-    })?;
+    let dive = DiveFolder::new(dir);
     let info = view.info();
-    let png = truth.join("orthophoto.png");
+    let png = dive.truth_orthophoto_png();
+    let mut bytes = std::io::Cursor::new(Vec::new());
     orthophoto(seabed, view)
-        .save(&png)
+        .write_to(&mut bytes, image::ImageFormat::Png)
         .map_err(|source| WorldError::Image {
             path: png.clone(),
             source,
         })?;
-    let json = truth.join("orthophoto.json");
-    let text = serde_json::to_string_pretty(&info).expect("plain struct serialises");
-    std::fs::write(&json, text).map_err(|source| WorldError::Io {
-        path: json.clone(),
-        source,
-    })?;
-    let mut csv = TruthCsv::create(dir, "targets.csv", "x,y,z,diameter_m")?;
-    for m in seabed.mussels().iter().filter(|m| view.area.contains(m.x, m.y)) {
-        writeln!(csv.out, "{:.5},{:.5},{:.5},{:.5}", m.x, m.y, m.z, m.diameter_m).map_err(|e| csv.err(e))?;
-    }
-    csv.finish()?;
+    write_atomic(&png, bytes.get_ref())?;
+    write_json_pretty(&dive.truth_orthophoto_json(), &info)?;
+    let targets: Vec<TruthTargetRow> = seabed
+        .mussels()
+        .iter()
+        .filter(|m| view.area.contains(m.x, m.y))
+        .map(|m| TruthTargetRow {
+            x: m.x,
+            y: m.y,
+            z: m.z,
+            diameter_m: m.diameter_m,
+        })
+        .collect();
+    dive.write_truth_targets(&targets)?;
     Ok(info)
-}
-
-/// A CSV file of the truth, `DIVE/truth/NAME`, being written; I/O errors name the file.
-pub struct TruthCsv {
-    path: std::path::PathBuf,
-    /// The rows go here.
-    pub out: std::io::BufWriter<std::fs::File>,
-}
-
-impl TruthCsv {
-    /// Creates `dir/truth/name` (and the folder) and writes its `header` line.
-    pub fn create(dir: &Path, name: &str, header: &str) -> Result<Self, WorldError> {
-        let truth = dir.join("truth");
-        std::fs::create_dir_all(&truth).map_err(|source| WorldError::Io {
-            path: truth.clone(),
-            source,
-        })?;
-        let path = truth.join(name);
-        let file = std::fs::File::create(&path).map_err(|source| WorldError::Io {
-            path: path.clone(),
-            source,
-        })?;
-        let mut csv = Self {
-            path,
-            out: std::io::BufWriter::new(file),
-        };
-        writeln!(csv.out, "{header}").map_err(|e| csv.err(e))?;
-        Ok(csv)
-    }
-
-    /// The error of a failed write, naming the file.
-    pub fn err(&self, source: std::io::Error) -> WorldError {
-        WorldError::Io {
-            path: self.path.clone(),
-            source,
-        }
-    }
-
-    /// Flushes the rows.
-    pub fn finish(mut self) -> Result<(), WorldError> {
-        self.out.flush().map_err(|e| self.err(e))
-    }
 }
