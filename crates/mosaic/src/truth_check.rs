@@ -121,77 +121,46 @@ impl GeoRaster {
     }
 }
 
-fn read_err(path: &Path, reason: impl std::fmt::Display) -> MosaicError {
-    MosaicError::Image {
-        file: path.to_path_buf(),
-        reason: reason.to_string(),
-    }
-}
-
 /// Reads the first (full-resolution) image of an 8-bit grey (optionally grey + alpha) north-up GeoTIFF
-/// with its ModelPixelScale / ModelTiepoint georeference and the ProjectedCSType geokey.
+/// with square pixels ([`geo::geotiff::read`]); a rotated or colour raster is refused, naming the file.
 pub fn read_geotiff(path: &Path) -> Result<GeoRaster, MosaicError> {
-    use tiff::decoder::{Decoder, DecodingResult, Limits};
-    use tiff::tags::Tag;
-    let f = std::fs::File::open(path).map_err(|e| read_err(path, e))?;
-    let mut dec = Decoder::new(std::io::BufReader::new(f))
-        .map_err(|e| read_err(path, e))?
-        .with_limits(Limits::unlimited());
-    let (w, h) = dec.dimensions().map_err(|e| read_err(path, e))?;
-    let (w, h) = (w as usize, h as usize);
-    let scale = dec
-        .get_tag_f64_vec(Tag::ModelPixelScaleTag)
-        .map_err(|e| read_err(path, format!("ModelPixelScale: {e}")))?;
-    let tie = dec
-        .get_tag_f64_vec(Tag::ModelTiepointTag)
-        .map_err(|e| read_err(path, format!("ModelTiepoint: {e}")))?;
-    if scale.len() < 2 || tie.len() < 6 {
-        return Err(read_err(path, "ModelPixelScale or ModelTiepoint too short"));
-    }
-    if (scale[0] - scale[1]).abs() > 1e-9 * scale[0].abs() || scale[0].is_nan() || scale[0] <= 0.0 {
-        return Err(read_err(
-            path,
-            format!("pixels must be square and positive, ModelPixelScale = {scale:?}"),
-        ));
-    }
-    let keys = dec.get_tag_u16_vec(Tag::GeoKeyDirectoryTag).unwrap_or_default();
-    let key = |id: u16| {
-        keys.get(4..)
-            .unwrap_or(&[])
-            .chunks_exact(4)
-            .find(|k| k[0] == id && k[1] == 0)
-            .map(|k| k[3])
+    use geo::geotiff::{GeoTiffError, Layout, Samples};
+    let refuse = |reason: String| MosaicError::Image {
+        file: path.to_path_buf(),
+        reason,
     };
-    let epsg = key(3072).map(u32::from);
-    // GTRasterTypeGeoKey 2 = PixelIsPoint: the tie point is a pixel centre, not a corner.
-    let half = if key(1025) == Some(2) { 0.5 } else { 0.0 };
-    let px = scale[0];
-    let origin_easting_m = tie[3] - (tie[0] + half) * px;
-    let origin_northing_m = tie[4] + (tie[1] + half) * px;
-    let colour = dec.colortype().map_err(|e| read_err(path, e))?;
-    let data = match dec.read_image().map_err(|e| read_err(path, e))? {
-        DecodingResult::U8(v) => v,
-        _ => return Err(read_err(path, "expected 8-bit samples")),
+    let img = geo::geotiff::read(path).map_err(|e| match e {
+        GeoTiffError::Read { problem, .. } => refuse(problem.to_string()),
+        GeoTiffError::Io { source, .. } => refuse(source.to_string()),
+        other => refuse(other.to_string()),
+    })?;
+    let t = img.georef.transform;
+    let px = t.north_up_pixel_m().ok_or_else(|| {
+        refuse(format!(
+            "pixels must be square, positive and north-up, geotransform = {:?}",
+            t.0
+        ))
+    })?;
+    let Samples::U8(data) = img.samples else {
+        return Err(refuse("expected 8-bit samples".into()));
     };
-    let n = w * h;
-    let (gray, valid): (Vec<f32>, Vec<bool>) = match colour {
-        tiff::ColorType::GrayA(8)
-        | tiff::ColorType::Multiband {
-            bit_depth: 8,
-            num_samples: 2,
-        } if data.len() == 2 * n => data.chunks_exact(2).map(|p| (p[0] as f32, p[1] > 0)).unzip(),
-        tiff::ColorType::Gray(8) if data.len() == n => data.iter().map(|&g| (g as f32, true)).unzip(),
-        other => return Err(read_err(path, format!("unsupported colour type {other:?}"))),
+    let (gray, valid): (Vec<f32>, Vec<bool>) = match img.layout {
+        Layout::GrayAlpha => data.chunks_exact(2).map(|p| (p[0] as f32, p[1] > 0)).unzip(),
+        Layout::Gray => data.iter().map(|&g| (g as f32, true)).unzip(),
+        other => return Err(refuse(format!("unsupported colour type {other:?}"))),
     };
     Ok(GeoRaster {
-        width: w,
-        height: h,
+        width: img.width,
+        height: img.height,
         gray,
         valid,
-        origin_easting_m,
-        origin_northing_m,
+        origin_easting_m: t.0[0],
+        origin_northing_m: t.0[3],
         pixel_size_m: px,
-        epsg,
+        epsg: match img.georef.crs {
+            Some(geo::geotiff::Crs::Projected(c)) => Some(c),
+            _ => None,
+        },
     })
 }
 

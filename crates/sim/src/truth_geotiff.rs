@@ -7,17 +7,14 @@
 //! under a micrometre over tens of metres (the projection's scale changes by ~1e-8 per metre there), and the
 //! albedo is read through a 1-pixel footprint so the texture does not alias.
 //!
-//! The file is a plain strip GeoTIFF written with the `tiff` crate (Deflate), carrying the three GeoTIFF
-//! tags GDAL and QGIS need: ModelPixelScale, ModelTiepoint and a GeoKeyDirectory naming the EPSG code of the
-//! zone (PixelIsArea). It is a truth file, not a product: no tiles, no overviews.
+//! The file is a plain strip GeoTIFF ([`geo::geotiff::write_gray_strips`]): a truth file, not a product,
+//! so no tiles and no overviews.
 
 use crate::world::{Area, Seabed};
 use geo::LocalFrame;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use tiff::encoder::{Compression, DeflateLevel, TiffEncoder, colortype};
-use tiff::tags::Tag;
 
 /// Where a truth GeoTIFF lies on the map.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,6 +46,9 @@ pub enum TruthError {
     /// The area is empty or the raster would be absurdly large.
     #[error("truth orthophoto: {0}")]
     Size(String),
+    /// The GeoTIFF could not be written.
+    #[error(transparent)]
+    GeoTiff(#[from] geo::geotiff::GeoTiffError),
     /// The file could not be written.
     #[error("{path}: {reason}")]
     Write {
@@ -149,42 +149,14 @@ pub fn write_utm_orthophoto(
         reason,
     };
     std::fs::create_dir_all(&dir).map_err(|e| fail(e.to_string()))?;
-    let file = std::io::BufWriter::new(std::fs::File::create(&path).map_err(|e| fail(e.to_string()))?);
     let epsg = geo::epsg_code(zone, north_hemi);
-    let write = || -> tiff::TiffResult<()> {
-        let mut enc = TiffEncoder::new(file)?.with_compression(Compression::Deflate(DeflateLevel::Fast));
-        let mut img = enc.new_image::<colortype::Gray8>(width as u32, height as u32)?;
-        let d = img.encoder();
-        d.write_tag(Tag::ModelPixelScaleTag, &[px, px, 0.0][..])?;
-        d.write_tag(Tag::ModelTiepointTag, &[0.0, 0.0, 0.0, emin, nmax, 0.0][..])?;
-        // GeoKeyDirectory v1.1.0: GTModelType = projected, GTRasterType = PixelIsArea,
-        // ProjectedCSType = EPSG code, ProjLinearUnits = metre.
-        let keys: [u16; 20] = [
-            1,
-            1,
-            0,
-            4,
-            1024,
-            0,
-            1,
-            1,
-            1025,
-            0,
-            1,
-            1,
-            3072,
-            0,
-            1,
-            epsg as u16,
-            3076,
-            0,
-            1,
-            9001,
-        ];
-        d.write_tag(Tag::GeoKeyDirectoryTag, &keys[..])?;
-        img.write_data(&pixels)
+    let place = geo::geotiff::NorthUp {
+        epsg,
+        origin_easting_m: emin,
+        origin_northing_m: nmax,
+        pixel_size_m: px,
     };
-    write().map_err(|e| fail(e.to_string()))?;
+    geo::geotiff::write_gray_strips(&path, width as u32, height as u32, &pixels, &place)?;
     let info = UtmOrthophotoInfo {
         file: "truth/orthophoto_utm.tif".into(),
         width: width as u32,
