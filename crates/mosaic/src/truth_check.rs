@@ -828,14 +828,12 @@ pub fn truth_check(
             (c[0] + d[0] - s[0]).hypot(c[1] + d[1] - s[1]) <= tol
         })
         .collect();
-    if std::env::var_os("TRUTH_CHECK_DEBUG").is_some() {
-        eprintln!(
-            "coarse level {top}: {} of {} patches found, {} agree with the similarity {sim:?}",
-            coarse_found.len(),
-            coarse_centres.len(),
-            seeds.len()
-        );
-    }
+    tracing::debug!(
+        "coarse level {top}: {} of {} patches found, {} agree with the similarity {sim:?}",
+        coarse_found.len(),
+        coarse_centres.len(),
+        seeds.len()
+    );
     if seeds.len() < 3 {
         return Err(MosaicError::BadInput(format!(
             "truth check: only {} coarse patches agree on where the mosaic lies in the truth",
@@ -944,13 +942,11 @@ pub fn truth_check(
         passes,
     } = median_test(&found_cells, &field, cfg);
     let kept: Vec<usize> = (0..found.len()).filter(|&k| !rejected[k]).collect();
-    if std::env::var_os("TRUTH_CHECK_DEBUG").is_some() {
-        eprintln!(
-            "median test: {} of {} rejected in {passes} passes",
-            found.len() - kept.len(),
-            found.len()
-        );
-    }
+    tracing::debug!(
+        "median test: {} of {} rejected in {passes} passes",
+        found.len() - kept.len(),
+        found.len()
+    );
     if kept.len() < 3 {
         return Err(MosaicError::BadInput(format!(
             "truth check: only {} of {} measured patches pass the normalised median test",
