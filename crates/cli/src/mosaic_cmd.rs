@@ -163,7 +163,7 @@ impl Progress {
 impl Observer for Progress {
     fn event(&mut self, event: &Event<'_>) {
         match event {
-            Event::Progress { stage, done, total } => self.update(stage, *done, *total),
+            Event::Progress { stage, done, total } => self.update(&stage.to_string(), *done, *total),
             Event::StageEnd(stage) => {
                 self.finish();
                 self.lap(stage);

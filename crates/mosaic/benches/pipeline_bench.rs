@@ -1,6 +1,7 @@
 //! The whole mosaic pipeline on N synthetic images, stage by stage: features → consecutive pairs →
 //! global alignment → non-consecutive candidates (spatial grid) → loop pairs → re-alignment → blend →
-//! GeoTIFF + preview + JSON, exactly as `inspecsub mosaic` runs it (`register` then `write_products`).
+//! GeoTIFF + preview + JSON, exactly as `inspecsub mosaic` runs it: both call [`mosaic::pipeline::run`]
+//! with the default configuration.
 //!
 //! The survey is a lawn-mower of legs of `--leg` images (0.4 m apart along a leg, legs 1.0 m apart,
 //! altitude ≈ 1.5 m with the paper's 768 × 576 camera: 69% overlap along, 42% across), so N only adds legs
@@ -17,9 +18,9 @@
 //! (defaults: N 300, 2 threads, legs of 25 images, the median ground sampling distance).
 
 use inspecsub_mosaic as mosaic;
-use mosaic::blend::{BlendConfig, FileImages};
-use mosaic::output::{OutputConfig, ProductInputs, plan_grid, write_products};
-use mosaic::register::{PoseInput, Progress, RegisterConfig, Stage, camera_matrix, nav_similarity, register};
+use mosaic::inputs::MosaicInputs;
+use mosaic::pipeline::{Event, MosaicConfig, Observer, Stage};
+use mosaic::register::{PoseInput, camera_matrix, nav_similarity};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -258,15 +259,30 @@ impl Timeline {
     }
 }
 
-fn stage_label(p: &Progress) -> &'static str {
-    match (p.stage, p.done == p.total) {
-        (Stage::Features, _) => "features",
-        (Stage::Consecutive, _) => "consecutive pairs",
-        (Stage::Loops(_), _) => "loop pairs",
-        (Stage::Bundle, _) => "bundle adjustment",
-        (Stage::Alignment, false) => "global alignment",
+/// The timeline's label of a progress event.
+fn stage_label(stage: Stage<'_>, done: usize, total: usize) -> String {
+    use mosaic::register::Stage as R;
+    match stage {
+        Stage::Register(R::Features) => "features".into(),
+        Stage::Register(R::Consecutive) => "consecutive pairs".into(),
+        Stage::Register(R::Loops(_)) => "loop pairs".into(),
+        Stage::Register(R::Bundle) => "bundle adjustment".into(),
         // After an alignment until the next stage: the candidate search over the footprints.
-        (Stage::Alignment, true) => "loop candidates",
+        Stage::Register(R::Alignment) if done == total => "loop candidates".into(),
+        Stage::Register(R::Alignment) => "global alignment".into(),
+        Stage::Products(s) => format!("blend: {s}"),
+    }
+}
+
+/// The pipeline's events as stage boundaries on the timeline.
+impl Observer for &Timeline {
+    fn event(&mut self, event: &Event<'_>) {
+        match event {
+            Event::Progress { stage, done, total } => self.mark(&stage_label(*stage, *done, *total)),
+            Event::StageEnd(s) if s.starts_with("registration") => self.mark("height map and sweep"),
+            Event::StageEnd("height map sweep") => self.mark("plan grid"),
+            _ => {}
+        }
     }
 }
 
@@ -357,36 +373,16 @@ fn main() {
     let load0 = load_average();
     let timeline = Timeline::default();
     let start = Clock::now();
-    let reg_cfg = RegisterConfig::default();
-    let registration = register(&poses, &camera, &reg_cfg, &|p: Progress| {
-        timeline.mark(stage_label(&p))
-    })
-    .expect("registration");
-    timeline.mark("plan grid");
-    let grid = plan_grid(
-        &registration.placements,
-        &camera,
-        &frame,
-        a.resolution,
-        4_000_000_000,
-    )
-    .expect("grid");
-    let blend_cfg = BlendConfig::default();
-    let report = write_products(
-        ProductInputs {
-            placements: &registration.placements,
-            registration: Some(&registration),
-            camera: &camera,
-            source: &FileImages,
-            grid: &grid,
-            blend: &blend_cfg,
-            output: &OutputConfig::default(),
-            relief: None,
-        },
-        &tif,
-        &|stage, _, _| timeline.mark(&format!("blend: {stage}")),
-    )
-    .expect("products");
+    let inputs = MosaicInputs {
+        poses: poses.clone(),
+        camera: camera.clone(),
+        frame,
+        left_out: Vec::new(),
+    };
+    let mut config = MosaicConfig::default();
+    config.grid.resolution_m = a.resolution;
+    let products = mosaic::pipeline::run(&inputs, &config, &tif, &mut &timeline).expect("mosaic");
+    let (registration, grid, report) = (&products.registration, &products.grid, &products.report);
     let end = Clock::now();
     let load1 = load_average();
 

@@ -110,8 +110,8 @@ pub enum Event<'a> {
     Images(usize),
     /// Progress within a stage (`stage` changes when a new one begins).
     Progress {
-        /// The stage's name.
-        stage: &'a str,
+        /// The stage.
+        stage: Stage<'a>,
         /// Items done.
         done: usize,
         /// Items in the stage.
@@ -230,6 +230,24 @@ impl std::fmt::Display for Event<'_> {
                 if g.north { 'N' } else { 'S' }
             ),
             Event::WroteTies(p) => write!(f, "wrote {} (the bundle adjustment's tie points)", p.display()),
+        }
+    }
+}
+
+/// A stage that reports progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage<'a> {
+    /// A step of the registration.
+    Register(crate::register::Stage),
+    /// A step of drawing and writing the products, by name.
+    Products(&'a str),
+}
+
+impl std::fmt::Display for Stage<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stage::Register(s) => write!(f, "{s:?}"),
+            Stage::Products(s) => f.write_str(s),
         }
     }
 }
@@ -375,7 +393,7 @@ fn register_images(
         &config.register,
         &|p: crate::register::Progress| {
             obs.send(Event::Progress {
-                stage: &format!("{:?}", p.stage),
+                stage: Stage::Register(p.stage),
                 done: p.done,
                 total: p.total,
             })
@@ -535,7 +553,13 @@ fn draw(
             relief,
         },
         out,
-        &|stage, done, total| obs.send(Event::Progress { stage, done, total }),
+        &|stage, done, total| {
+            obs.send(Event::Progress {
+                stage: Stage::Products(stage),
+                done,
+                total,
+            })
+        },
     )?;
     obs.send(Event::StageEnd("writing"));
     Ok(report)
