@@ -12,9 +12,8 @@
 //! correlation peak is high, inside the searched window and clearly above any other local peak: a wrong
 //! match would otherwise read as geometric error.
 //!
-//! Validation: the false matches that pass the peak tests anyway (about 1% of the patches on the demo dive: a
-//! rock flank's shading, absent from the albedo truth, slides a patch tens of pixels along the rock's rim)
-//! would rule an RMS. Before the similarity is fitted, the displacement field (less a global similarity
+//! Validation: the false matches that pass the peak tests anyway (a rock flank's shading, absent from the
+//! albedo truth, slides a patch tens of pixels along the rock's rim) are few but would rule an RMS. Before the similarity is fitted, the displacement field (less a global similarity
 //! fitted to the matches that agree with the coarse search) goes through the normalised median test of
 //! particle-image velocimetry ([`median_test`], Westerweel & Scarano 2005): a patch that disagrees with its
 //! grid neighbours' median by more than `median_threshold` times their own spread (+ `median_epsilon_px`) is
@@ -22,16 +21,13 @@
 //! region's corners). The similarity and `residual_rms_px`, `residual_median_px`, `residual_p95_px`,
 //! `residual_max_px` and the offset use the validated patches only; `residual_rms_raw_px` (and `_p95_raw_`,
 //! `_max_raw_`) are the same residuals over all the measured patches, after the same similarity, and
-//! `patches_rejected` says how many were left out, so nothing is hidden. On the demo dive (180 images, 0.7
-//! mm/px) the mosaic built from the true cameras onto the true relief reads 0.11 px RMS validated, 4.08 px
-//! raw (13 of 1333 patches rejected); the estimated mosaic 4.44 px validated, 5.67 raw (29 of 1074 rejected;
-//! 4.78 px with a threshold of 3).
+//! `patches_rejected` says how many were left out, so nothing is hidden.
 //!
 //! Limits: the simulator's truth is *albedo*, the mosaic shows albedo under the vehicle's lamps and the
 //! relief's shading (ripples, rock faces), so only patches whose texture is albedo (stains, shells, rock
-//! outlines) pass the peak tests — about half the covered patches on the Mequinenza demo, a seventh on the
-//! clear preset. The coarse stage searches translations only: a mosaic off by more than ~10% in scale or a
-//! few degrees in rotation matches few patches (the bench says so).
+//! outlines) pass the peak tests, the fewer the less the water and the lamps mark the bottom. The coarse
+//! stage searches translations only: a mosaic off by more than ~10% in scale or a few degrees in rotation
+//! matches few patches (the `studies geometry-truth` program warns when so).
 
 use crate::MosaicError;
 use rayon::prelude::*;
@@ -189,10 +185,8 @@ pub struct TruthCheckConfig {
     /// (a patch is rejected only beyond `median_threshold · (r_m + ε)`, at least 1 px by default).
     /// Westerweel & Scarano (2005) take 0.1 px, the noise of a PIV correlation peak; a mosaic's genuine
     /// field varies more between patches 96 px apart (the relief's parallax, a distortion's curvature,
-    /// one-sided neighbourhoods at the coverage's edge): with 0.1 px, the test rejected 8 of 182 patches
-    /// of a known smooth 2.5 px distortion, at its extremes (`tests/truth_check.rs`), and 36 of 1333
-    /// patches of the demo dive's true-pose ortho-mosaic where about 12 are false; 0.5 px rejects none of
-    /// the first and 13 of the second.
+    /// one-sided neighbourhoods at the coverage's edge), so an ε of PIV's size rejects the extremes of a
+    /// smooth distortion as if they were false matches (`tests/truth_check.rs` holds such a field).
     pub median_epsilon_px: f64,
     /// Fewest measured neighbours a patch is tested against: its 8 grid neighbours when that many are
     /// measured, else its 24 in the 5 × 5 block; a patch with fewer still is not tested and kept.

@@ -16,28 +16,15 @@
 //! A first return modelled longer than the truth makes the adjustment pull the bottom towards the
 //! camera, and every length of the mosaic shrinks by the same fraction of the camera's height.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench echo_truth -- DIVE [--offset NORTH EAST] [--each]` after
+//! `studies echo-truth DIVE [--offset NORTH EAST] [--each]` after
 //! `inspecsub mosaic DIVE` (the offset: `geometry_truth`'s absolute offset, mosaic − truth; `--each`: a
 //! line per sounding).
 
-use inspecsub_mosaic as mosaic;
 use mosaic::bundle;
 use nalgebra::{Rotation3, Vector3};
 use std::path::PathBuf;
 
-#[path = "common/offset_arg.rs"]
-mod offset_arg;
-#[path = "common/ties.rs"]
-mod ties;
-// It reads its CSV with the same helper as `ties` (a second copy of that small module).
-#[allow(clippy::duplicate_mod)]
-#[path = "common/truth_poses.rs"]
-mod truth_poses;
-
-// Only its `read_report`.
-#[allow(dead_code)]
-#[path = "common/dive_files.rs"]
-mod dive_files;
+use crate::common::{dive_files, ties, truth_poses};
 
 fn summary(name: &str, v: &mut [f64]) {
     if v.is_empty() {
@@ -59,19 +46,23 @@ fn summary(name: &str, v: &mut [f64]) {
     );
 }
 
-fn run() -> Result<(), String> {
-    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let usage = "usage: echo_truth DIVE [--offset NORTH EAST] [--each]";
-    let dive = PathBuf::from(args.next().ok_or(usage)?);
-    let mut offset = [0.0f64; 2];
-    let mut each = false;
-    while let Some(a) = args.next() {
-        match a.as_str() {
-            "--each" => each = true,
-            "--offset" => offset = offset_arg::parse(&mut args)?,
-            other => return Err(format!("unknown argument {other}; {usage}")),
-        }
-    }
+/// The options of `studies echo-truth`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dive folder.
+    dive: PathBuf,
+    /// The mosaic's absolute offset (mosaic − truth, `geometry-truth` prints it), m.
+    #[arg(long, num_args = 2, value_names = ["NORTH", "EAST"], allow_negative_numbers = true)]
+    offset: Option<Vec<f64>>,
+    /// A line per sounding.
+    #[arg(long)]
+    each: bool,
+}
+
+/// Compares the modelled first return with the true one at every image and prints the figures.
+pub fn run(args: Args) -> Result<(), String> {
+    let (dive, each) = (args.dive, args.each);
+    let offset = args.offset.map_or([0.0; 2], |o| [o[0], o[1]]);
     let scen = dive.join("scenario.toml");
     let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
     let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
@@ -170,11 +161,4 @@ fn run() -> Result<(), String> {
     summary("model on the true bottom at the tie points", &mut model_true);
     summary("model on the tie points as adjusted", &mut model_ties);
     Ok(())
-}
-
-fn main() {
-    if let Err(e) = run() {
-        eprintln!("echo_truth: {e}");
-        std::process::exit(1);
-    }
 }

@@ -10,31 +10,30 @@
 //! baselines the bundle adjustment recovers) and the residual's mean and slope against the position in
 //! B (a position-dependent bias: vignetting, the lights' fall-off).
 //!
-//! `cargo bench -p inspecsub-mosaic --bench feature_truth -- DIVE [GAP]` after `inspecsub mosaic DIVE`
-//! (it takes the images and their times from `mosaic.json`). On the 150 s `mequinenza` survey, seed 2:
-//! 9,718 matches in 40 consecutive pairs, parallax ratio u 1.00014, v 0.99996, slopes below 1e-5. The
-//! images are not why the cameras come out 0.2–0.3 % short along the track.
+//! `studies feature-truth DIVE [GAP]` after `inspecsub mosaic DIVE`
+//! (it takes the images and their times from `mosaic.json`).
 
-use inspecsub_mosaic as mosaic;
 use mosaic::features::{Surf, Undistorter, load_gray};
 use mosaic::pose::CameraPose;
 use mosaic::register::PreparedImage;
 use nalgebra::Vector3;
 use std::path::PathBuf;
 
-#[path = "common/dive_files.rs"]
-mod dive_files;
-#[path = "common/truth_poses.rs"]
-mod truth_poses;
+use crate::common::{dive_files, truth_poses};
 
-fn run() -> Result<(), String> {
-    let usage = "usage: feature_truth DIVE [GAP]";
-    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let dive = PathBuf::from(args.next().ok_or(usage)?);
-    let gap: usize = match args.next() {
-        Some(g) => g.parse().map_err(|e| format!("GAP: {e}; {usage}"))?,
-        None => 1,
-    };
+/// The options of `studies feature-truth`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dive folder.
+    dive: PathBuf,
+    /// Images between the two of a pair.
+    #[arg(default_value_t = 1)]
+    gap: usize,
+}
+
+/// Measures SURF's matched positions against the true projections and prints the figures.
+pub fn run(args: Args) -> Result<(), String> {
+    let (dive, gap) = (args.dive, args.gap);
     let report = dive_files::read_report(&dive)?;
     let camera = dive_files::read_camera(&dive)?;
     let truth = truth_poses::TruthPoses::read(&dive)?;
@@ -127,11 +126,4 @@ fn run() -> Result<(), String> {
         );
     }
     Ok(())
-}
-
-fn main() {
-    if let Err(e) = run() {
-        eprintln!("feature_truth: {e}");
-        std::process::exit(1);
-    }
 }

@@ -4,7 +4,7 @@
 //! ([`mosaic::truth_check`]). What is left is the relief's parallax: no planar placement of these images
 //! can do better on average, however well it is estimated.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench geometry_floor -- DIVE [--out DIR]
+//! `studies geometry-floor DIVE [--out DIR]
 //! [--plane mean|fit|echo|estimated-level|dem-truth|dem-sparse] [--true-heading]
 //! [--tie-spacing M] [--tie-noise M] [--tie-outliers F] [--dem-cell M] [--min-views N]`
 //!
@@ -28,32 +28,7 @@
 //! plus the estimated placements' own error against the true-pose placements (image points mapped
 //! through both, best similarity removed) — the part of the estimated mosaic's error that is alignment,
 //! not parallax.
-//!
-//! Measured on the flown demo dive (`inspecsub demo`, 270 s, 148 linked images, 0.7 mm/px; the
-//! estimated mosaic 13.94 px RMS): mean plane 12.37 px (median 4.06, p95 27.1; 288 of 1637 patches
-//! match), fitted plane 7.52 px (median 1.79), `echo` 5.19 px (median 1.42, p95 6.15; 735 patches),
-//! `estimated-level` 14.48 px (13.97 with `--true-heading`). No planar mosaic of this dive reaches 2 px:
-//! the relief's parallax alone leaves 5.2 px; the rest of the estimate's error is where it puts the
-//! cameras (centres 13 mm RMS along the track, 5 mm across, after the best similarity), not the
-//! bending of its homographies nor its headings.
-//!
-//! Ortho-mosaic from the true cameras (same dive copy, 148 images; residual RMS / median / p95 px, patches
-//! matched, RMS of the patches within 10 px): `echo` 4.85 / 1.42 / 5.99, 778, 2.61 (10 beyond);
-//! `dem-truth` 4.69 / 0.38 / 0.80, 1181, 0.47 (9 beyond); `dem-sparse` defaults (1.5 cm ties, 2 mm noise,
-//! 3 % outliers, 2 cm cells; DEM error 4.8 mm RMS, median 0.9, p99 11 mm) 4.85 / 0.46 / 0.93, 1139, 0.56;
-//! 3 cm ties on 4 cm cells (DEM 8.3 mm RMS) 0.60 within 10 px; 5 cm ties and cells (DEM 10 mm) 0.86;
-//! 5 mm noise 0.58; 10 % outliers 0.50. The issue's RMS stays near 4.7 px in every mode because of the
-//! 7–10 patches beyond 10 px: false matches where the shading of a rock's flank (in the images, not in the
-//! albedo truth) dominates the patch and slides it along the rock's rim (looked at: the rim is where the
-//! truth has it). Blend + setup: `echo` 18.2 s CPU, `dem-truth` 24.4 s CPU (process CPU time; 2-core
-//! shared machine).
-//!
-//! Those figures are raw. The truth check now rejects such false matches by the normalised median test
-//! before it fits the similarity ([`mosaic::truth_check::median_test`]) and prints both: on the 180-image
-//! demo dive, `dem-truth` 0.11 px validated, median 0.03, p95 0.23 (raw 4.08 px; 13 of 1333 patches
-//! rejected), the estimated mosaic 4.44 px validated (raw 5.67 px; 29 of 1074 rejected).
 
-use inspecsub_mosaic as mosaic;
 use mosaic::blend::{BlendConfig, FileImages};
 use mosaic::output::{MosaicReport, OutputConfig, ProductInputs, write_products};
 use mosaic::pose::{CameraPose, plane_homography};
@@ -65,14 +40,7 @@ use rand::{RngExt, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-#[path = "common/cpu_time.rs"]
-#[allow(dead_code)]
-mod cpu_time;
-#[path = "common/dive_files.rs"]
-mod dive_files;
-
-#[path = "common/csv_columns.rs"]
-mod csv_columns;
+use crate::common::{cpu_seconds, csv_columns, dive_files};
 
 /// The demo's levelling scale (`inspecsub mosaic` on a dive folder), so that both mosaics are blended
 /// alike.
@@ -211,7 +179,7 @@ fn height_map(
     plane: &str,
     ties: &TieSpec,
 ) -> Result<HeightMap, String> {
-    let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
+    let (w0, c0) = (Instant::now(), cpu_seconds());
     let scen = dive.join("scenario.toml");
     let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
     let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
@@ -321,41 +289,70 @@ fn height_map(
         q(0.95) * 1e3,
         q(0.99) * 1e3,
         w0.elapsed().as_secs_f64(),
-        cpu_time::cpu_seconds() - c0
+        cpu_seconds() - c0
     );
     Ok(map)
 }
 
-fn run() -> Result<(), String> {
-    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let (mut dive, mut out, mut plane) = (None::<PathBuf>, None::<PathBuf>, String::from("mean"));
-    let mut true_heading = false;
+/// How to clamp a number of `--tie-*`, `--dem-cell` or `--min-views`: finite and non-negative.
+fn non_negative(v: &str) -> Result<f64, String> {
+    v.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite() && *x >= 0.0)
+        .ok_or(format!("{v}: not a non-negative number"))
+}
+
+/// The options of `studies geometry-floor`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dive folder.
+    dive: PathBuf,
+    /// Where `floor.tif` goes (default `DIVE/floor/`).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// The bottom the true cameras project onto: mean|fit|echo|estimated-level|dem-truth|dem-sparse.
+    #[arg(long, default_value = "mean")]
+    plane: String,
+    /// `estimated-level` with the true headings.
+    #[arg(long)]
+    true_heading: bool,
+    /// `dem-sparse`: spacing of the tie-point-like lattice, m.
+    #[arg(long, value_name = "M", value_parser = non_negative)]
+    tie_spacing: Option<f64>,
+    /// `dem-sparse`: σ of the points' Gaussian noise, m.
+    #[arg(long, value_name = "M", value_parser = non_negative)]
+    tie_noise: Option<f64>,
+    /// `dem-sparse`: fraction of points off by up to ±0.2 m.
+    #[arg(long, value_name = "F", value_parser = non_negative)]
+    tie_outliers: Option<f64>,
+    /// `dem-sparse`: the height map's cell, m.
+    #[arg(long, value_name = "M", value_parser = non_negative)]
+    dem_cell: Option<f64>,
+    /// `dem-sparse`: the fewest images that must see a point.
+    #[arg(long, value_name = "N", value_parser = non_negative)]
+    min_views: Option<f64>,
+}
+
+/// Blends the floor mosaic from the true cameras, measures it and the estimated mosaic against the
+/// truth, and prints the figures.
+pub fn run(args: Args) -> Result<(), String> {
+    let (dive, out, plane, true_heading) = (args.dive, args.out, args.plane, args.true_heading);
     let mut ties = TieSpec::default();
-    while let Some(a) = args.next() {
-        let mut num = |what: &str| -> Result<f64, String> {
-            let v = args.next().ok_or(format!("{what} needs a value"))?;
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite() && *x >= 0.0)
-                .ok_or(format!("{what} {v}: not a non-negative number"))
-        };
-        match a.as_str() {
-            "--out" => out = Some(PathBuf::from(args.next().ok_or("--out needs a value")?)),
-            "--plane" => plane = args.next().ok_or("--plane needs a mode")?,
-            "--true-heading" => true_heading = true,
-            "--tie-spacing" => ties.spacing_m = num("--tie-spacing")?.max(1e-3),
-            "--tie-noise" => ties.noise_m = num("--tie-noise")?,
-            "--tie-outliers" => ties.outliers = num("--tie-outliers")?.min(1.0),
-            "--dem-cell" => ties.cell_m = num("--dem-cell")?.max(1e-3),
-            "--min-views" => ties.min_views = num("--min-views")?.max(1.0) as usize,
-            s if s.starts_with('-') => return Err(format!("unknown option {s}")),
-            s => dive = Some(PathBuf::from(s)),
-        }
+    if let Some(v) = args.tie_spacing {
+        ties.spacing_m = v.max(1e-3);
     }
-    let dive = dive.ok_or(
-        "usage: geometry_floor DIVE [--out DIR] [--plane mean|fit|echo|estimated-level|dem-truth|dem-sparse] \
-         [--true-heading] [--tie-spacing M] [--tie-noise M] [--tie-outliers F] [--dem-cell M] [--min-views N]",
-    )?;
+    if let Some(v) = args.tie_noise {
+        ties.noise_m = v;
+    }
+    if let Some(v) = args.tie_outliers {
+        ties.outliers = v.min(1.0);
+    }
+    if let Some(v) = args.dem_cell {
+        ties.cell_m = v.max(1e-3);
+    }
+    if let Some(v) = args.min_views {
+        ties.min_views = v.max(1.0) as usize;
+    }
     let modes = [
         "mean",
         "fit",
@@ -370,7 +367,7 @@ fn run() -> Result<(), String> {
     let dem = plane.starts_with("dem-");
     let fit = plane == "fit";
     let out = out.unwrap_or_else(|| dive.join("floor"));
-    let (w0, c0) = (Instant::now(), cpu_time::cpu_seconds());
+    let (w0, c0) = (Instant::now(), cpu_seconds());
     let report: MosaicReport = dive_files::read_report(&dive)?;
     let camera = dive_files::read_camera(&dive)?;
     let truth = Truth::read(&dive.join("truth").join("trajectory.csv"))?;
@@ -525,7 +522,7 @@ fn run() -> Result<(), String> {
         &|_, _, _| {},
     )
     .map_err(|e| e.to_string())?;
-    let (w1, c1) = (Instant::now(), cpu_time::cpu_seconds());
+    let (w1, c1) = (Instant::now(), cpu_seconds());
     let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif")).map_err(|e| e.to_string())?;
     let cfg = TruthCheckConfig::default();
     for (name, file) in [
@@ -577,7 +574,7 @@ fn run() -> Result<(), String> {
             Err(e) => println!("{name:<20} truth check failed: {e}"),
         }
     }
-    let (w2, c2) = (Instant::now(), cpu_time::cpu_seconds());
+    let (w2, c2) = (Instant::now(), cpu_seconds());
     println!(
         "time: blend {:.1} s wall / {:.1} s CPU, checks {:.1} s wall / {:.1} s CPU",
         (w1 - w0).as_secs_f64(),
@@ -586,13 +583,6 @@ fn run() -> Result<(), String> {
         c2 - c1
     );
     Ok(())
-}
-
-fn main() {
-    if let Err(e) = run() {
-        eprintln!("geometry_floor: {e}");
-        std::process::exit(1);
-    }
 }
 
 /// The four corners of a `w` × `h` rectangle at the origin.

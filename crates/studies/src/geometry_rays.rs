@@ -1,7 +1,7 @@
 //! The estimated ortho-mosaic's geometric error from the simulator's truth, ray by ray, independent of
 //! what the pixels look like.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench geometry_rays -- DIVE [--ties FILE.csv] [--step PX]
+//! `studies geometry-rays DIVE [--ties FILE.csv] [--step PX]
 //! [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML] [--unknown-relief M]`
 //!
 //! For mosaic pixels on a lattice (`--step`, default 24 px): the pixel's point on the estimated height
@@ -16,71 +16,58 @@
 //! mosaic draws that true point at the pixel's place. Prints the displacement's RMS after the best
 //! similarity in mosaic pixels, and the worst places (one per 96 px patch).
 
-use inspecsub_mosaic as mosaic;
 use mosaic::output::MosaicReport;
 use mosaic::pose::CameraPose;
 use mosaic::relief::HeightMap;
 use nalgebra::{Matrix3, Vector3};
 use std::path::PathBuf;
 
-#[path = "common/dive_files.rs"]
-mod dive_files;
-#[path = "common/swept.rs"]
-mod swept;
-#[path = "common/ties.rs"]
-mod ties;
-// It reads its CSV with the same helper as `ties` (a second copy of that small module).
-#[allow(clippy::duplicate_mod)]
-#[path = "common/truth_poses.rs"]
-mod truth_poses;
+use crate::common::{dive_files, swept, ties, truth_poses};
 
-fn run() -> Result<(), String> {
-    let usage = "usage: geometry_rays DIVE [--ties FILE.csv] [--step PX] [--cell M] [--max-gap M] [--no-sweep] [--sweep-toml TOML] [--unknown-relief M]";
-    let mut unknown_relief_m = mosaic::blend::BlendConfig::default().unknown_relief_m;
-    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let dive = PathBuf::from(args.next().ok_or(usage)?);
-    let mut ties = dive.join("mosaic-ties.csv");
-    let mut step = 24usize;
+/// The options of `studies geometry-rays`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dive folder.
+    dive: PathBuf,
+    /// The tie points (default `DIVE/mosaic-ties.csv`).
+    #[arg(long, value_name = "FILE.csv")]
+    ties: Option<PathBuf>,
+    /// Spacing of the measured mosaic pixels.
+    #[arg(long, value_name = "PX", default_value_t = 24)]
+    step: usize,
+    /// The height map's cell, m.
+    #[arg(long, value_name = "M")]
+    cell: Option<f64>,
+    /// The widest gap the height map fills, m.
+    #[arg(long, value_name = "M")]
+    max_gap: Option<f64>,
+    /// The height map from the tie points alone, not refined by the plane sweep.
+    #[arg(long)]
+    no_sweep: bool,
+    /// The sweep's parameters as TOML (`'min_ncc = 0.8'`, the others at their defaults).
+    #[arg(long, value_name = "TOML")]
+    sweep_toml: Option<String>,
+    /// The relief the blend assumes where the height map does not reach, m.
+    #[arg(long, value_name = "M")]
+    unknown_relief: Option<f64>,
+}
+
+/// Follows the rays of a lattice of mosaic pixels to the true bottom and prints the displacement.
+pub fn run(args: Args) -> Result<(), String> {
+    let unknown_relief_m = args
+        .unknown_relief
+        .unwrap_or(mosaic::blend::BlendConfig::default().unknown_relief_m);
+    let dive = args.dive;
+    let ties = args.ties.unwrap_or_else(|| dive.join("mosaic-ties.csv"));
+    let step = args.step;
     let mut config = mosaic::relief::HeightMapConfig::default();
-    while let Some(a) = args.next() {
-        match a.as_str() {
-            "--ties" => ties = PathBuf::from(args.next().ok_or(usage)?),
-            "--step" => {
-                step = args
-                    .next()
-                    .ok_or(usage)?
-                    .parse()
-                    .map_err(|e| format!("--step: {e}"))?
-            }
-            "--cell" => {
-                config.cell_m = args
-                    .next()
-                    .ok_or(usage)?
-                    .parse()
-                    .map_err(|e| format!("--cell: {e}"))?
-            }
-            "--max-gap" => {
-                config.max_gap_m = args
-                    .next()
-                    .ok_or(usage)?
-                    .parse()
-                    .map_err(|e| format!("--max-gap: {e}"))?
-            }
-            "--unknown-relief" => {
-                unknown_relief_m = args
-                    .next()
-                    .ok_or(usage)?
-                    .parse()
-                    .map_err(|e| format!("--unknown-relief: {e}"))?
-            }
-            "--no-sweep" => config.sweep.enabled = false,
-            // `--sweep-toml 'min_ncc = 0.8'`: the sweep's parameters, TOML, the others at their defaults.
-            "--sweep-toml" => {
-                config.sweep =
-                    toml::from_str(&args.next().ok_or(usage)?).map_err(|e| format!("--sweep-toml: {e}"))?
-            }
-            other => return Err(format!("unknown argument {other}; {usage}")),
-        }
+    config.cell_m = args.cell.unwrap_or(config.cell_m);
+    config.max_gap_m = args.max_gap.unwrap_or(config.max_gap_m);
+    if let Some(text) = &args.sweep_toml {
+        config.sweep = toml::from_str(text).map_err(|e| format!("--sweep-toml: {e}"))?;
+    }
+    if args.no_sweep {
+        config.sweep.enabled = false;
     }
     let report: MosaicReport = dive_files::read_report(&dive)?;
     let camera = dive_files::read_camera(&dive)?;
@@ -307,11 +294,4 @@ fn similarity_residuals(samples: &[Sample], px: f64) -> Vec<(f64, [f64; 2], [f64
             (d[0].hypot(d[1]), s.0, d)
         })
         .collect()
-}
-
-fn main() {
-    if let Err(e) = run() {
-        eprintln!("geometry_rays: {e}");
-        std::process::exit(1);
-    }
 }

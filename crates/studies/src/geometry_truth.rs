@@ -1,6 +1,6 @@
 //! The issue's "Mosaic geometry" measure on a dive folder:
 //!
-//! `cargo bench -p inspecsub-mosaic --bench geometry_truth -- DIVE [--mosaic FILE.tif] [--patch PX] [--step PX]
+//! `studies geometry-truth DIVE [--mosaic FILE.tif] [--patch PX] [--step PX]
 //! [--search M] [--median-threshold R] [--median-epsilon PX] [--median-passes N] [--json FILE]`
 //!
 //! Reads `DIVE/mosaic.tif` (or `--mosaic`), the truth orthophoto `DIVE/truth/orthophoto_utm.tif` (both GeoTIFFs in the
@@ -10,21 +10,11 @@
 //! normalised median test, the same over all the measured patches (raw) and the rejected count, and the
 //! absolute offset against the navigation's σ, with the wall and process CPU time of the measurement.
 
-use inspecsub_mosaic as mosaic;
 use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-#[path = "common/csv_columns.rs"]
-mod csv_columns;
-
-fn cpu_s() -> f64 {
-    // SAFETY: getrusage writes into the struct we own.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(ru.ru_utime) + t(ru.ru_stime)
-}
+use crate::common::{cpu_seconds as cpu_s, csv_columns};
 
 /// RMS of the navigation's (std_x, std_y) over the rows of nav.csv within [t0, t1].
 fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> Result<[f64; 2], String> {
@@ -59,43 +49,47 @@ fn image_span(mosaic_json: &Path) -> Option<(f64, f64)> {
     (t0 <= t1).then_some((t0, t1))
 }
 
-fn run() -> Result<(), String> {
-    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let mut dive: Option<PathBuf> = None;
+/// The options of `studies geometry-truth`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dive folder.
+    dive: PathBuf,
+    /// The mosaic to measure (default `DIVE/mosaic.tif`).
+    #[arg(long, value_name = "FILE.tif")]
+    mosaic: Option<PathBuf>,
+    /// Side of a full-resolution patch, mosaic pixels.
+    #[arg(long, value_name = "PX")]
+    patch: Option<usize>,
+    /// Spacing of the patch grid, mosaic pixels.
+    #[arg(long, value_name = "PX")]
+    step: Option<usize>,
+    /// Largest absolute offset searched, m.
+    #[arg(long, value_name = "M")]
+    search: Option<f64>,
+    /// The normalised median test's threshold.
+    #[arg(long, value_name = "R")]
+    median_threshold: Option<f64>,
+    /// The normalised median test's ε, mosaic pixels.
+    #[arg(long, value_name = "PX")]
+    median_epsilon: Option<f64>,
+    /// Passes of the normalised median test.
+    #[arg(long, value_name = "N")]
+    median_passes: Option<usize>,
+    /// Also write the measurement as JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// Measures the dive's mosaic against its truth orthophoto and prints the figures.
+pub fn run(args: Args) -> Result<(), String> {
     let mut cfg = TruthCheckConfig::default();
-    let mut json_out: Option<PathBuf> = None;
-    let mut mosaic_tif: Option<PathBuf> = None;
-    while let Some(a) = args.next() {
-        let mut val = |name: &str| args.next().ok_or_else(|| format!("{name} needs a value"));
-        match a.as_str() {
-            "--patch" => cfg.patch_px = val("--patch")?.parse().map_err(|e| format!("--patch: {e}"))?,
-            "--step" => cfg.step_px = val("--step")?.parse().map_err(|e| format!("--step: {e}"))?,
-            "--search" => cfg.search_m = val("--search")?.parse().map_err(|e| format!("--search: {e}"))?,
-            "--median-threshold" => {
-                cfg.median_threshold = val("--median-threshold")?
-                    .parse()
-                    .map_err(|e| format!("--median-threshold: {e}"))?
-            }
-            "--median-epsilon" => {
-                cfg.median_epsilon_px = val("--median-epsilon")?
-                    .parse()
-                    .map_err(|e| format!("--median-epsilon: {e}"))?
-            }
-            "--median-passes" => {
-                cfg.median_passes = val("--median-passes")?
-                    .parse()
-                    .map_err(|e| format!("--median-passes: {e}"))?
-            }
-            "--mosaic" => mosaic_tif = Some(PathBuf::from(val("--mosaic")?)),
-            "--json" => json_out = Some(PathBuf::from(val("--json")?)),
-            s if s.starts_with('-') => return Err(format!("unknown option {s}")),
-            s => dive = Some(PathBuf::from(s)),
-        }
-    }
-    let dive = dive.ok_or(
-        "usage: geometry_truth DIVE [--mosaic FILE.tif] [--patch PX] [--step PX] [--search M] \
-         [--median-threshold R] [--median-epsilon PX] [--median-passes N] [--json FILE]",
-    )?;
+    cfg.patch_px = args.patch.unwrap_or(cfg.patch_px);
+    cfg.step_px = args.step.unwrap_or(cfg.step_px);
+    cfg.search_m = args.search.unwrap_or(cfg.search_m);
+    cfg.median_threshold = args.median_threshold.unwrap_or(cfg.median_threshold);
+    cfg.median_epsilon_px = args.median_epsilon.unwrap_or(cfg.median_epsilon_px);
+    cfg.median_passes = args.median_passes.unwrap_or(cfg.median_passes);
+    let (dive, mosaic_tif, json_out) = (args.dive, args.mosaic, args.json);
     let (w0, c0) = (Instant::now(), cpu_s());
     let mosaic_tif = mosaic_tif.unwrap_or_else(|| dive.join("mosaic.tif"));
     let m = read_geotiff(&mosaic_tif).map_err(|e| e.to_string())?;
@@ -183,11 +177,4 @@ fn run() -> Result<(), String> {
         std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
     }
     Ok(())
-}
-
-fn main() {
-    if let Err(e) = run() {
-        eprintln!("geometry_truth: {e}");
-        std::process::exit(1);
-    }
 }

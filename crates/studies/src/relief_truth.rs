@@ -1,6 +1,6 @@
 //! The height map of a dive's tie points against the simulator's true bottom.
 //!
-//! `cargo bench -p inspecsub-mosaic --bench relief_truth -- DIVE [--ties FILE.csv] [--cell M]
+//! `studies relief-truth DIVE [--ties FILE.csv] [--cell M]
 //! [--max-gap M] [--offset NORTH EAST] [--sweep] [--sweep-toml TOML]`
 //!
 //! Grids the bundle adjustment's tie points (`DIVE/mosaic-ties.csv`, or `--ties`) as `inspecsub mosaic`
@@ -13,19 +13,10 @@
 //! `[relief.sweep]` parameters) also measures the map refined by the plane sweep as `inspecsub mosaic`
 //! refines it ([`mosaic::sweep`], from the cameras in `DIVE/mosaic.json`).
 
-use inspecsub_mosaic as mosaic;
 use mosaic::relief::{HeightMap, HeightMapConfig};
 use std::path::PathBuf;
 
-#[path = "common/offset_arg.rs"]
-mod offset_arg;
-#[path = "common/ties.rs"]
-mod ties;
-
-#[path = "common/dive_files.rs"]
-mod dive_files;
-#[path = "common/swept.rs"]
-mod swept;
+use crate::common::{dive_files, swept, ties};
 
 fn stats(v: &mut [f64]) -> String {
     if v.is_empty() {
@@ -44,41 +35,43 @@ fn stats(v: &mut [f64]) -> String {
     )
 }
 
-fn run() -> Result<(), String> {
-    let mut args = std::env::args().skip(1).filter(|a| a != "--bench");
-    let usage = "usage: relief_truth DIVE [--ties FILE.csv] [--cell M] [--max-gap M] [--offset NORTH EAST] [--sweep] [--sweep-toml TOML]";
-    let dive = PathBuf::from(args.next().ok_or(usage)?);
-    let mut ties = dive.join("mosaic-ties.csv");
+/// The options of `studies relief-truth`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dive folder.
+    dive: PathBuf,
+    /// The tie points (default `DIVE/mosaic-ties.csv`).
+    #[arg(long, value_name = "FILE.csv")]
+    ties: Option<PathBuf>,
+    /// The height map's cell, m.
+    #[arg(long, value_name = "M")]
+    cell: Option<f64>,
+    /// The widest gap the height map fills, m.
+    #[arg(long, value_name = "M")]
+    max_gap: Option<f64>,
+    /// The estimate's horizontal offset from the truth (mosaic − truth), m.
+    #[arg(long, num_args = 2, value_names = ["NORTH", "EAST"], allow_negative_numbers = true)]
+    offset: Option<Vec<f64>>,
+    /// Also measure the map refined by the plane sweep.
+    #[arg(long)]
+    sweep: bool,
+    /// The sweep's parameters as TOML (`'up_m = 0.45'`, the others at their defaults); implies `--sweep`.
+    #[arg(long, value_name = "TOML")]
+    sweep_toml: Option<String>,
+}
+
+/// Grids the tie points, compares the map with the true bottom and prints the figures.
+pub fn run(args: Args) -> Result<(), String> {
+    let dive = args.dive;
+    let ties = args.ties.unwrap_or_else(|| dive.join("mosaic-ties.csv"));
     let mut config = HeightMapConfig::default();
-    let mut offset = [0.0f64; 2];
-    let mut sweep = false;
-    while let Some(a) = args.next() {
-        match a.as_str() {
-            "--ties" => ties = PathBuf::from(args.next().ok_or(usage)?),
-            "--max-gap" => {
-                config.max_gap_m = args
-                    .next()
-                    .ok_or("--max-gap needs metres")?
-                    .parse()
-                    .map_err(|e| format!("--max-gap: {e}"))?
-            }
-            "--cell" => {
-                config.cell_m = args
-                    .next()
-                    .ok_or("--cell needs metres")?
-                    .parse()
-                    .map_err(|e| format!("--cell: {e}"))?
-            }
-            "--offset" => offset = offset_arg::parse(&mut args)?,
-            "--sweep" => sweep = true,
-            // `--sweep-toml 'up_m = 0.45'`: the sweep's parameters, TOML, the others at their defaults.
-            "--sweep-toml" => {
-                sweep = true;
-                config.sweep = toml::from_str(&args.next().ok_or("--sweep-toml needs TOML")?)
-                    .map_err(|e| format!("--sweep-toml: {e}"))?
-            }
-            other => return Err(format!("unknown argument {other}; {usage}")),
-        }
+    config.max_gap_m = args.max_gap.unwrap_or(config.max_gap_m);
+    config.cell_m = args.cell.unwrap_or(config.cell_m);
+    let offset = args.offset.map_or([0.0; 2], |o| [o[0], o[1]]);
+    let mut sweep = args.sweep;
+    if let Some(text) = &args.sweep_toml {
+        sweep = true;
+        config.sweep = toml::from_str(text).map_err(|e| format!("--sweep-toml: {e}"))?;
     }
     let tie_points = ties::read_ties(&ties)?;
     let scen = dive.join("scenario.toml");
@@ -169,11 +162,4 @@ fn compare(map: &HeightMap, seabed: &sim::world::Seabed, offset: [f64; 2]) -> [S
         stats(&mut between),
         stats(&mut flank),
     ]
-}
-
-fn main() {
-    if let Err(e) = run() {
-        eprintln!("relief_truth: {e}");
-        std::process::exit(1);
-    }
 }

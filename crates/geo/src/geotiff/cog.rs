@@ -15,9 +15,9 @@
 //! overview with a few range requests. Memory stays bounded: each level keeps one band of tile rows,
 //! compressed tiles go to a scratch file beside the output, and `finish` writes header + IFDs and then
 //! copies the tiles in COG order. Classic (32-bit offset) TIFF: up to 4 GiB of compressed tiles.
-//! Deflate is `zlib-rs` (zlib-ng's algorithms) rather than `flate2`'s default miniz_oxide: on a dive's
-//! tiles it is 2.2× faster at level 6 and its streams 3 % smaller, and its match finder hashes the same
-//! way on every CPU, so the file's bytes still depend on the input alone.
+//! Deflate is `zlib-rs` (zlib-ng's algorithms) rather than `flate2`'s default miniz_oxide: it is faster at
+//! the same level with smaller streams, and its match finder hashes the same way on every CPU, so the
+//! file's bytes still depend on the input alone.
 
 use super::{GeoTiffError, io_err as io, projected_geokeys};
 use rayon::prelude::*;

@@ -1,5 +1,5 @@
 //! The named numeric columns of a CSV file with a header row (the dive folder's `nav.csv`, the
-//! simulator's `truth/trajectory.csv`), for the benches that measure a dive against its truth.
+//! simulator's `truth/trajectory.csv`), for the studies that measure a dive against its truth.
 
 use std::path::Path;
 

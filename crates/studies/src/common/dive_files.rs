@@ -1,7 +1,7 @@
-//! The dive folder's `mosaic.json` and `camera.toml`, for the benches that measure a mosaic against
+//! The dive folder's `mosaic.json` and `camera.toml`, for the studies that measure a mosaic against
 //! the simulator's truth; errors name the file.
 
-use inspecsub_mosaic::output::MosaicReport;
+use mosaic::output::MosaicReport;
 use std::path::Path;
 
 /// `DIVE/mosaic.json`.

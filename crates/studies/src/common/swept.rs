@@ -1,7 +1,6 @@
-//! The height map as `inspecsub mosaic` refines it: the plane sweep ([`inspecsub_mosaic::sweep`]) over
+//! The height map as `inspecsub mosaic` refines it: the plane sweep ([`mosaic::sweep`]) over
 //! the registration's images in `mosaic.json`, from the cameras it records.
 
-use inspecsub_mosaic as mosaic;
 use mosaic::output::MosaicReport;
 use mosaic::relief::{HeightMap, HeightMapConfig};
 use mosaic::sweep::{self, SweepStats};

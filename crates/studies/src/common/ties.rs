@@ -1,10 +1,9 @@
 //! Reads the tie points `inspecsub mosaic` writes beside the mosaic (`mosaic-ties.csv`).
 
-use inspecsub_mosaic::bundle::TiePoint;
+use mosaic::bundle::TiePoint;
 use std::path::Path;
 
-#[path = "csv_columns.rs"]
-pub mod csv_columns;
+use super::csv_columns;
 
 /// `north_m,east_m,down_m,views,rms_px` rows as tie points.
 pub fn read_ties(path: &Path) -> Result<Vec<TiePoint>, String> {

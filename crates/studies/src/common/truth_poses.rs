@@ -2,8 +2,7 @@
 
 use std::path::Path;
 
-#[path = "csv_columns.rs"]
-mod csv_columns;
+use super::csv_columns;
 
 /// The true trajectory: rows of time, then north, east, down, roll, pitch, yaw.
 pub struct TruthPoses(Vec<[f64; 7]>);
