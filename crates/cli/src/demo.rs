@@ -155,19 +155,19 @@ pub fn run(args: DemoArgs) -> Result<()> {
         })?);
         Ok(())
     })?;
-    // The shells counted in the frames themselves and triangulated (`report::multiview`): the mosaic is
+    // The shells counted in the frames themselves and triangulated (`targets::multiview`): the mosaic is
     // a plane, and a shell on a boulder, or under a part the mosaic placed a few centimetres off, is
     // drawn away from its place; each frame is a central projection whatever the relief.
     let mut multiview = None;
     step("count mussels (multiview)", &mut || {
-        // Two scales per octave, not three: the frames' detection is most of the step (180 frames,
-        // 70 s of CPU instead of 91 s on the loaded 2-core machine, 0.55 / 0.52 instead of 0.58 / 0.52
-        // on the 270 s dive), so that the step stays within about 40 s on two cores.
-        let cfg = report::targets::TargetConfig {
+        // Two scales per octave, not three: the frames' detection is most of the step, and two scales
+        // cost about three quarters of the CPU of three for the same recall and a slightly lower
+        // precision (the figures are in docs/results.md).
+        let cfg = targets::TargetConfig {
             scales_per_octave: 2,
             ..Default::default()
         };
-        let o = report::multiview::run_dive(&dive, &cfg, &report::multiview::MultiViewConfig::default())
+        let o = targets::multiview::run_dive(&dive, &cfg, &targets::multiview::MultiViewConfig::default())
             .with_context(|| format!("multiview count in {}", dive.display()))?;
         println!(
             "{} shells triangulated from {} frames ({} registration ties); wrote targets-multiview.csv",

@@ -11,14 +11,13 @@ pub struct ReportArgs {
     pub dive: PathBuf,
 }
 
-/// Arguments of `targets`.
 /// The shells' least contrast on a mosaic (in the blend's linear intensity, see
-/// `report::dive::run_targets`): 0.2, not the detector's 0.16 (tuned for single turbid frames): the
-/// blended mosaic's bare bottom carries a streaky texture that the closed-outline tests do not all reject.
-/// On the demo dive's mosaic (`inspecsub demo`, 130 true shells in coverage): precision 0.752 at 0.14,
-/// 0.920 at 0.17, 0.981 at 0.2 and 0.25, 1.000 at 0.3; recall 0.792, 0.792, 0.792, 0.777, 0.692.
+/// `targets::mosaic_count::run_targets`): 0.2, above the detector's 0.16 for single turbid frames: the
+/// blended mosaic's bare bottom carries a streaky texture that the closed-outline tests do not all reject,
+/// and a mosaic has no second view to weed it out.
 pub const MOSAIC_MIN_CONTRAST: f64 = 0.2;
 
+/// Arguments of `targets`.
 #[derive(Args, Debug)]
 pub struct TargetsArgs {
     /// Dive folder holding `mosaic.json` + `mosaic.tif`; `targets.csv` and `density.csv` are written into it.
@@ -43,19 +42,19 @@ pub fn run_report(args: ReportArgs) -> Result<PathBuf> {
 }
 
 /// Runs `targets`; returns the outcome for the demo's summary.
-pub fn run_targets(args: TargetsArgs) -> Result<report::dive::TargetsOutcome> {
+pub fn run_targets(args: TargetsArgs) -> Result<targets::mosaic_count::TargetsOutcome> {
     if !(args.min_diameter > 0.0 && args.max_diameter >= args.min_diameter) {
         anyhow::bail!("--min-diameter must be positive and not above --max-diameter");
     }
-    let cfg = report::targets::TargetConfig {
+    let cfg = targets::TargetConfig {
         min_diameter_m: args.min_diameter,
         max_diameter_m: args.max_diameter,
         min_contrast: args.min_contrast,
         ..Default::default()
     };
-    let o = report::dive::run_targets(&args.dive, &cfg)
+    let o = targets::mosaic_count::run_targets(&args.dive, &cfg)
         .with_context(|| format!("targets in {}", args.dive.display()))?;
-    report::dive::write_targets_score(&args.dive, &o)?;
+    targets::mosaic_count::write_targets_score(&args.dive, &o)?;
     println!(
         "{} shells found; wrote targets.csv and density.csv (per m², {} m cells)",
         o.found.len(),

@@ -1,16 +1,15 @@
-//! Gathering a dive folder into the report and the mussel count: reads the log, reruns the navigator
-//! (filtered and smoothed, so both can be compared with the raw fixes and truth), reads the mosaic's
-//! products and the simulator's truth when present.
+//! Gathering a dive folder into the report: reads the log, reruns the navigator (filtered and smoothed,
+//! so both can be compared with the raw fixes and truth), reads the mosaic's products, the mussel
+//! counts' figures ([`targets`]) and the simulator's truth when present. [`gather`] is a sequence of
+//! named steps, one per section of the report, each adding its tables and summary lines in the order the
+//! report shows them.
 
 use crate::html::{ErrorSeries, Preview, ReportData, Table, Track};
 use crate::svg::Lane;
-use crate::targets::{
-    Detection, EvaluationConfig, Raster, Score, TargetConfig, density, detect, erode_mask, evaluate,
-};
-use mosaic::output::MosaicReport;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use types::{CameraModel, Message};
+use targets::dive_files;
+use types::Message;
 
 /// Why a dive could not be reported.
 #[derive(Debug, thiserror::Error)]
@@ -26,6 +25,9 @@ pub enum ReportError {
     /// The dive log could not be read.
     #[error(transparent)]
     Log(#[from] dive_io::DiveError),
+    /// A file the mussel counts read or wrote could not be read.
+    #[error(transparent)]
+    Targets(#[from] targets::DiveFileError),
 }
 
 fn file_err(path: &Path, reason: impl ToString) -> ReportError {
@@ -33,40 +35,6 @@ fn file_err(path: &Path, reason: impl ToString) -> ReportError {
         path: path.to_path_buf(),
         reason: reason.to_string(),
     }
-}
-
-/// The mosaic raster at full resolution with its grid, read back from the GeoTIFF the mosaic step wrote.
-pub struct MosaicRaster {
-    /// Grey levels 0–255 as f32.
-    pub gray: Vec<f32>,
-    /// Covered pixels (alpha > 0).
-    pub valid: Vec<bool>,
-    /// The products' description (`mosaic.json`).
-    pub report: MosaicReport,
-}
-
-/// Reads `DIVE/mosaic.json` and the full-resolution first image of the GeoTIFF it names.
-pub fn read_mosaic(dive: &Path) -> Result<MosaicRaster, ReportError> {
-    let json = dive.join("mosaic.json");
-    let text = std::fs::read_to_string(&json).map_err(|e| file_err(&json, e))?;
-    let report: MosaicReport = serde_json::from_str(&text).map_err(|e| file_err(&json, e))?;
-    let tif = if report.geotiff.is_absolute() {
-        report.geotiff.clone()
-    } else {
-        dive.join(&report.geotiff)
-    };
-    let tif = if tif.exists() {
-        tif
-    } else {
-        dive.join("mosaic.tif")
-    };
-    // The same reader the geometry check uses (8-bit grey, optionally with alpha, and its georeference).
-    let raster = mosaic::truth_check::read_geotiff(&tif).map_err(|e| file_err(&tif, e))?;
-    let (w, h, gray, valid) = (raster.width, raster.height, raster.gray, raster.valid);
-    if (w, h) != (report.grid.grid.width, report.grid.grid.height) {
-        return Err(file_err(&tif, "raster size differs from mosaic.json's grid"));
-    }
-    Ok(MosaicRaster { gray, valid, report })
 }
 
 /// When the dive has the simulator's truth orthophoto (`truth/orthophoto_utm.tif`): the mosaic's geometry
@@ -77,17 +45,7 @@ fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
     if !truth_path.exists() {
         return;
     }
-    let tif = if geotiff.is_absolute() {
-        geotiff.to_path_buf()
-    } else {
-        dive.join(geotiff)
-    };
-    // A dive folder moved since it was mosaicked: its own mosaic.tif.
-    let tif = if tif.exists() {
-        tif
-    } else {
-        dive.join("mosaic.tif")
-    };
+    let tif = dive_files::mosaic_geotiff(dive, geotiff);
     let key = "Mosaic geometry vs truth orthophoto (best similarity removed)";
     let checked = mosaic::truth_check::read_geotiff(&tif).and_then(|m| {
         let truth = mosaic::truth_check::read_geotiff(&truth_path)?;
@@ -147,24 +105,6 @@ fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
     }
 }
 
-/// What `inspecsub targets` found.
-#[derive(Debug, Clone)]
-pub struct TargetsOutcome {
-    /// Detections with their {W} position (north, east), m.
-    pub found: Vec<(Detection, [f64; 2])>,
-    /// Against `truth/targets.csv`, when the dive has it (match radius: the largest shell radius).
-    pub score: Option<Score>,
-    /// True shells inside the mosaic's coverage.
-    pub truth_in_coverage: usize,
-    /// RMS distance of matched detections from their true shells after removing the common offset, m:
-    /// the mosaic's local geometric error.
-    pub matched_rms_m: Option<f64>,
-    /// The common (north, east) offset of the detections from truth, m: the mosaic's georeference error.
-    pub matched_bias_m: Option<[f64; 2]>,
-    /// Density cell, m.
-    pub cell_m: f64,
-}
-
 /// The configuration the report reruns the navigator with: the one the dive was smoothed with
 /// (`nav-smooth.toml`, written by `inspecsub demo`), else the online navigator's (`nav.toml`), else the
 /// defaults.
@@ -177,219 +117,6 @@ pub fn navigation_config(dive: &Path) -> Result<nav::NavConfig, ReportError> {
         }
     }
     Ok(nav::NavConfig::default())
-}
-/// Reads `truth/targets.csv` (`x,y,z,diameter_m`, {W}).
-pub fn read_truth_targets(dive: &Path) -> Result<Option<Vec<[f64; 3]>>, ReportError> {
-    let path = dive.join("truth").join("targets.csv");
-    if !path.exists() {
-        return Ok(None);
-    }
-    let mut rdr = csv::Reader::from_path(&path).map_err(|e| file_err(&path, e))?;
-    let headers = rdr.headers().map_err(|e| file_err(&path, e))?.clone();
-    let col = |name: &str| {
-        headers
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| file_err(&path, format!("no `{name}` column")))
-    };
-    let (cx, cy, cd) = (col("x")?, col("y")?, col("diameter_m")?);
-    let mut out = Vec::new();
-    for (line, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| file_err(&path, e))?;
-        let num = |c: usize| -> Result<f64, ReportError> {
-            rec.get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    file_err(
-                        &path,
-                        format!("line {}: column {} is not a number", line + 2, c + 1),
-                    )
-                })
-        };
-        out.push([num(cx)?, num(cy)?, num(cd)?]);
-    }
-    Ok(Some(out))
-}
-
-/// The mosaic's grey levels back in the blend's linear intensity (`mosaic.json` `blend.tone_range`: the
-/// intensities that map to 0 and 255), scaled so that the range's top stays 255. The shell detector's
-/// contrasts are relative to the background's brightness, so they must not depend on the stretch the
-/// 8-bit product got: cropping the mosaic to where its height map holds (dark borders gone) raised the
-/// stretch's floor from 45 to 76 and the contrasts with it (on the demo dive, 68 false shells instead of
-/// 27). Without a range (another tool's mosaic) the grey levels are taken as linear.
-fn linear_intensity(gray: &[f32], (lo, hi): (f64, f64)) -> Vec<f32> {
-    if !(lo.is_finite() && hi.is_finite() && hi > lo && lo >= 0.0) {
-        return gray.to_vec();
-    }
-    let (a, b) = ((lo / hi * 255.0) as f32, ((hi - lo) / hi) as f32);
-    gray.iter().map(|&g| a + b * g).collect()
-}
-
-/// Detects mussels on the dive's mosaic, writes `targets.csv` and `density.csv`, and scores them against
-/// truth when the dive has it.
-pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, ReportError> {
-    let m = read_mosaic(dive)?;
-    let grid = &m.report.grid.grid;
-    let linear = linear_intensity(&m.gray, m.report.blend.tone_range);
-    let raster = Raster {
-        data: &linear,
-        width: grid.width,
-        height: grid.height,
-        valid: Some(&m.valid),
-        metres_per_pixel: m.report.grid.pixel_size_m,
-    };
-    let tif = dive.join("mosaic.tif");
-    let found: Vec<(Detection, [f64; 2])> = detect(&raster, cfg)
-        .map_err(|e| file_err(&tif, e))?
-        .into_iter()
-        .map(|d| {
-            let (n, e) = grid.world(d.col, d.row);
-            (d, [n, e])
-        })
-        .collect();
-    let out = dive.join("targets.csv");
-    let mut text = String::from("x,y,diameter_m,contrast,width_m,heading_deg,snr\n");
-    for (d, p) in &found {
-        // The long axis mapped through the grid's linear part: heading clockwise from north in {W}.
-        let a = &grid.pixel_to_world;
-        let (c, s) = (d.axis_rad.cos(), d.axis_rad.sin());
-        let (dn, de) = (a[0][0] * c + a[0][1] * s, a[1][0] * c + a[1][1] * s);
-        let heading = de.atan2(dn).to_degrees().rem_euclid(180.0);
-        text.push_str(&format!(
-            "{:.4},{:.4},{:.4},{:.3},{:.4},{:.1},{:.1}\n",
-            p[0], p[1], d.diameter_m, d.contrast, d.width_m, heading, d.snr
-        ));
-    }
-    std::fs::write(&out, text).map_err(|e| file_err(&out, e))?;
-    let cell_m = 0.5;
-    let pts: Vec<[f64; 2]> = found.iter().map(|f| f.1).collect();
-    let dmap = density(&pts, cell_m);
-    let dpath = dive.join("density.csv");
-    let mut text = String::from("x,y,mussels_per_m2\n");
-    for r in 0..dmap.rows {
-        for c in 0..dmap.cols {
-            let (n, e) = (
-                dmap.north0 + (r as f64 + 0.5) * cell_m,
-                dmap.east0 + (c as f64 + 0.5) * cell_m,
-            );
-            text.push_str(&format!("{n:.3},{e:.3},{}\n", dmap.per_m2[r * dmap.cols + c]));
-        }
-    }
-    std::fs::write(&dpath, text).map_err(|e| file_err(&dpath, e))?;
-
-    let (mut sc, mut inside, mut rms, mut bias) = (None, 0, None, None);
-    if let Some(truth) = read_truth_targets(dive)? {
-        // Only shells the mosaic covers can be counted: the whole shell and the ring the detector compares
-        // it with must be covered, so the coverage is eroded by the longest shell.
-        let inv = invert_affine(&grid.pixel_to_world);
-        let margin = (cfg.max_diameter_m / m.report.grid.pixel_size_m).ceil() as usize;
-        let eroded = erode_mask(&m.valid, grid.width, grid.height, margin);
-        let covered = |p: [f64; 2]| {
-            let Some(inv) = inv else { return false };
-            let c = (inv[0][0] * p[0] + inv[0][1] * p[1] + inv[0][2]).round();
-            let r = (inv[1][0] * p[0] + inv[1][1] * p[1] + inv[1][2]).round();
-            c >= 0.0
-                && r >= 0.0
-                && (c as usize) < grid.width
-                && (r as usize) < grid.height
-                && eroded[r as usize * grid.width + c as usize]
-        };
-        let truth_pts: Vec<[f64; 2]> = truth.iter().map(|t| [t[0], t[1]]).collect();
-        let strength: Vec<f64> = found.iter().map(|f| f.0.strength()).collect();
-        let ecfg = EvaluationConfig {
-            match_radius_m: cfg.max_diameter_m / 2.0,
-            search_radius_m: offset_search_radius(dive),
-            ..EvaluationConfig::default()
-        };
-        // Remove the mosaic's absolute offset (acoustic navigation: decimetres) before matching shells.
-        let parts = mosaic_parts(dive, &m.report);
-        let ev = evaluate(&pts, &strength, &truth_pts, &ecfg, covered, |p| parts.at(p));
-        inside = ev.truth_in_coverage;
-        rms = ev.matched_rms_m;
-        bias = Some([-ev.offset_m[0], -ev.offset_m[1]]);
-        sc = Some(ev.score);
-    }
-    Ok(TargetsOutcome {
-        found,
-        score: sc,
-        truth_in_coverage: inside,
-        matched_rms_m: rms,
-        matched_bias_m: bias,
-        cell_m,
-    })
-}
-
-/// The connected parts of the mosaic (images linked by registration), located by the blended images'
-/// centres on the ground; one part when `mosaic.json` has no registration or `camera.toml` is missing.
-pub fn mosaic_parts(dive: &Path, report: &MosaicReport) -> crate::targets::ComponentMap {
-    #[derive(serde::Deserialize)]
-    struct Principal {
-        cx: f64,
-        cy: f64,
-    }
-    let principal = std::fs::read_to_string(dive.join("camera.toml"))
-        .ok()
-        .and_then(|t| toml::from_str::<Principal>(&t).ok());
-    let (Some(reg), Some(pp)) = (&report.registration, principal) else {
-        return crate::targets::ComponentMap::new(Vec::new(), Vec::new());
-    };
-    let part = reg.linked_parts();
-    let blended: std::collections::HashSet<&Path> = report.images.iter().map(|i| i.file.as_path()).collect();
-    let (mut centres, mut parts) = (Vec::new(), Vec::new());
-    for (p, &k) in reg.placements.iter().zip(&part) {
-        if !blended.contains(p.file.as_path()) {
-            continue;
-        }
-        let h = &p.image_to_world;
-        let row = |r: usize| h[(r, 0)] * pp.cx + h[(r, 1)] * pp.cy + h[(r, 2)];
-        let z = row(2);
-        if z.abs() > 1e-12 {
-            centres.push([row(0) / z, row(1) / z]);
-            parts.push(k);
-        }
-    }
-    crate::targets::ComponentMap::new(centres, parts)
-}
-
-/// How far the mosaic's georeference may be off: 3σ of the navigation's horizontal uncertainty, the
-/// largest over the dive (`nav.csv`'s `std_x`, `std_y`), within 5 cm – 3 m; 1 m without `nav.csv`.
-pub(crate) fn offset_search_radius(dive: &Path) -> f64 {
-    let Ok(mut rdr) = csv::Reader::from_path(dive.join("nav.csv")) else {
-        return 1.0;
-    };
-    let Ok(headers) = rdr.headers().cloned() else {
-        return 1.0;
-    };
-    let cols: Vec<usize> = ["std_x", "std_y"]
-        .iter()
-        .filter_map(|n| headers.iter().position(|h| h == *n))
-        .collect();
-    let mut worst: Option<f64> = None;
-    for rec in rdr.records().flatten() {
-        for &c in &cols {
-            if let Some(v) = rec
-                .get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-            {
-                worst = Some(worst.map_or(v, |w: f64| w.max(v)));
-            }
-        }
-    }
-    worst.map_or(1.0, |s| (3.0 * s).clamp(0.05, 3.0))
-}
-
-fn invert_affine(a: &[[f64; 3]; 2]) -> Option<[[f64; 3]; 2]> {
-    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-    if det.abs() < 1e-18 {
-        return None;
-    }
-    let (i00, i01, i10, i11) = (a[1][1] / det, -a[0][1] / det, -a[1][0] / det, a[0][0] / det);
-    Some([
-        [i00, i01, -(i00 * a[0][2] + i01 * a[1][2])],
-        [i10, i11, -(i10 * a[0][2] + i11 * a[1][2])],
-    ])
 }
 
 fn fmt_opt(v: Option<f64>, unit: &str, scale: f64, digits: usize) -> String {
@@ -410,6 +137,21 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
         title: format!("INSPECSUB dive report — {}", dive.display()),
         ..Default::default()
     };
+    let stats = log_summary(&info, recovery.as_ref(), &messages, &mut d);
+    mission_timeline(&messages, &mut d);
+    navigation(dive, arrival, &messages, &stats, &mut d)?;
+    mosaic_products(dive, &mut d)?;
+    mussels(dive, &mut d)?;
+    Ok(d)
+}
+
+/// The dive's description, the log's damage and duration, and the sensor channels' rates.
+fn log_summary(
+    info: &types::DiveInfo,
+    recovery: Option<&dive_io::RecoveryReport>,
+    messages: &[Message],
+    d: &mut ReportData,
+) -> dive_io::LogStats {
     d.summary.push(("Dive".into(), info.description.clone()));
     d.summary.push((
         "Origin of {W}".into(),
@@ -418,7 +160,7 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
             info.origin.latitude_deg, info.origin.longitude_deg
         ),
     ));
-    if let Some(r) = &recovery {
+    if let Some(r) = recovery {
         d.summary.push(("Log damage".into(), format!("{r:?}")));
     }
     let stats = dive_io::LogStats::from_messages(messages.iter());
@@ -450,14 +192,17 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
         ]);
     }
     d.tables.push(rates);
+    stats
+}
 
-    // Mission timeline: per behaviour, the intervals it was active; events and aborts as marks.
+/// Mission timeline: per behaviour, the intervals it was active; events and aborts as marks.
+fn mission_timeline(messages: &[Message], d: &mut ReportData) {
     let mut open: BTreeMap<String, f64> = BTreeMap::new();
     let mut lanes: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
     let mut mode_lanes: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
     let mut last_mode: Option<(String, f64)> = None;
     let mut t_last = 0.0;
-    for m in &messages {
+    for m in messages {
         if let Message::Mission(s) = m {
             t_last = s.time;
             for a in &s.active {
@@ -513,8 +258,17 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
         });
     }
     d.marks.truncate(40);
+}
 
-    // Navigation: raw fixes, filtered, smoothed, truth.
+/// Navigation: raw fixes, filtered, smoothed, truth; against truth when the log has it, and the
+/// measurements the navigator used and rejected.
+fn navigation(
+    dive: &Path,
+    arrival: Vec<Message>,
+    messages: &[Message],
+    stats: &dive_io::LogStats,
+    d: &mut ReportData,
+) -> Result<(), ReportError> {
     let fixes: Vec<types::VehicleFix> = messages
         .iter()
         .filter_map(|m| {
@@ -653,16 +407,14 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
         ]);
     }
     d.tables.push(used);
+    Ok(())
+}
 
-    // Mosaic products.
-    let json = dive.join("mosaic.json");
-    if json.exists() {
-        let text = std::fs::read_to_string(&json).map_err(|e| file_err(&json, e))?;
-        let rep: MosaicReport = serde_json::from_str(&text).map_err(|e| file_err(&json, e))?;
-        let cam_path = dive.join("camera.toml");
-        let camera: Option<CameraModel> = std::fs::read_to_string(&cam_path)
-            .ok()
-            .and_then(|t| toml::from_str(&t).ok());
+/// The mosaic's products: footprints, registration, grid, geometry against truth, preview.
+fn mosaic_products(dive: &Path, d: &mut ReportData) -> Result<(), ReportError> {
+    if dive.join(dive_files::MOSAIC_JSON).exists() {
+        let rep = dive_files::read_mosaic_report(dive)?;
+        let camera = dive_files::read_camera(dive).ok();
         let (w, h) = camera
             .as_ref()
             .map(|c| (c.width as f64, c.height as f64))
@@ -741,7 +493,7 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
                 rep.grid.epsg
             ),
         ));
-        geometry_against_truth(dive, &rep.geotiff, &mut d);
+        geometry_against_truth(dive, &rep.geotiff, d);
         let png_path = dive.join("mosaic.png");
         if let Ok(png) = std::fs::read(&png_path) {
             let width = image::ImageReader::new(std::io::Cursor::new(&png))
@@ -758,28 +510,19 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
             });
         }
     }
+    Ok(())
+}
 
-    // Mussels.
-    let tpath = dive.join("targets.csv");
-    if tpath.exists() {
-        let mut rdr = csv::Reader::from_path(&tpath).map_err(|e| file_err(&tpath, e))?;
-        for rec in rdr.records() {
-            let rec = rec.map_err(|e| file_err(&tpath, e))?;
-            let x: f64 = rec
-                .get(0)
-                .and_then(|s| s.parse().ok())
-                .ok_or_else(|| file_err(&tpath, "bad x"))?;
-            let y: f64 = rec
-                .get(1)
-                .and_then(|s| s.parse().ok())
-                .ok_or_else(|| file_err(&tpath, "bad y"))?;
-            d.targets_found.push([y, x]);
-        }
-        if let Some(truth) = read_truth_targets(dive)? {
+/// The mussel counts: the mosaic's detections and truth on the map, their figures and the multiview
+/// count's (`targets-score.json`, `targets-multiview-score.json`).
+fn mussels(dive: &Path, d: &mut ReportData) -> Result<(), ReportError> {
+    if let Some(found) = targets::mosaic_count::read_targets_positions(dive)? {
+        d.targets_found = found.iter().map(|p| [p[1], p[0]]).collect();
+        if let Some(truth) = dive_files::read_truth_targets(dive)? {
             d.targets_true = truth.iter().map(|t| [t[1], t[0]]).collect();
         }
         if d.preview.is_some()
-            && let Ok(o) = run_targets_score_only(dive)
+            && let Ok(o) = targets::mosaic_count::read_targets_score(dive)
         {
             let mut t = Table {
                 title: "Zebra mussels".into(),
@@ -809,12 +552,8 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
                     .map(|b| format!("{:.3}, {:.3} m", b[0], b[1]))
                     .unwrap_or_else(|| "–".into()),
             ]);
-            // The multiview count (`report::multiview::run_dive`), when the dive has one.
-            let mpath = dive.join("targets-multiview-score.json");
-            if let Some(m) = std::fs::read_to_string(&mpath)
-                .ok()
-                .and_then(|t| serde_json::from_str::<crate::multiview::MultiViewScore>(&t).ok())
-            {
+            // The multiview count (`targets::multiview::run_dive`), when the dive has one.
+            if let Ok(m) = targets::multiview::read_multiview_score(dive) {
                 let e = m.evaluation.as_ref();
                 t.rows.push(vec![
                     format!("{} (in the frames, triangulated)", m.found),
@@ -847,42 +586,7 @@ pub fn gather(dive: &Path) -> Result<ReportData, ReportError> {
             }
         }
     }
-    Ok(d)
-}
-
-/// The figures of `targets-score.json` written by [`write_targets_score`].
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct TargetsScore {
-    /// Detections.
-    pub found: usize,
-    /// True shells in coverage.
-    pub truth_in_coverage: usize,
-    /// Precision / recall, when truth exists.
-    pub score: Option<Score>,
-    /// RMS distance of matched detections, m.
-    pub matched_rms_m: Option<f64>,
-    /// Mean offset of matched detections, m.
-    pub matched_bias_m: Option<[f64; 2]>,
-}
-
-/// Writes `DIVE/targets-score.json` from an outcome, so the report does not detect again.
-pub fn write_targets_score(dive: &Path, o: &TargetsOutcome) -> Result<(), ReportError> {
-    let s = TargetsScore {
-        found: o.found.len(),
-        truth_in_coverage: o.truth_in_coverage,
-        score: o.score,
-        matched_rms_m: o.matched_rms_m,
-        matched_bias_m: o.matched_bias_m,
-    };
-    let path = dive.join("targets-score.json");
-    let text = serde_json::to_string_pretty(&s).map_err(|e| file_err(&path, e))?;
-    std::fs::write(&path, text).map_err(|e| file_err(&path, e))
-}
-
-fn run_targets_score_only(dive: &Path) -> Result<TargetsScore, ReportError> {
-    let path = dive.join("targets-score.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
-    serde_json::from_str(&text).map_err(|e| file_err(&path, e))
+    Ok(())
 }
 
 /// Writes `DIVE/report.html`; returns its path.
@@ -895,25 +599,6 @@ pub fn write_report(dive: &Path) -> Result<PathBuf, ReportError> {
 
 #[cfg(test)]
 mod tests {
-    #[test]
-    fn shell_contrast_does_not_depend_on_the_mosaics_stretch() {
-        // A shell 30 % darker than its background, linear intensities, tone-mapped as the blend does
-        // (`(lin − lo) / (hi − lo) · 255`) with two different floors.
-        let (background, shell, hi) = (150.0f64, 105.0f64, 230.0f64);
-        for lo in [45.0, 76.0] {
-            let dn = |lin: f64| ((lin - lo) / (hi - lo) * 255.0) as f32;
-            let back = linear_intensity(&[dn(background), dn(shell)], (lo, hi));
-            assert!(
-                (1.0 - back[1] as f64 / back[0] as f64 - 0.3).abs() < 1e-4,
-                "lo {lo}: {back:?}"
-            );
-            // The stretched grey levels themselves would say otherwise.
-            assert!((1.0 - dn(shell) as f64 / dn(background) as f64 - 0.3).abs() > 0.1);
-        }
-        // No range (another tool's mosaic): the grey levels as they are.
-        assert_eq!(linear_intensity(&[10.0, 20.0], (0.0, 0.0)), vec![10.0, 20.0]);
-    }
-
     use super::*;
 
     #[test]

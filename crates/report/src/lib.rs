@@ -1,5 +1,6 @@
-//! What the customer reads after a dive: the mussel count on the mosaic ([`targets`]) and the
-//! self-contained HTML dive report ([`html`], with its plots drawn as inline SVG by [`svg`]).
+//! What the customer reads after a dive: the self-contained HTML dive report ([`html`], with its plots
+//! drawn as inline SVG by [`svg`]), gathered from the dive folder by [`dive`]. The mussels are counted
+//! by the `targets` crate; the report only shows its figures.
 //!
 //! Key decision: the report is one HTML file with every plot as inline SVG and the mosaic preview as an
 //! embedded PNG, no script or style fetched from anywhere, so it opens offline on a boat and can be mailed.
@@ -10,6 +11,4 @@
 
 pub mod dive;
 pub mod html;
-pub mod multiview;
 pub mod svg;
-pub mod targets;

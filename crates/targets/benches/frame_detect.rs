@@ -1,10 +1,10 @@
 //! Time of the multiview count's per-frame shell detection (`multiview::detect_in_frame`) on a dive's
-//! frames: `FRAME_DETECT_DIVE=DIR cargo bench -p inspecsub-report --bench frame_detect`
+//! frames: `FRAME_DETECT_DIVE=DIR cargo bench -p inspecsub-targets --bench frame_detect`
 //! (`FRAME_DETECT_N`, default 12 frames spread over the dive). Reports wall time and the process's CPU
 //! time per frame on one thread (rayon limited to one), the figure that does not depend on the load.
 
-use inspecsub_report::multiview::{FramePose, RANGE_BANDS, detect_in_frame};
-use inspecsub_report::targets::TargetConfig;
+use inspecsub_targets::TargetConfig;
+use inspecsub_targets::multiview::{FramePose, RANGE_BANDS, detect_in_frame};
 
 /// CPU time of the whole process (the detection runs on rayon's one worker thread), s.
 fn process_cpu_s() -> f64 {

@@ -3,15 +3,15 @@
 //! mosaic (the whole chain). A measuring aid, not a criterion: it prints precision and recall and writes
 //! every detection's features, labelled true or false, for study.
 //!
-//! `TARGETS_DIVE=/path/to/dive cargo test --release -p inspecsub-report --test targets_dive -- --ignored
+//! `TARGETS_DIVE=/path/to/dive cargo test --release -p inspecsub-targets --test targets_dive -- --ignored
 //! --nocapture` (the dive needs `mosaic.json`, `mosaic.tif` and `truth/`). Optional: `TARGETS_CONTRAST`
 //! (min_contrast), `TARGETS_OUT` (folder for `*_det.csv` and crops, default the system's temp folder),
 //! `TARGETS_AT="col,row[,half];…"` (crops of the mosaic with detections in red, truth in green).
 
-use inspecsub_report::dive::{mosaic_parts, read_mosaic, read_truth_targets};
-use inspecsub_report::targets::{
-    Detection, EvaluationConfig, Raster, TargetConfig, detect, erode_mask, evaluate, match_pairs,
-};
+use inspecsub_targets::dive_files::{read_mosaic, read_truth_targets};
+use inspecsub_targets::mosaic_count::mosaic_parts;
+use inspecsub_targets::score::{EvaluationConfig, evaluate, match_pairs};
+use inspecsub_targets::{Detection, Raster, TargetConfig, detect, erode_mask};
 use std::path::{Path, PathBuf};
 
 fn dive() -> PathBuf {

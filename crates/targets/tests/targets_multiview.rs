@@ -2,8 +2,8 @@
 //!
 //! Needs a finished dive folder (e.g. from `inspecsub demo --out DIR`, which runs the same count itself
 //! and writes `targets-multiview-score.json`); the frames' detection takes about 0.45 s of CPU a frame
-//! (`cargo bench -p inspecsub-report --bench frame_detect`). Run with
-//! `TARGETS_MV_DIVE=DIR cargo test --release -p inspecsub-report --test targets_multiview -- --ignored --nocapture`.
+//! (`cargo bench -p inspecsub-targets --bench frame_detect`). Run with
+//! `TARGETS_MV_DIVE=DIR cargo test --release -p inspecsub-targets --test targets_multiview -- --ignored --nocapture`.
 //! Knobs for the study: `TARGETS_MV_CACHE=FILE` keeps the detections, `TARGETS_MV_TRUTH_POSES=1` puts the
 //! frames at the simulator's poses (`TARGETS_MV_LEVEL=1`: taken level), `TARGETS_MV_DIAG=1` scores the
 //! per-frame detections against the projected truth and lists the misses and false shells,
@@ -20,11 +20,11 @@
 //! coarse tolerance (the true shells they are of, lengths, axes, borders) as JSON lines, `MV_*` the
 //! configuration.
 
-use inspecsub_report::multiview::{
+use inspecsub_targets::TargetConfig;
+use inspecsub_targets::multiview::{
     Frame, MultiViewConfig, RANGE_BANDS, TruthViews, dive_frames, evaluate_shells, read_truth_3d,
     read_truth_track, read_truth_views, registration_ties, triangulate_with_poses, with_adjusted_cameras,
 };
-use inspecsub_report::targets::TargetConfig;
 use types::CameraModel;
 
 #[test]
@@ -39,7 +39,7 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
             scales_per_octave: std::env::var("TARGETS_MV_SPO").map_or(2, |v| v.parse().unwrap()),
             ..TargetConfig::default()
         };
-        let o = inspecsub_report::multiview::run_dive(&dive, &tcfg, &MultiViewConfig::default()).unwrap();
+        let o = inspecsub_targets::multiview::run_dive(&dive, &tcfg, &MultiViewConfig::default()).unwrap();
         println!(
             "run_dive: {} frames, {} ties, {} shells, {:.1} s wall, {:.1} s process CPU; {:?}",
             o.frames,
@@ -157,7 +157,7 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
             &camera,
             env(
                 "MV_MIN_INLIERS",
-                inspecsub_report::multiview::TIE_MIN_INLIERS as f64,
+                inspecsub_targets::multiview::TIE_MIN_INLIERS as f64,
             ) as usize,
             std::env::var("MV_CROSS").is_ok(),
         )
@@ -168,7 +168,7 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
     if std::env::var("TARGETS_MV_POSE_DIAG").is_ok() {
         let truth = read_truth_track(&dive).unwrap().expect("truth");
         // Where the optical axis meets a level bottom 0.45 m below the camera.
-        let foot = |p: &inspecsub_report::multiview::FramePose| {
+        let foot = |p: &inspecsub_targets::multiview::FramePose| {
             let c = p.camera_centre(&camera);
             let d = p.ray(0.0, 0.0);
             let s = 0.45 / d[2];
@@ -338,7 +338,7 @@ fn diagnose(dive: &std::path::Path, camera: &CameraModel, frames: &[Frame]) {
     let (mut tp, mut fp, mut fnn) = (0usize, 0usize, 0usize);
     let mut miss: Vec<f64> = Vec::new();
     let mut seen = vec![0usize; truth.len()];
-    let truth_d: Vec<f64> = inspecsub_report::dive::read_truth_targets(dive)
+    let truth_d: Vec<f64> = inspecsub_targets::dive_files::read_truth_targets(dive)
         .unwrap()
         .unwrap()
         .iter()
@@ -498,11 +498,11 @@ fn diagnose(dive: &std::path::Path, camera: &CameraModel, frames: &[Frame]) {
 /// The misses and the false shells, one line each: the true shells not matched (how many frames saw
 /// and detected them, the nearest shell), the shells not matched (nearest true shell, views, residual).
 fn diagnose_shells(
-    shells: &[inspecsub_report::multiview::Shell],
+    shells: &[inspecsub_targets::multiview::Shell],
     truth: &[[f64; 3]],
     frames: &[Frame],
     camera: &CameraModel,
-    ev: &inspecsub_report::multiview::MultiViewEvaluation,
+    ev: &inspecsub_targets::multiview::MultiViewEvaluation,
     max_range: f64,
     views: Option<&TruthViews>,
 ) {
@@ -512,7 +512,7 @@ fn diagnose_shells(
         let t = truth[i];
         views.map_or_else(
             || {
-                inspecsub_report::multiview::views_of(
+                inspecsub_targets::multiview::views_of(
                     frames,
                     camera,
                     [t[0] - o[0], t[1] - o[1], t[2]],
@@ -528,7 +528,7 @@ fn diagnose_shells(
     let shells: Vec<_> = shells
         .iter()
         .filter(|s| {
-            inspecsub_report::multiview::views_of(frames, camera, s.position, 0.015 * f / 0.45, max_range)
+            inspecsub_targets::multiview::views_of(frames, camera, s.position, 0.015 * f / 0.45, max_range)
                 >= 2
         })
         .copied()
@@ -537,7 +537,7 @@ fn diagnose_shells(
         .iter()
         .map(|s| [s.position[0] + o[0], s.position[1] + o[1]])
         .collect();
-    let pairs = inspecsub_report::targets::match_pairs(&al, &t2, 0.015);
+    let pairs = inspecsub_targets::score::match_pairs(&al, &t2, 0.015);
     let (mut md, mut mt) = (vec![false; al.len()], vec![false; t2.len()]);
     for p in &pairs {
         md[p.0] = true;
@@ -618,11 +618,11 @@ fn single_dump(
     camera: &CameraModel,
     frames: &[Frame],
     refined: &[Frame],
-    ties: &[inspecsub_report::multiview::Tie],
+    ties: &[inspecsub_targets::multiview::Tie],
     cfg: &MultiViewConfig,
-    shells: &[inspecsub_report::multiview::Shell],
+    shells: &[inspecsub_targets::multiview::Shell],
     truth: &[[f64; 3]],
-    ev: &inspecsub_report::multiview::MultiViewEvaluation,
+    ev: &inspecsub_targets::multiview::MultiViewEvaluation,
     max_range: f64,
     views: Option<&TruthViews>,
 ) {
@@ -630,7 +630,7 @@ fn single_dump(
     let o = ev.offset_m;
     let f = 0.5 * (camera.fx + camera.fy);
     let mut out = String::new();
-    for c in inspecsub_report::multiview::single_views(frames, camera, ties, cfg) {
+    for c in inspecsub_targets::multiview::single_views(frames, camera, ties, cfg) {
         let fr = &frames[c.frame];
         let d = &fr.detections[c.detection];
         let pose = tt.at(fr.pose.time).unwrap();
@@ -656,7 +656,7 @@ fn single_dump(
             let err = (c.shell.position[0] + o[0] - t[0]).hypot(c.shell.position[1] + o[1] - t[1]);
             serde_json::json!({"truth": ti, "cov": cov, "have": have, "err_mm": err * 1e3, "dz_mm": (c.shell.position[2]-t[2])*1e3})
         });
-        let in_cov = inspecsub_report::multiview::views_of(
+        let in_cov = inspecsub_targets::multiview::views_of(
             frames,
             camera,
             c.shell.position,

@@ -6,7 +6,7 @@
 //! measures the detector alone (seed 7: precision 0.982, recall 0.823 with the closed-outline tests; 0.929, 0.837 before them); the whole chain (navigation and mosaic errors included) is measured on a
 //! flown dive with `inspecsub targets`.
 
-use inspecsub_report::targets::{Raster, TargetConfig, detect, erode_mask, match_pairs};
+use inspecsub_targets::{Raster, TargetConfig, detect, erode_mask, score::match_pairs};
 use nalgebra::Vector3;
 use sim::camera::{CameraPose, RenderConfig, Renderer, project};
 use sim::world::{Area, Seabed, SeabedConfig};
@@ -59,7 +59,7 @@ fn ortho_frame(
 
 // About 45 s in the dev profile on two loaded cores (seabed, five rendered frames, detection), over the
 // suite's 20 s budget, hence ignored; run it with
-// `cargo test -p inspecsub-report --test targets_sim -- --ignored --nocapture`
+// `cargo test -p inspecsub-targets --test targets_sim -- --ignored --nocapture`
 // (`TARGETS_SIM_SEED=N` for another bottom, `TARGETS_SIM_PNG=DIR` for overlays of each frame).
 #[test]
 #[ignore]

@@ -1,7 +1,7 @@
 //! Mussels painted at known positions on a textured, unevenly lit bottom are found with the precision
 //! and recall the issue asks for, at their true positions and sizes.
 
-use inspecsub_report::targets::{Raster, TargetConfig, detect, score};
+use inspecsub_targets::{Raster, TargetConfig, detect, score::score};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
