@@ -3,6 +3,9 @@ use std::path::PathBuf;
 /// Why a dive log could not be written or read. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum DiveError {
+    /// A file of the dive folder beside the log (`dive.toml`) could not be written.
+    #[error(transparent)]
+    Folder(#[from] crate::folder::FolderError),
     /// The operating system refused a read or write.
     #[error("{}: {source}", path.display())]
     Io {

@@ -79,7 +79,7 @@ impl DiveWriter {
             reason: e.to_string(),
         })?;
         let info_path = dir.join(INFO_FILE);
-        std::fs::write(&info_path, info_toml).map_err(DiveError::io(&info_path))?;
+        crate::folder::write_atomic(&info_path, info_toml.as_bytes())?;
 
         let log = dir.join(LOG_FILE);
         let file = File::create(&log).map_err(DiveError::io(&log))?;
