@@ -11,7 +11,7 @@ use std::time::Instant;
 
 /// Arguments of `inspecsub mosaic`.
 #[derive(Debug, clap::Args)]
-#[command(group(clap::ArgGroup::new("input").required(true).args(["dive", "images"])))]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["dive", "images", "frames"])))]
 pub struct MosaicArgs {
     /// Dive folder: `nav.csv` (smoothed navigation), the dive log (altitude, image events), `images/`,
     /// `camera.toml`.
@@ -23,6 +23,20 @@ pub struct MosaicArgs {
     /// Mosaic resolution, metres per pixel (default: the images' median ground sampling distance).
     #[arg(long, value_name = "M_PER_PX")]
     pub resolution: Option<f64>,
+    /// Georeferenced frames: a folder of GeoTIFF frames (in natural name order) whose own georeference
+    /// (position, heading, pixel size, CRS) is the navigation prior. Default output:
+    /// `DIR/mosaic/mosaic.tif`.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["dive", "images"])]
+    pub frames: Option<PathBuf>,
+    /// With `--frames`: σ of each frame's georeferenced position, m.
+    #[arg(long, default_value_t = 0.1, requires = "frames")]
+    pub frame_sigma_m: f64,
+    /// With `--frames`: σ of each frame's georeferenced heading, degrees.
+    #[arg(long, default_value_t = 1.0, requires = "frames")]
+    pub frame_sigma_deg: f64,
+    /// With `--frames`: the camera's horizontal field of view, degrees.
+    #[arg(long, default_value_t = 42.0, requires = "frames")]
+    pub hfov_deg: f64,
     /// User data: CSV of `time,file` (paths relative to the CSV).
     #[arg(long, requires_all = ["nav", "camera", "out"], conflicts_with = "dive")]
     pub images: Option<PathBuf>,
@@ -83,6 +97,20 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     }
     config.keep_unlinked |= args.keep_unlinked;
     let (inputs, out) = match (&args.dive, &args.images, &args.nav, &args.camera) {
+        _ if args.frames.is_some() => {
+            let dir = args.frames.as_deref().unwrap_or(std::path::Path::new("."));
+            let prior = mosaic::inputs::FramePrior {
+                sigma_m: args.frame_sigma_m,
+                sigma_yaw_deg: args.frame_sigma_deg,
+                hfov_deg: args.hfov_deg,
+            };
+            (
+                mosaic::inputs::frames_inputs(dir, &prior)?,
+                args.out
+                    .clone()
+                    .unwrap_or_else(|| dir.join("mosaic").join("mosaic.tif")),
+            )
+        }
         (Some(dive), None, _, _) => (
             mosaic::inputs::dive_inputs(dive)?,
             args.out.clone().unwrap_or_else(|| dive.join("mosaic.tif")),

@@ -1,7 +1,8 @@
-//! The mosaic's inputs, from either shape a user brings: a dive folder ([`dive_inputs`]: `nav.csv` from
+//! The mosaic's inputs, in each shape a user brings: a dive folder ([`dive_inputs`]: `nav.csv` from
 //! the navigator, the log's altitude and image events, `camera.toml`) or a user's own images and
 //! navigation ([`user_inputs`]: `images.csv`, a geodetic `nav.csv`, `camera.toml`; see
-//! `docs/mosaic-inputs.md`). Both give one [`PoseInput`] per image and the names of the images that
+//! `docs/mosaic-inputs.md`), or a folder of frames that each carry a GeoTIFF georeference
+//! ([`frames_inputs`]). Each gives one [`PoseInput`] per image and the names of the images that
 //! could not be given one.
 //!
 //! Key decision: the tables are read by column name, and every value is checked where it is read, so an
@@ -9,11 +10,13 @@
 //! [`MosaicInputs::left_out`] with its reason, never dropped silently.
 
 mod dive;
+mod frames;
 mod series;
 mod table;
 mod user;
 
 pub use dive::dive_inputs;
+pub use frames::{FramePrior, frame_files, frames_inputs};
 pub use user::user_inputs;
 
 use crate::PoseInput;

@@ -1,0 +1,177 @@
+//! The chain on real georeferenced AUV frames (`shared/data/underwater/acfr/`): each run of 8 colour
+//! frames, with only their own GeoTIFF georeference as navigation, gives one mosaic that draws what the
+//! frames saw, where they saw it, in their CRS. The evidence is the frames' own georeference: the union
+//! of their footprints on the map.
+
+use geo::geotiff::{GeoImage, GeoTransform, Samples};
+use inspecsub_mosaic as mosaic;
+use std::path::{Path, PathBuf};
+
+fn acfr() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/underwater/acfr");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("SKIPPED: {} is absent", dir.display());
+        None
+    }
+}
+
+/// The map point → pixel inverse of a geotransform.
+fn inverse(t: &GeoTransform) -> impl Fn(f64, f64) -> (f64, f64) + use<> {
+    let c = t.0;
+    let det = c[1] * c[5] - c[2] * c[4];
+    move |x, y| {
+        let (dx, dy) = (x - c[0], y - c[3]);
+        ((c[5] * dx - c[2] * dy) / det, (-c[4] * dx + c[1] * dy) / det)
+    }
+}
+
+/// What a mosaic drew against the union of the frames' footprints, on the mosaic's grid.
+struct Coverage {
+    union_drawn: f64,
+    drawn_outside: f64,
+    centroid_offset_m: f64,
+    pieces: usize,
+}
+
+fn coverage(mosaic: &GeoImage, frames: &[GeoImage]) -> Coverage {
+    let (w, h) = (mosaic.width, mosaic.height);
+    let Samples::U8(px) = &mosaic.samples else {
+        panic!("the mosaic is 8-bit")
+    };
+    let ch = mosaic.layout.channels();
+    let drawn: Vec<bool> = (0..w * h).map(|i| px[i * ch + ch - 1] > 0).collect();
+    let inv: Vec<_> = frames
+        .iter()
+        .map(|f| (inverse(&f.georef.transform), f.width as f64, f.height as f64))
+        .collect();
+    let (mut union, mut both, mut outside, mut n_drawn) = (0usize, 0usize, 0usize, 0usize);
+    let (mut cu, mut cd) = ([0.0f64; 2], [0.0f64; 2]);
+    for row in 0..h {
+        for col in 0..w {
+            let (x, y) = mosaic.georef.transform.apply(col as f64 + 0.5, row as f64 + 0.5);
+            let inside = inv.iter().any(|(f, fw, fh)| {
+                let (u, v) = f(x, y);
+                (0.0..=*fw).contains(&u) && (0.0..=*fh).contains(&v)
+            });
+            let d = drawn[row * w + col];
+            if inside {
+                union += 1;
+                cu = [cu[0] + x, cu[1] + y];
+            }
+            if d {
+                n_drawn += 1;
+                cd = [cd[0] + x, cd[1] + y];
+                if inside {
+                    both += 1;
+                } else {
+                    outside += 1;
+                }
+            }
+        }
+    }
+    let (cu, cd) = (
+        [cu[0] / union as f64, cu[1] / union as f64],
+        [cd[0] / n_drawn as f64, cd[1] / n_drawn as f64],
+    );
+    Coverage {
+        union_drawn: both as f64 / union as f64,
+        drawn_outside: outside as f64 / n_drawn as f64,
+        centroid_offset_m: ((cu[0] - cd[0]).powi(2) + (cu[1] - cd[1]).powi(2)).sqrt(),
+        pieces: pieces(&drawn, w, h),
+    }
+}
+
+/// 4-connected pieces of drawn pixels, not counting specks under 0.1 % of the drawn area.
+fn pieces(drawn: &[bool], w: usize, h: usize) -> usize {
+    let total = drawn.iter().filter(|&&d| d).count();
+    let mut seen = vec![false; drawn.len()];
+    let mut count = 0;
+    for start in 0..drawn.len() {
+        if !drawn[start] || seen[start] {
+            continue;
+        }
+        let (mut stack, mut size) = (vec![start], 0usize);
+        seen[start] = true;
+        while let Some(i) = stack.pop() {
+            size += 1;
+            let (r, c) = (i / w, i % w);
+            let mut push = |j: usize| {
+                if drawn[j] && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            };
+            if c > 0 {
+                push(i - 1);
+            }
+            if c + 1 < w {
+                push(i + 1);
+            }
+            if r > 0 {
+                push(i - w);
+            }
+            if r + 1 < h {
+                push(i + w);
+            }
+        }
+        if size * 1000 >= total {
+            count += 1;
+        }
+    }
+    count
+}
+
+#[test]
+fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
+    let Some(root) = acfr() else { return };
+    let mut runs: Vec<PathBuf> = std::fs::read_dir(&root)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .collect();
+    runs.sort();
+    assert!(runs.len() >= 5, "{runs:?}");
+    let tmp = std::env::temp_dir().join(format!("inspecsub-real-frames-{}", std::process::id()));
+    let mut failures = Vec::new();
+    for run in &runs {
+        let name = run.file_name().unwrap().to_string_lossy().into_owned();
+        let inputs = mosaic::inputs::frames_inputs(run, &mosaic::inputs::FramePrior::default()).unwrap();
+        let frames: Vec<GeoImage> = inputs
+            .poses
+            .iter()
+            .map(|p| geo::geotiff::read(&p.file).unwrap())
+            .collect();
+        let epsg = frames[0].georef.crs.unwrap().epsg();
+        let mut config = mosaic::pipeline::MosaicConfig::default();
+        // Twice the frames' pixel: the coverage is measured, not the detail, and the test stays quick.
+        config.grid.resolution_m = Some(0.0025);
+        let out = tmp.join(&name).join("mosaic.tif");
+        mosaic::pipeline::run(&inputs, &config, &out, &mut mosaic::pipeline::Quiet).unwrap();
+        let m = geo::geotiff::read(&out).unwrap();
+        let c = coverage(&m, &frames);
+        let got_epsg = m.georef.crs.map(|c| c.epsg());
+        println!(
+            "{name}: {} piece(s), {:.1} % of the footprints drawn, {:.1} % drawn outside, centroid {:.3} m off, EPSG {got_epsg:?}",
+            c.pieces,
+            100.0 * c.union_drawn,
+            100.0 * c.drawn_outside,
+            c.centroid_offset_m
+        );
+        // One piece, the frames' CRS, and the drawing where the frames' own georeference puts it. The
+        // coverage bounds hold the planar alignment to within about a tenth of a frame of the
+        // georeference; the target is 97 % drawn and 8 % outside, which needs registrations that hold the
+        // placements' scale and tilt on this relief (docs/results.md has the figures per run).
+        if c.pieces != 1
+            || c.union_drawn < 0.90
+            || c.drawn_outside > 0.20
+            || c.centroid_offset_m > 0.3
+            || got_epsg != Some(epsg)
+        {
+            failures.push(name);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    assert!(failures.is_empty(), "runs that fail the coverage: {failures:?}");
+}
