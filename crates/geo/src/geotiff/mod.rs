@@ -45,8 +45,8 @@ pub enum GeoTiffError {
     Encode {
         /// The file.
         path: PathBuf,
-        /// The failure.
-        source: tiff::TiffError,
+        /// The failure (boxed: the `tiff` crate's error is large).
+        source: Box<tiff::TiffError>,
     },
     /// A file could not be read as a GeoTIFF of the kinds [`read`] takes.
     #[error("{path}: {problem}")]
@@ -63,7 +63,7 @@ pub enum GeoTiffError {
 pub enum ReadProblem {
     /// The TIFF structure or its compressed data.
     #[error("{0}")]
-    Tiff(#[from] tiff::TiffError),
+    Tiff(Box<tiff::TiffError>),
     /// A georeferencing tag is missing, too short or not finite.
     #[error("{tag}: {reason}")]
     Tag {
@@ -88,5 +88,11 @@ pub(crate) fn read_err(path: &Path) -> impl FnOnce(ReadProblem) -> GeoTiffError 
     move |problem| GeoTiffError::Read {
         path: path.to_path_buf(),
         problem,
+    }
+}
+
+impl From<tiff::TiffError> for ReadProblem {
+    fn from(e: tiff::TiffError) -> Self {
+        ReadProblem::Tiff(Box::new(e))
     }
 }

@@ -52,6 +52,6 @@ pub fn write_gray_strips(
     };
     write().map_err(|source| GeoTiffError::Encode {
         path: path.to_path_buf(),
-        source,
+        source: Box::new(source),
     })
 }
