@@ -53,9 +53,10 @@ pub enum SimError {
     /// The dive log could not be written.
     #[error(transparent)]
     Dive(#[from] DiveError),
-    /// Another file of the dive folder could not be written.
+    /// Another file of the dive folder could not be written (boxed: the error names file, line and
+    /// field, and would make every `Result` of the simulator as large).
     #[error(transparent)]
-    Folder(#[from] FolderError),
+    Folder(Box<FolderError>),
     /// The truth GeoTIFF could not be written.
     #[error(transparent)]
     Truth(#[from] TruthError),
@@ -67,6 +68,12 @@ pub enum SimError {
         /// The encoder's error.
         source: image::ImageError,
     },
+}
+
+impl From<FolderError> for SimError {
+    fn from(e: FolderError) -> Self {
+        SimError::Folder(Box::new(e))
+    }
 }
 
 /// Where a running simulation stands, for a progress bar.

@@ -407,9 +407,16 @@ pub enum WorldError {
         /// What is wrong.
         reason: String,
     },
-    /// A file of the dive folder could not be written.
+    /// A file of the dive folder could not be written (boxed: it names file, line and field, and
+    /// would make every `Result` of the seabed as large).
     #[error(transparent)]
-    Folder(#[from] dive_io::FolderError),
+    Folder(Box<dive_io::FolderError>),
+}
+
+impl From<dive_io::FolderError> for WorldError {
+    fn from(e: dive_io::FolderError) -> Self {
+        WorldError::Folder(Box::new(e))
+    }
 }
 
 /// The bottom: relief, albedo and the mussels that are on it.

@@ -3,9 +3,10 @@ use std::path::PathBuf;
 /// Why a dive log could not be written or read. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum DiveError {
-    /// A file of the dive folder beside the log (`dive.toml`) could not be written.
+    /// A file of the dive folder beside the log (`dive.toml`) could not be written (boxed: it names
+    /// file, line and field, and would make every `Result` of the log as large).
     #[error(transparent)]
-    Folder(#[from] crate::folder::FolderError),
+    Folder(Box<crate::folder::FolderError>),
     /// The operating system refused a read or write.
     #[error("{}: {source}", path.display())]
     Io {
@@ -122,5 +123,11 @@ impl DiveError {
     pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> DiveError {
         let path = path.into();
         move |source| DiveError::Io { path, source }
+    }
+}
+
+impl From<crate::folder::FolderError> for DiveError {
+    fn from(e: crate::folder::FolderError) -> Self {
+        DiveError::Folder(Box::new(e))
     }
 }
