@@ -2,9 +2,9 @@
 //! mission flown in the simulator, navigated, mosaicked, shells counted) finds the simulator's truth
 //! mussels with precision ≥ 0.9 and recall ≥ 0.8. The demo counts twice: on the mosaic
 //! (`targets-score.json`: one translation for the whole mosaic and one per part of it that registration
-//! did not link, see `report::targets::evaluate`) and in the frames themselves, triangulated
+//! did not link, see `targets::score::evaluate`) and in the frames themselves, triangulated
 //! (`targets-multiview-score.json`: one translation for the whole dive, see
-//! `report::multiview::evaluate_shells`). The criterion is asserted on the multiview count, which must
+//! `targets::multiview::evaluate_shells`). The criterion is asserted on the multiview count, which must
 //! also find at least as many of the true shells as the mosaic's (their coverages differ: the mosaic is
 //! drawn only where its height map is measured, so its scores are over fewer shells).
 //!
@@ -13,28 +13,12 @@
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!
-//! On the 200 s dive (the test's default) the multiview count scores precision 0.926, recall 0.820 of
-//! the 122 true shells two frames saw whole (the simulator's `truth/target_views.csv`: inside the image
-//! and not behind the relief), 100 found and 8 false; the mosaic count 0.884 / 0.950 of the 40 true
-//! shells in its coverage (38 found; before the mosaic was cropped to its measured height map and
-//! counted in the blend's linear intensity, 0.730 / 0.570 of 142). With the simulator's true poses the same detections score 0.934 / 0.811. It passes since
-//! three changes of `report::multiview` (its module doc): a detection that one frame alone made is kept
-//! when it is strong and no frame that sees its place well inside its image, within the detection's
-//! range, failed to detect it (shells on the border of the frames that see them: the detector finds 90 %
-//! of the shells 100 px or more from the border, 57–77 % 10–60 px from it); two detections that are each
-//! other's only candidate are joined though their lengths disagree by up to the square of the usual
-//! ratio; and a shell matched to a true shell is judged by the truth's coverage rather than by its own
-//! drawn through the estimated poses (which had left 4 found shells of this dive out, their true shells
-//! counted missed). Before them: 0.935 / 0.713 (0.947 / 0.730 at the true poses). Of the 22 true shells
-//! still missed, most are detected in one frame or none: the dive's last colony (9 shells, N +2.2 m) on
-//! the right edge of the only two frames that see it, the sediment at a boulder's foot seen from over
-//! its top, beyond the detector's reach. Lowering the detector's floors (contrast 0.16 → 0.10,
-//! signal-to-clutter 3 → 2.5, strength 0.06 → 0.03–0.04) only trades precision for recall along the
-//! same curve. On the 270 s demo dive (`inspecsub demo`) the multiview count scores 0.910 / 0.883 of
-//! 206 (0.915 / 0.883 at the true poses; before 0.923 / 0.820) and the mosaic count 0.981 / 0.792 of
-//! 130 (before 0.841 / 0.733 of 217). The
-//! detector alone, on the dive's truth orthophoto, scores 0.89 / 0.96
-//! (`crates/report/tests/targets_dive.rs`).
+//! What limits the multiview count is the per-frame detection: a shell seen whole by two frames but
+//! missed is mostly detected in one frame or none (on the right edge of the only two frames that see
+//! it, or on the sediment at a boulder's foot seen from over its top, beyond the detector's reach);
+//! lowering the detector's floors only trades precision for recall along the same curve. The figures of
+//! this build are in `docs/results.md`; the detector alone, on the dive's truth orthophoto, is checked by
+//! `crates/targets/tests/targets_dive.rs`.
 
 use std::process::Command;
 

@@ -14,27 +14,16 @@ use types::Message;
 /// Why a dive could not be reported.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
-    /// A file could not be read or parsed.
-    #[error("{path}: {reason}")]
-    File {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        reason: String,
-    },
+    /// A file of the dive could not be read, parsed or written (the error names it).
+    #[error(transparent)]
+    File(#[from] targets::DiveFileError),
     /// The dive log could not be read.
     #[error(transparent)]
     Log(#[from] dive_io::DiveError),
-    /// A file the mussel counts read or wrote could not be read.
-    #[error(transparent)]
-    Targets(#[from] targets::DiveFileError),
 }
 
 fn file_err(path: &Path, reason: impl ToString) -> ReportError {
-    ReportError::File {
-        path: path.to_path_buf(),
-        reason: reason.to_string(),
-    }
+    ReportError::File(targets::DiveFileError::file(path, reason))
 }
 
 /// When the dive has the simulator's truth orthophoto (`truth/orthophoto_utm.tif`): the mosaic's geometry

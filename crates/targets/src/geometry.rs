@@ -43,9 +43,10 @@ pub struct FramePose {
     pub roll: f64,
 }
 
-/// Rotation {V} → {W}, R = Rz(yaw) · Ry(pitch) · Rx(roll), row-major (nalgebra's ZYX Euler angles).
+/// Rotation {V} → {W}, R = Rz(yaw) · Ry(pitch) · Rx(roll), row-major ([`types::geometry`]'s
+/// convention, the one the simulator renders with and the mosaic inverts).
 fn rotation(yaw: f64, pitch: f64, roll: f64) -> [[f64; 3]; 3] {
-    let r = nalgebra::Rotation3::from_euler_angles(roll, pitch, yaw);
+    let r = types::geometry::vehicle_rotation(roll, pitch, yaw);
     std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)]))
 }
 

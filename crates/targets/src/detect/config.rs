@@ -35,8 +35,7 @@ pub struct TargetConfig {
     /// its 10–30 % quantiles, instead of its 16–50 % ones: the shells of a colony and their dark halos,
     /// which may fill most of a shell's annulus, then do not count as clutter, but more texture passes.
     /// On in the multiview count's frames (where a strength floor and a second view weed the texture
-    /// out: on the demo dive, recall at true poses 0.75 → 0.83); off by default, for the mosaic's count,
-    /// whose one view keeps it (on the demo dive's mosaic it would double the false shells).
+    /// out); off by default, for the mosaic's count, whose one view would keep the texture that passes.
     pub clutter_from_bright_side: bool,
 }
 

@@ -40,10 +40,9 @@ pub const RANGE_BANDS: [[f64; 2]; 2] = [[0.28, 0.75], [0.09, 0.3]];
 
 /// Weakest detection ([`Detection::strength`]) a frame keeps. The raw frames' texture (streaks of the
 /// rock, grain of the silt) passes the detector's separate contrast, signal-to-clutter and outline tests
-/// barely, each on its own margin; a shell passes most of them well. On the demo dive's frames, against the
-/// projected truth: the detections 1.5 shell lengths or more from any true shell have a median strength
-/// of 0.04, those on a shell 0.38 (9 in 10 above 0.09); 0.06 drops four in five of the former and
-/// 2.5 % of the latter.
+/// barely, each on its own margin; a shell passes most of them well, so the product of the margins
+/// ([`Detection::strength`]) separates them: the floor sits well below a shell's typical strength and
+/// above the texture's.
 pub const FRAME_MIN_STRENGTH: f64 = 0.06;
 
 /// Largest signal-to-clutter floor ([`TargetConfig::min_snr`]) of the frames' detection: in the frames

@@ -53,8 +53,8 @@ fn corrected(frame: &Frame, dc: V3, dw: V3) -> Frame {
 }
 
 /// The frames started at the mosaic's bundle-adjusted cameras where `mosaic.json` has them (3D poses
-/// with roll and pitch, tied by the features over the boulders too; 0.9 / 0.5 cm RMS off the truth on the
-/// demo dive, against the smoothed navigation's 2.9 / 4.4 cm), the navigation's elsewhere.
+/// with roll and pitch, tied by the features over the boulders too, so closer to the truth than the
+/// smoothed navigation, which gives neither roll nor pitch), the navigation's elsewhere.
 pub fn with_adjusted_cameras(
     report: &mosaic::output::MosaicReport,
     frames: Vec<Frame>,
@@ -82,9 +82,9 @@ pub fn with_adjusted_cameras(
 }
 
 /// `frame` moved to the camera `c` (its rays turned with it): the vehicle's pose is the camera's less
-/// its mounting ([`mosaic::pose::camera_to_vehicle`], [`CameraModel::offset_m`]).
+/// its mounting ([`types::geometry::camera_to_vehicle`], [`CameraModel::offset_m`]).
 fn at_camera(frame: &Frame, c: &mosaic::PlacedCamera, camera: &CameraModel) -> Frame {
-    let r_wv = nalgebra::Matrix3::from_row_slice(&c.r_wc) * mosaic::pose::camera_to_vehicle().transpose();
+    let r_wv = nalgebra::Matrix3::from_row_slice(&c.r_wc) * types::geometry::camera_to_vehicle().transpose();
     let lever = r_wv * nalgebra::Vector3::from(camera.offset_m);
     let position = sub(c.centre, [lever.x, lever.y, lever.z]);
     // The rotation taking the frame's present attitude to the adjusted one, as a vector in {W}.
