@@ -6,6 +6,8 @@
 //! Registration and alignment produce placements; blending and output consume them; a user with
 //! placements from elsewhere can run the second half alone.
 
+#![deny(missing_docs)]
+
 use std::path::PathBuf;
 
 // Registration half (§5.1–5.4).
