@@ -229,8 +229,8 @@ impl HeightMap {
                     }
                 }
             }
-            // A cell too isolated to be judged against its neighbours is not believed: on the demo dive
-            // such lone points (two views, a good reprojection) are the ones 0.3–0.6 m off the bottom.
+            // A cell too isolated to be judged against its neighbours is not believed: a lone false
+            // match seen twice reprojects as well as a true one, and nothing else can tell them apart.
             if nb.len() <= config.min_neighbours {
                 continue;
             }

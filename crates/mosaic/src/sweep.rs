@@ -1,10 +1,10 @@
 //! Photometric refinement of the height map by a plane sweep over the images.
 //!
 //! Why: the height map of [`crate::relief`] comes from the bundle adjustment's tie points, and those are
-//! features matched between images. Where a rock's top or flank carries none (on the 200 s test dive
-//! the flanks steeper than 1:1 are 70 mm RMS off the true bottom, against 4 mm on level ground), the
-//! membrane bridges the gap with the ground around it, and every view draws that part of the rock where
-//! its own parallax puts it: 2–4 cm apart, the mosaic's largest geometric errors. The images themselves
+//! features matched between images. Where a rock's top or flank carries none (steep flanks seldom do:
+//! the same patch looks different from every side), the membrane bridges the gap with the ground
+//! around it, and every view draws that part of the rock where its own parallax puts it, centimetres
+//! apart: the mosaic's largest geometric errors. The images themselves
 //! say where the bottom is: at the right depth every view that sees a node shows the same texture there.
 //!
 //! Method (Collins' plane sweep, with the cameras the bundle adjustment estimated), per node of the map

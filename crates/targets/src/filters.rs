@@ -60,6 +60,7 @@ pub(crate) fn gaussian_blur(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<
     cur
 }
 
+/// Max or min of a line over the window `[i − r, i + r]` (outside the line counts as `identity`), in
 /// three comparisons per sample whatever `r` (van Herk 1992, Gil & Werman 1993). Written here because
 /// the image crates' morphology works on 8-bit images with disk masks and costs O(r) per pixel.
 fn running_extreme<T: Copy + PartialOrd>(

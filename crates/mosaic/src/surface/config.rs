@@ -29,15 +29,12 @@ pub struct HeightMapConfig {
     pub max_gap_m: f64,
     /// A trusted patch of the map smaller than this, m², that no trusted node links to the rest
     /// (8-connected) is not trusted: a few tie points alone in a hole neither they nor the sweep could
-    /// measure, with no neighbour to check them against. On the 150 s `mequinenza` survey such islands
-    /// sat on a boulder top clipped white, 10–18 cm off the true bottom, and the mosaic drew clipped white
-    /// in them 250–320 px off. 0 keeps them.
+    /// measure, with no neighbour to check them against (a rock top clipped white by the lights is
+    /// where they gather). 0 keeps them.
     pub min_island_m2: f64,
     /// [`HeightMap::from_tie_points`](super::HeightMap::from_tie_points) keeps a tie point that only two images see when its reprojection
     /// error is at most this, px. Two rays always meet somewhere: a false match along the epipolar line
-    /// reprojects as well as a true one, so its error is the only check it gets (on the demo dive 4 % of
-    /// the two-view points are 2 cm or more off the true bottom, against 0.1–0.3 % of those seen three
-    /// times or more; their median error is 0.81 px against 0.13 px for the good ones).
+    /// reprojects as well as a true one, so its error is the only check it gets.
     pub two_view_max_rms_px: f64,
     /// The photometric refinement of the map ([`crate::sweep`]), `[relief.sweep]`.
     pub sweep: SweepConfig,

@@ -190,7 +190,7 @@ impl HeightMap {
     /// [`HeightMapConfig::max_gap_m`] of a node that took tie points, or in a hole that such nodes
     /// enclose (always, for a map given whole). Inside a hole the membrane interpolates its rim; beyond
     /// the points' outer edge it only extrapolates, and a view far from its nadir draws the bottom there
-    /// centimetres to decimetres off (on the demo dive, 3–10 cm beyond 3 cm from the nearest tie point).
+    /// centimetres to decimetres off.
     #[inline]
     pub fn supports(&self, north: f64, east: f64) -> bool {
         self.nearest_node(north, east).is_some_and(|k| self.trusted[k])

@@ -141,8 +141,6 @@ impl Plan {
     }
 }
 
-/// Max or min of a line over the window `[i − r, i + r]` (outside the line counts as `identity`), in
-
 /// The raster on the working grid (pooled by `factor`; a pooled pixel is valid when all its inputs are).
 pub(super) struct Work {
     pub(super) data: Vec<f32>,
