@@ -18,6 +18,7 @@ use crate::output::{GeoGrid, MosaicReport, OutputConfig, ProductInputs, plan_gri
 use crate::relief::{HeightMap, HeightMapConfig, HeightMapStats};
 use crate::sweep::SweepStats;
 use crate::{ImagePlacement, MosaicError, RegisterConfig, Registration};
+use dive_io::folder::TieRow;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -279,6 +280,9 @@ pub enum PipelineError {
     /// Planning the grid or writing the products failed.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
+    /// A product of the dive folder could not be written.
+    #[error(transparent)]
+    Folder(#[from] dive_io::FolderError),
     /// A file could not be written.
     #[error("writing {}: {source}", file.display())]
     Write {
@@ -565,37 +569,25 @@ fn draw(
     Ok(report)
 }
 
-/// `DIR/STEM-ties.csv` beside `DIR/STEM.tif`.
-pub fn tie_points_path(out: &Path) -> PathBuf {
-    let stem = out
-        .file_stem()
-        .map_or("mosaic".into(), |s| s.to_string_lossy().into_owned());
-    out.with_file_name(format!("{stem}-ties.csv"))
-}
-
 /// Writes the bundle adjustment's tie points beside the mosaic, when there are any.
 fn write_ties(ties: &[TiePoint], out: &Path, obs: &Shared<'_>) -> Result<Option<PathBuf>, PipelineError> {
     if ties.is_empty() {
         return Ok(None);
     }
-    let path = tie_points_path(out);
-    write_tie_points(&path, ties).map_err(|source| PipelineError::Write {
-        file: path.clone(),
-        source,
-    })?;
+    // The sparse point cloud of the bottom in {W} (the dive's local frame), the images that see each
+    // point and its reprojection error.
+    let path = dive_io::folder::ties_beside(out);
+    let rows: Vec<TieRow> = ties
+        .iter()
+        .map(|t| TieRow {
+            north_m: t.position[0],
+            east_m: t.position[1],
+            down_m: t.position[2],
+            views: t.views,
+            rms_px: t.rms_px,
+        })
+        .collect();
+    dive_io::folder::write_rows(&path, &rows)?;
     obs.send(Event::WroteTies(&path));
     Ok(Some(path))
-}
-
-/// The sparse point cloud of the bottom: `north_m,east_m,down_m` in {W} (the dive's local frame), the
-/// images that see each point and its reprojection error.
-fn write_tie_points(path: &Path, ties: &[TiePoint]) -> std::io::Result<()> {
-    use std::io::Write;
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(f, "north_m,east_m,down_m,views,rms_px")?;
-    for t in ties {
-        let [n, e, d] = t.position;
-        writeln!(f, "{n:.5},{e:.5},{d:.5},{},{:.3}", t.views, t.rms_px)?;
-    }
-    f.flush()
 }

@@ -2,11 +2,10 @@
 //! `camera.toml` as a [`CameraModel`].
 
 use super::series::{Series, dead_reckoning};
-use super::table::Table;
 use super::{InputError, MosaicInputs};
 use crate::PoseInput;
+use dive_io::{DiveFolder, folder::CsvTable};
 use std::path::Path;
-use types::CameraModel;
 
 /// The columns of `nav.csv` the mosaic reads, after `time`, in the order of the series built from them.
 const NAV_COLUMNS: [&str; 8] = ["x", "y", "yaw", "std_x", "std_y", "std_yaw", "z", "std_z"];
@@ -15,15 +14,8 @@ const NAV_COLUMNS: [&str; 8] = ["x", "y", "yaw", "std_x", "std_y", "std_yaw", "z
 /// log's downward camera, the altimeter's range below the camera, the dead reckoning when `nav.csv`
 /// has the body velocity.
 pub fn dive_inputs(dive: &Path) -> Result<MosaicInputs, InputError> {
-    let cam_path = dive.join("camera.toml");
-    let text = std::fs::read_to_string(&cam_path).map_err(|source| InputError::Read {
-        file: cam_path.clone(),
-        source,
-    })?;
-    let camera: CameraModel = toml::from_str(&text).map_err(|e| InputError::Format {
-        file: cam_path.clone(),
-        reason: e.to_string(),
-    })?;
+    let folder = DiveFolder::new(dive);
+    let camera = folder.camera()?;
     let reader = dive_io::DiveReader::open(dive).map_err(|e| InputError::Log {
         file: dive.to_path_buf(),
         reason: format!("opening the dive log: {e}"),
@@ -51,30 +43,27 @@ pub fn dive_inputs(dive: &Path) -> Result<MosaicInputs, InputError> {
             reason: "the dive log has no altitude messages: the mosaic needs the altimeter for scale".into(),
         });
     }
-    let nav = Table::read(&dive.join("nav.csv"))?;
+    let nav = CsvTable::read(&folder.nav_csv())?;
     let time_col = nav.require("time")?;
     let cols: Vec<usize> = NAV_COLUMNS
         .iter()
         .map(|c| nav.require(c))
         .collect::<Result<_, _>>()?;
     // The body velocity, when nav.csv has it, for the dead reckoning.
-    let vel_cols = nav.optional("u").zip(nav.optional("v"));
+    let vel_cols = nav.column("u").zip(nav.column("v"));
     let mut series: Vec<Vec<(f64, f64)>> = vec![Vec::new(); NAV_COLUMNS.len()];
     let mut velocity = Vec::new();
-    for (line, rec) in &nav.rows {
-        let t = nav.number(*line, rec, time_col, "time")?;
+    for rec in nav.records() {
+        let t = rec.number_at(time_col, "time")?;
         for (k, name) in NAV_COLUMNS.iter().enumerate() {
-            let mut v = nav.number(*line, rec, cols[k], name)?;
+            let mut v = rec.number_at(cols[k], name)?;
             if *name == "yaw" || *name == "std_yaw" {
                 v = v.to_radians();
             }
             series[k].push((t, v));
         }
         if let Some((cu, cv)) = vel_cols {
-            velocity.push((
-                t,
-                [nav.number(*line, rec, cu, "u")?, nav.number(*line, rec, cv, "v")?],
-            ));
+            velocity.push((t, [rec.number_at(cu, "u")?, rec.number_at(cv, "v")?]));
         }
     }
     let [x, y, yaw, sx, sy, syaw, z, sz]: [Series; 8] =

@@ -12,7 +12,6 @@
 mod dive;
 mod frames;
 mod series;
-mod table;
 mod user;
 
 pub use dive::dive_inputs;
@@ -90,6 +89,9 @@ pub enum InputError {
         /// Why.
         reason: String,
     },
+    /// A file of the dive folder (a table, `camera.toml`) could not be read.
+    #[error(transparent)]
+    Folder(#[from] dive_io::FolderError),
     /// The dive log could not be read, or lacks what the mosaic needs.
     #[error("{}: {reason}", file.display())]
     Log {

@@ -2,9 +2,9 @@
 //! (`docs/mosaic-inputs.md`).
 
 use super::series::Series;
-use super::table::Table;
 use super::{InputError, MosaicInputs};
 use crate::PoseInput;
+use dive_io::folder::CsvTable;
 use std::path::Path;
 use types::{CameraModel, Geodetic};
 
@@ -77,21 +77,22 @@ fn read_camera(camera_toml: &Path) -> Result<(CameraModel, f64), InputError> {
 /// The navigation of a user's `nav.csv` in the local frame of its first row, one [`Series`] per
 /// quantity: north, east, yaw (+ the camera's mounting yaw), altitude, std_x, std_y, depth, roll, pitch.
 fn read_navigation(nav_csv: &Path, mount_yaw: f64) -> Result<(geo::LocalFrame, [Series; 9]), InputError> {
-    let nav = Table::read(nav_csv)?;
+    let nav = CsvTable::read(nav_csv)?;
     let req: Vec<usize> = ["time", "latitude", "longitude", "depth", "altitude", "yaw"]
         .iter()
         .map(|c| nav.require(c))
         .collect::<Result<_, _>>()?;
     let (c_roll, c_pitch, c_sx, c_sy) = (
-        nav.optional("roll"),
-        nav.optional("pitch"),
-        nav.optional("std_x"),
-        nav.optional("std_y"),
+        nav.column("roll"),
+        nav.column("pitch"),
+        nav.column("std_x"),
+        nav.column("std_y"),
     );
     let mut frame: Option<geo::LocalFrame> = None;
     let mut s: Vec<Vec<(f64, f64)>> = vec![Vec::new(); 9];
-    for (line, rec) in &nav.rows {
-        let num = |col: usize, name: &str| nav.number(*line, rec, col, name);
+    for rec in nav.records() {
+        let line = rec.line();
+        let num = |col: usize, name: &str| rec.number_at(col, name);
         let opt = |col: Option<usize>, name: &str| col.map(|c| num(c, name)).transpose();
         let t = num(req[0], "time")?;
         let lat = num(req[1], "latitude")?;
@@ -102,17 +103,18 @@ fn read_navigation(nav_csv: &Path, mount_yaw: f64) -> Result<(geo::LocalFrame, [
         if !(-90.0..=90.0).contains(&lat) || !(-180.0..=180.0).contains(&lon) {
             return Err(InputError::Line {
                 file: nav_csv.to_path_buf(),
-                line: *line,
+                line,
                 reason: format!("latitude {lat} / longitude {lon} out of range"),
             });
         }
         if alt <= 0.0 {
-            return Err(nav.field(
-                *line,
-                req[4],
-                "altitude",
-                format!("{alt} m is not above the bottom"),
-            ));
+            return Err(InputError::Field {
+                file: nav_csv.to_path_buf(),
+                line,
+                column: req[4] + 1,
+                name: "altitude".into(),
+                reason: format!("{alt} m is not above the bottom"),
+            });
         }
         let roll = opt(c_roll, "roll")?.unwrap_or(0.0).to_radians();
         let pitch = opt(c_pitch, "pitch")?.unwrap_or(0.0).to_radians();
@@ -151,16 +153,23 @@ pub fn user_inputs(
 ) -> Result<MosaicInputs, InputError> {
     let (camera, mount_yaw) = read_camera(camera_toml)?;
     let (frame, [n, e, yaw, alt, sx, sy, depth, roll, pitch]) = read_navigation(nav_csv, mount_yaw)?;
-    let images = Table::read(images_csv)?;
+    let images = CsvTable::read(images_csv)?;
     let (ct, cf) = (images.require("time")?, images.require("file")?);
     let base = images_csv.parent().unwrap_or(Path::new("."));
     let mut poses = Vec::new();
     let mut left_out = Vec::new();
-    for (line, rec) in &images.rows {
-        let t = images.number(*line, rec, ct, "time")?;
-        let rel = rec.get(cf).unwrap_or("");
+    for rec in images.records() {
+        let line = rec.line();
+        let t = rec.number_at(ct, "time")?;
+        let rel = rec.cell(cf);
         if rel.is_empty() {
-            return Err(images.field(*line, cf, "file", "empty path".into()));
+            return Err(InputError::Field {
+                file: images_csv.to_path_buf(),
+                line,
+                column: cf + 1,
+                name: "file".into(),
+                reason: "empty path".into(),
+            });
         }
         let file = base.join(rel);
         let (Some(pn), Some(pe), Some(py), Some(pa)) = (n.at(t), e.at(t), yaw.at(t), alt.at(t)) else {
