@@ -6,6 +6,7 @@
 
 use crate::html::{ErrorSeries, Preview, ReportData, Table, Track};
 use crate::svg::Lane;
+use dive_io::DiveFolder;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use targets::dive_files;
@@ -30,7 +31,7 @@ fn file_err(path: &Path, reason: impl ToString) -> ReportError {
 /// against it ([`mosaic::truth_check`]: NCC displacement field, best similarity removed), as a table and
 /// in the summary.
 fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
-    let truth_path = dive.join("truth").join("orthophoto_utm.tif");
+    let truth_path = DiveFolder::new(dive).truth_orthophoto_utm_tif();
     if !truth_path.exists() {
         return;
     }
@@ -98,8 +99,8 @@ fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
 /// (`nav-smooth.toml`, written by `inspecsub demo`), else the online navigator's (`nav.toml`), else the
 /// defaults.
 pub fn navigation_config(dive: &Path) -> Result<nav::NavConfig, ReportError> {
-    for name in ["nav-smooth.toml", "nav.toml"] {
-        let path = dive.join(name);
+    let folder = DiveFolder::new(dive);
+    for path in [folder.nav_smooth_toml(), folder.nav_toml()] {
         if path.exists() {
             let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
             return nav::NavConfig::from_toml_str(&text).map_err(|e| file_err(&path, e));
@@ -401,7 +402,7 @@ fn navigation(
 
 /// The mosaic's products: footprints, registration, grid, geometry against truth, preview.
 fn mosaic_products(dive: &Path, d: &mut ReportData) -> Result<(), ReportError> {
-    if dive.join(dive_files::MOSAIC_JSON).exists() {
+    if DiveFolder::new(dive).mosaic_json().exists() {
         let rep = dive_files::read_mosaic_report(dive)?;
         let camera = dive_files::read_camera(dive).ok();
         let (w, h) = camera
@@ -483,7 +484,7 @@ fn mosaic_products(dive: &Path, d: &mut ReportData) -> Result<(), ReportError> {
             ),
         ));
         geometry_against_truth(dive, &rep.geotiff, d);
-        let png_path = dive.join("mosaic.png");
+        let png_path = DiveFolder::new(dive).mosaic_png();
         if let Ok(png) = std::fs::read(&png_path) {
             let width = image::ImageReader::new(std::io::Cursor::new(&png))
                 .with_guessed_format()
@@ -581,8 +582,9 @@ fn mussels(dive: &Path, d: &mut ReportData) -> Result<(), ReportError> {
 /// Writes `DIVE/report.html`; returns its path.
 pub fn write_report(dive: &Path) -> Result<PathBuf, ReportError> {
     let data = gather(dive)?;
-    let path = dive.join("report.html");
-    std::fs::write(&path, crate::html::render(&data)).map_err(|e| file_err(&path, e))?;
+    let path = DiveFolder::new(dive).report_html();
+    dive_io::folder::write_atomic(&path, crate::html::render(&data).as_bytes())
+        .map_err(targets::DiveFileError::from)?;
     Ok(path)
 }
 

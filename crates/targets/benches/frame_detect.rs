@@ -21,16 +21,14 @@ fn main() {
         eprintln!("frame_detect: set FRAME_DETECT_DIVE=DIR (a dive folder with images/ and camera.toml)");
         return;
     };
-    let dive = std::path::PathBuf::from(dive);
     let n: usize = std::env::var("FRAME_DETECT_N")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(12);
     rayon::ThreadPoolBuilder::new().num_threads(1).build_global().ok();
-    let camera: types::CameraModel =
-        toml::from_str(&std::fs::read_to_string(dive.join("camera.toml")).expect("camera.toml"))
-            .expect("camera.toml");
-    let mut files: Vec<_> = std::fs::read_dir(dive.join("images"))
+    let dive = dive_io::DiveFolder::new(dive);
+    let camera = dive.camera().expect("camera.toml");
+    let mut files: Vec<_> = std::fs::read_dir(dive.images_dir())
         .expect("images/")
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "png"))

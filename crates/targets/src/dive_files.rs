@@ -1,31 +1,20 @@
-//! The dive folder's files the counts read, each in one reader (`docs/dive-format.md` describes them):
-//! the camera (`camera.toml`), the smoothed navigation (`nav.csv`), the log's down-camera images, the
-//! mosaic (`mosaic.json` and the GeoTIFF it names) and the simulator's truth (`truth/`). The errors name
-//! the file, and the line and column where one is at fault. The counts' own products are written, and
-//! read back, beside the types they hold ([`crate::mosaic_count`], [`crate::multiview`]).
+//! What the counts take from the dive folder (`docs/dive-format.md` describes its files): the camera
+//! (`camera.toml`), the smoothed navigation (`nav.csv`), the log's down-camera images, the mosaic
+//! (`mosaic.json` and the GeoTIFF it names) and the simulator's truth (`truth/`), in the shapes the
+//! counts use. Every file is named and parsed by [`DiveFolder`], whose errors name the file, and the
+//! line, column and field where one is at fault; this module only reshapes its rows.
 
 use crate::error::DiveFileError;
 use crate::geometry::{FramePose, V3};
+use dive_io::DiveFolder;
+use dive_io::folder::optional;
 use mosaic::output::MosaicReport;
 use std::path::{Path, PathBuf};
 use types::CameraModel;
 
-/// The smoothed navigation's file name.
-pub const NAV: &str = "nav.csv";
-/// The camera's file name.
-pub const CAMERA: &str = "camera.toml";
-/// The mosaic's description.
-pub const MOSAIC_JSON: &str = "mosaic.json";
-/// The mosaic's GeoTIFF, when `mosaic.json`'s path does not lead to it (a dive folder moved since).
-pub const MOSAIC_TIF: &str = "mosaic.tif";
-/// The folder of the simulator's truth.
-pub const TRUTH: &str = "truth";
-
 /// Reads `DIVE/camera.toml`.
 pub fn read_camera(dive: &Path) -> Result<CameraModel, DiveFileError> {
-    let path = dive.join(CAMERA);
-    let text = std::fs::read_to_string(&path).map_err(|e| DiveFileError::file(&path, e))?;
-    toml::from_str(&text).map_err(|e| DiveFileError::file(&path, e))
+    Ok(DiveFolder::new(dive).camera()?)
 }
 
 /// The principal point `(cx, cy)` of `DIVE/camera.toml`, px, read alone (the other fields may be
@@ -36,8 +25,9 @@ pub fn read_principal_point(dive: &Path) -> Option<(f64, f64)> {
         cx: f64,
         cy: f64,
     }
-    let text = std::fs::read_to_string(dive.join(CAMERA)).ok()?;
-    toml::from_str::<Principal>(&text).ok().map(|p| (p.cx, p.cy))
+    dive_io::folder::read_toml::<Principal>(&DiveFolder::new(dive).camera_toml())
+        .ok()
+        .map(|p| (p.cx, p.cy))
 }
 
 /// The down camera's image events of the dive log (an event without a camera name is the down
@@ -78,20 +68,16 @@ pub fn read_frame_gray(path: &Path, camera: &CameraModel) -> Result<Vec<f32>, Di
 
 /// Reads `DIVE/mosaic.json`.
 pub fn read_mosaic_report(dive: &Path) -> Result<MosaicReport, DiveFileError> {
-    let path = dive.join(MOSAIC_JSON);
-    let text = std::fs::read_to_string(&path).map_err(|e| DiveFileError::file(&path, e))?;
-    serde_json::from_str(&text).map_err(|e| DiveFileError::file(&path, e))
+    Ok(DiveFolder::new(dive).read_mosaic_json()?)
 }
 
 /// The mosaic's GeoTIFF: the path `mosaic.json` names (relative to the dive), else, for a dive folder
 /// moved since it was mosaicked, its own `mosaic.tif`.
 pub fn mosaic_geotiff(dive: &Path, geotiff: &Path) -> PathBuf {
-    let tif = if geotiff.is_absolute() {
-        geotiff.to_path_buf()
-    } else {
-        dive.join(geotiff)
-    };
-    if tif.exists() { tif } else { dive.join(MOSAIC_TIF) }
+    let folder = DiveFolder::new(dive);
+    // `file` keeps an absolute path as it is.
+    let tif = folder.file(geotiff);
+    if tif.exists() { tif } else { folder.mosaic_tif() }
 }
 
 /// The mosaic raster at full resolution with its grid, read back from the GeoTIFF the mosaic step wrote.
@@ -121,68 +107,23 @@ pub fn read_mosaic(dive: &Path) -> Result<MosaicRaster, DiveFileError> {
 }
 
 /// The largest horizontal standard deviation of the navigation over the dive (`nav.csv`'s `std_x`,
-/// `std_y`, whichever it has; values that are not finite numbers skipped), m; `None` without `nav.csv`
-/// or without a value.
+/// `std_y`), m; `None` without a readable `nav.csv` or without a row.
 pub fn read_nav_max_std(dive: &Path) -> Option<f64> {
-    let mut rdr = csv::Reader::from_path(dive.join(NAV)).ok()?;
-    let headers = rdr.headers().cloned().ok()?;
-    let cols: Vec<usize> = ["std_x", "std_y"]
-        .iter()
-        .filter_map(|n| headers.iter().position(|h| h == *n))
-        .collect();
-    let mut worst: Option<f64> = None;
-    for rec in rdr.records().flatten() {
-        for &c in &cols {
-            if let Some(v) = rec
-                .get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-            {
-                worst = Some(worst.map_or(v, |w: f64| w.max(v)));
-            }
-        }
-    }
-    worst
+    let rows = DiveFolder::new(dive).read_nav().ok()?;
+    rows.iter().map(|r| r.std_x.max(r.std_y)).reduce(f64::max)
 }
 
 /// How far the mosaic's georeference may be off: 3σ of the navigation's horizontal uncertainty, the
-/// largest over the dive (`nav.csv`'s `std_x`, `std_y`), within 5 cm – 3 m; 1 m without `nav.csv`.
+/// largest over the dive (`nav.csv`'s `std_x`, `std_y`), within 5 cm – 3 m; 1 m without a readable
+/// `nav.csv`.
 pub fn offset_search_radius(dive: &Path) -> f64 {
     read_nav_max_std(dive).map_or(1.0, |s| (3.0 * s).clamp(0.05, 3.0))
 }
 
-/// Reads `truth/targets.csv` (`x,y,z,diameter_m`, {W}) as `[x, y, diameter_m]`; `None` without truth.
+/// Reads `truth/targets.csv` ({W}) as `[x, y, diameter_m]`; `None` without truth.
 pub fn read_truth_targets(dive: &Path) -> Result<Option<Vec<[f64; 3]>>, DiveFileError> {
-    let path = dive.join(TRUTH).join("targets.csv");
-    if !path.exists() {
-        return Ok(None);
-    }
-    let mut rdr = csv::Reader::from_path(&path).map_err(|e| DiveFileError::file(&path, e))?;
-    let headers = rdr.headers().map_err(|e| DiveFileError::file(&path, e))?.clone();
-    let col = |name: &str| {
-        headers
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| DiveFileError::file(&path, format!("no `{name}` column")))
-    };
-    let (cx, cy, cd) = (col("x")?, col("y")?, col("diameter_m")?);
-    let mut out = Vec::new();
-    for (line, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| DiveFileError::file(&path, e))?;
-        let num = |c: usize| -> Result<f64, DiveFileError> {
-            rec.get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    DiveFileError::file(
-                        &path,
-                        format!("line {}: column {} is not a number", line + 2, c + 1),
-                    )
-                })
-        };
-        out.push([num(cx)?, num(cy)?, num(cd)?]);
-    }
-    Ok(Some(out))
+    let rows = optional(DiveFolder::new(dive).read_truth_targets())?;
+    Ok(rows.map(|rows| rows.iter().map(|t| [t.x, t.y, t.diameter_m]).collect()))
 }
 
 /// A pose track (the smoothed navigation, or the simulator's truth), interpolated linearly (angles on
@@ -222,76 +163,34 @@ impl NavTrack {
     }
 }
 
-/// The named numeric columns of a CSV file, row by row; the error names the file, the line and the column.
-fn read_columns<const N: usize>(path: &Path, names: [&str; N]) -> Result<Vec<[f64; N]>, DiveFileError> {
-    let err = |reason: String| DiveFileError::File {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let mut rdr = csv::Reader::from_path(path).map_err(|e| err(e.to_string()))?;
-    let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
-    let cols: Vec<usize> = names
-        .iter()
-        .map(|n| {
-            headers
-                .iter()
-                .position(|h| h == *n)
-                .ok_or_else(|| err(format!("no `{n}` column")))
-        })
-        .collect::<Result<_, _>>()?;
-    let mut rows = Vec::new();
-    for (line, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(|e| err(e.to_string()))?;
-        let mut row = [0.0; N];
-        for (k, &c) in cols.iter().enumerate() {
-            row[k] = rec
-                .get(c)
-                .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    err(format!(
-                        "line {}: column `{}` is not a number",
-                        line + 2,
-                        &headers[c]
-                    ))
-                })?;
-        }
-        rows.push(row);
-    }
-    Ok(rows)
-}
-
-/// Reads `nav.csv` (`time,x,y,z,yaw`, yaw in degrees); level poses.
-pub fn read_nav(path: &Path) -> Result<NavTrack, DiveFileError> {
-    let rows = read_columns(path, ["time", "x", "y", "z", "yaw"])?;
+/// Reads `DIVE/nav.csv` (yaw in degrees); level poses.
+pub fn read_nav(dive: &Path) -> Result<NavTrack, DiveFileError> {
+    let rows = DiveFolder::new(dive).read_nav()?;
     let mut rows: Vec<[f64; 7]> = rows
         .iter()
-        .map(|r| [r[0], r[1], r[2], r[3], r[4].to_radians(), 0.0, 0.0])
+        .map(|r| [r.time, r.x, r.y, r.z, r.yaw_deg.to_radians(), 0.0, 0.0])
         .collect();
     rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
     Ok(NavTrack { rows })
 }
 
-/// Reads the simulator's `truth/trajectory.csv` (`time,x,y,z,roll,pitch,yaw`, radians); `None` without
-/// truth.
+/// Reads the simulator's `truth/trajectory.csv` (radians); `None` without truth.
 pub fn read_truth_track(dive: &Path) -> Result<Option<NavTrack>, DiveFileError> {
-    let path = dive.join(TRUTH).join("trajectory.csv");
-    if !path.exists() {
+    let Some(rows) = optional(DiveFolder::new(dive).read_truth_trajectory())? else {
         return Ok(None);
-    }
-    let rows = read_columns(&path, ["time", "x", "y", "z", "yaw", "pitch", "roll"])?;
-    let mut rows: Vec<[f64; 7]> = rows;
+    };
+    let mut rows: Vec<[f64; 7]> = rows
+        .iter()
+        .map(|r| [r.time, r.x, r.y, r.z, r.yaw, r.pitch, r.roll])
+        .collect();
     rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
     Ok(Some(NavTrack { rows }))
 }
 
 /// Reads `truth/targets.csv` with depth (`x,y,z`, {W}); `None` without truth.
 pub fn read_truth_3d(dive: &Path) -> Result<Option<Vec<V3>>, DiveFileError> {
-    let path = dive.join(TRUTH).join("targets.csv");
-    if !path.exists() {
-        return Ok(None);
-    }
-    read_columns(&path, ["x", "y", "z"]).map(Some)
+    let rows = optional(DiveFolder::new(dive).read_truth_targets())?;
+    Ok(rows.map(|rows| rows.iter().map(|t| [t.x, t.y, t.z]).collect()))
 }
 
 /// The simulator's record of which pictures saw each true shell whole (`truth/target_views.csv`, see
@@ -304,30 +203,28 @@ pub struct TruthViews {
     pub whole: Vec<Vec<(f64, f64)>>,
 }
 
-/// Reads `truth/target_views.csv` (`time,target,range_m,visible_fraction`; other columns ignored) for
-/// `targets` true shells; `None` when the dive has none (a dive simulated before it was written, or no
-/// truth). A row naming a shell outside `truth/targets.csv` is an error naming its line.
+/// Reads `truth/target_views.csv` for `targets` true shells; `None` when the dive has none (a dive
+/// simulated before it was written, or no truth). A row naming a shell outside `truth/targets.csv` is an
+/// error naming its line.
 pub fn read_truth_views(dive: &Path, targets: usize) -> Result<Option<TruthViews>, DiveFileError> {
-    let path = dive.join(TRUTH).join("target_views.csv");
-    if !path.exists() {
+    let folder = DiveFolder::new(dive);
+    let Some(rows) = optional(folder.read_target_views())? else {
         return Ok(None);
-    }
-    let rows = read_columns(&path, ["time", "target", "range_m", "visible_fraction"])?;
+    };
     let mut whole = vec![Vec::new(); targets];
-    for (line, r) in rows.iter().enumerate() {
-        let k = r[1] as usize;
-        if r[1] < 0.0 || r[1].fract() != 0.0 || k >= targets {
+    for (k, r) in rows.iter().enumerate() {
+        if r.target >= targets {
             return Err(DiveFileError::File {
-                path,
+                path: folder.truth_target_views_csv(),
                 reason: format!(
                     "line {}: target {} is not a row of truth/targets.csv ({targets} shells)",
-                    line + 2,
-                    r[1]
+                    k + 2,
+                    r.target
                 ),
             });
         }
-        if r[3] >= 1.0 {
-            whole[k].push((r[0], r[2]));
+        if r.visible_fraction >= 1.0 {
+            whole[r.target].push((r.time, r.range_m));
         }
     }
     Ok(Some(TruthViews { whole }))

@@ -17,6 +17,10 @@ pub enum DiveFileError {
     /// The dive log could not be read.
     #[error(transparent)]
     Log(#[from] dive_io::DiveError),
+    /// A file of the dive folder could not be read or written ([`dive_io::DiveFolder`]'s readers and
+    /// writers name the file, and the line, column and field of a bad value).
+    #[error(transparent)]
+    Folder(#[from] dive_io::FolderError),
 }
 
 impl DiveFileError {

@@ -7,7 +7,8 @@
 //! shell's length in metres over the raster's ground sampling distance), so the mosaic and a raw frame
 //! differ only in the raster and the range of lengths in pixels. The mosaic's count is cheap and
 //! georeferenced but draws the relief onto a plane; the frames' count sees the shells on the boulders
-//! where they are. The dive folder's files the counts read are read in one place ([`dive_files`]).
+//! where they are. The dive folder's files are named, read and written by
+//! [`dive_io::DiveFolder`]; [`dive_files`] reshapes what the counts take from it.
 #![deny(missing_docs)]
 
 pub mod density;

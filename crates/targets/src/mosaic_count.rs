@@ -8,15 +8,10 @@ use crate::dive_files::{self, read_mosaic, read_truth_targets};
 use crate::error::DiveFileError;
 use crate::filters::erode_mask;
 use crate::score::{ComponentMap, EvaluationConfig, Score, evaluate};
+use dive_io::DiveFolder;
+use dive_io::folder::{DensityRow, TargetRow, optional, read_json, write_json_pretty};
 use mosaic::output::MosaicReport;
 use std::path::Path;
-
-/// The count's products in the dive folder.
-pub const TARGETS_CSV: &str = "targets.csv";
-/// The density map's file.
-pub const DENSITY_CSV: &str = "density.csv";
-/// The count's figures, read back by the report.
-pub const TARGETS_SCORE_JSON: &str = "targets-score.json";
 
 /// What `inspecsub targets` found.
 #[derive(Debug, Clone)]
@@ -63,7 +58,8 @@ pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, Di
         valid: Some(&m.valid),
         metres_per_pixel: m.report.grid.pixel_size_m,
     };
-    let tif = dive.join(dive_files::MOSAIC_TIF);
+    let folder = DiveFolder::new(dive);
+    let tif = folder.mosaic_tif();
     let found: Vec<(Detection, [f64; 2])> = detect(&raster, cfg)
         .map_err(|e| DiveFileError::file(&tif, e))?
         .into_iter()
@@ -72,35 +68,39 @@ pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, Di
             (d, [n, e])
         })
         .collect();
-    let out = dive.join(TARGETS_CSV);
-    let mut text = String::from("x,y,diameter_m,contrast,width_m,heading_deg,snr\n");
-    for (d, p) in &found {
-        // The long axis mapped through the grid's linear part: heading clockwise from north in {W}.
-        let a = &grid.pixel_to_world;
-        let (c, s) = (d.axis_rad.cos(), d.axis_rad.sin());
-        let (dn, de) = (a[0][0] * c + a[0][1] * s, a[1][0] * c + a[1][1] * s);
-        let heading = de.atan2(dn).to_degrees().rem_euclid(180.0);
-        text.push_str(&format!(
-            "{:.4},{:.4},{:.4},{:.3},{:.4},{:.1},{:.1}\n",
-            p[0], p[1], d.diameter_m, d.contrast, d.width_m, heading, d.snr
-        ));
-    }
-    std::fs::write(&out, text).map_err(|e| DiveFileError::file(&out, e))?;
+    let rows: Vec<TargetRow> = found
+        .iter()
+        .map(|(d, p)| {
+            // The long axis mapped through the grid's linear part: heading clockwise from north in {W}.
+            let a = &grid.pixel_to_world;
+            let (c, s) = (d.axis_rad.cos(), d.axis_rad.sin());
+            let (dn, de) = (a[0][0] * c + a[0][1] * s, a[1][0] * c + a[1][1] * s);
+            TargetRow {
+                x: p[0],
+                y: p[1],
+                diameter_m: d.diameter_m,
+                contrast: d.contrast,
+                width_m: d.width_m,
+                heading_deg: de.atan2(dn).to_degrees().rem_euclid(180.0),
+                snr: d.snr,
+            }
+        })
+        .collect();
+    folder.write_targets(&rows)?;
     let cell_m = 0.5;
     let pts: Vec<[f64; 2]> = found.iter().map(|f| f.1).collect();
     let dmap = density(&pts, cell_m);
-    let dpath = dive.join(DENSITY_CSV);
-    let mut text = String::from("x,y,mussels_per_m2\n");
+    let mut cells = Vec::with_capacity(dmap.rows * dmap.cols);
     for r in 0..dmap.rows {
         for c in 0..dmap.cols {
-            let (n, e) = (
-                dmap.north0 + (r as f64 + 0.5) * cell_m,
-                dmap.east0 + (c as f64 + 0.5) * cell_m,
-            );
-            text.push_str(&format!("{n:.3},{e:.3},{}\n", dmap.per_m2[r * dmap.cols + c]));
+            cells.push(DensityRow {
+                x: dmap.north0 + (r as f64 + 0.5) * cell_m,
+                y: dmap.east0 + (c as f64 + 0.5) * cell_m,
+                mussels_per_m2: dmap.per_m2[r * dmap.cols + c],
+            });
         }
     }
-    std::fs::write(&dpath, text).map_err(|e| DiveFileError::file(&dpath, e))?;
+    folder.write_density(&cells)?;
 
     let (mut sc, mut inside, mut rms, mut bias) = (None, 0, None, None);
     if let Some(truth) = read_truth_targets(dive)? {
@@ -204,36 +204,21 @@ pub fn write_targets_score(dive: &Path, o: &TargetsOutcome) -> Result<(), DiveFi
         matched_rms_m: o.matched_rms_m,
         matched_bias_m: o.matched_bias_m,
     };
-    let path = dive.join(TARGETS_SCORE_JSON);
-    let text = serde_json::to_string_pretty(&s).map_err(|e| DiveFileError::file(&path, e))?;
-    std::fs::write(&path, text).map_err(|e| DiveFileError::file(&path, e))
+    Ok(write_json_pretty(
+        &DiveFolder::new(dive).targets_score_json(),
+        &s,
+    )?)
 }
 
 /// Reads `DIVE/targets-score.json` back.
 pub fn read_targets_score(dive: &Path) -> Result<TargetsScore, DiveFileError> {
-    let path = dive.join(TARGETS_SCORE_JSON);
-    let text = std::fs::read_to_string(&path).map_err(|e| DiveFileError::file(&path, e))?;
-    serde_json::from_str(&text).map_err(|e| DiveFileError::file(&path, e))
+    Ok(read_json(&DiveFolder::new(dive).targets_score_json())?)
 }
 
 /// Reads the positions of `DIVE/targets.csv` back, [north, east] m; `None` without the file.
 pub fn read_targets_positions(dive: &Path) -> Result<Option<Vec<[f64; 2]>>, DiveFileError> {
-    let path = dive.join(TARGETS_CSV);
-    if !path.exists() {
-        return Ok(None);
-    }
-    let mut rdr = csv::Reader::from_path(&path).map_err(|e| DiveFileError::file(&path, e))?;
-    let mut out = Vec::new();
-    for rec in rdr.records() {
-        let rec = rec.map_err(|e| DiveFileError::file(&path, e))?;
-        let num = |c: usize, name: &str| -> Result<f64, DiveFileError> {
-            rec.get(c)
-                .and_then(|s| s.parse().ok())
-                .ok_or_else(|| DiveFileError::file(&path, format!("bad {name}")))
-        };
-        out.push([num(0, "x")?, num(1, "y")?]);
-    }
-    Ok(Some(out))
+    let rows = optional(DiveFolder::new(dive).read_targets())?;
+    Ok(rows.map(|rows| rows.iter().map(|t| [t.x, t.y]).collect()))
 }
 
 #[cfg(test)]

@@ -161,6 +161,11 @@ impl DiveFolder {
         self.root.join("density.csv")
     }
 
+    /// `targets-score.json`: the mosaic count's score against truth.
+    pub fn targets_score_json(&self) -> PathBuf {
+        self.root.join("targets-score.json")
+    }
+
     /// `targets-multiview.csv`: the mussels triangulated from several pictures ([`MultiviewTargetRow`]).
     pub fn targets_multiview_csv(&self) -> PathBuf {
         self.root.join("targets-multiview.csv")

@@ -159,7 +159,7 @@ pub fn dive_frames_where(
     keep: &(dyn Fn(f64) -> bool + Sync),
 ) -> Result<(CameraModel, Vec<Frame>), DiveFileError> {
     let camera = dive_files::read_camera(dive)?;
-    let nav = dive_files::read_nav(&dive.join(dive_files::NAV))?;
+    let nav = dive_files::read_nav(dive)?;
     let events: Vec<_> = dive_files::read_down_images(dive)?
         .into_iter()
         .filter(|e| keep(e.time))
@@ -171,7 +171,7 @@ pub fn dive_frames_where(
             let Some(pose) = nav.at(e.time) else {
                 return Ok(None);
             };
-            let path = dive.join(&e.file);
+            let path = dive_io::DiveFolder::new(dive).file(&e.file);
             let gray = dive_files::read_frame_gray(&path, &camera)?;
             let detections = detect_in_frame(&gray, &camera, &pose, cfg, bands)
                 .map_err(|x| DiveFileError::file(&path, x))?;

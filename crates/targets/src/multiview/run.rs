@@ -10,13 +10,10 @@ use super::triangulate::triangulate;
 use crate::detect::TargetConfig;
 use crate::dive_files::{self, read_truth_3d, read_truth_views};
 use crate::error::DiveFileError;
+use dive_io::DiveFolder;
+use dive_io::folder::{MultiviewTargetRow, read_json, write_json_pretty};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// The multiview count's shells in the dive folder.
-pub const TARGETS_MULTIVIEW_CSV: &str = "targets-multiview.csv";
-/// Its figures, read back by the report.
-pub const TARGETS_MULTIVIEW_SCORE_JSON: &str = "targets-multiview-score.json";
 
 /// What the multiview count of a dive found, and its score against truth when the dive has it.
 #[derive(Debug, Clone)]
@@ -57,15 +54,20 @@ pub fn run_dive(
     let frames = with_adjusted_cameras(&report, frames, &camera);
     let ties = registration_ties(&report, &frames, &camera, TIE_MIN_INLIERS, false);
     let shells = triangulate(&frames, &camera, &ties, mv);
-    let out = dive.join(TARGETS_MULTIVIEW_CSV);
-    let mut csv = String::from("x,y,z,length_m,views,residual_m,strength\n");
-    for k in &shells {
-        csv.push_str(&format!(
-            "{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.3}\n",
-            k.position[0], k.position[1], k.position[2], k.length_m, k.views, k.residual_m, k.strength
-        ));
-    }
-    std::fs::write(&out, csv).map_err(|e| DiveFileError::file(&out, e))?;
+    let folder = DiveFolder::new(dive);
+    let rows: Vec<MultiviewTargetRow> = shells
+        .iter()
+        .map(|k| MultiviewTargetRow {
+            x: k.position[0],
+            y: k.position[1],
+            z: k.position[2],
+            length_m: k.length_m,
+            views: k.views,
+            residual_m: k.residual_m,
+            strength: k.strength,
+        })
+        .collect();
+    folder.write_multiview_targets(&rows)?;
     let evaluation = match read_truth_3d(dive)? {
         Some(truth) => {
             let views = read_truth_views(dive, truth.len())?;
@@ -88,9 +90,7 @@ pub fn run_dive(
         frames: frames.len(),
         evaluation: evaluation.clone(),
     };
-    let spath = dive.join(TARGETS_MULTIVIEW_SCORE_JSON);
-    let text = serde_json::to_string_pretty(&score).map_err(|e| DiveFileError::file(&spath, e))?;
-    std::fs::write(&spath, text).map_err(|e| DiveFileError::file(&spath, e))?;
+    write_json_pretty(&folder.targets_multiview_score_json(), &score)?;
     Ok(MultiViewOutcome {
         shells,
         frames: frames.len(),
@@ -101,7 +101,5 @@ pub fn run_dive(
 
 /// Reads `DIVE/targets-multiview-score.json` back.
 pub fn read_multiview_score(dive: &Path) -> Result<MultiViewScore, DiveFileError> {
-    let path = dive.join(TARGETS_MULTIVIEW_SCORE_JSON);
-    let text = std::fs::read_to_string(&path).map_err(|e| DiveFileError::file(&path, e))?;
-    serde_json::from_str(&text).map_err(|e| DiveFileError::file(&path, e))
+    Ok(read_json(&DiveFolder::new(dive).targets_multiview_score_json())?)
 }
