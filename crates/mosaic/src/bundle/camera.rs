@@ -13,10 +13,6 @@ pub(super) fn camera_of(q: &Vector6<f64>, offset: &Vector3<f64>) -> (Vector3<f64
     )
 }
 
-/// The plane an image is best placed on after the adjustment: (depth under the camera centre, slope
-/// (∂depth/∂north, ∂depth/∂east)), fitted to the tie points it sees, weighted like the blend (falling with
-/// the distance from the image centre, where the mosaic takes most of its pixels) and robustly (Huber at
-
 /// Camera coordinates of `x`, or None behind the camera.
 pub(super) fn to_camera(c: &Vector3<f64>, r: &Matrix3<f64>, x: &Vector3<f64>) -> Option<Vector3<f64>> {
     let xc = r.transpose() * (x - c);
