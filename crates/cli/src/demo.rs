@@ -38,10 +38,6 @@ const TELEOP: &str = include_str!("../../../missions/mequinenza-teleop.jsonl");
 /// Where the operator's script starts the survey (its header says so).
 const START: &str = "-2,-1.4,0.5,0";
 
-/// The navigation configuration the demo smooths the dive with, written into the dive folder
-/// (`inspecsub navigate DIVE --smooth --config DIVE/nav-smooth.toml` reruns it).
-const SMOOTHING_CONFIG: &str = "nav-smooth.toml";
-
 /// The post-processing navigation of a dive flown with the online configuration `online`: the same,
 /// but the horizontal acceleration noise of the offline default ([`nav::NavConfig::default`]).
 ///
@@ -80,6 +76,7 @@ fn world_file(args: &DemoArgs) -> Result<String> {
 /// Runs the demo.
 pub fn run(args: DemoArgs) -> Result<()> {
     let dive = args.out.clone();
+    let folder = dive_io::DiveFolder::new(&dive);
     let sim = world_file(&args)?;
     let mut times: Vec<(&str, f64)> = Vec::new();
     let mut step = |name: &'static str, f: &mut dyn FnMut() -> Result<()>| -> Result<()> {
@@ -120,12 +117,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         );
     }
     step("navigate (EKF + smoother)", &mut || {
-        let online = dive.join("nav.toml");
+        let online = folder.nav_toml();
         let text = std::fs::read_to_string(&online).with_context(|| online.display().to_string())?;
         let cfg = nav::NavConfig::from_toml_str(&text).with_context(|| online.display().to_string())?;
-        let path = dive.join(SMOOTHING_CONFIG);
-        std::fs::write(&path, toml::to_string(&smoothing_config(&cfg))?)
-            .with_context(|| path.display().to_string())?;
+        // Written into the dive folder: `inspecsub navigate DIVE --smooth --config DIVE/nav-smooth.toml`
+        // reruns the smoothing, and the report's navigation section reruns it with the same file.
+        let path = folder.nav_smooth_toml();
+        dive_io::folder::write_toml(&path, &smoothing_config(&cfg))?;
         navigate::run(navigate::NavigateArgs {
             dive: dive.clone(),
             smooth: true,
@@ -134,7 +132,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     })?;
     step("mosaic", &mut || {
         let inputs = mosaic::inputs::dive_inputs(&dive)?;
-        let out = dive.join("mosaic.tif");
+        let out = folder.mosaic_tif();
         let mut progress = mosaic_cmd::Progress::new(false);
         mosaic::pipeline::run(
             &inputs,
@@ -189,20 +187,19 @@ pub fn run(args: DemoArgs) -> Result<()> {
     })?;
 
     println!("\nINSPECSUB demo — done. Files in {}:", dive.display());
-    for f in [
-        "log.mcap",
-        "images/",
-        SMOOTHING_CONFIG,
-        "nav.csv",
-        "mosaic.tif",
-        "mosaic.png",
-        "mosaic.json",
-        "targets.csv",
-        "targets-multiview.csv",
-        "density.csv",
-        "report.html",
+    for p in [
+        folder.log_mcap(),
+        folder.images_dir(),
+        folder.nav_smooth_toml(),
+        folder.nav_csv(),
+        folder.mosaic_tif(),
+        folder.mosaic_png(),
+        folder.mosaic_json(),
+        folder.targets_csv(),
+        folder.targets_multiview_csv(),
+        folder.density_csv(),
+        folder.report_html(),
     ] {
-        let p = dive.join(f.trim_end_matches('/'));
         if p.exists() {
             println!("  {}", p.display());
         }
@@ -258,7 +255,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             e.score.recall
         );
     }
-    println!("Open {} in a browser.", dive.join("report.html").display());
+    println!("Open {} in a browser.", folder.report_html().display());
     Ok(())
 }
 

@@ -113,7 +113,9 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         }
         (Some(dive), None, _, _) => (
             mosaic::inputs::dive_inputs(dive)?,
-            args.out.clone().unwrap_or_else(|| dive.join("mosaic.tif")),
+            args.out
+                .clone()
+                .unwrap_or_else(|| dive_io::DiveFolder::new(dive).mosaic_tif()),
         ),
         (None, Some(images), Some(nav), Some(camera)) => {
             let Some(out) = args.out.clone() else {
