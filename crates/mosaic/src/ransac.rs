@@ -5,6 +5,12 @@
 //! a score and an inlier mask: plain inlier count or MSAC's truncated quadratic), and a [`Sampler`] (which
 //! minimal subsets to draw: uniform here, PROSAC-like orderings later). The adaptive stopping rule (stop when
 //! the chance of having missed an all-inlier sample falls below 1 − confidence) lives in the loop, once.
+//!
+//! The consensus is where the inlier threshold lives, so it is also where a threshold can be *chosen*:
+//! [`AContrario`] takes, per model, the threshold that makes its consensus least likely to be chance
+//! (Moisan & Stival 2004; Moisan, Moulon & Monasse 2012), so that a pair of real photographs, whose relief
+//! spreads the residuals of any one homography over several pixels, is scored on its own evidence rather
+//! than on a threshold set for flat views.
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -71,6 +77,114 @@ impl Consensus for Msac {
             cost += e.min(self.threshold_sq);
         }
         (-cost, n)
+    }
+}
+
+/// A-contrario consensus (AC-RANSAC / ORSA): for a model and its `n` residuals sorted ascending, the
+/// number of false alarms of taking the `k` smallest as inliers is
+///
+/// NFA(k) = (n − s) · C(n, k) · C(k, s) · (π e_k² / A)^(k − s),
+///
+/// with `s` the minimal sample size, `e_k` the `k`-th smallest residual (a distance in pixels) and `A` the
+/// image area: the expected number of models, over all the ways to pick a sample and a consensus, that
+/// would gather `k` points within `e_k` if the matches were uniformly random. The score is −log₁₀ of the
+/// smallest NFA over `k`; its `k` sets the inliers, so the threshold adapts to each model and each pair.
+/// Residuals given to [`Consensus::score`] are squared *symmetric* transfer errors (two images), halved
+/// here into a mean squared distance per image.
+#[derive(Debug)]
+pub struct AContrario {
+    /// Minimal sample size of the model (4 for a homography).
+    pub sample_size: usize,
+    /// log₁₀(π / A), with A the image area in pixels².
+    log_alpha0: f64,
+    /// The largest threshold considered, pixels²: a consensus spread wider than this is not one model.
+    max_sq: f64,
+    /// log₁₀ k! for k = 0..=n (grown on demand).
+    log_fact: std::cell::RefCell<Vec<f64>>,
+    /// Scratch: the sorted residuals.
+    sorted: std::cell::RefCell<Vec<f64>>,
+}
+
+/// What the a-contrario rule says about one model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AContrarioFit {
+    /// log₁₀ of the smallest number of false alarms (below 0: fewer than one expected by chance).
+    pub log10_nfa: f64,
+    /// The chosen inlier threshold on the per-image distance, pixels.
+    pub threshold_px: f64,
+    /// Number of inliers at that threshold.
+    pub inliers: usize,
+}
+
+impl AContrario {
+    /// The rule for models of `sample_size` points on an image of `area_px` pixels², considering
+    /// thresholds up to `max_threshold_px`.
+    pub fn new(sample_size: usize, area_px: f64, max_threshold_px: f64) -> Self {
+        Self {
+            sample_size,
+            log_alpha0: (std::f64::consts::PI / area_px.max(1.0)).log10(),
+            max_sq: max_threshold_px * max_threshold_px,
+            log_fact: std::cell::RefCell::new(vec![0.0]),
+            sorted: std::cell::RefCell::new(Vec::new()),
+        }
+    }
+
+    /// The best NFA of a model from its squared symmetric residuals; `None` when fewer than
+    /// `sample_size + 1` residuals are finite and under the largest threshold.
+    pub fn evaluate(&self, residuals_sq: &[f64]) -> Option<AContrarioFit> {
+        let n = residuals_sq.len();
+        let s = self.sample_size;
+        let mut lf = self.log_fact.borrow_mut();
+        while lf.len() <= n {
+            let k = lf.len();
+            let v = lf[k - 1] + (k as f64).log10();
+            lf.push(v);
+        }
+        let mut sorted = self.sorted.borrow_mut();
+        sorted.clear();
+        sorted.extend(
+            residuals_sq
+                .iter()
+                .map(|r| 0.5 * r)
+                .filter(|r| r.is_finite() && *r <= self.max_sq),
+        );
+        if sorted.len() <= s {
+            return None;
+        }
+        sorted.sort_unstable_by(f64::total_cmp);
+        let log_ns = ((n - s) as f64).log10();
+        let mut best: Option<AContrarioFit> = None;
+        for (i, &e2) in sorted.iter().enumerate().skip(s) {
+            let k = i + 1;
+            // An exact fit (a residual of zero) cannot be scored by its spread; the next one can.
+            let e2 = e2.max(1e-6);
+            let log_comb = lf[n] - lf[k] - lf[n - k] + lf[k] - lf[s] - lf[k - s];
+            let l = log_ns + log_comb + (k - s) as f64 * (self.log_alpha0 + e2.log10());
+            if best.is_none_or(|b| l < b.log10_nfa) {
+                best = Some(AContrarioFit {
+                    log10_nfa: l,
+                    threshold_px: e2.sqrt(),
+                    inliers: k,
+                });
+            }
+        }
+        best
+    }
+}
+
+impl Consensus for AContrario {
+    fn score(&self, r: &[f64], inliers: &mut [bool]) -> (f64, usize) {
+        let Some(fit) = self.evaluate(r) else {
+            inliers.iter_mut().for_each(|m| *m = false);
+            return (f64::NEG_INFINITY, 0);
+        };
+        let t2 = 2.0 * fit.threshold_px * fit.threshold_px;
+        let mut n = 0;
+        for (m, &e) in inliers.iter_mut().zip(r) {
+            *m = e <= t2;
+            n += *m as usize;
+        }
+        (-fit.log10_nfa, n)
     }
 }
 
@@ -246,6 +360,24 @@ mod tests {
         assert!((r.model.0 - 2.0).abs() < 1e-9 && (r.model.1 + 3.0).abs() < 1e-9);
         assert_eq!(r.inlier_count, 40);
         assert!(r.iterations < 200, "{} iterations", r.iterations);
+    }
+
+    #[test]
+    fn a_contrario_threshold_follows_the_inliers_noise_and_rejects_chance() {
+        // 60 inliers with residuals spread up to 3 px (as relief spreads them), 140 uniform outliers
+        // over a 1000 × 1000 image: the chosen threshold covers the inliers and stops before the outliers.
+        let mut r: Vec<f64> = (0..60).map(|i| 2.0 * (0.05 * i as f64).powi(2)).collect();
+        r.extend((0..140).map(|i| 2.0 * (40.0 + 3.0 * i as f64).powi(2)));
+        let ac = AContrario::new(4, 1e6, 100.0);
+        let fit = ac.evaluate(&r).unwrap();
+        assert_eq!(fit.inliers, 60, "{fit:?}");
+        assert!(fit.log10_nfa < -20.0, "{fit:?}");
+        // Residuals that are all chance (uniform distances over the image) have no meaningful consensus.
+        let chance: Vec<f64> = (0..200)
+            .map(|i| 2.0 * 1e6 / std::f64::consts::PI * ((i as f64 + 0.5) / 200.0))
+            .collect();
+        let fit = AContrario::new(4, 1e6, 1e4).evaluate(&chance).unwrap();
+        assert!(fit.log10_nfa > 0.0, "{fit:?}");
     }
 
     #[test]

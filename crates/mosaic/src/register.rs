@@ -20,7 +20,7 @@ use crate::homography::{
 };
 use crate::matching::{Gate, MatchConfig, match_features};
 use crate::pairs::{candidate_pairs, footprint};
-use crate::ransac::{Msac, RansacConfig, UniformSampler, ransac};
+use crate::ransac::{AContrario, RansacConfig, UniformSampler, ransac};
 use crate::{ImagePlacement, MosaicError};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
@@ -92,8 +92,23 @@ pub struct RegisterConfig {
     pub surf: SurfConfig,
     /// Descriptor matching.
     pub matching: MatchConfig,
-    /// RANSAC inlier threshold on the transfer error in each image, pixels.
+    /// The smallest RANSAC inlier threshold on the transfer error in each image, pixels: the keypoints'
+    /// own localisation. Above it the threshold is chosen per pair by the a-contrario rule, from the
+    /// spread of that pair's residuals (relief, lens, rolling of the vehicle).
     pub ransac_threshold_px: f64,
+    /// The largest inlier threshold, as a fraction of the image diagonal: a consensus spread wider than
+    /// this is not one surface seen twice.
+    pub max_threshold_fraction: f64,
+    /// A pair is accepted only when its consensus has log₁₀ NFA at most this: the expected number of
+    /// consensus sets that large and that tight among uniformly random matches is below 10^this
+    /// (0: fewer than one false alarm expected).
+    pub max_log10_nfa: f64,
+    /// Match the features a second time inside windows around where the first fit puts them, and fit
+    /// again (kept when it finds at least as many inliers).
+    pub guided_matching: bool,
+    /// The guided windows' radius, as a multiple of the first fit's inlier threshold (relief moves
+    /// points off any one homography by about that threshold).
+    pub guided_radius_factor: f64,
     /// RANSAC iterations, at most.
     pub ransac_max_iterations: usize,
     /// RANSAC confidence for the adaptive stop.
@@ -155,6 +170,10 @@ impl Default for RegisterConfig {
             surf: SurfConfig::default(),
             matching: MatchConfig::default(),
             ransac_threshold_px: 2.0,
+            max_threshold_fraction: 0.006,
+            max_log10_nfa: 0.0,
+            guided_matching: true,
+            guided_radius_factor: 2.0,
             ransac_max_iterations: 2000,
             ransac_confidence: 0.999,
             min_inliers: 15,
@@ -416,6 +435,14 @@ pub enum PairFailure {
     /// Too few RANSAC inliers.
     #[error("{0} inliers, too few")]
     FewInliers(usize),
+    /// The consensus is one that random matches would gather too often to be evidence of an overlap.
+    #[error("{inliers} inliers, not significant (log10 NFA {log10_nfa:.1})")]
+    NotSignificant {
+        /// Inliers of the best consensus.
+        inliers: usize,
+        /// log₁₀ of its number of false alarms.
+        log10_nfa: f64,
+    },
     /// The inliers cluster in a small part of the image.
     #[error("inliers poorly spread (hull {hull:.3} of the image, {cells} grid cells)")]
     PoorSpread {
@@ -538,7 +565,137 @@ fn plausible(h: &Matrix3<f64>, w: usize, hh: usize) -> bool {
     sign > 0.0 && area > 0.4 * a0 && area < 2.5 * a0
 }
 
+/// Correspondences of matched keypoints, A → B.
+fn correspondences(a: &FeatureSet, b: &FeatureSet, matches: &[crate::matching::Match]) -> Vec<Correspondence> {
+    matches
+        .iter()
+        .map(|m| {
+            let (ka, kb) = (&a.keypoints[m.a], &b.keypoints[m.b]);
+            Correspondence {
+                a: [ka.x, ka.y],
+                b: [kb.x, kb.y],
+            }
+        })
+        .collect()
+}
+
+/// A homography fitted robustly to one set of correspondences.
+struct RobustFit {
+    h: Matrix3<f64>,
+    /// The inliers under `h`.
+    inliers: Vec<Correspondence>,
+    /// The inlier threshold on the per-image transfer distance, pixels.
+    threshold_px: f64,
+    /// log₁₀ NFA of the consensus (the a-contrario evidence that it is not chance).
+    log10_nfa: f64,
+}
+
+/// The inlier threshold's bounds for a pair: at least the keypoints' own localisation
+/// (`ransac_threshold_px`), at most `max_threshold_fraction` of the image diagonal, beyond which the
+/// points no longer describe one surface seen twice.
+fn threshold_bounds(a: &PreparedImage, b: &PreparedImage, cfg: &RegisterConfig) -> (f64, f64) {
+    let diag = (a.width.max(b.width) as f64).hypot(a.height.max(b.height) as f64);
+    let floor = cfg.ransac_threshold_px.max(0.1);
+    (floor, (cfg.max_threshold_fraction * diag).max(floor))
+}
+
+/// AC-RANSAC over `corr`, then DLT + LM on the inliers and inliers re-collected once at the threshold
+/// the evidence chose (never below the keypoints' localisation floor).
+fn robust_fit(
+    corr: &[Correspondence],
+    a: &PreparedImage,
+    b: &PreparedImage,
+    cfg: &RegisterConfig,
+    seed: u64,
+) -> Result<RobustFit, PairFailure> {
+    let (floor, ceiling) = threshold_bounds(a, b, cfg);
+    let area = (a.width.max(b.width) * a.height.max(b.height)) as f64;
+    let consensus = AContrario::new(4, area, ceiling);
+    let rc = RansacConfig {
+        max_iterations: cfg.ransac_max_iterations,
+        min_iterations: 50,
+        confidence: cfg.ransac_confidence,
+    };
+    let best = ransac(
+        &HomographyEstimator,
+        &consensus,
+        &mut UniformSampler::new(seed),
+        corr,
+        &rc,
+    )
+    .ok_or(PairFailure::FewInliers(0))?;
+    let (h0, h0_inv) = best.model;
+    let mut res = vec![0.0; corr.len()];
+    let eval = |h: &Matrix3<f64>, hi: &Matrix3<f64>, res: &mut [f64]| {
+        for (r, c) in res.iter_mut().zip(corr) {
+            *r = symmetric_transfer_sq(h, hi, c);
+        }
+        consensus.evaluate(res)
+    };
+    let fit0 = eval(&h0, &h0_inv, &mut res).ok_or(PairFailure::FewInliers(0))?;
+    let select = |h: &Matrix3<f64>, hi: &Matrix3<f64>, t: f64| -> Vec<Correspondence> {
+        let t2 = 2.0 * t * t;
+        corr.iter()
+            .filter(|c| symmetric_transfer_sq(h, hi, c) <= t2)
+            .copied()
+            .collect()
+    };
+    let mut t = fit0.threshold_px.clamp(floor, ceiling);
+    let mut inl = select(&h0, &h0_inv, t);
+    if inl.len() < cfg.min_inliers.max(5) {
+        return Err(PairFailure::FewInliers(inl.len()));
+    }
+    let mut h = refine_lm(&dlt(&inl).unwrap_or(h0), &inl, 20);
+    let mut log10_nfa = fit0.log10_nfa;
+    if let Some(hi) = h.try_inverse()
+        && let Some(fit) = eval(&h, &hi, &mut res)
+    {
+        t = fit.threshold_px.clamp(floor, ceiling);
+        log10_nfa = log10_nfa.min(fit.log10_nfa);
+        let again = select(&h, &hi, t);
+        if again.len() >= cfg.min_inliers.max(5) {
+            h = refine_lm(&h, &again, 20);
+            inl = again;
+        }
+    }
+    // The a-contrario threshold bounds the consensus from outside: it stops where random matches would
+    // start to explain the residuals, so on a bottom with relief it also takes in points well off the
+    // dominant surface, and a least-squares fit over them bends towards them. The final inliers are those
+    // inside the 95 % radius of the consensus' own residual spread (σ from the median distance, robust to
+    // the tail: the median of an isotropic 2-d Gaussian's radius is 1.177 σ, its 95 % radius 2.448 σ),
+    // iterated until the set no longer changes; never wider than the a-contrario threshold.
+    let mut dist: Vec<f64> = Vec::with_capacity(corr.len());
+    for _ in 0..5 {
+        let Some(hi) = h.try_inverse() else { break };
+        dist.clear();
+        dist.extend(inl.iter().map(|c| (0.5 * symmetric_transfer_sq(&h, &hi, c)).sqrt()));
+        let mid = dist.len() / 2;
+        let median = *dist.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let t_core = (2.448 * median / 1.177).clamp(floor, t);
+        let core = select(&h, &hi, t_core);
+        if core.len() < cfg.min_inliers.max(5) || core.len() == inl.len() {
+            break;
+        }
+        h = refine_lm(&h, &core, 20);
+        inl = core;
+        t = t_core;
+    }
+    Ok(RobustFit {
+        h,
+        inliers: inl,
+        threshold_px: t,
+        log10_nfa,
+    })
+}
+
 /// Registers prepared image `a` to `b`, optionally gated by a prediction.
+///
+/// The first fit is AC-RANSAC on the ratio-tested, mutual matches: its threshold follows this pair's
+/// residuals (relief spreads any one homography's over several pixels on real photographs) and the pair
+/// is accepted on the a-contrario evidence of its consensus (`max_log10_nfa`) and its spread over the
+/// image. Then, when `guided_matching` is on, the features are matched again inside windows around where
+/// that homography puts them: the window removes the distant look-alikes that made the ratio test drop
+/// true matches, so the final fit rests on many more, better spread points.
 pub fn register_pair(
     a: &PreparedImage,
     b: &PreparedImage,
@@ -547,61 +704,42 @@ pub fn register_pair(
     seed: u64,
 ) -> Result<PairRegistration, PairFailure> {
     let matches = match_features(&a.features, &b.features, gate, &cfg.matching);
-    if matches.len() < cfg.min_inliers.max(4) {
+    if matches.len() < cfg.min_inliers.max(5) {
         return Err(PairFailure::FewMatches(matches.len()));
     }
-    let corr: Vec<Correspondence> = matches
-        .iter()
-        .map(|m| {
-            let (ka, kb) = (&a.features.keypoints[m.a], &b.features.keypoints[m.b]);
-            Correspondence {
-                a: [ka.x, ka.y],
-                b: [kb.x, kb.y],
-            }
-        })
-        .collect();
-    let t2 = 2.0 * cfg.ransac_threshold_px * cfg.ransac_threshold_px;
-    let rc = RansacConfig {
-        max_iterations: cfg.ransac_max_iterations,
-        min_iterations: 50,
-        confidence: cfg.ransac_confidence,
-    };
-    let Some(best) = ransac(
-        &HomographyEstimator,
-        &Msac { threshold_sq: t2 },
-        &mut UniformSampler::new(seed),
-        &corr,
-        &rc,
-    ) else {
-        return Err(PairFailure::FewInliers(0));
-    };
-    let mut inl: Vec<Correspondence> = corr
-        .iter()
-        .zip(&best.inliers)
-        .filter(|(_, k)| **k)
-        .map(|(c, _)| *c)
-        .collect();
-    if inl.len() < cfg.min_inliers {
-        return Err(PairFailure::FewInliers(inl.len()));
+    let corr = correspondences(&a.features, &b.features, &matches);
+    let first = robust_fit(&corr, a, b, cfg, seed)?;
+    if first.inliers.len() < cfg.min_inliers {
+        return Err(PairFailure::FewInliers(first.inliers.len()));
     }
-    // Refit on all inliers (DLT, then LM on the symmetric transfer error), re-collect inliers once.
-    let mut h = dlt(&inl).unwrap_or(best.model.0);
-    h = refine_lm(&h, &inl, 20);
-    if let Some(hi) = h.try_inverse() {
-        inl = corr
-            .iter()
-            .filter(|c| symmetric_transfer_sq(&h, &hi, c) < t2)
-            .copied()
-            .collect();
-        if inl.len() >= cfg.min_inliers {
-            h = refine_lm(&h, &inl, 20);
-        }
+    if first.log10_nfa > cfg.max_log10_nfa {
+        return Err(PairFailure::NotSignificant {
+            inliers: first.inliers.len(),
+            log10_nfa: first.log10_nfa,
+        });
     }
-    if inl.len() < cfg.min_inliers {
-        return Err(PairFailure::FewInliers(inl.len()));
-    }
-    if !plausible(&h, a.width, a.height) {
+    if !plausible(&first.h, a.width, a.height) {
         return Err(PairFailure::Implausible);
+    }
+    let mut n_matches = matches.len();
+    let (mut h, mut inl) = (first.h, first.inliers);
+    if cfg.guided_matching {
+        let (floor, _) = threshold_bounds(a, b, cfg);
+        let g = Gate {
+            homography: h,
+            radius_px: (cfg.guided_radius_factor * first.threshold_px).max(2.0 * floor),
+        };
+        let guided = match_features(&a.features, &b.features, Some(&g), &cfg.matching);
+        let gcorr = correspondences(&a.features, &b.features, &guided);
+        // The window was placed by the first fit; the second keeps it only if it finds at least as much.
+        if let Ok(second) = robust_fit(&gcorr, a, b, cfg, seed ^ 0x9e37_79b9)
+            && second.inliers.len() >= inl.len()
+            && plausible(&second.h, a.width, a.height)
+        {
+            h = second.h;
+            inl = second.inliers;
+            n_matches = guided.len();
+        }
     }
     let pts: Vec<[f64; 2]> = inl.iter().map(|c| c.a).collect();
     let hull = convex_hull_area(&pts) / (a.width * a.height) as f64;
@@ -638,7 +776,7 @@ pub fn register_pair(
         .collect();
     Ok(PairRegistration {
         homography: h,
-        matches: matches.len(),
+        matches: n_matches,
         inliers: inl.len(),
         rms_px,
         direct_refined,

@@ -25,8 +25,12 @@ pub struct SurfConfig {
     pub hessian_floor: f32,
     /// See `hessian_floor`.
     pub min_features: usize,
-    /// At most this many features per image, the strongest, spread over a grid.
+    /// At most this many features per image, the strongest, spread over a grid …
     pub max_features: usize,
+    /// … or this many per megapixel when that is more: a bigger frame of the same bottom shows more of it
+    /// at the same detail (or the same area at finer detail), and a fixed budget would leave each of its
+    /// regions fewer features than the overlap with a neighbour two frames away needs.
+    pub features_per_mpx: usize,
     /// Grid cells across and down used to spread the kept features (turbid images concentrate texture).
     pub spread_grid: [usize; 2],
     /// Skip the orientation (U-SURF): valid only when the images keep their heading.
@@ -42,9 +46,19 @@ impl Default for SurfConfig {
             hessian_floor: 5e-5,
             min_features: 500,
             max_features: 1000,
+            features_per_mpx: 2000,
             spread_grid: [8, 6],
             upright: false,
         }
+    }
+}
+
+impl SurfConfig {
+    /// How many features an image of `width` × `height` pixels keeps.
+    pub fn budget(&self, width: usize, height: usize) -> usize {
+        let mpx = (width * height) as f64 * 1e-6;
+        self.max_features
+            .max((self.features_per_mpx as f64 * mpx).round() as usize)
     }
 }
 
@@ -205,13 +219,14 @@ impl FeatureDetector for Surf {
     fn name(&self) -> String {
         let c = &self.config;
         format!(
-            "surf64-o{}-s{}-t{:e}-f{:e}-m{}-n{}-g{}x{}-u{}",
+            "surf64-o{}-s{}-t{:e}-f{:e}-m{}-n{}-d{}-g{}x{}-u{}",
             c.octaves,
             c.initial_step,
             c.hessian_threshold,
             c.hessian_floor,
             c.min_features,
             c.max_features,
+            c.features_per_mpx,
             c.spread_grid[0],
             c.spread_grid[1],
             c.upright
@@ -226,7 +241,8 @@ impl FeatureDetector for Surf {
         if kps.iter().filter(|k| k.response > cfg.hessian_threshold).count() >= cfg.min_features {
             kps.retain(|k| k.response > cfg.hessian_threshold);
         }
-        select_spread(&mut kps, image.width(), image.height(), &self.config);
+        let budget = self.config.budget(image.width(), image.height());
+        select_spread(&mut kps, image.width(), image.height(), budget, &self.config);
         let mut descriptors = Vec::with_capacity(kps.len());
         for kp in &mut kps {
             if !self.config.upright {
@@ -337,29 +353,29 @@ fn interpolate(
     })
 }
 
-/// Keeps the strongest `max_features`, at most a fair share per grid cell first so that a bright, textured
+/// Keeps the strongest `budget`, at most a fair share per grid cell first so that a bright, textured
 /// corner of a turbid image does not take them all.
-fn select_spread(kps: &mut Vec<Keypoint>, width: usize, height: usize, cfg: &SurfConfig) {
+fn select_spread(kps: &mut Vec<Keypoint>, width: usize, height: usize, budget: usize, cfg: &SurfConfig) {
     kps.sort_by(|a, b| b.response.total_cmp(&a.response));
-    if kps.len() <= cfg.max_features {
+    if kps.len() <= budget {
         return;
     }
     let [gx, gy] = [cfg.spread_grid[0].max(1), cfg.spread_grid[1].max(1)];
-    let cap = cfg.max_features.div_ceil(gx * gy);
+    let cap = budget.div_ceil(gx * gy);
     let mut count = vec![0usize; gx * gy];
     let mut keep = vec![false; kps.len()];
     let mut kept = 0;
     for (k, kp) in kps.iter().enumerate() {
         let cx = ((kp.x / width as f64 * gx as f64) as usize).min(gx - 1);
         let cy = ((kp.y / height as f64 * gy as f64) as usize).min(gy - 1);
-        if count[cy * gx + cx] < cap && kept < cfg.max_features {
+        if count[cy * gx + cx] < cap && kept < budget {
             count[cy * gx + cx] += 1;
             keep[k] = true;
             kept += 1;
         }
     }
     for k in keep.iter_mut() {
-        if kept >= cfg.max_features {
+        if kept >= budget {
             break;
         }
         if !*k {
