@@ -150,7 +150,7 @@ fn register_one(
         Err(e) => {
             line.matches =
                 mosaic::matching::match_features(&pa.features, &pb.features, None, &cfg.matching).len();
-            if let PairFailure::FewInliers(n) = e {
+            if let PairFailure::FewInliers(n) | PairFailure::NotSignificant { inliers: n, .. } = e {
                 line.inliers = n;
             }
             line.error = Some(e.to_string());

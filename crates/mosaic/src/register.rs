@@ -18,7 +18,7 @@ use crate::features::{
 use crate::homography::{
     Correspondence, HomographyEstimator, apply, convex_hull_area, dlt, refine_lm, symmetric_transfer_sq,
 };
-use crate::matching::{Gate, MatchConfig, match_features};
+use crate::matching::{Gate, MatchConfig, PointGate, match_features, match_features_near_segments};
 use crate::pairs::{candidate_pairs, footprint};
 use crate::ransac::{AContrario, RansacConfig, UniformSampler, ransac};
 use crate::{ImagePlacement, MosaicError};
@@ -579,6 +579,9 @@ fn correspondences(a: &FeatureSet, b: &FeatureSet, matches: &[crate::matching::M
         .collect()
 }
 
+/// Points of a homography's minimal sample.
+const HOMOGRAPHY_SAMPLE: usize = 4;
+
 /// A homography fitted robustly to one set of correspondences.
 struct RobustFit {
     h: Matrix3<f64>,
@@ -606,11 +609,12 @@ fn robust_fit(
     a: &PreparedImage,
     b: &PreparedImage,
     cfg: &RegisterConfig,
+    min_consensus: usize,
     seed: u64,
 ) -> Result<RobustFit, PairFailure> {
     let (floor, ceiling) = threshold_bounds(a, b, cfg);
     let area = (a.width.max(b.width) * a.height.max(b.height)) as f64;
-    let consensus = AContrario::new(4, area, ceiling);
+    let consensus = AContrario::new(HOMOGRAPHY_SAMPLE, area, ceiling);
     let rc = RansacConfig {
         max_iterations: cfg.ransac_max_iterations,
         min_iterations: 50,
@@ -642,7 +646,7 @@ fn robust_fit(
     };
     let mut t = fit0.threshold_px.clamp(floor, ceiling);
     let mut inl = select(&h0, &h0_inv, t);
-    if inl.len() < cfg.min_inliers.max(5) {
+    if inl.len() < min_consensus {
         return Err(PairFailure::FewInliers(inl.len()));
     }
     let mut h = refine_lm(&dlt(&inl).unwrap_or(h0), &inl, 20);
@@ -653,7 +657,7 @@ fn robust_fit(
         t = fit.threshold_px.clamp(floor, ceiling);
         log10_nfa = log10_nfa.min(fit.log10_nfa);
         let again = select(&h, &hi, t);
-        if again.len() >= cfg.min_inliers.max(5) {
+        if again.len() >= min_consensus {
             h = refine_lm(&h, &again, 20);
             inl = again;
         }
@@ -673,7 +677,7 @@ fn robust_fit(
         let median = *dist.select_nth_unstable_by(mid, f64::total_cmp).1;
         let t_core = (2.448 * median / 1.177).clamp(floor, t);
         let core = select(&h, &hi, t_core);
-        if core.len() < cfg.min_inliers.max(5) || core.len() == inl.len() {
+        if core.len() < min_consensus || core.len() == inl.len() {
             break;
         }
         h = refine_lm(&h, &core, 20);
@@ -686,6 +690,30 @@ fn robust_fit(
         threshold_px: t,
         log10_nfa,
     })
+}
+
+/// Matches inside windows of `radius_px` around where `h` puts each of A's features in B (and its
+/// inverse each of B's in A): only the candidates inside a window are compared, found through a grid of
+/// the keypoints, so the pass costs a small fraction of the unguided one.
+fn match_guided(
+    a: &PreparedImage,
+    b: &PreparedImage,
+    h: &Matrix3<f64>,
+    radius_px: f64,
+    cfg: &RegisterConfig,
+) -> Vec<crate::matching::Match> {
+    let Some(hi) = h.try_inverse() else {
+        return Vec::new();
+    };
+    let fa: Vec<Option<[f64; 2]>> = a.features.keypoints.iter().map(|k| Some(apply(h, [k.x, k.y]))).collect();
+    let fb: Vec<Option<[f64; 2]>> = b.features.keypoints.iter().map(|k| Some(apply(&hi, [k.x, k.y]))).collect();
+    let points = PointGate {
+        a: &fa,
+        b: &fb,
+        radius_px,
+    };
+    let (none_a, none_b) = (vec![None; fa.len()], vec![None; fb.len()]);
+    match_features_near_segments(&a.features, &b.features, &cfg.matching, &none_a, &none_b, 0.0, Some(&points))
 }
 
 /// Registers prepared image `a` to `b`, optionally gated by a prediction.
@@ -703,15 +731,21 @@ pub fn register_pair(
     cfg: &RegisterConfig,
     seed: u64,
 ) -> Result<PairRegistration, PairFailure> {
+    // Before the guided pass, a consensus is judged by its evidence (NFA) rather than its size: a small
+    // overlap (frames two apart) can give few ratio-tested matches that are nonetheless far from chance,
+    // and the guided pass then finds the rest. Twice the minimal sample is the least that can be checked
+    // at all; the final fit must still reach `min_inliers`.
+    let min_first = if cfg.guided_matching {
+        2 * HOMOGRAPHY_SAMPLE
+    } else {
+        cfg.min_inliers.max(HOMOGRAPHY_SAMPLE + 1)
+    };
     let matches = match_features(&a.features, &b.features, gate, &cfg.matching);
-    if matches.len() < cfg.min_inliers.max(5) {
+    if matches.len() < min_first {
         return Err(PairFailure::FewMatches(matches.len()));
     }
     let corr = correspondences(&a.features, &b.features, &matches);
-    let first = robust_fit(&corr, a, b, cfg, seed)?;
-    if first.inliers.len() < cfg.min_inliers {
-        return Err(PairFailure::FewInliers(first.inliers.len()));
-    }
+    let first = robust_fit(&corr, a, b, cfg, min_first, seed)?;
     if first.log10_nfa > cfg.max_log10_nfa {
         return Err(PairFailure::NotSignificant {
             inliers: first.inliers.len(),
@@ -725,14 +759,10 @@ pub fn register_pair(
     let (mut h, mut inl) = (first.h, first.inliers);
     if cfg.guided_matching {
         let (floor, _) = threshold_bounds(a, b, cfg);
-        let g = Gate {
-            homography: h,
-            radius_px: (cfg.guided_radius_factor * first.threshold_px).max(2.0 * floor),
-        };
-        let guided = match_features(&a.features, &b.features, Some(&g), &cfg.matching);
+        let guided = match_guided(a, b, &h, (cfg.guided_radius_factor * first.threshold_px).max(2.0 * floor), cfg);
         let gcorr = correspondences(&a.features, &b.features, &guided);
         // The window was placed by the first fit; the second keeps it only if it finds at least as much.
-        if let Ok(second) = robust_fit(&gcorr, a, b, cfg, seed ^ 0x9e37_79b9)
+        if let Ok(second) = robust_fit(&gcorr, a, b, cfg, min_first, seed ^ 0x9e37_79b9)
             && second.inliers.len() >= inl.len()
             && plausible(&second.h, a.width, a.height)
         {
@@ -740,6 +770,9 @@ pub fn register_pair(
             inl = second.inliers;
             n_matches = guided.len();
         }
+    }
+    if inl.len() < cfg.min_inliers {
+        return Err(PairFailure::FewInliers(inl.len()));
     }
     let pts: Vec<[f64; 2]> = inl.iter().map(|c| c.a).collect();
     let hull = convex_hull_area(&pts) / (a.width * a.height) as f64;

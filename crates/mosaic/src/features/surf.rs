@@ -46,7 +46,7 @@ impl Default for SurfConfig {
             hessian_floor: 5e-5,
             min_features: 500,
             max_features: 1000,
-            features_per_mpx: 2000,
+            features_per_mpx: 4000,
             spread_grid: [8, 6],
             upright: false,
         }
