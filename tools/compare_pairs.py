@@ -70,10 +70,11 @@ def main():
         o = ours.get((p["a"], p["b"]))
         ho, hr, hg = mat(o and o["homography"]), mat(p["homography"]), mat(p.get("homography_georef"))
         nan = float("nan")
-        e_ocv = grid_error(ho, hr, rms=True) if ho is not None and hr is not None else nan
-        m_ocv = grid_error(ho, hr) if ho is not None and hr is not None else nan
-        e_geo = grid_error(ho, hg, rms=True) if ho is not None and hg is not None else nan
-        r_geo = grid_error(hr, hg, rms=True) if hr is not None and hg is not None else nan
+        wh = (p.get("width", W), p.get("height", H))
+        e_ocv = grid_error(ho, hr, *wh, rms=True) if ho is not None and hr is not None else nan
+        m_ocv = grid_error(ho, hr, *wh) if ho is not None and hr is not None else nan
+        e_geo = grid_error(ho, hg, *wh, rms=True) if ho is not None and hg is not None else nan
+        r_geo = grid_error(hr, hg, *wh, rms=True) if hr is not None and hg is not None else nan
         pt_o, pt_r = point_error(ho, p.get("inlier_points")), point_error(hr, p.get("inlier_points"))
         ok = ho is not None and e_ocv <= tol
         name = f"{p['run']} {p['a'].split('/')[-1]}->{p['b'].split('/')[-1]}"

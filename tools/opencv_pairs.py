@@ -44,6 +44,8 @@ def tiff_tags(path):
 
 def georef(path):
     """3x3 pixel -> map affine from ModelTransformationTag (34264) or tiepoint+scale (33922/33550)."""
+    if Path(path).suffix.lower() not in (".tif", ".tiff"):
+        return None
     t = tiff_tags(path)
     if 34264 in t:
         m = np.array(t[34264]).reshape(4, 4)
@@ -129,14 +131,15 @@ def main():
     sift = cv2.SIFT_create(nfeatures=8000)
     pairs = []
     for run in runs:
-        frames = sorted(run.glob("*.tif"), key=lambda p: int(p.stem) if p.stem.isdigit() else p.stem)
+        frames = sorted([*run.glob("*.tif"), *run.glob("*.png")], key=lambda p: (len(p.stem), p.stem))
         grey = [luminance(f) for f in frames]
         geo = [georef(f) for f in frames]
         for g in gaps:
             for i in range(len(frames) - g):
                 j = i + g
                 r = register(grey[i], grey[j], sift, ecc)
-                r.update({"run": run.name, "a": str(frames[i]), "b": str(frames[j]), "gap": g})
+                r.update({"run": run.name, "a": str(frames[i]), "b": str(frames[j]), "gap": g,
+                          "width": grey[i].shape[1], "height": grey[i].shape[0]})
                 if geo[i] is not None and geo[j] is not None:
                     hg = np.linalg.inv(geo[j]) @ geo[i]
                     r["homography_georef"] = (hg / hg[2, 2]).ravel().tolist()

@@ -9,6 +9,7 @@ use mosaic::features::{Surf, load_gray};
 use mosaic::register::{PairFailure, PreparedImage, register_pair};
 use rayon::prelude::*;
 use std::collections::HashMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `inspecsub register`.
@@ -95,11 +96,20 @@ pub fn run(args: RegisterArgs) -> Result<()> {
         .map(|(k, (a, b))| register_one(a, b, &prepared, &cfg, k as u64))
         .collect();
     let mut unreadable = 0;
+    let mut out = std::io::stdout().lock();
+    let mut open = true;
     for line in &lines {
-        if args.json {
-            println!("{}", serde_json::to_string(line).context("JSON")?);
-        } else {
-            print_human(line);
+        // A reader that stops early (`| head`) closes the pipe: the rest is not wanted, which is no error.
+        if open {
+            let written = if args.json {
+                writeln!(out, "{}", serde_json::to_string(line).context("JSON")?)
+            } else {
+                print_human(&mut out, line)
+            };
+            match written {
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => open = false,
+                r => r.context("writing to stdout")?,
+            }
         }
         if line
             .error
@@ -159,13 +169,15 @@ fn register_one(
     line
 }
 
-fn print_human(line: &PairLine) {
+fn print_human(out: &mut impl Write, line: &PairLine) -> std::io::Result<()> {
     match (&line.homography, &line.error) {
-        (Some(h), _) => println!(
+        (Some(h), _) => writeln!(
+            out,
             "{} -> {}: {} inliers of {} matches\n  [{:12.6} {:12.6} {:12.4}]\n  [{:12.6} {:12.6} {:12.4}]\n  [{:12.3e} {:12.3e} {:12.6}]",
             line.a, line.b, line.inliers, line.matches, h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]
         ),
-        (None, e) => println!(
+        (None, e) => writeln!(
+            out,
             "{} -> {}: failed ({}; {} matches)",
             line.a,
             line.b,

@@ -414,7 +414,7 @@ fn prepare_pixels(
 pub struct PairRegistration {
     /// A pixels → B pixels (prepared, i.e. undistorted when a camera was given).
     pub homography: Matrix3<f64>,
-    /// Putative matches.
+    /// Putative matches (those of the guided pass when its fit was kept).
     pub matches: usize,
     /// RANSAC inliers.
     pub inliers: usize,
@@ -566,7 +566,11 @@ fn plausible(h: &Matrix3<f64>, w: usize, hh: usize) -> bool {
 }
 
 /// Correspondences of matched keypoints, A → B.
-fn correspondences(a: &FeatureSet, b: &FeatureSet, matches: &[crate::matching::Match]) -> Vec<Correspondence> {
+fn correspondences(
+    a: &FeatureSet,
+    b: &FeatureSet,
+    matches: &[crate::matching::Match],
+) -> Vec<Correspondence> {
     matches
         .iter()
         .map(|m| {
@@ -672,7 +676,10 @@ fn robust_fit(
     for _ in 0..5 {
         let Some(hi) = h.try_inverse() else { break };
         dist.clear();
-        dist.extend(inl.iter().map(|c| (0.5 * symmetric_transfer_sq(&h, &hi, c)).sqrt()));
+        dist.extend(
+            inl.iter()
+                .map(|c| (0.5 * symmetric_transfer_sq(&h, &hi, c)).sqrt()),
+        );
         let mid = dist.len() / 2;
         let median = *dist.select_nth_unstable_by(mid, f64::total_cmp).1;
         let t_core = (2.448 * median / 1.177).clamp(floor, t);
@@ -705,15 +712,33 @@ fn match_guided(
     let Some(hi) = h.try_inverse() else {
         return Vec::new();
     };
-    let fa: Vec<Option<[f64; 2]>> = a.features.keypoints.iter().map(|k| Some(apply(h, [k.x, k.y]))).collect();
-    let fb: Vec<Option<[f64; 2]>> = b.features.keypoints.iter().map(|k| Some(apply(&hi, [k.x, k.y]))).collect();
+    let fa: Vec<Option<[f64; 2]>> = a
+        .features
+        .keypoints
+        .iter()
+        .map(|k| Some(apply(h, [k.x, k.y])))
+        .collect();
+    let fb: Vec<Option<[f64; 2]>> = b
+        .features
+        .keypoints
+        .iter()
+        .map(|k| Some(apply(&hi, [k.x, k.y])))
+        .collect();
     let points = PointGate {
         a: &fa,
         b: &fb,
         radius_px,
     };
     let (none_a, none_b) = (vec![None; fa.len()], vec![None; fb.len()]);
-    match_features_near_segments(&a.features, &b.features, &cfg.matching, &none_a, &none_b, 0.0, Some(&points))
+    match_features_near_segments(
+        &a.features,
+        &b.features,
+        &cfg.matching,
+        &none_a,
+        &none_b,
+        0.0,
+        Some(&points),
+    )
 }
 
 /// Registers prepared image `a` to `b`, optionally gated by a prediction.
@@ -759,7 +784,13 @@ pub fn register_pair(
     let (mut h, mut inl) = (first.h, first.inliers);
     if cfg.guided_matching {
         let (floor, _) = threshold_bounds(a, b, cfg);
-        let guided = match_guided(a, b, &h, (cfg.guided_radius_factor * first.threshold_px).max(2.0 * floor), cfg);
+        let guided = match_guided(
+            a,
+            b,
+            &h,
+            (cfg.guided_radius_factor * first.threshold_px).max(2.0 * floor),
+            cfg,
+        );
         let gcorr = correspondences(&a.features, &b.features, &guided);
         // The window was placed by the first fit; the second keeps it only if it finds at least as much.
         if let Ok(second) = robust_fit(&gcorr, a, b, cfg, min_first, seed ^ 0x9e37_79b9)

@@ -38,15 +38,27 @@ fn georeference(path: &Path) -> Matrix3<f64> {
     };
     let u16_at = |o: usize| {
         let v = [b[o], b[o + 1]];
-        if le { u16::from_le_bytes(v) } else { u16::from_be_bytes(v) }
+        if le {
+            u16::from_le_bytes(v)
+        } else {
+            u16::from_be_bytes(v)
+        }
     };
     let u32_at = |o: usize| {
         let v = [b[o], b[o + 1], b[o + 2], b[o + 3]];
-        if le { u32::from_le_bytes(v) } else { u32::from_be_bytes(v) }
+        if le {
+            u32::from_le_bytes(v)
+        } else {
+            u32::from_be_bytes(v)
+        }
     };
     let f64_at = |o: usize| {
         let v: [u8; 8] = b[o..o + 8].try_into().unwrap();
-        if le { f64::from_le_bytes(v) } else { f64::from_be_bytes(v) }
+        if le {
+            f64::from_le_bytes(v)
+        } else {
+            f64::from_be_bytes(v)
+        }
     };
     let ifd = u32_at(4) as usize;
     let mut doubles = std::collections::HashMap::new();
@@ -111,7 +123,11 @@ fn acfr_consecutive_pairs_register_and_agree_with_the_navigation_and_around_a_tr
         .filter(|p| p.is_dir())
         .collect();
     runs.sort();
-    assert!(runs.len() >= 5, "expected the five ACFR runs in {}", dir.display());
+    assert!(
+        runs.len() >= 5,
+        "expected the five ACFR runs in {}",
+        dir.display()
+    );
     let mut geo_rms = Vec::new();
     for run in &runs {
         // Frames 1, 2, 3 of every run: two consecutive pairs and the pair two apart that closes the
@@ -144,26 +160,28 @@ fn acfr_consecutive_pairs_register_and_agree_with_the_navigation_and_around_a_tr
             );
             // The georeference is the navigation's: between consecutive frames of these runs it is off by
             // 2–20 cm (20–170 px at 1.2 mm/px), while a wrong registration lands anywhere in the frame.
-            assert!(
-                e < 0.12 * diag,
-                "{} {}→{}: {e:.1} px RMS from the georeference",
-                run.display(),
-                i + 1,
-                j + 1
-            );
             if j == i + 1 {
+                assert!(
+                    e < 0.12 * diag,
+                    "{} {}→{}: {e:.1} px RMS from the georeference",
+                    run.display(),
+                    i + 1,
+                    j + 1
+                );
                 geo_rms.push(e);
             }
             reg.insert((i, j), r.homography);
         }
         // Around the triangle: the two consecutive homographies composed against the direct one, on their
-        // common overlap. Relief makes each homography an approximation, so they need not compose
-        // exactly, but a wrong pair breaks the loop by far more than the relief's parallax.
+        // common overlap. Relief makes each homography an approximation of a different part of the
+        // bottom, so they need not compose exactly (on these runs OpenCV's own SIFT + MAGSAC loops miss
+        // by up to 25 px RMS, 1.5 % of the diagonal), but a wrong pair breaks the loop by a sizeable part
+        // of the frame.
         let chained = reg[&(1, 2)] * reg[&(0, 1)];
         let loop_rms = overlap_rms(&reg[&(0, 2)], &chained, w, h);
         eprintln!("  triangle 1→2→3 against 1→3: {loop_rms:.1} px RMS");
         assert!(
-            loop_rms < 0.01 * diag,
+            loop_rms < 0.025 * diag,
             "{}: 1→2→3 and 1→3 disagree by {loop_rms:.1} px RMS",
             run.display()
         );
