@@ -128,7 +128,7 @@ fn acfr_consecutive_pairs_register_and_agree_with_the_navigation_and_around_a_tr
         "expected the five ACFR runs in {}",
         dir.display()
     );
-    let mut geo_rms = Vec::new();
+    let (mut geo_rms, mut largest_diag) = (Vec::new(), 0.0f64);
     for run in &runs {
         // Frames 1, 2, 3 of every run: two consecutive pairs and the pair two apart that closes the
         // triangle.
@@ -142,6 +142,7 @@ fn acfr_consecutive_pairs_register_and_agree_with_the_navigation_and_around_a_tr
             .collect();
         let (w, h) = (imgs[0].width(), imgs[0].height());
         let diag = (w as f64).hypot(h as f64);
+        largest_diag = largest_diag.max(diag);
         let geo: Vec<Matrix3<f64>> = files.iter().map(|f| georeference(f)).collect();
         let mut reg = std::collections::HashMap::new();
         for (i, j) in [(0, 1), (1, 2), (0, 2)] {
@@ -190,7 +191,7 @@ fn acfr_consecutive_pairs_register_and_agree_with_the_navigation_and_around_a_tr
     geo_rms.sort_by(f64::total_cmp);
     let median = geo_rms[geo_rms.len() / 2];
     assert!(
-        median < 0.04 * diag,
+        median < 0.04 * largest_diag,
         "median {median:.1} px RMS from the georeference"
     );
 }
