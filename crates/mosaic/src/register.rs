@@ -756,15 +756,10 @@ pub fn register_pair(
     cfg: &RegisterConfig,
     seed: u64,
 ) -> Result<PairRegistration, PairFailure> {
-    // Before the guided pass, a consensus is judged by its evidence (NFA) rather than its size: a small
-    // overlap (frames two apart) can give few ratio-tested matches that are nonetheless far from chance,
-    // and the guided pass then finds the rest. Twice the minimal sample is the least that can be checked
-    // at all; the final fit must still reach `min_inliers`.
-    let min_first = if cfg.guided_matching {
-        2 * HOMOGRAPHY_SAMPLE
-    } else {
-        cfg.min_inliers.max(HOMOGRAPHY_SAMPLE + 1)
-    };
+    // The first consensus must be both large enough (`min_inliers`) and far from chance (its NFA): a
+    // handful of matches on a faint bottom can be significant and still pin the perspective terms
+    // poorly, and the guided pass would only add points to that fit.
+    let min_first = cfg.min_inliers.max(HOMOGRAPHY_SAMPLE + 1);
     let matches = match_features(&a.features, &b.features, gate, &cfg.matching);
     if matches.len() < min_first {
         return Err(PairFailure::FewMatches(matches.len()));
