@@ -92,10 +92,9 @@ fn on_the_truth_orthophoto() {
         origin_northing_m: f64,
         pixel_size_m: f64,
     }
-    let info: Info =
-        serde_json::from_str(&std::fs::read_to_string(dive.join("truth/orthophoto_utm.json")).unwrap())
-            .unwrap();
-    let data = mosaic::truth_check::read_geotiff(&dive.join("truth/orthophoto_utm.tif"))
+    let folder = dive_io::DiveFolder::new(&dive);
+    let info: Info = dive_io::folder::read_json(&folder.truth_orthophoto_utm_json()).unwrap();
+    let data = mosaic::truth_check::read_geotiff(&folder.truth_orthophoto_utm_tif())
         .unwrap()
         .gray;
     assert_eq!(data.len(), info.width * info.height);
@@ -144,7 +143,7 @@ fn on_the_truth_orthophoto() {
         east_m: f64,
     }
     let v: View =
-        serde_json::from_str(&std::fs::read_to_string(dive.join("truth/orthophoto.json")).unwrap()).unwrap();
+        dive_io::folder::read_json(&dive_io::DiveFolder::new(&dive).truth_orthophoto_json()).unwrap();
     let margin = cfg.max_diameter_m;
     let covered = |p: [f64; 2]| {
         p[0] <= v.north_m - margin

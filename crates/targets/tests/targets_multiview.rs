@@ -74,8 +74,7 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
             got
         }
     };
-    let report: mosaic::output::MosaicReport =
-        serde_json::from_str(&std::fs::read_to_string(dive.join("mosaic.json")).unwrap()).unwrap();
+    let report: mosaic::output::MosaicReport = dive_io::DiveFolder::new(&dive).read_mosaic_json().unwrap();
     // As `run_dive` does: the frames at the mosaic's bundle-adjusted cameras (`TARGETS_MV_NAV_POSES=1`:
     // at the navigation's).
     let mut frames = if std::env::var("TARGETS_MV_NAV_POSES").is_ok() {
@@ -296,9 +295,10 @@ fn triangulated_shells_of_a_flown_dive_match_truth() {
         "too few true shells seen twice: {}",
         ev.truth_in_coverage
     );
-    let mosaic: Option<serde_json::Value> = std::fs::read_to_string(dive.join("targets-score.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
+    let mosaic: Option<serde_json::Value> =
+        std::fs::read_to_string(dive_io::DiveFolder::new(&dive).targets_score_json())
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
     let of = |k: &str| mosaic.as_ref().and_then(|m| m["score"][k].as_f64());
     if let (Some(p), Some(r)) = (of("precision"), of("recall")) {
         println!("mosaic count: precision {p:.3}, recall {r:.3}");
