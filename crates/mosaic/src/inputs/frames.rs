@@ -54,7 +54,7 @@ pub fn frame_files(dir: &Path) -> Result<Vec<PathBuf>, InputError> {
             files.push(path);
         }
     }
-    files.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    files.sort_by_key(|p| natural_key(p));
     Ok(files)
 }
 
@@ -274,7 +274,7 @@ mod tests {
             .iter()
             .map(PathBuf::from)
             .collect();
-        names.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+        names.sort_by_key(|p| natural_key(p));
         let got: Vec<String> = names.iter().map(|p| p.display().to_string()).collect();
         assert_eq!(got, ["1.tif", "2.tif", "10.tif", "a9.tif", "a10.tif"]);
     }
