@@ -601,12 +601,13 @@ mod tests {
             accel_noise_std: [a, a, 0.2, 0.05],
             ..Default::default()
         };
-        std::fs::write(dir.join("nav.toml"), toml::to_string(&with(0.2)).unwrap()).unwrap();
+        let folder = DiveFolder::new(&dir);
+        std::fs::write(folder.nav_toml(), toml::to_string(&with(0.2)).unwrap()).unwrap();
         assert_eq!(navigation_config(&dir).unwrap(), with(0.2));
-        std::fs::write(dir.join("nav-smooth.toml"), toml::to_string(&with(0.05)).unwrap()).unwrap();
+        std::fs::write(folder.nav_smooth_toml(), toml::to_string(&with(0.05)).unwrap()).unwrap();
         assert_eq!(navigation_config(&dir).unwrap(), with(0.05));
         // A broken file is an error naming it, not a silent fallback.
-        std::fs::write(dir.join("nav-smooth.toml"), "accel_noise_std = 3").unwrap();
+        std::fs::write(folder.nav_smooth_toml(), "accel_noise_std = 3").unwrap();
         let e = navigation_config(&dir).unwrap_err().to_string();
         assert!(e.contains("nav-smooth.toml"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();

@@ -209,8 +209,9 @@ mod tests {
     #[test]
     fn a_true_shell_counts_only_in_the_frames_that_saw_it_whole() {
         let dir = std::env::temp_dir().join(format!("inspecsub-truth-views-{}", std::process::id()));
-        std::fs::create_dir_all(dir.join("truth")).unwrap();
-        let path = dir.join("truth").join("target_views.csv");
+        let folder = dive_io::DiveFolder::new(&dir);
+        std::fs::create_dir_all(folder.truth_dir()).unwrap();
+        let path = folder.truth_target_views_csv();
         std::fs::write(
             &path,
             "image,time,target,col,row,range_m,visible_fraction\n\
