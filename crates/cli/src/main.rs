@@ -24,6 +24,29 @@ mod simulate;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// More diagnostics from the libraries on stderr (`-v` info, `-vv` debug); `RUST_LOG` overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    /// Only errors from the libraries' diagnostics (`-q`).
+    #[arg(short = 'q', long, global = true, conflicts_with = "verbose")]
+    errors_only: bool,
+}
+
+/// The libraries' `tracing` diagnostics on stderr, at the level `-v` / `-q` ask for (warnings by default).
+fn init_diagnostics(verbose: u8, errors_only: bool) {
+    let level = match (errors_only, verbose) {
+        (true, _) => "error",
+        (false, 0) => "warn",
+        (false, 1) => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    // A second subscriber (a test harness that set one) is not an error worth stopping for.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }
 
 #[derive(Subcommand)]
@@ -62,6 +85,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    init_diagnostics(cli.verbose, cli.errors_only);
     let result: anyhow::Result<()> = match cli.command {
         Command::Channels => {
             for c in types::Message::CHANNELS {
