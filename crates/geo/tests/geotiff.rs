@@ -2,7 +2,7 @@
 //! write.
 
 use inspecsub_geo::geotiff::{
-    CogWriter, Crs, GeoTiffSpec, Layout, NorthUp, Samples, read, write_gray_strips,
+    CogWriter, Crs, GeoTiffSpec, Layout, NorthUp, Samples, read, read_header, write_gray_strips,
 };
 use std::path::{Path, PathBuf};
 
@@ -25,6 +25,8 @@ fn a_real_auv_frame_reads_with_the_geotransform_and_epsg_gdal_prints() {
     let img = read(&path).unwrap();
     assert_eq!((img.width, img.height, img.layout), (1360, 1024, Layout::Rgb));
     assert_eq!(img.georef.crs, Some(Crs::Projected(32755)));
+    // The header alone gives the same size and georeference.
+    assert_eq!(read_header(&path).unwrap(), (1360, 1024, img.georef));
     // `gdalinfo 1.tif`: GeoTransform.
     let gdal = [
         522962.7819218864,

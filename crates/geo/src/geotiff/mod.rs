@@ -20,7 +20,7 @@ mod strip;
 
 pub use cog::{CogWriter, GeoTiffSpec};
 pub use keys::projected_geokeys;
-pub use read::{Crs, GeoImage, GeoReference, GeoTransform, Layout, Samples, read};
+pub use read::{Crs, GeoImage, GeoReference, GeoTransform, Layout, Samples, read, read_header};
 pub use strip::{NorthUp, write_gray_strips};
 
 use std::path::{Path, PathBuf};

@@ -180,20 +180,38 @@ pub fn read(path: &Path) -> Result<GeoImage, GeoTiffError> {
     decode(std::io::BufReader::new(f)).map_err(read_err(path))
 }
 
-fn decode<R: std::io::Read + std::io::Seek>(r: R) -> Result<GeoImage, ReadProblem> {
-    let mut dec = Decoder::new(r)?.with_limits(Limits::unlimited());
-    let (w, h) = dec.dimensions()?;
-    let (width, height) = (w as usize, h as usize);
+/// A GeoTIFF's first image's size and georeference, without decoding its pixels (a folder of frames
+/// is placed before any image is read).
+pub fn read_header(path: &Path) -> Result<(usize, usize, GeoReference), GeoTiffError> {
+    let f = std::fs::File::open(path).map_err(io_err(path))?;
+    let header = || -> Result<_, ReadProblem> {
+        let mut dec = Decoder::new(std::io::BufReader::new(f))?.with_limits(Limits::unlimited());
+        let (w, h) = dec.dimensions()?;
+        Ok((w as usize, h as usize, georeference(&mut dec)?))
+    };
+    header().map_err(read_err(path))
+}
+
+/// The geotransform and CRS of the decoder's current image.
+fn georeference<R: std::io::Read + std::io::Seek>(dec: &mut Decoder<R>) -> Result<GeoReference, ReadProblem> {
     let directory = dec
         .find_tag_unsigned_vec::<u16>(Tag::GeoKeyDirectoryTag)?
         .unwrap_or_default();
     let key = |id| keys::lookup(&directory, id);
-    let transform = transform(&mut dec, key(keys::RASTER_TYPE) == Some(PIXEL_IS_POINT))?;
+    let transform = transform(dec, key(keys::RASTER_TYPE) == Some(PIXEL_IS_POINT))?;
     // 32767 is "user-defined": no EPSG code to name.
     let named = |c: Option<u16>| c.filter(|&c| c != 0 && c != 32767).map(u32::from);
     let crs = named(key(keys::PROJECTED_CS_TYPE))
         .map(Crs::Projected)
         .or_else(|| named(key(keys::GEOGRAPHIC_TYPE)).map(Crs::Geographic));
+    Ok(GeoReference { transform, crs })
+}
+
+fn decode<R: std::io::Read + std::io::Seek>(r: R) -> Result<GeoImage, ReadProblem> {
+    let mut dec = Decoder::new(r)?.with_limits(Limits::unlimited());
+    let (w, h) = dec.dimensions()?;
+    let (width, height) = (w as usize, h as usize);
+    let georef = georeference(&mut dec)?;
     let layout = match dec.colortype()? {
         tiff::ColorType::Gray(8 | 16) => Layout::Gray,
         tiff::ColorType::GrayA(8 | 16)
@@ -228,6 +246,6 @@ fn decode<R: std::io::Read + std::io::Seek>(r: R) -> Result<GeoImage, ReadProble
         height,
         layout,
         samples,
-        georef: GeoReference { transform, crs },
+        georef,
     })
 }

@@ -136,16 +136,17 @@ fn geodetic(file: &Path, zone: (u8, bool), e: f64, n: f64) -> Result<Geodetic, I
 /// The pose prior of `file` in the local frame (made at the first frame's centre when `frame` is
 /// `None`), and the image's size.
 fn frame_pose(file: &Path, frame: &mut Option<geo::LocalFrame>) -> Result<(FramePose, u32, u32), InputError> {
-    let img = geo::geotiff::read(file).map_err(|e| InputError::Format {
-        file: file.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let (img_width, img_height, georef) =
+        geo::geotiff::read_header(file).map_err(|e| InputError::Format {
+            file: file.to_path_buf(),
+            reason: e.to_string(),
+        })?;
     let bad = |reason: String| InputError::Format {
         file: file.to_path_buf(),
         reason,
     };
-    let zone = utm_zone(file, img.georef.crs)?;
-    let t = img.georef.transform;
+    let zone = utm_zone(file, georef.crs)?;
+    let t = georef.transform;
     let c = t.0;
     // Image right (columns) and image down (rows) on the map, easting and northing per pixel. A frame
     // seen from above keeps the map's handedness: right × down points into the map (det < 0).
@@ -155,7 +156,7 @@ fn frame_pose(file: &Path, frame: &mut Option<geo::LocalFrame>) -> Result<(Frame
             "its geotransform {c:?} is mirrored or degenerate: not a downward-looking frame on a map"
         )));
     }
-    let (w, h) = (img.width as f64, img.height as f64);
+    let (w, h) = (img_width as f64, img_height as f64);
     let (ce, cn) = t.apply(w / 2.0, h / 2.0);
     // One pixel up the image from the centre: the direction of image up, through geodetic coordinates.
     let (ue, un) = t.apply(w / 2.0, h / 2.0 - 1.0);
@@ -170,8 +171,8 @@ fn frame_pose(file: &Path, frame: &mut Option<geo::LocalFrame>) -> Result<(Frame
     let yaw_rad = du[1].atan2(du[0]);
     let pixel_m = (du[0] * dr[1] - du[1] * dr[0]).abs().sqrt();
     let (width, height) = (
-        u32::try_from(img.width).map_err(|_| bad("too wide".into()))?,
-        u32::try_from(img.height).map_err(|_| bad("too tall".into()))?,
+        u32::try_from(img_width).map_err(|_| bad("too wide".into()))?,
+        u32::try_from(img_height).map_err(|_| bad("too tall".into()))?,
     );
     Ok((
         FramePose {
