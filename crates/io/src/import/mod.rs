@@ -58,15 +58,31 @@ impl std::fmt::Display for Format {
 }
 
 impl std::str::FromStr for Format {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
         match s.to_ascii_lowercase().as_str() {
             "nmea" => Ok(Format::Nmea),
             "pd6" => Ok(Format::Pd6),
             "csv" => Ok(Format::Csv),
-            other => Err(format!("unknown format `{other}` (expected nmea, pd6 or csv)")),
+            other => Err(UnknownName {
+                kind: "format",
+                name: other.to_string(),
+                expected: "nmea, pd6 or csv",
+            }),
         }
     }
+}
+
+/// A name that none of an option's values spells (a [`Format`] or a [`CsvTime`] read from text).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {kind} `{name}` (expected {expected})")]
+pub struct UnknownName {
+    /// What was named (`format`, `time kind`).
+    pub kind: &'static str,
+    /// The name given.
+    pub name: String,
+    /// The names it takes.
+    pub expected: &'static str,
 }
 
 /// Parameters of an import; defaults in [`Default`], units in the field docs.

@@ -14,7 +14,7 @@ use types::Message;
 use super::clock::{parse_iso8601, parse_unix_seconds};
 use super::lines::{BoundedLines, RawLine};
 use super::nmea0183::clip;
-use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, io_error};
+use super::{Clock, Format, ImportError, ImportOptions, Issue, Parsed, UnknownName, io_error};
 use std::io::BufRead;
 
 /// How the `time` column of a CSV is written.
@@ -33,16 +33,18 @@ pub enum CsvTime {
 }
 
 impl std::str::FromStr for CsvTime {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
         match s {
             "auto" => Ok(CsvTime::Auto),
             "dive" => Ok(CsvTime::Dive),
             "unix" => Ok(CsvTime::Unix),
             "iso" => Ok(CsvTime::Iso),
-            other => Err(format!(
-                "unknown time kind `{other}` (expected auto, dive, unix or iso)"
-            )),
+            other => Err(UnknownName {
+                kind: "time kind",
+                name: other.to_string(),
+                expected: "auto, dive, unix or iso",
+            }),
         }
     }
 }
@@ -159,7 +161,7 @@ pub fn csv_columns(channel: &str) -> Option<Vec<String>> {
 }
 
 /// Splits one CSV line into fields (quotes as in RFC 4180, through the `csv` crate).
-fn split_record(line: &str) -> Result<Vec<String>, String> {
+fn split_record(line: &str) -> Result<Vec<String>, csv::Error> {
     let mut r = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -168,7 +170,7 @@ fn split_record(line: &str) -> Result<Vec<String>, String> {
     match r.read_record(&mut rec) {
         Ok(true) => Ok(rec.iter().map(|f| f.trim().to_string()).collect()),
         Ok(false) => Ok(Vec::new()),
-        Err(e) => Err(e.to_string()),
+        Err(e) => Err(e),
     }
 }
 
@@ -209,7 +211,7 @@ pub(crate) fn import(path: &Path, input: impl BufRead, opts: &ImportOptions) -> 
         if text.trim().is_empty() {
             continue;
         }
-        let h = split_record(text).map_err(|e| header_error(n, 1, e))?;
+        let h = split_record(text).map_err(|e| header_error(n, 1, e.to_string()))?;
         if h.first().map(String::as_str) != Some("time") {
             return Err(header_error(
                 n,
@@ -298,7 +300,7 @@ fn row(
     shapes: &[&Shape],
     time_kind: &mut CsvTime,
 ) -> Result<(Clock, String), (Issue, String)> {
-    let cells = split_record(text).map_err(|e| (Issue::Malformed, e))?;
+    let cells = split_record(text).map_err(|e| (Issue::Malformed, e.to_string()))?;
     if cells.len() != header.len() {
         return Err((
             Issue::MissingField,

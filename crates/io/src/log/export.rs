@@ -20,17 +20,16 @@ pub struct ExportSummary {
     pub files: BTreeMap<String, (PathBuf, u64)>,
 }
 
-/// The columns and values of one message, `time` first.
-pub fn flatten_message(msg: &Message) -> Result<Vec<(String, String)>, String> {
-    let json = msg.to_json().map_err(|e| e.to_string())?;
+/// The columns and values of one message, `time` first; an error when the message does not encode as JSON.
+pub fn flatten_message(msg: &Message) -> Result<Vec<(String, String)>, serde_json::Error> {
+    let json = msg.to_json()?;
     let mut out = vec![("time".to_string(), format_f64(msg.time()))];
     let mut de = serde_json::Deserializer::from_slice(&json);
     Flatten {
         prefix: String::new(),
         out: &mut out,
     }
-    .deserialize(&mut de)
-    .map_err(|e| e.to_string())?;
+    .deserialize(&mut de)?;
     // The message's own `time` field is the first column already.
     if let Some(i) = out.iter().skip(1).position(|(k, _)| k == "time") {
         out.remove(i + 1);
@@ -55,9 +54,9 @@ pub fn export_csv(reader: &DiveReader, dir: &Path) -> Result<ExportSummary, Dive
     for msg in reader.messages()? {
         let msg = msg?;
         let channel = msg.channel();
-        let cells = flatten_message(&msg).map_err(|reason| DiveError::Csv {
+        let cells = flatten_message(&msg).map_err(|e| DiveError::Csv {
             path: dir.join(format!("{channel}.csv")),
-            reason,
+            reason: e.to_string(),
         })?;
         if !sheets.contains_key(channel) {
             let path = dir.join(format!("{channel}.csv"));

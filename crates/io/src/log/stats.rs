@@ -67,7 +67,7 @@ impl ChannelStats {
             .map(|w| w[1] - w[0])
             .filter(|d| *d > 0.0)
             .collect();
-        let median_period_s = median(&mut steps);
+        let median_period_s = types::stats::median(&mut steps);
         let (mut lo, mut hi) = (first, first);
         let mut backwards = Vec::new();
         let mut gaps = Vec::new();
@@ -164,32 +164,9 @@ impl LogStats {
     }
 }
 
-fn median(values: &mut [f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let n = values.len();
-    let mid = n / 2;
-    let (lower, m, _) = values.select_nth_unstable_by(mid, f64::total_cmp);
-    let m = *m;
-    if n % 2 == 1 {
-        Some(m)
-    } else {
-        let below = lower.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Some(0.5 * (below + m))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn median_of_odd_and_even_counts() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
-        assert_eq!(median(&mut []), None);
-    }
 
     #[test]
     fn a_clock_reset_is_one_backward_step_and_no_gap() {
