@@ -476,8 +476,7 @@ impl ScenarioConfig {
                     pressure_rise_pa_per_s,
                     ..
                 } => {
-                    self.known_housing(housing)
-                        .map_err(|r| err(&format!("faults[{i}].housing"), &r))?;
+                    self.known_housing(housing, source_name, &format!("faults[{i}].housing"))?;
                     non_negative(
                         &format!("faults[{i}].pressure_rise_pa_per_s"),
                         *pressure_rise_pa_per_s,
@@ -488,8 +487,7 @@ impl ScenarioConfig {
                     rate_c_per_s,
                     ..
                 } => {
-                    self.known_housing(housing)
-                        .map_err(|r| err(&format!("faults[{i}].housing"), &r))?;
+                    self.known_housing(housing, source_name, &format!("faults[{i}].housing"))?;
                     if !rate_c_per_s.is_finite() {
                         return Err(err(&format!("faults[{i}].rate_c_per_s"), "must be finite"));
                     }
@@ -510,14 +508,19 @@ impl ScenarioConfig {
         Ok(())
     }
 
-    fn known_housing(&self, name: &str) -> Result<(), String> {
+    /// `name` is one of the housings the sensors model; otherwise the error names `field` of `source_name`.
+    fn known_housing(&self, name: &str, source_name: &str, field: &str) -> Result<(), ConfigError> {
         if self.sensors.housing.housings.iter().any(|h| h == name) {
             Ok(())
         } else {
-            Err(format!(
-                "unknown housing `{name}` (one of {})",
-                self.sensors.housing.housings.join(", ")
-            ))
+            Err(ConfigError::Invalid {
+                source_name: source_name.to_string(),
+                field: field.to_string(),
+                reason: format!(
+                    "unknown housing `{name}` (one of {})",
+                    self.sensors.housing.housings.join(", ")
+                ),
+            })
         }
     }
 }
