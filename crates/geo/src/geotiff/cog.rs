@@ -1,10 +1,11 @@
-//! The georeferenced output: a Cloud-Optimised GeoTIFF (COG) of 8-bit grey + alpha, written as rows
-//! stream in.
+//! The georeferenced output: a Cloud-Optimised GeoTIFF (COG) of 8-bit grey + alpha or RGB + alpha
+//! ([`Bands`]), written as rows stream in.
 //!
 //! What GDAL/QGIS get: a projected CRS by EPSG code (the survey's UTM zone, `ProjectedCSTypeGeoKey`,
 //! `GTModelTypeGeoKey` = projected, `GTRasterTypeGeoKey` = PixelIsArea), a north-up geotransform
-//! (`ModelPixelScale` + `ModelTiepoint` at the top-left corner), band 2 = alpha (`ExtraSamples` =
-//! unassociated alpha; 0 outside coverage), 256×256 tiles compressed with Deflate and the horizontal
+//! (`ModelPixelScale` + `ModelTiepoint` at the top-left corner), the last band = alpha (`ExtraSamples` =
+//! unassociated alpha; 0 outside coverage) after one grey band (`BlackIsZero`) or red, green and blue
+//! (`PhotometricInterpretation` RGB), 256×256 tiles compressed with Deflate and the horizontal
 //! predictor, and reduced-resolution IFDs (overviews, halving until the image fits one tile) so a large
 //! mosaic opens at once.
 //!
@@ -46,6 +47,27 @@ pub struct GeoTiffSpec {
     pub deflate_level: u32,
 }
 
+/// The bands of a COG's pixel, in file order; the last is always alpha.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Bands {
+    /// Grey, alpha.
+    #[default]
+    GrayAlpha,
+    /// Red, green, blue, alpha.
+    RgbAlpha,
+}
+
+impl Bands {
+    /// Samples per pixel, alpha included.
+    pub fn samples(self) -> usize {
+        match self {
+            Bands::GrayAlpha => 2,
+            Bands::RgbAlpha => 4,
+        }
+    }
+}
+
 impl GeoTiffSpec {
     /// Size of every level: full resolution first, then each overview.
     pub fn level_sizes(&self) -> Vec<(u32, u32)> {
@@ -64,7 +86,7 @@ struct LevelState {
     w: usize,
     h: usize,
     tiles_x: usize,
-    /// Rows of the current band of tiles, grey/alpha interleaved.
+    /// Rows of the current band of tiles, the samples of a pixel interleaved.
     band: Vec<u8>,
     band_rows: usize,
     rows_done: usize,
@@ -77,6 +99,7 @@ struct LevelState {
 /// Streams a COG: [`CogWriter::write_rows`] top to bottom, then [`CogWriter::finish`].
 pub struct CogWriter {
     spec: GeoTiffSpec,
+    bands: Bands,
     path: PathBuf,
     scratch_path: PathBuf,
     scratch: BufWriter<File>,
@@ -85,8 +108,15 @@ pub struct CogWriter {
 }
 
 impl CogWriter {
-    /// Starts writing `path` (a scratch file `path.tiles` holds the tiles until [`Self::finish`]).
+    /// Starts writing a grey + alpha `path` (a scratch file `path.tiles` holds the tiles until
+    /// [`Self::finish`]).
     pub fn create(path: &Path, spec: GeoTiffSpec) -> Result<Self, GeoTiffError> {
+        Self::with_bands(path, spec, Bands::GrayAlpha)
+    }
+
+    /// Checks a spec as [`Self::create`] would, without creating a file (a caller that learns the bands
+    /// only from its first rows refuses a bad spec before the work that makes them).
+    pub fn check(spec: &GeoTiffSpec) -> Result<(), GeoTiffError> {
         if spec.width == 0 || spec.height == 0 {
             return Err(GeoTiffError::Invalid(format!(
                 "empty raster {}×{}",
@@ -113,6 +143,13 @@ impl CogWriter {
                 spec.epsg
             )));
         }
+        Ok(())
+    }
+
+    /// Starts writing `path` with the given bands (a scratch file `path.tiles` holds the tiles until
+    /// [`Self::finish`]).
+    pub fn with_bands(path: &Path, spec: GeoTiffSpec, bands: Bands) -> Result<Self, GeoTiffError> {
+        Self::check(&spec)?;
         let mut scratch_path = path.as_os_str().to_owned();
         scratch_path.push(".tiles");
         let scratch_path = PathBuf::from(scratch_path);
@@ -125,7 +162,7 @@ impl CogWriter {
                 w: w as usize,
                 h: h as usize,
                 tiles_x: (w as usize).div_ceil(t),
-                band: vec![0; t * w as usize * 2],
+                band: vec![0; t * w as usize * bands.samples()],
                 band_rows: 0,
                 rows_done: 0,
                 pending: None,
@@ -134,6 +171,7 @@ impl CogWriter {
             .collect();
         Ok(Self {
             spec,
+            bands,
             path: path.to_path_buf(),
             scratch_path,
             scratch,
@@ -142,10 +180,34 @@ impl CogWriter {
         })
     }
 
-    /// Appends `rows` full rows: `gray` and `alpha` are `rows × width` each.
+    /// Appends `rows` full rows of a grey + alpha file: `gray` and `alpha` are `rows × width` each.
     pub fn write_rows(&mut self, gray: &[u8], alpha: &[u8], rows: usize) -> Result<(), GeoTiffError> {
+        self.write_pixels(Bands::GrayAlpha, gray, alpha, rows)
+    }
+
+    /// Appends `rows` full rows of an RGB + alpha file: `rgb` is `rows × width × 3` (red, green, blue
+    /// interleaved), `alpha` is `rows × width`.
+    pub fn write_rgb_rows(&mut self, rgb: &[u8], alpha: &[u8], rows: usize) -> Result<(), GeoTiffError> {
+        self.write_pixels(Bands::RgbAlpha, rgb, alpha, rows)
+    }
+
+    /// Interleaves `colour` (the bands before alpha, interleaved) with `alpha` into the file's rows.
+    fn write_pixels(
+        &mut self,
+        bands: Bands,
+        colour: &[u8],
+        alpha: &[u8],
+        rows: usize,
+    ) -> Result<(), GeoTiffError> {
+        if bands != self.bands {
+            return Err(GeoTiffError::Invalid(format!(
+                "{bands:?} rows written to a {:?} file",
+                self.bands
+            )));
+        }
         let w = self.spec.width as usize;
-        if gray.len() != rows * w || alpha.len() != rows * w {
+        let c = bands.samples() - 1;
+        if colour.len() != rows * w * c || alpha.len() != rows * w {
             return Err(GeoTiffError::Invalid(format!(
                 "{rows} rows of width {w} need {} samples per band",
                 rows * w
@@ -154,11 +216,12 @@ impl CogWriter {
         if self.levels[0].rows_done + self.levels[0].band_rows + rows > self.levels[0].h {
             return Err(GeoTiffError::Invalid("more rows than the raster's height".into()));
         }
-        let mut row = vec![0u8; 2 * w];
+        let mut row = vec![0u8; (c + 1) * w];
         for r in 0..rows {
             for x in 0..w {
-                row[2 * x] = gray[r * w + x];
-                row[2 * x + 1] = alpha[r * w + x];
+                let px = &mut row[(c + 1) * x..(c + 1) * (x + 1)];
+                px[..c].copy_from_slice(&colour[(r * w + x) * c..(r * w + x + 1) * c]);
+                px[c] = alpha[r * w + x];
             }
             self.push_row(0, &row)?;
         }
@@ -169,7 +232,7 @@ impl CogWriter {
         let t = self.spec.tile_px as usize;
         {
             let l = &mut self.levels[level];
-            let w2 = 2 * l.w;
+            let w2 = self.bands.samples() * l.w;
             l.band[l.band_rows * w2..(l.band_rows + 1) * w2].copy_from_slice(row);
             l.band_rows += 1;
         }
@@ -186,14 +249,14 @@ impl CogWriter {
                     let last =
                         self.levels[level].rows_done + self.levels[level].band_rows == self.levels[level].h;
                     if last {
-                        let half = downsample(row, row, self.levels[level].w);
+                        let half = downsample(row, row, self.levels[level].w, self.bands.samples());
                         self.push_row(level + 1, &half)?;
                     } else {
                         self.levels[level].pending = Some(row.to_vec());
                     }
                 }
                 Some(prev) => {
-                    let half = downsample(&prev, row, self.levels[level].w);
+                    let half = downsample(&prev, row, self.levels[level].w, self.bands.samples());
                     self.push_row(level + 1, &half)?;
                 }
             }
@@ -211,20 +274,21 @@ impl CogWriter {
         // in tile order, so the file's bytes do not depend on the threads.
         let band = &self.levels[level].band;
         let level_deflate = self.spec.deflate_level.min(9) as i32;
+        let c = self.bands.samples();
         let compressed: Vec<Result<Vec<u8>, GeoTiffError>> = (0..tiles_x)
             .into_par_iter()
             .map(|tx| {
-                let mut tile = vec![0u8; t * t * 2];
+                let mut tile = vec![0u8; t * t * c];
                 let x0 = tx * t;
                 let cols = t.min(w - x0);
                 for r in 0..rows {
-                    let src = &band[(r * w + x0) * 2..(r * w + x0 + cols) * 2];
-                    tile[r * t * 2..r * t * 2 + cols * 2].copy_from_slice(src);
+                    let src = &band[(r * w + x0) * c..(r * w + x0 + cols) * c];
+                    tile[r * t * c..r * t * c + cols * c].copy_from_slice(src);
                 }
                 // Horizontal predictor (TIFF Predictor = 2), per sample, right to left within each row.
-                for row in tile.chunks_exact_mut(t * 2) {
-                    for i in (2..row.len()).rev() {
-                        row[i] = row[i].wrapping_sub(row[i - 2]);
+                for row in tile.chunks_exact_mut(t * c) {
+                    for i in (c..row.len()).rev() {
+                        row[i] = row[i].wrapping_sub(row[i - c]);
                     }
                 }
                 let mut out = vec![0u8; zlib_rs::compress_bound(tile.len())];
@@ -352,10 +416,15 @@ impl CogWriter {
         ifd.long(254, if level == 0 { 0 } else { 1 }); // NewSubfileType: 1 = reduced resolution
         ifd.long(256, w);
         ifd.long(257, h);
-        ifd.shorts(258, &[8, 8]); // BitsPerSample
+        let c = self.bands.samples();
+        ifd.shorts(258, &vec![8; c]); // BitsPerSample
         ifd.short(259, 8); // Compression: Adobe Deflate
-        ifd.short(262, 1); // Photometric: BlackIsZero
-        ifd.short(277, 2); // SamplesPerPixel
+        let photometric = match self.bands {
+            Bands::GrayAlpha => 1, // BlackIsZero
+            Bands::RgbAlpha => 2,  // RGB
+        };
+        ifd.short(262, photometric); // PhotometricInterpretation
+        ifd.short(277, c as u16); // SamplesPerPixel
         ifd.short(284, 1); // PlanarConfiguration: contiguous
         ifd.short(317, 2); // Predictor: horizontal differencing
         ifd.short(322, t as u16); // TileWidth
@@ -363,7 +432,7 @@ impl CogWriter {
         ifd.set_longs(TAG_TILE_OFFSETS, &vec![0; tiles]);
         ifd.set_longs(TAG_TILE_BYTE_COUNTS, &vec![0; tiles]);
         ifd.shorts(338, &[2]); // ExtraSamples: unassociated alpha
-        ifd.shorts(339, &[1, 1]); // SampleFormat: unsigned
+        ifd.shorts(339, &vec![1; c]); // SampleFormat: unsigned
         if level == 0 {
             let scale = s.pixel_size_m;
             ifd.doubles(33550, &[scale, scale, 0.0]); // ModelPixelScale
@@ -377,25 +446,33 @@ impl CogWriter {
     }
 }
 
-/// One 2× box-filtered row pair: grey averaged over the covered children, alpha = any child covered.
-fn downsample(a: &[u8], b: &[u8], w: usize) -> Vec<u8> {
+/// One 2× box-filtered row pair of `c` samples per pixel (alpha last): each colour sample averaged over
+/// the covered children, alpha = any child covered.
+fn downsample(a: &[u8], b: &[u8], w: usize, c: usize) -> Vec<u8> {
     let hw = w.div_ceil(2);
-    let mut out = vec![0u8; hw * 2];
+    let mut out = vec![0u8; hw * c];
+    let mut sum = [0u32; 3];
     for x in 0..hw {
         let (x0, x1) = (2 * x, (2 * x + 1).min(w - 1));
-        let mut sum = 0u32;
+        sum.fill(0);
         let mut n = 0u32;
         for row in [a, b] {
             for xx in [x0, x1] {
-                if row[2 * xx + 1] > 0 {
-                    sum += row[2 * xx] as u32;
+                let px = &row[c * xx..c * (xx + 1)];
+                if px[c - 1] > 0 {
+                    for (s, &v) in sum.iter_mut().zip(&px[..c - 1]) {
+                        *s += v as u32;
+                    }
                     n += 1;
                 }
             }
         }
-        if let Some(mean) = (sum + n / 2).checked_div(n) {
-            out[2 * x] = mean as u8;
-            out[2 * x + 1] = 255;
+        if n > 0 {
+            let px = &mut out[c * x..c * (x + 1)];
+            for (o, s) in px[..c - 1].iter_mut().zip(&sum) {
+                *o = ((s + n / 2) / n) as u8;
+            }
+            px[c - 1] = 255;
         }
     }
     out
@@ -484,5 +561,22 @@ impl Ifd {
         out.extend_from_slice(&next.to_le_bytes());
         out.extend_from_slice(&extra);
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::downsample;
+
+    #[test]
+    fn the_overview_averages_each_band_over_the_covered_children_only() {
+        // Two rows of two RGBA pixels: three covered, one not (its colour must not count).
+        let a = [10, 20, 30, 255, 200, 200, 200, 0];
+        let b = [20, 40, 61, 255, 30, 60, 90, 255];
+        // (10 + 20 + 30) / 3 = 20, (20 + 40 + 60) / 3 = 40, (30 + 61 + 90) / 3 = 60.33 → 60.
+        assert_eq!(downsample(&a, &b, 2, 4), vec![20, 40, 60, 255]);
+        // Grey + alpha: the same rule on one band; nothing covered gives 0, 0.
+        assert_eq!(downsample(&[9, 255, 4, 255], &[0, 0, 0, 0], 2, 2), vec![7, 255]);
+        assert_eq!(downsample(&[9, 0], &[5, 0], 1, 2), vec![0, 0]);
     }
 }

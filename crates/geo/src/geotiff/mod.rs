@@ -18,7 +18,7 @@ mod keys;
 mod read;
 mod strip;
 
-pub use cog::{CogWriter, GeoTiffSpec};
+pub use cog::{Bands, CogWriter, GeoTiffSpec};
 pub use keys::projected_geokeys;
 pub use read::{Crs, GeoImage, GeoReference, GeoTransform, Layout, Samples, read, read_header};
 pub use strip::{NorthUp, write_gray_strips};
