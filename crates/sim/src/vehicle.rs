@@ -195,21 +195,9 @@ impl VehicleState {
 
     /// The ground-truth message of this state.
     pub fn truth(&self, time: Time) -> TruthPose {
-        let [x, y, z, roll, pitch, yaw] = self.eta;
-        let [u, v, w, _, _, r] = self.nu;
-        TruthPose {
-            time,
-            x,
-            y,
-            z,
-            roll,
-            pitch,
-            yaw: types::wrap_angle(yaw),
-            u,
-            v,
-            w,
-            r,
-        }
+        let mut truth = TruthPose::of_state(time, self.eta, self.nu);
+        truth.yaw = types::wrap_angle(truth.yaw);
+        truth
     }
 
     /// Rotation {V} → {W}.

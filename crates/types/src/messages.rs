@@ -323,7 +323,7 @@ pub struct HousingStatus {
 }
 
 /// A true pose and body velocity (simulated dives only).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TruthPose {
     /// Dive-clock time, s.
     pub time: Time,
@@ -347,6 +347,29 @@ pub struct TruthPose {
     pub w: f64,
     /// Yaw rate, rad/s.
     pub r: f64,
+}
+
+impl TruthPose {
+    /// The truth of a vehicle state: pose `eta` = `[x, y, z, roll, pitch, yaw]` and body velocity
+    /// `nu` = `[u, v, w, p, q, r]` (Fossen's notation), at `time`; the yaw as the state has it (not
+    /// wrapped).
+    pub fn of_state(time: Time, eta: [f64; 6], nu: [f64; 6]) -> Self {
+        let [x, y, z, roll, pitch, yaw] = eta;
+        let [u, v, w, _, _, r] = nu;
+        Self {
+            time,
+            x,
+            y,
+            z,
+            roll,
+            pitch,
+            yaw,
+            u,
+            v,
+            w,
+            r,
+        }
+    }
 }
 
 /// One control cycle of the mission and safety timeline (paper §3.4–3.5).

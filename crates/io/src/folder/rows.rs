@@ -10,6 +10,35 @@ use std::io::Write;
 use super::FolderError;
 use super::table::{CsvRow, Record};
 
+/// Implements [`CsvRow`] for a row struct whose columns are its fields, in the file's order:
+/// `field: "column" as kind` (`number`, `f32`, `integer`, `text`), the header the columns joined by commas
+/// and the line the fields written with `format`, so a row's column list is written once.
+macro_rules! csv_row {
+    ($row:ty, $format:literal, {
+        $first:ident: $first_col:literal as $first_kind:ident
+        $(, $field:ident: $col:literal as $kind:ident)* $(,)?
+    }) => {
+        impl CsvRow for $row {
+            const HEADER: &'static str = concat!($first_col $(, ",", $col)*);
+
+            fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
+                Ok(Self {
+                    $first: csv_row!(@get r, $first_kind, $first_col),
+                    $($field: csv_row!(@get r, $kind, $col),)*
+                })
+            }
+
+            fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
+                writeln!(out, $format, self.$first $(, self.$field)*)
+            }
+        }
+    };
+    (@get $r:ident, number, $col:literal) => { $r.number($col)? };
+    (@get $r:ident, f32, $col:literal) => { $r.number($col)? as f32 };
+    (@get $r:ident, integer, $col:literal) => { $r.integer($col)? };
+    (@get $r:ident, text, $col:literal) => { $r.text($col)?.to_string() };
+}
+
 /// One row of `nav.csv`: the navigator's estimate (paper §4) at one output time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavRow {
@@ -45,138 +74,42 @@ pub struct NavRow {
     pub std_yaw_deg: f64,
 }
 
-impl CsvRow for NavRow {
-    const HEADER: &'static str = "time,x,y,z,yaw,u,v,w,r,latitude,longitude,std_x,std_y,std_z,std_yaw";
+csv_row!(NavRow, "{:.6},{:.4},{:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{:.4},{:.4},{:.4},{:.4}", {
+    time: "time" as number,
+    x: "x" as number,
+    y: "y" as number,
+    z: "z" as number,
+    yaw_deg: "yaw" as number,
+    u: "u" as number,
+    v: "v" as number,
+    w: "w" as number,
+    r_deg_s: "r" as number,
+    latitude_deg: "latitude" as number,
+    longitude_deg: "longitude" as number,
+    std_x: "std_x" as number,
+    std_y: "std_y" as number,
+    std_z: "std_z" as number,
+    std_yaw_deg: "std_yaw" as number,
+});
 
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            time: r.number("time")?,
-            x: r.number("x")?,
-            y: r.number("y")?,
-            z: r.number("z")?,
-            yaw_deg: r.number("yaw")?,
-            u: r.number("u")?,
-            v: r.number("v")?,
-            w: r.number("w")?,
-            r_deg_s: r.number("r")?,
-            latitude_deg: r.number("latitude")?,
-            longitude_deg: r.number("longitude")?,
-            std_x: r.number("std_x")?,
-            std_y: r.number("std_y")?,
-            std_z: r.number("std_z")?,
-            std_yaw_deg: r.number("std_yaw")?,
-        })
-    }
+/// One row of a simulated dive's `truth/trajectory.csv`: the true pose and body velocity (10 Hz), the
+/// fields of the log's truth message (yaw in radians, not wrapped: the file is written from the vehicle's
+/// state, [`types::TruthPose::of_state`]).
+pub type TruthPoseRow = types::TruthPose;
 
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{:.6},{:.4},{:.4},{:.4},{:.3},{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{:.4},{:.4},{:.4},{:.4}",
-            self.time,
-            self.x,
-            self.y,
-            self.z,
-            self.yaw_deg,
-            self.u,
-            self.v,
-            self.w,
-            self.r_deg_s,
-            self.latitude_deg,
-            self.longitude_deg,
-            self.std_x,
-            self.std_y,
-            self.std_z,
-            self.std_yaw_deg,
-        )
-    }
-}
-
-/// One row of a simulated dive's `truth/trajectory.csv`: the true pose and body velocity (10 Hz).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TruthPoseRow {
-    /// Time on the dive clock, s.
-    pub time: f64,
-    /// North in {W}, m.
-    pub x: f64,
-    /// East in {W}, m.
-    pub y: f64,
-    /// Depth, m.
-    pub z: f64,
-    /// Roll, rad.
-    pub roll: f64,
-    /// Pitch, rad.
-    pub pitch: f64,
-    /// Yaw, rad (clockwise from north, not wrapped).
-    pub yaw: f64,
-    /// Surge velocity, m/s.
-    pub u: f64,
-    /// Sway velocity, m/s.
-    pub v: f64,
-    /// Heave velocity, m/s.
-    pub w: f64,
-    /// Yaw rate, rad/s.
-    pub r: f64,
-}
-
-impl TruthPoseRow {
-    /// The row of a vehicle state: pose `eta` = `[x, y, z, roll, pitch, yaw]` and body velocity
-    /// `nu` = `[u, v, w, p, q, r]` (Fossen's notation), at `time`.
-    pub fn of_state(time: f64, eta: [f64; 6], nu: [f64; 6]) -> Self {
-        let [x, y, z, roll, pitch, yaw] = eta;
-        let [u, v, w, _, _, r] = nu;
-        Self {
-            time,
-            x,
-            y,
-            z,
-            roll,
-            pitch,
-            yaw,
-            u,
-            v,
-            w,
-            r,
-        }
-    }
-}
-
-impl CsvRow for TruthPoseRow {
-    const HEADER: &'static str = "time,x,y,z,roll,pitch,yaw,u,v,w,r";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            time: r.number("time")?,
-            x: r.number("x")?,
-            y: r.number("y")?,
-            z: r.number("z")?,
-            roll: r.number("roll")?,
-            pitch: r.number("pitch")?,
-            yaw: r.number("yaw")?,
-            u: r.number("u")?,
-            v: r.number("v")?,
-            w: r.number("w")?,
-            r: r.number("r")?,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{:.3},{:.5},{:.5},{:.5},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6}",
-            self.time,
-            self.x,
-            self.y,
-            self.z,
-            self.roll,
-            self.pitch,
-            self.yaw,
-            self.u,
-            self.v,
-            self.w,
-            self.r
-        )
-    }
-}
+csv_row!(TruthPoseRow, "{:.3},{:.5},{:.5},{:.5},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6}", {
+    time: "time" as number,
+    x: "x" as number,
+    y: "y" as number,
+    z: "z" as number,
+    roll: "roll" as number,
+    pitch: "pitch" as number,
+    yaw: "yaw" as number,
+    u: "u" as number,
+    v: "v" as number,
+    w: "w" as number,
+    r: "r" as number,
+});
 
 /// One row of a simulated dive's `truth/targets.csv`: a mussel on the bottom.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -191,26 +124,12 @@ pub struct TruthTargetRow {
     pub diameter_m: f64,
 }
 
-impl CsvRow for TruthTargetRow {
-    const HEADER: &'static str = "x,y,z,diameter_m";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            x: r.number("x")?,
-            y: r.number("y")?,
-            z: r.number("z")?,
-            diameter_m: r.number("diameter_m")?,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{:.5},{:.5},{:.5},{:.5}",
-            self.x, self.y, self.z, self.diameter_m
-        )
-    }
-}
+csv_row!(TruthTargetRow, "{:.5},{:.5},{:.5},{:.5}", {
+    x: "x" as number,
+    y: "y" as number,
+    z: "z" as number,
+    diameter_m: "diameter_m" as number,
+});
 
 /// One row of a simulated dive's `truth/target_views.csv`: a mussel as one picture saw it.
 #[derive(Debug, Clone, PartialEq)]
@@ -231,29 +150,15 @@ pub struct TargetViewRow {
     pub visible_fraction: f64,
 }
 
-impl CsvRow for TargetViewRow {
-    const HEADER: &'static str = "image,time,target,col,row,range_m,visible_fraction";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            image: r.text("image")?.to_string(),
-            time: r.number("time")?,
-            target: r.integer("target")?,
-            col: r.number("col")?,
-            row: r.number("row")?,
-            range_m: r.number("range_m")?,
-            visible_fraction: r.number("visible_fraction")?,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{},{:.3},{},{:.2},{:.2},{:.4},{:.3}",
-            self.image, self.time, self.target, self.col, self.row, self.range_m, self.visible_fraction
-        )
-    }
-}
+csv_row!(TargetViewRow, "{},{:.3},{},{:.2},{:.2},{:.4},{:.3}", {
+    image: "image" as text,
+    time: "time" as number,
+    target: "target" as integer,
+    col: "col" as number,
+    row: "row" as number,
+    range_m: "range_m" as number,
+    visible_fraction: "visible_fraction" as number,
+});
 
 /// One row of `mosaic-ties.csv`: a point of the bottom the bundle adjustment placed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -270,27 +175,13 @@ pub struct TieRow {
     pub rms_px: f32,
 }
 
-impl CsvRow for TieRow {
-    const HEADER: &'static str = "north_m,east_m,down_m,views,rms_px";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            north_m: r.number("north_m")?,
-            east_m: r.number("east_m")?,
-            down_m: r.number("down_m")?,
-            views: r.integer("views")?,
-            rms_px: r.number("rms_px")? as f32,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{:.5},{:.5},{:.5},{},{:.3}",
-            self.north_m, self.east_m, self.down_m, self.views, self.rms_px
-        )
-    }
-}
+csv_row!(TieRow, "{:.5},{:.5},{:.5},{},{:.3}", {
+    north_m: "north_m" as number,
+    east_m: "east_m" as number,
+    down_m: "down_m" as number,
+    views: "views" as integer,
+    rms_px: "rms_px" as f32,
+});
 
 /// One row of `targets.csv`: a mussel found in the mosaic.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -311,29 +202,15 @@ pub struct TargetRow {
     pub snr: f64,
 }
 
-impl CsvRow for TargetRow {
-    const HEADER: &'static str = "x,y,diameter_m,contrast,width_m,heading_deg,snr";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            x: r.number("x")?,
-            y: r.number("y")?,
-            diameter_m: r.number("diameter_m")?,
-            contrast: r.number("contrast")?,
-            width_m: r.number("width_m")?,
-            heading_deg: r.number("heading_deg")?,
-            snr: r.number("snr")?,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{:.4},{:.4},{:.4},{:.3},{:.4},{:.1},{:.1}",
-            self.x, self.y, self.diameter_m, self.contrast, self.width_m, self.heading_deg, self.snr
-        )
-    }
-}
+csv_row!(TargetRow, "{:.4},{:.4},{:.4},{:.3},{:.4},{:.1},{:.1}", {
+    x: "x" as number,
+    y: "y" as number,
+    diameter_m: "diameter_m" as number,
+    contrast: "contrast" as number,
+    width_m: "width_m" as number,
+    heading_deg: "heading_deg" as number,
+    snr: "snr" as number,
+});
 
 /// One row of `targets-multiview.csv`: a mussel triangulated from several pictures.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -354,29 +231,15 @@ pub struct MultiviewTargetRow {
     pub strength: f64,
 }
 
-impl CsvRow for MultiviewTargetRow {
-    const HEADER: &'static str = "x,y,z,length_m,views,residual_m,strength";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            x: r.number("x")?,
-            y: r.number("y")?,
-            z: r.number("z")?,
-            length_m: r.number("length_m")?,
-            views: r.integer("views")?,
-            residual_m: r.number("residual_m")?,
-            strength: r.number("strength")?,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(
-            out,
-            "{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.3}",
-            self.x, self.y, self.z, self.length_m, self.views, self.residual_m, self.strength
-        )
-    }
-}
+csv_row!(MultiviewTargetRow, "{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.3}", {
+    x: "x" as number,
+    y: "y" as number,
+    z: "z" as number,
+    length_m: "length_m" as number,
+    views: "views" as integer,
+    residual_m: "residual_m" as number,
+    strength: "strength" as number,
+});
 
 /// One row of `density.csv`: mussels per square metre in one cell of the count grid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -389,18 +252,8 @@ pub struct DensityRow {
     pub mussels_per_m2: f64,
 }
 
-impl CsvRow for DensityRow {
-    const HEADER: &'static str = "x,y,mussels_per_m2";
-
-    fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
-        Ok(Self {
-            x: r.number("x")?,
-            y: r.number("y")?,
-            mussels_per_m2: r.number("mussels_per_m2")?,
-        })
-    }
-
-    fn write(&self, out: &mut dyn Write) -> std::io::Result<()> {
-        writeln!(out, "{:.3},{:.3},{}", self.x, self.y, self.mussels_per_m2)
-    }
-}
+csv_row!(DensityRow, "{:.3},{:.3},{}", {
+    x: "x" as number,
+    y: "y" as number,
+    mussels_per_m2: "mussels_per_m2" as number,
+});
