@@ -71,8 +71,13 @@ pub struct ImportArgs {
     pub strict: bool,
 }
 
-fn date(s: &str) -> Result<NaiveDate, String> {
-    parse_date(s).ok_or_else(|| format!("`{s}` is not a date YYYY-MM-DD"))
+/// A `--date` that does not read as YYYY-MM-DD.
+#[derive(Debug, thiserror::Error)]
+#[error("`{0}` is not a date YYYY-MM-DD")]
+struct NotADate(String);
+
+fn date(s: &str) -> Result<NaiveDate, NotADate> {
+    parse_date(s).ok_or_else(|| NotADate(s.to_string()))
 }
 
 fn options(args: &ImportArgs) -> anyhow::Result<ImportOptions> {

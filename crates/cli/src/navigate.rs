@@ -56,7 +56,7 @@ pub fn run(args: NavigateArgs) -> Result<()> {
     let (mut t_min, mut t_max) = (f64::INFINITY, f64::NEG_INFINITY);
     for m in &messages {
         match m {
-            Message::TruthPose(p) => truth.push(p.clone()),
+            Message::TruthPose(p) => truth.push(*p),
             Message::VehicleFix(f) => fixes.push(f.clone()),
             Message::Image(e) => image_times.push(e.time),
             _ => {}

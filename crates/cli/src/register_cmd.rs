@@ -4,9 +4,9 @@
 //! are (no lens undistortion), so the homography maps A's stored pixels to B's.
 
 use anyhow::{Context, Result, bail};
-use mosaic::RegisterConfig;
 use mosaic::features::{Surf, load_gray};
 use mosaic::register::{PairFailure, PreparedImage, register_pair};
+use mosaic::{MosaicError, RegisterConfig};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::io::Write;
@@ -81,12 +81,10 @@ pub fn run(args: RegisterArgs) -> Result<()> {
     let mut files: Vec<&PathBuf> = pairs.iter().flat_map(|(a, b)| [a, b]).collect();
     files.sort();
     files.dedup();
-    let prepared: HashMap<&PathBuf, Result<PreparedImage, String>> = files
+    let prepared: HashMap<&PathBuf, Result<PreparedImage, MosaicError>> = files
         .par_iter()
         .map(|&f| {
-            let img = load_gray(f)
-                .map_err(|e| e.to_string())
-                .and_then(|raw| PreparedImage::new(&raw, None, &detector, &cfg).map_err(|e| e.to_string()));
+            let img = load_gray(f).and_then(|raw| PreparedImage::new(&raw, None, &detector, &cfg));
             (f, img)
         })
         .collect();
@@ -131,7 +129,7 @@ pub fn run(args: RegisterArgs) -> Result<()> {
 fn register_one(
     a: &PathBuf,
     b: &PathBuf,
-    prepared: &HashMap<&PathBuf, Result<PreparedImage, String>>,
+    prepared: &HashMap<&PathBuf, Result<PreparedImage, MosaicError>>,
     cfg: &RegisterConfig,
     seed: u64,
 ) -> PairLine {
@@ -146,7 +144,7 @@ fn register_one(
     let (pa, pb) = match (&prepared[a], &prepared[b]) {
         (Ok(pa), Ok(pb)) => (pa, pb),
         (Err(e), _) | (_, Err(e)) => {
-            line.error = Some(e.clone());
+            line.error = Some(e.to_string());
             return line;
         }
     };

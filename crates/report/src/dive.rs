@@ -273,7 +273,7 @@ fn navigation(
         .iter()
         .filter_map(|m| {
             if let Message::TruthPose(p) = m {
-                Some(p.clone())
+                Some(*p)
             } else {
                 None
             }

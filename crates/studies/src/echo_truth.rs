@@ -20,6 +20,7 @@
 //! `inspecsub mosaic DIVE` (the offset: `geometry_truth`'s absolute offset, mosaic − truth; `--each`: a
 //! line per sounding).
 
+use anyhow::Context;
 use mosaic::bundle;
 use nalgebra::{Rotation3, Vector3};
 use std::path::PathBuf;
@@ -60,17 +61,17 @@ pub struct Args {
 }
 
 /// Compares the modelled first return with the true one at every image and prints the figures.
-pub fn run(args: Args) -> Result<(), String> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let (dive, each) = (args.dive, args.each);
     let offset = args.offset.map_or([0.0; 2], |o| [o[0], o[1]]);
     let scen = dive.join("scenario.toml");
-    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
-    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let cfg = sim::ScenarioConfig::load(&scen).with_context(|| scen.display().to_string())?;
+    let seabed = sim::build_seabed(&cfg).with_context(|| format!("{}: the bottom", scen.display()))?;
     let report = dive_files::read_report(&dive)?;
     let placements = &report
         .registration
         .as_ref()
-        .ok_or("mosaic.json has no registration")?
+        .context("mosaic.json has no registration")?
         .placements;
     let traj = truth_poses::TruthPoses::read(&dive)?;
     let tie_points = ties::read_ties(&dive.join("mosaic-ties.csv"))?;

@@ -13,6 +13,7 @@
 //! `studies feature-truth DIVE [GAP]` after `inspecsub mosaic DIVE`
 //! (it takes the images and their times from `mosaic.json`).
 
+use anyhow::Context;
 use mosaic::features::{Surf, Undistorter, load_gray};
 use mosaic::pose::CameraPose;
 use mosaic::register::PreparedImage;
@@ -32,18 +33,18 @@ pub struct Args {
 }
 
 /// Measures SURF's matched positions against the true projections and prints the figures.
-pub fn run(args: Args) -> Result<(), String> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let (dive, gap) = (args.dive, args.gap);
     let report = dive_files::read_report(&dive)?;
     let camera = dive_files::read_camera(&dive)?;
     let truth = truth_poses::TruthPoses::read(&dive)?;
     let scen = dive.join("scenario.toml");
-    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
-    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let cfg = sim::ScenarioConfig::load(&scen).with_context(|| scen.display().to_string())?;
+    let seabed = sim::build_seabed(&cfg).with_context(|| format!("{}: the bottom", scen.display()))?;
     let placements = &report
         .registration
         .as_ref()
-        .ok_or("mosaic.json has no registration")?
+        .context("mosaic.json has no registration")?
         .placements;
     let rcfg = mosaic::RegisterConfig::default();
     let und = Undistorter::new(&camera);
@@ -54,9 +55,9 @@ pub fn run(args: Args) -> Result<(), String> {
             .at(t)
             .map(|p| CameraPose::from_vehicle(&camera, p[0], p[1], p[2], p[3], p[4], p[5]))
     };
-    let prepare = |f: &std::path::Path| -> Result<PreparedImage, String> {
-        let raw = load_gray(f).map_err(|e| format!("{}: {e}", f.display()))?;
-        PreparedImage::new(&raw, Some(&und), &surf, &rcfg).map_err(|e| format!("{}: {e}", f.display()))
+    let prepare = |f: &std::path::Path| -> anyhow::Result<PreparedImage> {
+        let raw = load_gray(f).with_context(|| f.display().to_string())?;
+        PreparedImage::new(&raw, Some(&und), &surf, &rcfg).with_context(|| f.display().to_string())
     };
     // Σ measured·true and Σ true² of the parallax per axis; (position in B from the principal point,
     // residual) per kept match.
@@ -100,10 +101,7 @@ pub fn run(args: Args) -> Result<(), String> {
         }
     }
     if resid.is_empty() {
-        return Err(format!(
-            "{}: no pair of images with matches to measure",
-            dive.display()
-        ));
+        anyhow::bail!("{}: no pair of images with matches to measure", dive.display());
     }
     println!(
         "{pairs} pairs {gap} apart, {} matches within 2 px of the true projection",

@@ -29,6 +29,7 @@
 //! through both, best similarity removed) — the part of the estimated mosaic's error that is alignment,
 //! not parallax.
 
+use anyhow::Context;
 use mosaic::blend::{BlendConfig, FileImages};
 use mosaic::output::{MosaicReport, OutputConfig, ProductInputs, write_products};
 use mosaic::pose::{CameraPose, plane_homography};
@@ -52,7 +53,7 @@ struct Truth {
 }
 
 impl Truth {
-    fn read(path: &Path) -> Result<Self, String> {
+    fn read(path: &Path) -> anyhow::Result<Self> {
         let rows = csv_columns::read_columns(path, ["time", "x", "y", "z", "roll", "pitch", "yaw"])?;
         Ok(Self {
             t: rows.iter().map(|r| r[0]).collect(),
@@ -81,11 +82,11 @@ impl Truth {
     }
 }
 
-fn altitudes(dive: &Path) -> Result<Vec<(f64, f64)>, String> {
-    let reader = dive_io::DiveReader::open(dive).map_err(|e| e.to_string())?;
+fn altitudes(dive: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+    let reader = dive_io::DiveReader::open(dive)?;
     let mut out = Vec::new();
-    for m in reader.messages_on(&["altitude"]).map_err(|e| e.to_string())? {
-        if let types::Message::Altitude(a) = m.map_err(|e| e.to_string())? {
+    for m in reader.messages_on(&["altitude"])? {
+        if let types::Message::Altitude(a) = m? {
             out.push((a.time, a.altitude_m));
         }
     }
@@ -178,11 +179,11 @@ fn height_map(
     camera: &types::CameraModel,
     plane: &str,
     ties: &TieSpec,
-) -> Result<HeightMap, String> {
+) -> anyhow::Result<HeightMap> {
     let (w0, c0) = (Instant::now(), cpu_seconds());
     let scen = dive.join("scenario.toml");
-    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
-    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let cfg = sim::ScenarioConfig::load(&scen).with_context(|| scen.display().to_string())?;
+    let seabed = sim::build_seabed(&cfg).with_context(|| format!("{}: the bottom", scen.display()))?;
     let (mut n0, mut n1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (c, r) in corners(grid.width as f64, grid.height as f64) {
         let (n, e) = grid.world(c - 0.5, r - 0.5);
@@ -199,8 +200,7 @@ fn height_map(
     let (tn0, te0) = (snap(n0 - 0.1, area.north_min_m), snap(e0 - 0.1, area.east_min_m));
     let rows = ((n1 + 0.1 - tn0) / cell).ceil() as usize + 1;
     let cols = ((e1 + 0.1 - te0) / cell).ceil() as usize + 1;
-    let truth = HeightMap::from_fn(tn0, te0, cell, cols, rows, |n, e| seabed.height_at(n, e))
-        .map_err(|e| e.to_string())?;
+    let truth = HeightMap::from_fn(tn0, te0, cell, cols, rows, |n, e| seabed.height_at(n, e))?;
     let (lo, hi) = truth.depth_range();
     println!(
         "true bottom: {cols} × {rows} nodes of {cell} m, depth {lo:.3}–{hi:.3} m ({:.1} s wall)",
@@ -234,7 +234,7 @@ fn height_map(
             .count()
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20_261_218);
-    let normal = rand_distr::Normal::new(0.0, ties.noise_m.max(1e-12)).map_err(|e| e.to_string())?;
+    let normal = rand_distr::Normal::new(0.0, ties.noise_m.max(1e-12))?;
     let s = ties.spacing_m;
     let (mut pts, mut truth_at) = (Vec::new(), Vec::new());
     let (ni, nj) = (((n1 - n0) / s) as usize + 1, ((e1 - e0) / s) as usize + 1);
@@ -257,7 +257,7 @@ fn height_map(
         cell_m: ties.cell_m,
         ..HeightMapConfig::default()
     };
-    let (map, st) = HeightMap::from_points(&pts, &hcfg).map_err(|e| e.to_string())?;
+    let (map, st) = HeightMap::from_points(&pts, &hcfg)?;
     // The map's error against the truth where the points are (the part of the mosaic that matters).
     let mut err: Vec<f64> = truth_at
         .iter()
@@ -295,11 +295,11 @@ fn height_map(
 }
 
 /// How to clamp a number of `--tie-*`, `--dem-cell` or `--min-views`: finite and non-negative.
-fn non_negative(v: &str) -> Result<f64, String> {
+fn non_negative(v: &str) -> anyhow::Result<f64> {
     v.parse::<f64>()
         .ok()
         .filter(|x| x.is_finite() && *x >= 0.0)
-        .ok_or(format!("{v}: not a non-negative number"))
+        .with_context(|| format!("{v}: not a non-negative number"))
 }
 
 /// The options of `studies geometry-floor`.
@@ -335,7 +335,7 @@ pub struct Args {
 
 /// Blends the floor mosaic from the true cameras, measures it and the estimated mosaic against the
 /// truth, and prints the figures.
-pub fn run(args: Args) -> Result<(), String> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let (dive, out, plane, true_heading) = (args.dive, args.out, args.plane, args.true_heading);
     let mut ties = TieSpec::default();
     if let Some(v) = args.tie_spacing {
@@ -362,7 +362,7 @@ pub fn run(args: Args) -> Result<(), String> {
         "dem-sparse",
     ];
     if !modes.contains(&plane.as_str()) {
-        return Err(format!("--plane {plane}: one of {}", modes.join(", ")));
+        anyhow::bail!("--plane {plane}: one of {}", modes.join(", "));
     }
     let dem = plane.starts_with("dem-");
     let fit = plane == "fit";
@@ -374,7 +374,7 @@ pub fn run(args: Args) -> Result<(), String> {
     let alt = altitudes(&dive)?;
     let k_inv = camera_matrix(&camera)
         .try_inverse()
-        .ok_or("singular camera matrix")?;
+        .context("singular camera matrix")?;
 
     // The true camera poses and the depth of the bottom under each (truth vehicle depth + echosounder).
     let mut poses = Vec::new();
@@ -382,8 +382,8 @@ pub fn run(args: Args) -> Result<(), String> {
     for im in &report.images {
         let p = truth
             .at(im.time)
-            .ok_or_else(|| format!("{}: t = {} outside the truth", im.file.display(), im.time))?;
-        let a = interp(&alt, im.time).ok_or("image outside the altitudes")?;
+            .with_context(|| format!("{}: t = {} outside the truth", im.file.display(), im.time))?;
+        let a = interp(&alt, im.time).context("image outside the altitudes")?;
         let pose = CameraPose::from_vehicle(&camera, p[0], p[1], p[2], p[3], p[4], p[5]);
         bottom.push([p[0], p[1], p[2] + a]);
         poses.push(pose);
@@ -501,7 +501,7 @@ pub fn run(args: Args) -> Result<(), String> {
         None
     };
 
-    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     let tif = out.join("floor.tif");
     let blend = BlendConfig {
         level_scale_m: Some(LEVEL_SCALE_M),
@@ -520,16 +520,15 @@ pub fn run(args: Args) -> Result<(), String> {
         },
         &tif,
         &|_, _, _| {},
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let (w1, c1) = (Instant::now(), cpu_seconds());
-    let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif")).map_err(|e| e.to_string())?;
+    let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif"))?;
     let cfg = TruthCheckConfig::default();
     for (name, file) in [
         ("floor (true poses)", tif.clone()),
         ("estimated", dive.join("mosaic.tif")),
     ] {
-        let m = read_geotiff(&file).map_err(|e| e.to_string())?;
+        let m = read_geotiff(&file)?;
         match truth_check(&m, &t, &cfg) {
             Ok(r) => {
                 let js = out.join(format!("{}.json", name.split(' ').next().unwrap_or("check")));

@@ -16,6 +16,7 @@
 //! mosaic draws that true point at the pixel's place. Prints the displacement's RMS after the best
 //! similarity in mosaic pixels, and the worst places (one per 96 px patch).
 
+use anyhow::Context;
 use mosaic::output::MosaicReport;
 use mosaic::pose::CameraPose;
 use mosaic::relief::HeightMap;
@@ -53,7 +54,7 @@ pub struct Args {
 }
 
 /// Follows the rays of a lattice of mosaic pixels to the true bottom and prints the displacement.
-pub fn run(args: Args) -> Result<(), String> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let unknown_relief_m = args
         .unknown_relief
         .unwrap_or(mosaic::blend::BlendConfig::default().unknown_relief_m);
@@ -64,7 +65,7 @@ pub fn run(args: Args) -> Result<(), String> {
     config.cell_m = args.cell.unwrap_or(config.cell_m);
     config.max_gap_m = args.max_gap.unwrap_or(config.max_gap_m);
     if let Some(text) = &args.sweep_toml {
-        config.sweep = toml::from_str(text).map_err(|e| format!("--sweep-toml: {e}"))?;
+        config.sweep = toml::from_str(text).context("--sweep-toml")?;
     }
     if args.no_sweep {
         config.sweep.enabled = false;
@@ -73,19 +74,19 @@ pub fn run(args: Args) -> Result<(), String> {
     let camera = dive_files::read_camera(&dive)?;
     let truth = truth_poses::TruthPoses::read(&dive)?;
     let (map, _) = HeightMap::from_tie_points(&ties::read_ties(&ties)?, &config)
-        .map_err(|e| format!("{}: {e}", ties.display()))?;
+        .with_context(|| ties.display().to_string())?;
     let map = if config.sweep.enabled {
         swept::refine(&report, &camera, &map, &config)?.0
     } else {
         map
     };
     let scen = dive.join("scenario.toml");
-    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
-    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let cfg = sim::ScenarioConfig::load(&scen).with_context(|| scen.display().to_string())?;
+    let seabed = sim::build_seabed(&cfg).with_context(|| format!("{}: the bottom", scen.display()))?;
     let registration = report
         .registration
         .as_ref()
-        .ok_or("mosaic.json has no registration")?;
+        .context("mosaic.json has no registration")?;
     struct View {
         centre: Vector3<f64>,
         r_wc: Matrix3<f64>,

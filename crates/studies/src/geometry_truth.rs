@@ -10,6 +10,7 @@
 //! normalised median test, the same over all the measured patches (raw) and the rejected count, and the
 //! absolute offset against the navigation's σ, with the wall and process CPU time of the measurement.
 
+use anyhow::Context;
 use mosaic::truth_check::{TruthCheckConfig, read_geotiff, truth_check};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -17,7 +18,7 @@ use std::time::Instant;
 use crate::common::{cpu_seconds as cpu_s, csv_columns};
 
 /// RMS of the navigation's (std_x, std_y) over the rows of nav.csv within [t0, t1].
-fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> Result<[f64; 2], String> {
+fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> anyhow::Result<[f64; 2]> {
     let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
     for [t, x, y] in csv_columns::read_columns(path, ["time", "std_x", "std_y"])? {
         if let Some((t0, t1)) = span
@@ -30,7 +31,7 @@ fn nav_sigma(path: &Path, span: Option<(f64, f64)>) -> Result<[f64; 2], String> 
         n += 1;
     }
     if n == 0 {
-        return Err(format!("{}: no row within the images' time span", path.display()));
+        anyhow::bail!("{}: no row within the images' time span", path.display());
     }
     Ok([(sx / n as f64).sqrt(), (sy / n as f64).sqrt()])
 }
@@ -81,7 +82,7 @@ pub struct Args {
 }
 
 /// Measures the dive's mosaic against its truth orthophoto and prints the figures.
-pub fn run(args: Args) -> Result<(), String> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let mut cfg = TruthCheckConfig::default();
     cfg.patch_px = args.patch.unwrap_or(cfg.patch_px);
     cfg.step_px = args.step.unwrap_or(cfg.step_px);
@@ -92,10 +93,10 @@ pub fn run(args: Args) -> Result<(), String> {
     let (dive, mosaic_tif, json_out) = (args.dive, args.mosaic, args.json);
     let (w0, c0) = (Instant::now(), cpu_s());
     let mosaic_tif = mosaic_tif.unwrap_or_else(|| dive.join("mosaic.tif"));
-    let m = read_geotiff(&mosaic_tif).map_err(|e| e.to_string())?;
-    let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif")).map_err(|e| e.to_string())?;
+    let m = read_geotiff(&mosaic_tif)?;
+    let t = read_geotiff(&dive.join("truth").join("orthophoto_utm.tif"))?;
     let (w1, c1) = (Instant::now(), cpu_s());
-    let r = truth_check(&m, &t, &cfg).map_err(|e| e.to_string())?;
+    let r = truth_check(&m, &t, &cfg)?;
     let (w2, c2) = (Instant::now(), cpu_s());
     let sigma = nav_sigma(
         &dive.join("nav.csv"),
@@ -173,8 +174,8 @@ pub fn run(args: Args) -> Result<(), String> {
         c2 - c1
     );
     if let Some(p) = json_out {
-        let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
-        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+        let text = serde_json::to_string_pretty(&r)?;
+        std::fs::write(&p, text).with_context(|| p.display().to_string())?;
     }
     Ok(())
 }

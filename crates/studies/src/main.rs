@@ -9,6 +9,7 @@
 mod common;
 mod echo_truth;
 mod feature_truth;
+mod frame_detect;
 mod geometry_floor;
 mod geometry_rays;
 mod geometry_truth;
@@ -40,6 +41,8 @@ enum Study {
     EchoTruth(echo_truth::Args),
     /// SURF's matched positions against the true projections.
     FeatureTruth(feature_truth::Args),
+    /// The time of the multiview count's per-frame shell detection on a dive's frames.
+    FrameDetect(frame_detect::Args),
 }
 
 fn main() {
@@ -54,9 +57,10 @@ fn main() {
         Study::ReliefTruth(a) => ("relief_truth", relief_truth::run(a)),
         Study::EchoTruth(a) => ("echo_truth", echo_truth::run(a)),
         Study::FeatureTruth(a) => ("feature_truth", feature_truth::run(a)),
+        Study::FrameDetect(a) => ("frame_detect", frame_detect::run(a)),
     };
     if let Err(e) = result {
-        eprintln!("{name}: {e}");
+        eprintln!("{name}: {e:#}");
         std::process::exit(1);
     }
 }

@@ -13,6 +13,7 @@
 //! `[relief.sweep]` parameters) also measures the map refined by the plane sweep as `inspecsub mosaic`
 //! refines it ([`mosaic::sweep`], from the cameras in `DIVE/mosaic.json`).
 
+use anyhow::Context;
 use mosaic::relief::{HeightMap, HeightMapConfig};
 use std::path::PathBuf;
 
@@ -61,7 +62,7 @@ pub struct Args {
 }
 
 /// Grids the tie points, compares the map with the true bottom and prints the figures.
-pub fn run(args: Args) -> Result<(), String> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let dive = args.dive;
     let ties = args.ties.unwrap_or_else(|| dive.join("mosaic-ties.csv"));
     let mut config = HeightMapConfig::default();
@@ -71,14 +72,14 @@ pub fn run(args: Args) -> Result<(), String> {
     let mut sweep = args.sweep;
     if let Some(text) = &args.sweep_toml {
         sweep = true;
-        config.sweep = toml::from_str(text).map_err(|e| format!("--sweep-toml: {e}"))?;
+        config.sweep = toml::from_str(text).context("--sweep-toml")?;
     }
     let tie_points = ties::read_ties(&ties)?;
     let scen = dive.join("scenario.toml");
-    let cfg = sim::ScenarioConfig::load(&scen).map_err(|e| format!("{}: {e}", scen.display()))?;
-    let seabed = sim::build_seabed(&cfg).map_err(|e| format!("{}: the bottom: {e}", scen.display()))?;
+    let cfg = sim::ScenarioConfig::load(&scen).with_context(|| scen.display().to_string())?;
+    let seabed = sim::build_seabed(&cfg).with_context(|| format!("{}: the bottom", scen.display()))?;
     let t0 = std::time::Instant::now();
-    let (map, st) = HeightMap::from_tie_points(&tie_points, &config).map_err(|e| e.to_string())?;
+    let (map, st) = HeightMap::from_tie_points(&tie_points, &config)?;
     println!(
         "{} points, {} rejected; {} cells measured, {} filled; cell {} m ({:.2} s)",
         st.points,

@@ -1,12 +1,13 @@
 //! The named numeric columns of a CSV file with a header row (the dive folder's `nav.csv`, the
 //! simulator's `truth/trajectory.csv`), for the studies that measure a dive against its truth.
 
+use anyhow::Context;
 use std::path::Path;
 
 /// Every row's values of the columns `names`, in that order; the error names the file and the missing
 /// column, or the line and column that is not a number.
-pub fn read_columns<const N: usize>(path: &Path, names: [&str; N]) -> Result<Vec<[f64; N]>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn read_columns<const N: usize>(path: &Path, names: [&str; N]) -> anyhow::Result<Vec<[f64; N]>> {
+    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
     let mut cols = [0usize; N];
@@ -14,7 +15,7 @@ pub fn read_columns<const N: usize>(path: &Path, names: [&str; N]) -> Result<Vec
         *c = head
             .iter()
             .position(|h| *h == n)
-            .ok_or_else(|| format!("{}: no `{n}` column", path.display()))?;
+            .with_context(|| format!("{}: no `{n}` column", path.display()))?;
     }
     let mut rows = Vec::new();
     for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
@@ -24,7 +25,7 @@ pub fn read_columns<const N: usize>(path: &Path, names: [&str; N]) -> Result<Vec
             *v = f
                 .get(c)
                 .and_then(|s| s.trim().parse::<f64>().ok())
-                .ok_or_else(|| {
+                .with_context(|| {
                     format!(
                         "{}: line {}: column {} is not a number",
                         path.display(),

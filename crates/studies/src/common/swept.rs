@@ -1,6 +1,7 @@
 //! The height map as `inspecsub mosaic` refines it: the plane sweep ([`mosaic::sweep`]) over
 //! the registration's images in `mosaic.json`, from the cameras it records.
 
+use anyhow::Context;
 use mosaic::output::MosaicReport;
 use mosaic::relief::{HeightMap, HeightMapConfig};
 use mosaic::sweep::{self, SweepStats};
@@ -12,15 +13,21 @@ pub fn refine(
     camera: &types::CameraModel,
     map: &HeightMap,
     config: &HeightMapConfig,
-) -> Result<(HeightMap, SweepStats), String> {
+) -> anyhow::Result<(HeightMap, SweepStats)> {
     let placements = &report
         .registration
         .as_ref()
-        .ok_or("mosaic.json has no registration")?
+        .context("mosaic.json has no registration")?
         .placements;
     if placements.iter().all(|p| p.camera.is_none()) {
-        return Err("mosaic.json: no image carries a camera (no bundle adjustment)".into());
+        anyhow::bail!("mosaic.json: no image carries a camera (no bundle adjustment)");
     }
     let images = sweep::load_images(placements, &mosaic::blend::FileImages, config.sweep.image_scale);
-    sweep::refine_height_map(map, &images, camera, config, &config.sweep).map_err(|e| e.to_string())
+    Ok(sweep::refine_height_map(
+        map,
+        &images,
+        camera,
+        config,
+        &config.sweep,
+    )?)
 }

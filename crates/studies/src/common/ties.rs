@@ -6,7 +6,7 @@ use std::path::Path;
 use super::csv_columns;
 
 /// `north_m,east_m,down_m,views,rms_px` rows as tie points.
-pub fn read_ties(path: &Path) -> Result<Vec<TiePoint>, String> {
+pub fn read_ties(path: &Path) -> anyhow::Result<Vec<TiePoint>> {
     let rows = csv_columns::read_columns(path, ["north_m", "east_m", "down_m", "views", "rms_px"])?;
     Ok(rows
         .iter()

@@ -9,16 +9,16 @@ pub struct TruthPoses(Vec<[f64; 7]>);
 
 impl TruthPoses {
     /// `DIVE/truth/trajectory.csv`; the error names the file.
-    pub fn read(dive: &Path) -> Result<Self, String> {
+    pub fn read(dive: &Path) -> anyhow::Result<Self> {
         let rows = csv_columns::read_columns(
             &dive.join("truth").join("trajectory.csv"),
             ["time", "x", "y", "z", "roll", "pitch", "yaw"],
         )?;
         if rows.len() < 2 {
-            return Err(format!(
+            anyhow::bail!(
                 "{}: fewer than two rows",
                 dive.join("truth/trajectory.csv").display()
-            ));
+            );
         }
         Ok(Self(rows))
     }
