@@ -257,39 +257,47 @@ fn a_flat_mosaic_is_refused_with_a_clear_message() {
 }
 
 #[test]
-fn a_geotiff_written_by_the_mosaic_reads_back_with_its_georeference_and_coverage() {
-    use inspecsub_mosaic::geotiff::{CogWriter, GeoTiffSpec};
-    use inspecsub_mosaic::truth_check::read_geotiff;
-    let dir = std::env::temp_dir().join(format!("truth-check-read-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("m.tif");
-    let (w, h) = (300u32, 200u32);
-    let spec = GeoTiffSpec {
+fn a_grey_alpha_north_up_image_becomes_a_raster_with_its_georeference_and_coverage() {
+    // The file format itself is geo's (`crates/geo/tests/geotiff.rs` writes and reads a COG); here, what
+    // the check takes of a read image and what it refuses.
+    use geo::geotiff::{Crs, GeoImage, GeoReference, GeoTransform, Layout, Samples};
+    use std::path::Path;
+    let (w, h) = (300usize, 200usize);
+    let (e0, n0, px) = (274_188.194_7, 4_583_355.583_8, 0.0007);
+    let image = |transform: [f64; 6], layout: Layout, samples: Samples| GeoImage {
         width: w,
         height: h,
-        epsg: 32631,
-        origin_easting_m: 274_188.194_7,
-        origin_northing_m: 4_583_355.583_8,
-        pixel_size_m: 0.0007,
-        tile_px: 256,
-        deflate_level: 6,
+        layout,
+        samples,
+        georef: GeoReference {
+            transform: GeoTransform(transform),
+            crs: Some(Crs::Projected(32631)),
+        },
     };
     let gray: Vec<u8> = (0..w * h).map(|k| ((k % w) as u8).wrapping_mul(3)).collect();
-    let alpha: Vec<u8> = (0..w * h).map(|k| if k % w < 250 { 255 } else { 0 }).collect();
-    let mut wr = CogWriter::create(&path, spec.clone()).unwrap();
-    wr.write_rows(&gray, &alpha, h as usize).unwrap();
-    wr.finish().unwrap();
-    let r = read_geotiff(&path).unwrap();
+    let ga: Vec<u8> = gray
+        .iter()
+        .enumerate()
+        .flat_map(|(k, &g)| [g, if k % w < 250 { 255 } else { 0 }])
+        .collect();
+    let north_up = [e0, px, 0.0, n0, 0.0, -px];
+    let file = Path::new("m.tif");
+    let r =
+        GeoRaster::from_geo_image(image(north_up, Layout::GrayAlpha, Samples::U8(ga.clone())), file).unwrap();
     assert_eq!((r.width, r.height, r.epsg), (300, 200, Some(32631)));
-    assert!((r.origin_easting_m - spec.origin_easting_m).abs() < 1e-6);
-    assert!((r.origin_northing_m - spec.origin_northing_m).abs() < 1e-6);
-    assert!((r.pixel_size_m - 0.0007).abs() < 1e-12);
+    assert_eq!((r.origin_easting_m, r.origin_northing_m), (e0, n0));
+    assert!((r.pixel_size_m - px).abs() < 1e-12);
     assert_eq!(r.gray[5 * 300 + 7], gray[5 * 300 + 7] as f32);
     assert!(r.valid[5 * 300 + 249] && !r.valid[5 * 300 + 250]);
-    // A missing file names itself.
-    let err = read_geotiff(&dir.join("none.tif")).unwrap_err().to_string();
-    assert!(err.contains("none.tif"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
+    // A rotated frame and a colour raster are refused, naming the file.
+    let rotated = [e0, 0.0, px, n0, px, 0.0];
+    for refused in [
+        image(rotated, Layout::GrayAlpha, Samples::U8(ga.clone())),
+        image(north_up, Layout::Rgb, Samples::U8(vec![0; 3 * w * h])),
+    ] {
+        let err = GeoRaster::from_geo_image(refused, file).unwrap_err().to_string();
+        assert!(err.contains("m.tif"), "{err}");
+    }
 }
 
 /// What is left of `q ≈ s(p)` after its own least-squares similarity `s`, per point.
