@@ -21,8 +21,15 @@
 //! - The result is accepted only if it lowers the photometric error and stays within a few pixels of the
 //!   feature estimate — the feature solution is never made worse.
 
+mod pyramid;
+mod shift;
+
+pub use pyramid::DirectPyramid;
+pub use shift::{ShiftResult, ShiftSearchConfig, search_shift};
+
 use crate::features::GrayImage;
 use nalgebra::{Matrix3, SMatrix, SVector};
+use pyramid::{Level, level_to_full};
 use serde::{Deserialize, Serialize};
 
 /// Parameters of the direct refinement.
@@ -84,113 +91,12 @@ pub struct DirectResult {
     pub corner_shift_px: f64,
 }
 
-/// One pyramid level, contiguous rows. Gradients are not stored: [`Level::sample`] interpolates the
-/// central differences from the 4×4 neighbourhood it reads anyway, which costs a few loads per sample and
-/// saves building two gradient images per level for pixels that are mostly never sampled.
-struct Level {
-    w: usize,
-    h: usize,
-    v: Vec<f32>,
-}
-
-impl Level {
-    fn new(img: &GrayImage) -> Self {
-        let (w, h) = (img.width(), img.height());
-        let mut v = Vec::with_capacity(w * h);
-        for y in 0..h {
-            v.extend_from_slice(img.row(y));
-        }
-        Self { w, h, v }
-    }
-
-    /// Half resolution by 2×2 means (pixel centres as in [`level_to_full`]).
-    fn downsample(&self) -> Self {
-        let (w, h) = (self.w / 2, self.h / 2);
-        let mut v = Vec::with_capacity(w * h);
-        for y in 0..h {
-            let (r0, r1) = (&self.v[2 * y * self.w..], &self.v[(2 * y + 1) * self.w..]);
-            v.extend((0..w).map(|x| 0.25 * (r0[2 * x] + r0[2 * x + 1] + r1[2 * x] + r1[2 * x + 1])));
-        }
-        Self { w, h, v }
-    }
-
-    /// Bilinear value and central-difference gradients at (u, v); `None` unless inside
-    /// `[1, w−2) × [1, h−2)` (so the 4×4 neighbourhood exists).
-    #[inline]
-    fn sample(&self, u: f64, v: f64) -> Option<[f32; 3]> {
-        if !(u >= 1.0 && v >= 1.0 && u < (self.w - 2) as f64 && v < (self.h - 2) as f64) {
-            return None;
-        }
-        let (x0, y0) = (u as usize, v as usize);
-        let (fx, fy) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
-        let w = self.w;
-        let i = y0 * w + x0;
-        // Rows y0 and y0+1 at columns x0−1 ..= x0+2; columns x0, x0+1 at rows y0−1 and y0+2.
-        let row = |at: usize| -> [f32; 4] { self.v[at - 1..at + 3].try_into().expect("4 samples") };
-        let [a0, a1, a2, a3] = row(i);
-        let [b0, b1, b2, b3] = row(i + w);
-        let [_, t0, t1, _] = row(i - w);
-        let [_, d0, d1, _] = row(i + 2 * w);
-        let (w00, w01, w10, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
-        let val = w00 * a1 + w01 * a2 + w10 * b1 + w11 * b2;
-        let gx = 0.5 * (w00 * (a2 - a0) + w01 * (a3 - a1) + w10 * (b2 - b0) + w11 * (b3 - b1));
-        let gy = 0.5 * (w00 * (b1 - t0) + w01 * (b2 - t1) + w10 * (d0 - a1) + w11 * (d1 - a2));
-        Some([val, gx, gy])
-    }
-}
-
-/// A coarse-to-fine pyramid of one image, built once and reusable across pairs.
-pub struct DirectPyramid {
-    levels: Vec<Level>,
-}
-
-impl DirectPyramid {
-    /// Builds up to `levels` levels (stopping before a side drops under 32 pixels).
-    pub fn new(img: &GrayImage, levels: usize) -> Self {
-        Self::from_level0(Level::new(img), levels)
-    }
-
-    /// From 8-bit pixels (row-major, `width × height`, 255 = 1.0), without an intermediate image;
-    /// `None` when the sizes disagree.
-    pub fn from_u8(width: usize, height: usize, pixels: &[u8], levels: usize) -> Option<Self> {
-        (pixels.len() == width * height && width >= 4 && height >= 4).then(|| {
-            let v = pixels.iter().map(|&p| p as f32 * (1.0 / 255.0)).collect();
-            Self::from_level0(
-                Level {
-                    w: width,
-                    h: height,
-                    v,
-                },
-                levels,
-            )
-        })
-    }
-
-    fn from_level0(level0: Level, levels: usize) -> Self {
-        let mut out = vec![level0];
-        while out.len() < levels.max(1) {
-            let last = out.last().expect("non-empty");
-            if last.w < 64 || last.h < 64 {
-                break;
-            }
-            out.push(last.downsample());
-        }
-        Self { levels: out }
-    }
-}
-
 /// A pixel of A used by the solver: normalised coordinates and its intensity.
 #[derive(Clone, Copy)]
 struct Sample {
     xn: f64,
     yn: f64,
     a: f32,
-}
-
-/// Level-L coordinates → level-0 coordinates for a 2×2-mean pyramid (pixel centres at integers).
-fn level_to_full(level: usize) -> Matrix3<f64> {
-    let s = (1u32 << level) as f64;
-    Matrix3::new(s, 0.0, (s - 1.0) / 2.0, 0.0, s, (s - 1.0) / 2.0, 0.0, 0.0, 1.0)
 }
 
 /// Normalisation of an image's pixel coordinates to about [−1, 1].
@@ -651,207 +557,6 @@ pub fn refine_direct_pyramids(
     }
 }
 
-/// Parameters of the exhaustive shift search that registers a pair when features find too little
-/// (nearly uniform bottoms: clear water over smooth sediment).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct ShiftSearchConfig {
-    /// Pyramid level searched (0 = full resolution, 1 = half …), capped by the pyramid.
-    pub level: usize,
-    /// Every this many pixels of the level is compared (in both directions).
-    pub sample_step: usize,
-    /// The peak's normalised cross-correlation must reach this.
-    pub min_ncc: f64,
-    /// Any other local maximum must stay below this fraction of the peak (a repetitive or one-directional
-    /// texture — ripples — gives several nearly equal maxima).
-    pub max_second_ratio: f64,
-    /// `probe_px` away from the peak in each of 8 directions (level pixels) the correlation must have
-    /// fallen by at least this fraction of the peak: the shift is observed in every direction.
-    pub min_drop: f64,
-    /// See `min_drop`.
-    pub probe_px: usize,
-    /// Need at least this many compared pixels at the peak.
-    pub min_samples: usize,
-}
-
-impl Default for ShiftSearchConfig {
-    fn default() -> Self {
-        Self {
-            level: 1,
-            sample_step: 2,
-            min_ncc: 0.2,
-            max_second_ratio: 0.8,
-            min_drop: 0.2,
-            probe_px: 3,
-            min_samples: 2000,
-        }
-    }
-}
-
-/// What the shift search found.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ShiftResult {
-    /// `h_ab` followed by the best shift in B, A pixels → B pixels.
-    pub homography: Matrix3<f64>,
-    /// The shift, full-resolution pixels of B.
-    pub shift_px: [f64; 2],
-    /// NCC at the peak.
-    pub ncc: f64,
-    /// Highest other local maximum of the NCC (−1 when none).
-    pub second_ncc: f64,
-    /// Smallest fall of the NCC `probe_px` away from the peak.
-    pub drop: f64,
-    /// Whether the peak passed every test of [`ShiftSearchConfig`].
-    pub accepted: bool,
-}
-
-/// Searches every integer shift of B (at the configured pyramid level) within `radius_px` full-resolution
-/// pixels for the one that best aligns A warped by `h_ab`, by normalised cross-correlation over the
-/// overlap; the answer is accepted only when the peak is high, unique and falls off in every direction.
-///
-/// Key decision: A is warped once onto B's grid; each shift is then a plain sum over shifted pixels, with
-/// no interpolation, so the search costs (2r + 1)² × (pixels / step²) multiply–adds and needs no FFT. The
-/// result is only a starting point (one level pixel), to be polished by [`refine_direct_pyramids`].
-pub fn search_shift(
-    pa: &DirectPyramid,
-    pb: &DirectPyramid,
-    h_ab: &Matrix3<f64>,
-    radius_px: f64,
-    cfg: &ShiftSearchConfig,
-) -> Option<ShiftResult> {
-    let l = cfg.level.min(pa.levels.len().min(pb.levels.len()) - 1);
-    let (al, bl) = (&pa.levels[l], &pb.levels[l]);
-    let s = level_to_full(l);
-    let hl = s.try_inverse()? * h_ab * s;
-    let hl_inv = hl.try_inverse()?;
-    let step = cfg.sample_step.max(1);
-    let scale = (1u32 << l) as f64;
-    let r = (radius_px / scale).ceil().clamp(1.0, 256.0) as i64;
-    // A on B's grid (sampled every `step`), NaN outside A.
-    let (gw, gh) = (bl.w.div_ceil(step), bl.h.div_ceil(step));
-    let mut aw = vec![f32::NAN; gw * gh];
-    for gy in 0..gh {
-        for gx in 0..gw {
-            let p = crate::homography::apply(&hl_inv, [(gx * step) as f64, (gy * step) as f64]);
-            if let Some([v, _, _]) = al.sample(p[0], p[1]) {
-                aw[gy * gw + gx] = v;
-            }
-        }
-    }
-    let side = (2 * r + 1) as usize;
-    let mut ncc = vec![f64::NEG_INFINITY; side * side];
-    let mut count = vec![0usize; side * side];
-    for dy in -r..=r {
-        for dx in -r..=r {
-            let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) =
-                (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0);
-            for gy in 0..gh {
-                let y = (gy * step) as i64 + dy;
-                if y < 0 || y >= bl.h as i64 {
-                    continue;
-                }
-                let brow = &bl.v[y as usize * bl.w..(y as usize + 1) * bl.w];
-                let arow = &aw[gy * gw..(gy + 1) * gw];
-                let (mut ra, mut rb, mut raa, mut rbb, mut rab, mut rn) =
-                    (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32, 0);
-                for (gx, &a) in arow.iter().enumerate() {
-                    let x = (gx * step) as i64 + dx;
-                    if a.is_nan() || x < 0 || x >= bl.w as i64 {
-                        continue;
-                    }
-                    let b = brow[x as usize];
-                    ra += a;
-                    rb += b;
-                    raa += a * a;
-                    rbb += b * b;
-                    rab += a * b;
-                    rn += 1;
-                }
-                sa += ra as f64;
-                sb += rb as f64;
-                saa += raa as f64;
-                sbb += rbb as f64;
-                sab += rab as f64;
-                n += rn;
-            }
-            let k = (dy + r) as usize * side + (dx + r) as usize;
-            count[k] = n;
-            if n >= cfg.min_samples.max(10) {
-                let nf = n as f64;
-                let va = saa - sa * sa / nf;
-                let vb = sbb - sb * sb / nf;
-                if va > 0.0 && vb > 0.0 {
-                    ncc[k] = (sab - sa * sb / nf) / (va * vb).sqrt();
-                }
-            }
-        }
-    }
-    let (best_k, &best) = ncc.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
-    if !best.is_finite() {
-        return None;
-    }
-    let (bx, by) = ((best_k % side) as i64, (best_k / side) as i64);
-    let at = |x: i64, y: i64| -> f64 {
-        if x < 0 || y < 0 || x >= side as i64 || y >= side as i64 {
-            f64::NEG_INFINITY
-        } else {
-            ncc[y as usize * side + x as usize]
-        }
-    };
-    // The highest other local maximum (8-neighbourhood), away from the peak's own neighbours.
-    let mut second = -1.0f64;
-    for y in 0..side as i64 {
-        for x in 0..side as i64 {
-            let v = at(x, y);
-            if !v.is_finite() || ((x - bx).abs() <= 1 && (y - by).abs() <= 1) || v <= second {
-                continue;
-            }
-            let is_max =
-                (-1..=1).all(|ey| (-1..=1).all(|ex| (ex == 0 && ey == 0) || at(x + ex, y + ey) <= v));
-            if is_max {
-                second = v;
-            }
-        }
-    }
-    let p = cfg.probe_px.max(1) as i64;
-    let drop = [
-        (1, 0),
-        (1, 1),
-        (0, 1),
-        (-1, 1),
-        (-1, 0),
-        (-1, -1),
-        (0, -1),
-        (1, -1),
-    ]
-    .iter()
-    .map(|&(ex, ey)| {
-        let v = at(bx + ex * p, by + ey * p);
-        if v.is_finite() {
-            (best - v) / best.abs().max(1e-12)
-        } else {
-            f64::INFINITY
-        }
-    })
-    .fold(f64::INFINITY, f64::min);
-    let inner = (bx - r).abs() < r && (by - r).abs() < r;
-    let accepted = inner
-        && best >= cfg.min_ncc
-        && second < cfg.max_second_ratio * best
-        && drop >= cfg.min_drop
-        && count[best_k] >= cfg.min_samples;
-    let shift_px = [(bx - r) as f64 * scale, (by - r) as f64 * scale];
-    let t = Matrix3::new(1.0, 0.0, shift_px[0], 0.0, 1.0, shift_px[1], 0.0, 0.0, 1.0);
-    Some(ShiftResult {
-        homography: t * h_ab,
-        shift_px,
-        ncc: best,
-        second_ncc: second,
-        drop,
-        accepted,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -883,79 +588,5 @@ mod tests {
         let err = max_corner_distance(&r.homography, &truth, w, h);
         assert!(err < 0.05, "corner error {err} px");
         assert!(r.rms_after < r.rms_before);
-    }
-
-    /// Fine random texture (hash noise smoothed by a 3×3 box): unique at every shift.
-    fn grain(w: usize, h: usize, map: impl Fn(f64, f64) -> (f64, f64)) -> GrayImage {
-        let noise = |x: i64, y: i64| {
-            let mut v = (x.wrapping_mul(73_856_093) ^ y.wrapping_mul(19_349_663)) as u64;
-            v ^= v >> 13;
-            v = v.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            ((v >> 40) & 0xffff) as f64 / 65535.0
-        };
-        // Value noise on a 2-px lattice, bilinearly interpolated (smooth, so gradients exist).
-        let lattice = |u: f64, v: f64| {
-            let (fu, fv) = ((u / 2.0).floor(), (v / 2.0).floor());
-            let (tu, tv) = (u / 2.0 - fu, v / 2.0 - fv);
-            let (iu, iv) = (fu as i64, fv as i64);
-            (1.0 - tu) * (1.0 - tv) * noise(iu, iv)
-                + tu * (1.0 - tv) * noise(iu + 1, iv)
-                + (1.0 - tu) * tv * noise(iu, iv + 1)
-                + tu * tv * noise(iu + 1, iv + 1)
-        };
-        GrayImage::from_fn(w, h, |x, y| {
-            let (u, v) = map(x as f64, y as f64);
-            (0.3 + 0.4 * lattice(u, v)) as f32
-        })
-    }
-
-    #[test]
-    fn shift_search_finds_a_large_offset_on_faint_grain_and_direct_polishes_it() {
-        let truth = Matrix3::new(1.0, 0.01, 23.0, -0.01, 1.0, -31.0, 0.0, 0.0, 1.0);
-        let inv = truth.try_inverse().unwrap();
-        let (w, h) = (320, 240);
-        let a = grain(w, h, |x, y| (x, y));
-        let b = grain(w, h, |u, v| {
-            let p = crate::homography::apply(&inv, [u, v]);
-            (p[0], p[1])
-        });
-        let (pa, pb) = (DirectPyramid::new(&a, 2), DirectPyramid::new(&b, 2));
-        // The prediction is 17 px off: far outside direct alignment's basin.
-        let start = Matrix3::new(1.0, 0.0, 6.0, 0.0, 1.0, -20.0, 0.0, 0.0, 1.0);
-        let r = search_shift(&pa, &pb, &start, 30.0, &ShiftSearchConfig::default()).unwrap();
-        assert!(r.accepted, "{r:?}");
-        let err = max_corner_distance(&r.homography, &truth, w, h);
-        assert!(err < 6.0, "search corner error {err} px");
-        let cfg = DirectConfig {
-            max_corner_shift_px: 8.0,
-            ..DirectConfig::default()
-        };
-        let d = refine_direct_pyramids(&pa, &pb, &r.homography, &cfg);
-        assert!(d.accepted, "{d:?}");
-        let err = max_corner_distance(&d.homography, &truth, w, h);
-        assert!(err < 0.3, "refined corner error {err} px");
-    }
-
-    #[test]
-    fn shift_search_rejects_stripes_it_cannot_locate_along() {
-        // Stripes: the shift along them is unobservable.
-        let stripes = |dx: f64, dy: f64| {
-            GrayImage::from_fn(320, 240, move |x, y| {
-                (0.5 + 0.3 * ((x as f64 + dx + y as f64 + dy) * 0.4).sin()) as f32
-            })
-        };
-        let (pa, pb) = (
-            DirectPyramid::new(&stripes(0.0, 0.0), 2),
-            DirectPyramid::new(&stripes(5.0, 0.0), 2),
-        );
-        let r = search_shift(
-            &pa,
-            &pb,
-            &Matrix3::identity(),
-            30.0,
-            &ShiftSearchConfig::default(),
-        )
-        .unwrap();
-        assert!(!r.accepted, "{r:?}");
     }
 }
