@@ -13,8 +13,9 @@
 //! match would otherwise read as geometric error.
 //!
 //! Validation: the false matches that pass the peak tests anyway (a rock flank's shading, absent from the
-//! albedo truth, slides a patch tens of pixels along the rock's rim) are few but would rule an RMS. Before the similarity is fitted, the displacement field (less a global similarity
-//! fitted to the matches that agree with the coarse search) goes through the normalised median test of
+//! albedo truth, slides a patch tens of pixels along the rock's rim) are few but would rule an RMS. Before
+//! the similarity is fitted, the displacement field (less a global similarity fitted to the matches that
+//! agree with the coarse search) goes through the normalised median test of
 //! particle-image velocimetry ([`median_test`], Westerweel & Scarano 2005): a patch that disagrees with its
 //! grid neighbours' median by more than `median_threshold` times their own spread (+ `median_epsilon_px`) is
 //! rejected; an error shared by a region of patches, as a misplaced image's is, survives (but for the
@@ -349,8 +350,9 @@ pub fn truth_check(
     }
     // Validation before the fit: the normalised median test on the field less a global similarity, so that
     // what is left varies little from patch to patch. The coarse consensus similarity is robust to false
-    // matches but only as fine as the coarse level (its scale off by 0.3% on the demo dive: 0.25 px of
-    // gradient per patch); refitted to the fine patches that agree with it as the coarse seeds do.
+    // matches but only as fine as the coarse level (a scale a few tenths of a percent off leaves a gradient
+    // of a quarter pixel per 96 px patch, which the test would read as disagreement); so it is refitted to
+    // the fine patches that agree with it as the coarse seeds do.
     let q: Vec<[f64; 2]> = found
         .iter()
         .map(|(pk, c, _)| [c[0] + pk.d[0], c[1] + pk.d[1]])
