@@ -3,7 +3,8 @@
 //! tiled into a COG GeoTIFF. Prints the size, the time and the throughput; run it under
 //! `/usr/bin/time -v` for the peak memory:
 //!
-//! `cargo bench -p inspecsub-mosaic --bench blend_large -- [MEGAPIXELS]` (default 100)
+//! `cargo bench -p inspecsub-mosaic --bench blend_large -- [MEGAPIXELS]` (default 4, so that a bare
+//! `cargo bench --workspace` takes seconds here; the streaming path's memory bound shows at 100 and more).
 
 use inspecsub_mosaic as mosaic;
 use mosaic::ImagePlacement;
@@ -41,7 +42,7 @@ fn main() {
     let mpx: f64 = std::env::args()
         .skip(1)
         .find_map(|a| a.parse().ok())
-        .unwrap_or(100.0);
+        .unwrap_or(4.0);
     let camera = CameraModel {
         k1: 0.0,
         k2: 0.0,

@@ -15,7 +15,9 @@
 //! load average, the peak RSS, and the registration's error against the truth.
 //!
 //! `cargo bench -p inspecsub-mosaic --bench pipeline_bench -- [N] [--threads T] [--leg L] [--resolution M]`
-//! (defaults: N 300, 2 threads, legs of 25 images, the median ground sampling distance).
+//! (defaults: N 50, 2 threads, legs of 25 images, the median ground sampling distance). N 50 keeps a bare
+//! `cargo bench --workspace` to minutes; the time per image is the figure to compare, and it holds at
+//! larger N (`-- 300`) because every image keeps the same neighbours.
 
 use inspecsub_mosaic as mosaic;
 use mosaic::inputs::MosaicInputs;
@@ -312,7 +314,7 @@ struct Args {
 
 fn args() -> Args {
     let mut a = Args {
-        n: 300,
+        n: 50,
         threads: 2,
         leg: 25,
         resolution: None,
