@@ -20,22 +20,72 @@ pub struct ImageError {
     pub reason: String,
 }
 
-/// Where a stage gets its images: 8-bit grey, the size of the camera model.
+/// Where a stage gets its images: 8-bit grey (a colour image's luma), the size of the camera model,
+/// and, for the blend's colour, the image's RGB where it has colour.
+///
+/// Every stage that measures geometry (registration, the sweep, the luminance blend) reads
+/// [`Self::load`]; only the blend's chroma reads [`Self::load_rgb`], so a colour dive registers and
+/// blends its luminance exactly as the same dive in grey.
 pub trait ImageSource: Sync {
     /// Loads image `index` (its placement's `file` is given for messages and file-based sources).
     fn load(&self, index: usize, file: &Path) -> Result<image::GrayImage, ImageError>;
+
+    /// Loads image `index` in colour; `None` when it is grey (the default: a source of grey images).
+    /// Its luma ([`luma`]) is what [`Self::load`] gives.
+    fn load_rgb(&self, index: usize, file: &Path) -> Result<Option<image::RgbImage>, ImageError> {
+        let _ = (index, file);
+        Ok(None)
+    }
 }
 
-/// Reads image files (any format the `image` crate decodes; colour is converted to luma).
+/// The luma of an RGB image, as every colour source's [`ImageSource::load`] gives it (the `image`
+/// crate's Rec. 709 weights, rounded to 8 bits).
+pub fn luma(rgb: &image::RgbImage) -> image::GrayImage {
+    image::DynamicImage::ImageRgb8(rgb.clone()).to_luma8()
+}
+
+/// Reads image files: any format the `image` crate decodes, and any GeoTIFF the project's reader does
+/// ([`geo::geotiff::read`]: JPEG-compressed RGB frames of AUV chains among them), tried when the `image`
+/// crate refuses a file. Colour is converted to luma for [`ImageSource::load`].
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FileImages;
 
+/// The decoded file, by the `image` crate or else the GeoTIFF reader.
+fn open(file: &Path) -> Result<image::DynamicImage, ImageError> {
+    let err = |reason: String| ImageError {
+        file: file.to_path_buf(),
+        reason,
+    };
+    let first = match image::open(file) {
+        Ok(img) => return Ok(img),
+        Err(e) => e.to_string(),
+    };
+    let Ok(g) = geo::geotiff::read(file) else {
+        return Err(err(first));
+    };
+    use geo::geotiff::{Layout, Samples};
+    use image::{DynamicImage as D, ImageBuffer as B};
+    let (w, h) = (g.width as u32, g.height as u32);
+    let img = match (g.layout, g.samples) {
+        (Layout::Gray, Samples::U8(v)) => B::from_raw(w, h, v).map(D::ImageLuma8),
+        (Layout::GrayAlpha, Samples::U8(v)) => B::from_raw(w, h, v).map(D::ImageLumaA8),
+        (Layout::Rgb, Samples::U8(v)) => B::from_raw(w, h, v).map(D::ImageRgb8),
+        (Layout::Rgba, Samples::U8(v)) => B::from_raw(w, h, v).map(D::ImageRgba8),
+        (Layout::Gray, Samples::U16(v)) => B::from_raw(w, h, v).map(D::ImageLuma16),
+        (Layout::GrayAlpha, Samples::U16(v)) => B::from_raw(w, h, v).map(D::ImageLumaA16),
+        (Layout::Rgb, Samples::U16(v)) => B::from_raw(w, h, v).map(D::ImageRgb16),
+        (Layout::Rgba, Samples::U16(v)) => B::from_raw(w, h, v).map(D::ImageRgba16),
+    };
+    img.ok_or_else(|| err(format!("{first}; its GeoTIFF samples do not fill {w}×{h}")))
+}
+
 impl ImageSource for FileImages {
     fn load(&self, _index: usize, file: &Path) -> Result<image::GrayImage, ImageError> {
-        image::open(file).map(|i| i.to_luma8()).map_err(|e| ImageError {
-            file: file.to_path_buf(),
-            reason: e.to_string(),
-        })
+        open(file).map(|i| i.to_luma8())
+    }
+
+    fn load_rgb(&self, _index: usize, file: &Path) -> Result<Option<image::RgbImage>, ImageError> {
+        open(file).map(|i| i.color().has_color().then(|| i.to_rgb8()))
     }
 }
 
@@ -49,6 +99,30 @@ impl ImageSource for MemoryImages {
             file: file.to_path_buf(),
             reason: format!("no image {index} in memory"),
         })
+    }
+}
+
+/// Colour images already in memory, indexed like the placements; [`ImageSource::load`] gives their
+/// [`luma`].
+#[derive(Debug, Clone, Default)]
+pub struct MemoryRgbImages(pub Vec<image::RgbImage>);
+
+impl MemoryRgbImages {
+    fn get(&self, index: usize, file: &Path) -> Result<&image::RgbImage, ImageError> {
+        self.0.get(index).ok_or_else(|| ImageError {
+            file: file.to_path_buf(),
+            reason: format!("no image {index} in memory"),
+        })
+    }
+}
+
+impl ImageSource for MemoryRgbImages {
+    fn load(&self, index: usize, file: &Path) -> Result<image::GrayImage, ImageError> {
+        self.get(index, file).map(luma)
+    }
+
+    fn load_rgb(&self, index: usize, file: &Path) -> Result<Option<image::RgbImage>, ImageError> {
+        self.get(index, file).map(|i| Some(i.clone()))
     }
 }
 

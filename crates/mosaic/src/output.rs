@@ -12,7 +12,7 @@ use crate::ImagePlacement;
 use crate::blend::{
     BlendConfig, BlendError, BlendInputs, BlendStats, BlendedRows, ImageSource, MosaicGrid, Progress, blend,
 };
-use crate::geotiff::{CogWriter, GeoTiffError, GeoTiffSpec};
+use crate::geotiff::{Bands, CogWriter, GeoTiffError, GeoTiffSpec};
 use crate::register::Registration;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -366,7 +366,8 @@ pub struct ProductInputs<'a> {
 }
 
 /// Blends and writes `tif` plus `mosaic.png` and `mosaic.json` beside it (same stem: `X.tif` →
-/// `X.png`, `X.json`). Returns the report written to the JSON.
+/// `X.png`, `X.json`). Returns the report written to the JSON. Colour frames give an RGB + alpha
+/// GeoTIFF and an RGBA preview, grey frames grey + alpha: the blend says which with its first rows.
 pub fn write_products(
     inputs: ProductInputs<'_>,
     tif: &Path,
@@ -383,12 +384,27 @@ pub fn write_products(
         tile_px: inputs.output.tile_px,
         deflate_level: inputs.output.deflate_level,
     };
-    let mut writer = CogWriter::create(tif, spec)?;
+    CogWriter::check(&spec)?;
+    let mut writer: Option<CogWriter> = None;
     let mut preview = Preview::new(g.grid.width, g.grid.height, inputs.output.preview_max_px as usize);
     let mut sink = |rows: &BlendedRows<'_>| -> Result<(), BlendError> {
-        writer
-            .write_rows(rows.gray, rows.alpha, rows.rows)
-            .map_err(|e| BlendError::Sink(e.to_string()))?;
+        let sink_err = |e: GeoTiffError| BlendError::Sink(e.to_string());
+        let w = match &mut writer {
+            Some(w) => w,
+            None => {
+                let bands = if rows.rgb.is_some() {
+                    Bands::RgbAlpha
+                } else {
+                    Bands::GrayAlpha
+                };
+                writer.insert(CogWriter::with_bands(tif, spec.clone(), bands).map_err(sink_err)?)
+            }
+        };
+        match rows.rgb {
+            Some(rgb) => w.write_rgb_rows(rgb, rows.alpha, rows.rows),
+            None => w.write_rows(rows.gray, rows.alpha, rows.rows),
+        }
+        .map_err(sink_err)?;
         preview.add(rows);
         Ok(())
     };
@@ -405,7 +421,9 @@ pub fn write_products(
         &mut sink,
         progress,
     )?;
-    writer.finish()?;
+    writer
+        .ok_or_else(|| OutputError::Grid("the blend gave no rows".into()))?
+        .finish()?;
     let png = tif.with_extension("png");
     preview.save(&png)?;
     let m = Matrix3::new(
@@ -456,11 +474,15 @@ pub fn write_products(
     Ok(report)
 }
 
-/// A box-filtered preview accumulated from streamed rows (grey + alpha, so uncovered stays transparent).
+/// A box-filtered preview accumulated from streamed rows (grey + alpha or RGB + alpha, as the rows
+/// come, so uncovered stays transparent).
 struct Preview {
     factor: usize,
     w: usize,
     h: usize,
+    /// Colour samples per pixel: 1 (grey) or 3 (RGB), set by the first rows.
+    channels: usize,
+    /// Per pixel, `channels` sums.
     sum: Vec<u32>,
     count: Vec<u32>,
     total: Vec<u32>,
@@ -477,13 +499,23 @@ impl Preview {
             factor,
             w,
             h,
-            sum: vec![0; w * h],
+            channels: 0,
+            sum: Vec::new(),
             count: vec![0; w * h],
             total: vec![0; w * h],
         }
     }
 
     fn add(&mut self, rows: &BlendedRows<'_>) {
+        let (colour, c) = match rows.rgb {
+            Some(rgb) => (rgb, 3),
+            None => (rows.gray, 1),
+        };
+        if self.channels == 0 {
+            self.channels = c;
+            self.sum = vec![0; c * self.w * self.h];
+        }
+        let c = c.min(self.channels);
         for r in 0..rows.rows {
             let py = (rows.y0 + r) / self.factor;
             for x in 0..rows.width {
@@ -491,7 +523,12 @@ impl Preview {
                 let k = r * rows.width + x;
                 self.total[i] += 1;
                 if rows.alpha[k] > 0 {
-                    self.sum[i] += rows.gray[k] as u32;
+                    for (s, &v) in self.sum[self.channels * i..self.channels * i + c]
+                        .iter_mut()
+                        .zip(&colour[c * k..c * (k + 1)])
+                    {
+                        *s += v as u32;
+                    }
                     self.count[i] += 1;
                 }
             }
@@ -499,14 +536,28 @@ impl Preview {
     }
 
     fn save(&self, path: &Path) -> Result<(), OutputError> {
-        let mut img = image::GrayAlphaImage::new(self.w as u32, self.h as u32);
-        for (i, px) in img.pixels_mut().enumerate() {
-            let (s, n, t) = (self.sum[i], self.count[i], self.total[i].max(1));
-            let g = (s + n / 2).checked_div(n).unwrap_or(0) as u8;
-            let a = ((n * 255 + t / 2) / t) as u8;
-            *px = image::LumaA([g, a]);
-        }
-        img.save(path).map_err(|e| OutputError::Write {
+        let c = self.channels.max(1);
+        let pixel = |i: usize| -> ([u8; 3], u8) {
+            let (n, t) = (self.count[i], self.total[i].max(1));
+            let mean = |s: u32| (s + n / 2).checked_div(n).unwrap_or(0) as u8;
+            let v = std::array::from_fn(|k| self.sum.get(c * i + k.min(c - 1)).map_or(0, |&s| mean(s)));
+            (v, ((n * 255 + t / 2) / t) as u8)
+        };
+        let (w, h) = (self.w as u32, self.h as u32);
+        let saved = if c == 3 {
+            image::RgbaImage::from_fn(w, h, |x, y| {
+                let (v, a) = pixel((y * w + x) as usize);
+                image::Rgba([v[0], v[1], v[2], a])
+            })
+            .save(path)
+        } else {
+            image::GrayAlphaImage::from_fn(w, h, |x, y| {
+                let (v, a) = pixel((y * w + x) as usize);
+                image::LumaA([v[0], a])
+            })
+            .save(path)
+        };
+        saved.map_err(|e| OutputError::Write {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })

@@ -40,19 +40,7 @@ pub(super) fn composite(
     let mut label = vec![NO_LABEL; w * h];
     let mut value = vec![f32::NAN; w * h];
     let relief = relief.filter(|_| cands.iter().any(|&k| views[k].ortho.is_some()));
-    let mut depth = Vec::new();
-    if let Some((map, grid)) = relief {
-        depth = vec![f32::NAN; w * h];
-        depth.par_chunks_mut(w).enumerate().for_each(|(ry, drow)| {
-            for (rx, d) in drow.iter_mut().enumerate() {
-                let (n, e) = grid.world((x0 + rx) as f64, (y0 + ry) as f64);
-                // Where the map is a guess, no ortho-rectified view draws (a NaN depth places none).
-                if map.supports(n, e) {
-                    *d = map.depth_at(n, e) as f32;
-                }
-            }
-        });
-    }
+    let depth = relief.map_or_else(Vec::new, |(map, grid)| depth_raster(map, grid, rect));
     label
         .par_chunks_mut(w)
         .zip(value.par_chunks_mut(w))
@@ -118,6 +106,23 @@ pub(super) fn composite(
         value,
         depth,
     }
+}
+
+/// The bottom depth at every pixel of rectangle `rect` of `grid`, NaN where the map is a guess
+/// ([`HeightMap::supports`]: no ortho-rectified view draws where the depth is NaN).
+pub(super) fn depth_raster(map: &HeightMap, grid: &MosaicGrid, rect: [usize; 4]) -> Vec<f32> {
+    let [x0, x1, y0, y1] = rect;
+    let w = x1 - x0;
+    let mut depth = vec![f32::NAN; w * (y1 - y0)];
+    depth.par_chunks_mut(w).enumerate().for_each(|(ry, drow)| {
+        for (rx, d) in drow.iter_mut().enumerate() {
+            let (n, e) = grid.world((x0 + rx) as f64, (y0 + ry) as f64);
+            if map.supports(n, e) {
+                *d = map.depth_at(n, e) as f32;
+            }
+        }
+    });
+    depth
 }
 
 /// Sample of view `k` at grid pixel (x, y), whose bottom depth is `depth`, if it covers it.

@@ -37,6 +37,7 @@
 //! the homography, and without a relief the blend is what it was, to the byte.
 
 mod camera;
+mod chroma;
 mod composite;
 mod grid;
 mod occlusion;
@@ -46,17 +47,18 @@ mod tone;
 mod views;
 
 use camera::Cam;
-use composite::{Region, composite, gradient_rhs};
+pub use chroma::{BALANCE_PRIOR, ColourStats};
+use composite::{Region, composite, depth_raster, gradient_rhs};
 pub use grid::MosaicGrid;
 use occlusion::DepthBuffer;
-use solve::{CoarseCorrection, TileOut, solve_region};
-use source::{Cache, SourceImage};
-use tone::{level, tone_map};
+use solve::{CoarseRaster, TileOut, solve_region};
+use source::{Cache, Plane, SourceImage};
+use tone::{ToneMap, level, tone_map};
 use views::{View, views_for};
 
 use crate::ImagePlacement;
-use crate::images::ImageError;
-pub use crate::images::{FileImages, ImageSource, MemoryImages};
+pub use crate::images::{FileImages, ImageSource, MemoryImages, MemoryRgbImages};
+use crate::images::{ImageCache, ImageError};
 use crate::lighting::{FlatField, FlatFieldConfig, FlatFieldEstimator};
 use crate::poisson::{PoissonConfig, PoissonError, PoissonSolver};
 use crate::surface::HeightMap;
@@ -116,6 +118,15 @@ pub struct BlendConfig {
     /// points and the sweep missed there (a top clipped white by the lights) would hide what lies
     /// behind it from the views beyond it, which draw the rock instead. 0: the map's own depth.
     pub unknown_relief_m: f64,
+    /// Colour frames give a colour mosaic (the module [`chroma`]); false makes it grey, as grey frames
+    /// do.
+    pub colour: bool,
+    /// Output pixels per chroma cell along each side when the frames are colour (the module
+    /// [`chroma`]'s grid; the coarse solve's factor when that is larger).
+    pub chroma_factor: usize,
+    /// Balance the frames' colour casts over their overlaps (the module [`chroma`]); false keeps each
+    /// frame's own colour.
+    pub balance_colour: bool,
 }
 
 impl Default for BlendConfig {
@@ -132,6 +143,9 @@ impl Default for BlendConfig {
             flat_field: FlatFieldConfig::default(),
             poisson: PoissonConfig::default(),
             unknown_relief_m: 0.3,
+            colour: true,
+            chroma_factor: 4,
+            balance_colour: true,
         }
     }
 }
@@ -170,6 +184,9 @@ pub struct BlendedRows<'a> {
     pub labels: &'a [u32],
     /// 8-bit grey after the tone map, 0 outside coverage.
     pub gray: &'a [u8],
+    /// Colour frames' 8-bit red, green, blue interleaved (`3 × rows × width`, 0 outside coverage), whose
+    /// luminance is `gray`; None for grey frames.
+    pub rgb: Option<&'a [u8]>,
     /// 255 inside coverage, 0 outside.
     pub alpha: &'a [u8],
 }
@@ -199,6 +216,9 @@ pub struct BlendStats {
     pub images_skipped: Vec<(PathBuf, String)>,
     /// Images that went into the flat field (0: none estimated).
     pub flat_field_images: usize,
+    /// The colour stage, when the frames are colour.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<ColourStats>,
 }
 
 /// Progress of a long step: (step name, done, total).
@@ -225,76 +245,213 @@ pub struct BlendInputs<'a> {
 
 /// Blends the placed images onto `inputs.grid`, streaming the result to `sink` band by band, top to
 /// bottom. Images that cannot be read are left out and listed in the returned stats.
+///
+/// The stages, in order: [`Context::check`] the inputs; the flat field ([`lighting_stage`], which also
+/// finds the images that cannot be read); the coarse global solve ([`coarse_stage`]); the chroma of colour
+/// frames ([`chroma::chroma_stage`]); then the output, either the coarse solve itself when it was the
+/// full-resolution one ([`stream_coarse`]) or the fine tiles band by band ([`fine_stage`]), every band
+/// tone-mapped and coloured by an [`Emitter`].
 pub fn blend(
     inputs: BlendInputs<'_>,
     sink: &mut dyn FnMut(&BlendedRows<'_>) -> Result<(), BlendError>,
     progress: Progress<'_>,
 ) -> Result<BlendStats, BlendError> {
-    let BlendInputs {
-        placements,
-        camera,
-        source,
-        grid,
-        config,
-        flat_field,
-        relief,
-    } = inputs;
-    if placements.is_empty() {
-        return Err(BlendError::BadInput("no images to blend".into()));
-    }
-    if grid.width == 0 || grid.height == 0 {
-        return Err(BlendError::BadInput(format!(
-            "empty mosaic grid {}×{}",
-            grid.width, grid.height
-        )));
-    }
-    if config.tile_px < 16 || config.coarse_max_px < 16 {
-        return Err(BlendError::BadInput(format!(
-            "tile_px ({}) and coarse_max_px ({}) must be at least 16",
-            config.tile_px, config.coarse_max_px
-        )));
-    }
-    let cam = Cam::new(camera);
-    let (cw, ch) = (camera.width, camera.height);
-    let skipped: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
-    let load = |i: usize| -> Option<image::GrayImage> {
-        let file = &placements[i].file;
-        match source.load(i, file) {
-            Ok(img) if (img.width(), img.height()) == (cw, ch) => Some(img),
-            Ok(img) => {
-                let why = format!(
-                    "is {}×{}, the camera model says {cw}×{ch}",
-                    img.width(),
-                    img.height()
-                );
-                skipped.lock().expect("lock").push((i, why));
-                None
-            }
-            Err(e) => {
-                skipped.lock().expect("lock").push((i, e.to_string()));
-                None
-            }
+    let ctx = Context::check(&inputs)?;
+    let flat = lighting_stage(&ctx, inputs.flat_field, progress)?;
+    let usable = ctx.usable();
+    let coarse = coarse_stage(&ctx, &flat, &usable, progress)?;
+    let colour = chroma::chroma_stage(&ctx, &usable, coarse.factor, progress)?;
+    let (chroma, colour_stats) = colour.map_or((None, None), |(c, s)| (Some(c), Some(s)));
+    let mut out = Emitter {
+        width: ctx.grid.width,
+        tone: coarse.tone,
+        chroma: chroma.as_ref(),
+        sink,
+        covered_px: 0,
+    };
+    let (factor, tone, flat_field_images) = (coarse.factor, coarse.tone, flat.images);
+    let tally = if factor == 1 {
+        stream_coarse(&ctx, coarse, &mut out, progress)?
+    } else {
+        fine_stage(&ctx, &flat, &usable, coarse, &mut out, progress)?
+    };
+    let covered_px = out.covered_px;
+    let mut images_skipped: Vec<(PathBuf, String)> = ctx
+        .skipped
+        .into_inner()
+        .expect("lock")
+        .into_iter()
+        .map(|(i, why)| (ctx.placements[i].file.clone(), why))
+        .collect();
+    images_skipped.sort();
+    images_skipped.dedup();
+    Ok(BlendStats {
+        width: ctx.grid.width,
+        height: ctx.grid.height,
+        coarse_factor: factor,
+        tiles: tally.tiles,
+        covered_px,
+        max_solver_cycles: tally.max_cycles,
+        worst_residual: tally.worst,
+        tone_range: (tone.lo, tone.hi),
+        images_used: tally.images_used,
+        images_skipped,
+        flat_field_images,
+        colour: colour_stats,
+    })
+}
+
+/// What every stage shares: the inputs, the camera, and the images found unreadable so far.
+struct Context<'a> {
+    placements: &'a [ImagePlacement],
+    source: &'a dyn ImageSource,
+    grid: &'a MosaicGrid,
+    config: &'a BlendConfig,
+    relief: Option<&'a HeightMap>,
+    cam: Cam,
+    /// The camera model's image size.
+    size: (u32, u32),
+    /// Images left out, with the reason.
+    skipped: Mutex<Vec<(usize, String)>>,
+}
+
+impl<'a> Context<'a> {
+    /// Refuses inputs no blend can use.
+    fn check(inputs: &BlendInputs<'a>) -> Result<Self, BlendError> {
+        let (grid, config) = (inputs.grid, inputs.config);
+        if inputs.placements.is_empty() {
+            return Err(BlendError::BadInput("no images to blend".into()));
         }
-    };
+        if grid.width == 0 || grid.height == 0 {
+            return Err(BlendError::BadInput(format!(
+                "empty mosaic grid {}×{}",
+                grid.width, grid.height
+            )));
+        }
+        if config.tile_px < 16 || config.coarse_max_px < 16 {
+            return Err(BlendError::BadInput(format!(
+                "tile_px ({}) and coarse_max_px ({}) must be at least 16",
+                config.tile_px, config.coarse_max_px
+            )));
+        }
+        if let Some(scale_m) = config.level_scale_m
+            && !(scale_m.is_finite() && scale_m > 0.0)
+        {
+            return Err(BlendError::BadInput(format!(
+                "blend.level_scale_m must be a positive number of metres, got {scale_m}"
+            )));
+        }
+        Ok(Self {
+            placements: inputs.placements,
+            source: inputs.source,
+            grid,
+            config,
+            relief: inputs.relief,
+            cam: Cam::new(inputs.camera),
+            size: (inputs.camera.width, inputs.camera.height),
+            skipped: Mutex::new(Vec::new()),
+        })
+    }
 
-    // The occlusion test's view of the relief, for the images that are ortho-rectified.
-    let zbuf_for = |i: usize| -> Option<DepthBuffer> {
-        let (map, placed) = (relief?, placements[i].camera.as_ref()?);
-        Some(DepthBuffer::build(&cam, placed, map, config.unknown_relief_m))
-    };
+    /// `img` when it has the camera's size; else None, and image `i` is listed as skipped.
+    fn sized<I: image::GenericImageView>(&self, i: usize, img: Result<I, ImageError>) -> Option<I> {
+        let (cw, ch) = self.size;
+        let why = match img {
+            Ok(img) if img.dimensions() == (cw, ch) => return Some(img),
+            Ok(img) => format!(
+                "is {}×{}, the camera model says {cw}×{ch}",
+                img.width(),
+                img.height()
+            ),
+            Err(e) => e.to_string(),
+        };
+        self.skipped.lock().expect("lock").push((i, why));
+        None
+    }
 
-    // Pass 1: the flat field (and which images can be read at all).
-    let n = placements.len();
+    /// Image `i` in grey, None (and listed as skipped) when it cannot be used.
+    fn load(&self, i: usize) -> Option<image::GrayImage> {
+        self.sized(i, self.source.load(i, &self.placements[i].file))
+    }
+
+    /// Image `i` in colour; None when it is grey or cannot be used (then listed as skipped).
+    fn load_rgb(&self, i: usize) -> Option<image::RgbImage> {
+        match self.source.load_rgb(i, &self.placements[i].file) {
+            Ok(None) => None,
+            Ok(Some(img)) => self.sized(i, Ok(img)),
+            Err(e) => self.sized::<image::RgbImage>(i, Err(e)),
+        }
+    }
+
+    /// The occlusion test's view of the relief, for an image that is ortho-rectified.
+    fn zbuf(&self, i: usize) -> Option<DepthBuffer> {
+        let (map, placed) = (self.relief?, self.placements[i].camera.as_ref()?);
+        Some(DepthBuffer::build(
+            &self.cam,
+            placed,
+            map,
+            self.config.unknown_relief_m,
+        ))
+    }
+
+    /// Which placements are still usable (none of their images was refused so far).
+    fn usable(&self) -> Vec<bool> {
+        let mut usable = vec![true; self.placements.len()];
+        for (i, _) in self.skipped.lock().expect("lock").iter() {
+            usable[*i] = false;
+        }
+        usable
+    }
+
+    /// The deepest pyramid level a view may sample: a few pixels left on the image's short side.
+    fn max_level(&self) -> usize {
+        let (cw, ch) = self.size;
+        ((cw.min(ch).max(1) as f64).log2().floor() as usize).saturating_sub(2)
+    }
+}
+
+/// Loads into `cache` the images of `needed` ((placement, pyramid level) pairs) it lacks, in parallel,
+/// and drops the others. An image that `build` cannot make stays out of the cache.
+fn refresh_cache<T: Send + Sync>(
+    cache: &mut ImageCache<T>,
+    needed: &[(usize, usize)],
+    build: impl Fn(usize, usize) -> Option<T> + Sync,
+) {
+    let keep: std::collections::HashSet<usize> = needed.iter().map(|n| n.0).collect();
+    cache.retain(|i| keep.contains(i));
+    let mut missing: Vec<(usize, usize)> = needed
+        .iter()
+        .copied()
+        .filter(|n| !cache.contains_key(&n.0))
+        .collect();
+    missing.sort_unstable();
+    missing.dedup_by_key(|n| n.0);
+    let fresh: Vec<Option<(usize, Arc<T>)>> = missing
+        .par_iter()
+        .map(|&(i, level)| build(i, level).map(|s| (i, Arc::new(s))))
+        .collect();
+    cache.extend(fresh.into_iter().flatten());
+}
+
+/// Pass 1: the flat field (`given`, or estimated from every image when the config asks for one); on
+/// the way, the images that cannot be read are found.
+fn lighting_stage(
+    ctx: &Context<'_>,
+    given: Option<FlatField>,
+    progress: Progress<'_>,
+) -> Result<FlatField, BlendError> {
+    let (cw, ch) = (ctx.size.0 as usize, ctx.size.1 as usize);
+    let n = ctx.placements.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let flat = match flat_field {
+    Ok(match given {
         Some(f) => f,
-        None if config.compensate_lighting => {
-            let est = FlatFieldEstimator::new(config.flat_field.clone())
+        None if ctx.config.compensate_lighting => {
+            let est = FlatFieldEstimator::new(ctx.config.flat_field.clone())
                 .map_err(|e| BlendError::BadInput(e.to_string()))?;
             let means: Vec<Option<Vec<f32>>> = (0..n)
                 .into_par_iter()
                 .map(|i| {
-                    let r = load(i).map(|img| est.cell_means(img.as_raw(), cw as usize, ch as usize));
+                    let r = ctx.load(i).map(|img| est.cell_means(img.as_raw(), cw, ch));
                     progress(
                         "lighting",
                         done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
@@ -305,19 +462,48 @@ pub fn blend(
                 .collect();
             let mut est = est;
             for m in means.into_iter().flatten() {
-                est.add_cells(m, cw as usize, ch as usize)
+                est.add_cells(m, cw, ch)
                     .map_err(|e| BlendError::BadInput(e.to_string()))?;
             }
             est.finish()
         }
-        None => FlatField::identity(cw as usize, ch as usize),
-    };
-    let mut usable = vec![true; n];
-    for (i, _) in skipped.lock().expect("lock").iter() {
-        usable[*i] = false;
-    }
+        None => FlatField::identity(cw, ch),
+    })
+}
 
-    // Pass 2: the coarse global solve.
+/// The coarse global solve and what the later stages take from it.
+struct CoarseSolve {
+    /// Coarse factor (1: the solve was the full-resolution one).
+    factor: usize,
+    /// The coarse composite.
+    region: Region,
+    /// The blended (and levelled) coarse log intensities.
+    solution: Vec<f32>,
+    /// The views the composite's labels index.
+    views: Vec<View>,
+    /// The tone map of the whole mosaic.
+    tone: ToneMap,
+    tally: SolveTally,
+}
+
+/// Solver figures over the solves so far.
+#[derive(Debug, Clone, Copy, Default)]
+struct SolveTally {
+    tiles: usize,
+    max_cycles: usize,
+    worst: f64,
+    images_used: usize,
+}
+
+/// Pass 2: the whole mosaic solved once at a coarse resolution (module documentation), levelled, and
+/// the tone map taken from it.
+fn coarse_stage(
+    ctx: &Context<'_>,
+    flat: &FlatField,
+    usable: &[bool],
+    progress: Progress<'_>,
+) -> Result<CoarseSolve, BlendError> {
+    let (grid, config) = (ctx.grid, ctx.config);
     let mut factor = 1usize;
     while grid.width.div_ceil(factor) * grid.height.div_ceil(factor) > config.coarse_max_px {
         factor *= 2;
@@ -327,15 +513,21 @@ pub fn blend(
     } else {
         grid.coarsened(factor)
     };
-    let max_level = ((cw.min(ch).max(1) as f64).log2().floor() as usize).saturating_sub(2);
-    let coarse_views = views_for(&coarse_grid, placements, &usable, &cam, max_level, relief)?;
-    done.store(0, std::sync::atomic::Ordering::Relaxed);
+    let coarse_views = views_for(
+        &coarse_grid,
+        ctx.placements,
+        usable,
+        &ctx.cam,
+        ctx.max_level(),
+        ctx.relief,
+    )?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
     let loaded: Vec<Option<(usize, Arc<SourceImage>)>> = coarse_views
         .par_iter()
         .map(|v| {
-            let r = load(v.index).map(|img| {
-                let mut s = SourceImage::build(&img, &flat, v.level, v.level);
-                s.zbuf = zbuf_for(v.index);
+            let r = ctx.load(v.index).map(|img| {
+                let mut s = SourceImage::build(&img, flat, v.level, v.level);
+                s.zbuf = ctx.zbuf(v.index);
                 (v.index, Arc::new(s))
             });
             progress(
@@ -364,20 +556,22 @@ pub fn blend(
         &coarse_views,
         &all,
         &coarse_cache,
-        &cam,
+        &ctx.cam,
         rect,
-        relief.map(|m| (m, &coarse_grid)),
+        ctx.relief.map(|m| (m, &coarse_grid)),
     );
-    let (mut solution, stats0) =
-        solve_region(&region, &coarse_views, &coarse_cache, &cam, config, &solver, None)?;
+    let (mut solution, stats0) = solve_region(
+        &region,
+        &coarse_views,
+        &coarse_cache,
+        &ctx.cam,
+        config,
+        &solver,
+        None,
+    )?;
     if let Some(scale_m) = config.level_scale_m {
         let m = &coarse_grid.pixel_to_world;
         let pixel_m = (m[0][0] * m[1][1] - m[0][1] * m[1][0]).abs().sqrt();
-        if !(scale_m.is_finite() && scale_m > 0.0) {
-            return Err(BlendError::BadInput(format!(
-                "blend.level_scale_m must be a positive number of metres, got {scale_m}"
-            )));
-        }
         level(
             &mut solution,
             coarse_grid.width,
@@ -386,200 +580,238 @@ pub fn blend(
         );
     }
     progress("coarse: solving", 1, 1);
-    let mut max_cycles = stats0.cycles;
-    let mut worst = stats0.final_residual();
     let tone = tone_map(&solution, config.stretch_percentiles);
-    let mut images_in_coarse: std::collections::HashSet<u32> =
+    let images_in_coarse: std::collections::HashSet<u32> =
         region.label.iter().copied().filter(|&l| l != NO_LABEL).collect();
-    let covered_coarse = region.label.iter().filter(|&&l| l != NO_LABEL).count();
-    if covered_coarse == 0 {
+    if images_in_coarse.is_empty() {
         return Err(BlendError::BadInput("no image covers the mosaic grid".into()));
     }
+    Ok(CoarseSolve {
+        factor,
+        region,
+        solution,
+        views: coarse_views,
+        tone,
+        tally: SolveTally {
+            tiles: 0,
+            max_cycles: stats0.cycles,
+            worst: stats0.final_residual(),
+            images_used: images_in_coarse.len(),
+        },
+    })
+}
 
-    let mut covered_px = 0usize;
-    let mut tiles = 0usize;
-    let mut emit =
-        |y0: usize, rows: usize, log: &[f32], comp: &[f32], labels: &[u32]| -> Result<usize, BlendError> {
-            // One exp() per pixel: on the band's rows in parallel (the tiles wait for the sink).
-            let gray: Vec<u8> = log
-                .par_iter()
+/// Turns blended bands into output rows (tone map, alpha, colour) and hands them to the sink.
+struct Emitter<'s, 'c> {
+    width: usize,
+    tone: ToneMap,
+    chroma: Option<&'c chroma::Chroma>,
+    sink: &'s mut dyn FnMut(&BlendedRows<'_>) -> Result<(), BlendError>,
+    covered_px: usize,
+}
+
+impl Emitter<'_, '_> {
+    fn emit(
+        &mut self,
+        y0: usize,
+        rows: usize,
+        log: &[f32],
+        comp: &[f32],
+        labels: &[u32],
+    ) -> Result<(), BlendError> {
+        let tone = self.tone;
+        // One exp() per pixel: on the band's rows in parallel (the tiles wait for the sink).
+        let gray: Vec<u8> = log
+            .par_iter()
+            .with_min_len(4096)
+            .map(|&v| if v.is_finite() { tone.apply(v) } else { 0 })
+            .collect();
+        let alpha: Vec<u8> = log.iter().map(|&v| if v.is_finite() { 255 } else { 0 }).collect();
+        let width = self.width;
+        let rgb: Option<Vec<u8>> = self.chroma.map(|c| {
+            let mut rgb = vec![0u8; 3 * gray.len()];
+            rgb.par_chunks_mut(3)
                 .with_min_len(4096)
-                .map(|&v| if v.is_finite() { tone.apply(v) } else { 0 })
-                .collect();
-            let alpha: Vec<u8> = log.iter().map(|&v| if v.is_finite() { 255 } else { 0 }).collect();
-            let covered = alpha.iter().filter(|&&a| a > 0).count();
-            sink(&BlendedRows {
-                y0,
-                rows,
-                width: grid.width,
-                log,
-                composite: comp,
-                labels,
-                gray: &gray,
-                alpha: &alpha,
-            })?;
-            Ok(covered)
-        };
+                .enumerate()
+                .for_each(|(i, px)| {
+                    if alpha[i] > 0 {
+                        px.copy_from_slice(&c.rgb(i % width, y0 + i / width, gray[i]));
+                    }
+                });
+            rgb
+        });
+        self.covered_px += alpha.iter().filter(|&&a| a > 0).count();
+        (self.sink)(&BlendedRows {
+            y0,
+            rows,
+            width,
+            log,
+            composite: comp,
+            labels,
+            gray: &gray,
+            rgb: rgb.as_deref(),
+            alpha: &alpha,
+        })
+    }
+}
 
-    let images_used;
-    if factor == 1 {
-        // The coarse solve was the full-resolution one: stream it out in bands.
-        let band = config.tile_px;
-        let labels: Vec<u32> = region
-            .label
+/// The coarse solve was the full-resolution one: streams it out in bands.
+fn stream_coarse(
+    ctx: &Context<'_>,
+    coarse: CoarseSolve,
+    out: &mut Emitter<'_, '_>,
+    progress: Progress<'_>,
+) -> Result<SolveTally, BlendError> {
+    let grid = ctx.grid;
+    let band = ctx.config.tile_px;
+    let labels: Vec<u32> = coarse
+        .region
+        .label
+        .iter()
+        .map(|&l| {
+            if l == NO_LABEL {
+                NO_LABEL
+            } else {
+                coarse.views[l as usize].index as u32
+            }
+        })
+        .collect();
+    for y0 in (0..grid.height).step_by(band) {
+        let rows = band.min(grid.height - y0);
+        let span = y0 * grid.width..(y0 + rows) * grid.width;
+        out.emit(
+            y0,
+            rows,
+            &coarse.solution[span.clone()],
+            &coarse.region.value[span.clone()],
+            &labels[span],
+        )?;
+        progress("blending", y0 + rows, grid.height);
+    }
+    Ok(coarse.tally)
+}
+
+/// Pass 3: the fine mosaic tile by tile, band by band, each tile held to the upsampled coarse solve on
+/// its margin (module documentation).
+fn fine_stage(
+    ctx: &Context<'_>,
+    flat: &FlatField,
+    usable: &[bool],
+    coarse: CoarseSolve,
+    out: &mut Emitter<'_, '_>,
+    progress: Progress<'_>,
+) -> Result<SolveTally, BlendError> {
+    let (grid, config, cam) = (ctx.grid, ctx.config, &ctx.cam);
+    let mut tally = coarse.tally;
+    let corr = CoarseRaster {
+        factor: coarse.factor,
+        w: grid.width.div_ceil(coarse.factor),
+        h: grid.height.div_ceil(coarse.factor),
+        data: coarse
+            .solution
             .iter()
-            .map(|&l| {
-                if l == NO_LABEL {
-                    NO_LABEL
-                } else {
-                    coarse_views[l as usize].index as u32
-                }
+            .zip(&coarse.region.value)
+            .map(|(s, v)| s - v)
+            .collect(),
+    };
+    drop(coarse);
+    let solver = PoissonSolver::new(config.poisson.clone());
+    let fine_views = views_for(grid, ctx.placements, usable, cam, 0, ctx.relief)?;
+    let mut cache = Cache::default();
+    let (t, m) = (config.tile_px, config.margin_px);
+    // Which placements a fine pixel came from (a flag per placement: a set insert per pixel was a
+    // second of the blend's serial assembly).
+    let mut used = vec![false; ctx.placements.len()];
+    for by in (0..grid.height).step_by(t) {
+        let bh = t.min(grid.height - by);
+        let (ry0, ry1) = (by.saturating_sub(m), (by + bh + m).min(grid.height));
+        let band_views: Vec<usize> = (0..fine_views.len())
+            .filter(|&k| fine_views[k].bbox[2] < ry1 && fine_views[k].bbox[3] > ry0)
+            .collect();
+        let needed: Vec<(usize, usize)> = band_views.iter().map(|&k| (fine_views[k].index, 0)).collect();
+        refresh_cache(&mut cache, &needed, |i, _| {
+            ctx.load(i).map(|img| {
+                let mut s = SourceImage::build(&img, flat, 0, 0);
+                s.zbuf = ctx.zbuf(i);
+                s
+            })
+        });
+        let band_views: Vec<usize> = band_views
+            .into_iter()
+            .filter(|&k| cache.contains_key(&fine_views[k].index))
+            .collect();
+        let xs: Vec<usize> = (0..grid.width).step_by(t).collect();
+        let results: Vec<Result<TileOut, BlendError>> = xs
+            .par_iter()
+            .map(|&bx| {
+                let bw = t.min(grid.width - bx);
+                let rect = [bx.saturating_sub(m), (bx + bw + m).min(grid.width), ry0, ry1];
+                let cands: Vec<usize> = band_views
+                    .iter()
+                    .copied()
+                    .filter(|&k| fine_views[k].bbox[0] < rect[1] && fine_views[k].bbox[1] > rect[0])
+                    .collect();
+                let region = composite(
+                    &fine_views,
+                    &cands,
+                    &cache,
+                    cam,
+                    rect,
+                    ctx.relief.map(|m| (m, grid)),
+                );
+                let (sol, st) = solve_region(
+                    &region,
+                    &fine_views,
+                    &cache,
+                    cam,
+                    config,
+                    &solver,
+                    Some((&corr, [0, grid.width, 0, grid.height])),
+                )?;
+                Ok(TileOut {
+                    bx,
+                    bw,
+                    region,
+                    sol,
+                    cycles: st.cycles,
+                    residual: st.final_residual(),
+                })
             })
             .collect();
-        for y0 in (0..grid.height).step_by(band) {
-            let rows = band.min(grid.height - y0);
-            let span = y0 * grid.width..(y0 + rows) * grid.width;
-            covered_px += emit(
-                y0,
-                rows,
-                &solution[span.clone()],
-                &region.value[span.clone()],
-                &labels[span],
-            )?;
-            progress("blending", y0 + rows, grid.height);
-        }
-        images_used = images_in_coarse.len();
-    } else {
-        let corr = CoarseCorrection {
-            factor,
-            w: coarse_grid.width,
-            h: coarse_grid.height,
-            corr: solution.iter().zip(&region.value).map(|(s, v)| s - v).collect(),
-        };
-        drop(coarse_cache);
-        images_in_coarse.clear();
-        let fine_views = views_for(grid, placements, &usable, &cam, 0, relief)?;
-        let mut cache = Cache::default();
-        let (t, m) = (config.tile_px, config.margin_px);
-        // Which placements a fine pixel came from (a flag per placement: a set insert per pixel was a
-        // second of the blend's serial assembly).
-        let mut used = vec![false; placements.len()];
-        for by in (0..grid.height).step_by(t) {
-            let bh = t.min(grid.height - by);
-            let (ry0, ry1) = (by.saturating_sub(m), (by + bh + m).min(grid.height));
-            let band_views: Vec<usize> = (0..fine_views.len())
-                .filter(|&k| fine_views[k].bbox[2] < ry1 && fine_views[k].bbox[3] > ry0)
-                .collect();
-            let needed: std::collections::HashSet<usize> =
-                band_views.iter().map(|&k| fine_views[k].index).collect();
-            cache.retain(|i| needed.contains(i));
-            let missing: Vec<usize> = needed
-                .iter()
-                .copied()
-                .filter(|i| !cache.contains_key(i))
-                .collect();
-            let fresh: Vec<Option<(usize, Arc<SourceImage>)>> = missing
-                .par_iter()
-                .map(|&i| {
-                    load(i).map(|img| {
-                        let mut s = SourceImage::build(&img, &flat, 0, 0);
-                        s.zbuf = zbuf_for(i);
-                        (i, Arc::new(s))
-                    })
-                })
-                .collect();
-            cache.extend(fresh.into_iter().flatten());
-            let band_views: Vec<usize> = band_views
-                .into_iter()
-                .filter(|&k| cache.contains_key(&fine_views[k].index))
-                .collect();
-            let xs: Vec<usize> = (0..grid.width).step_by(t).collect();
-            let results: Vec<Result<TileOut, BlendError>> = xs
-                .par_iter()
-                .map(|&bx| {
-                    let bw = t.min(grid.width - bx);
-                    let rect = [bx.saturating_sub(m), (bx + bw + m).min(grid.width), ry0, ry1];
-                    let cands: Vec<usize> = band_views
-                        .iter()
-                        .copied()
-                        .filter(|&k| fine_views[k].bbox[0] < rect[1] && fine_views[k].bbox[1] > rect[0])
-                        .collect();
-                    let region =
-                        composite(&fine_views, &cands, &cache, &cam, rect, relief.map(|m| (m, grid)));
-                    let (sol, st) = solve_region(
-                        &region,
-                        &fine_views,
-                        &cache,
-                        &cam,
-                        config,
-                        &solver,
-                        Some((&corr, [0, grid.width, 0, grid.height])),
-                    )?;
-                    Ok(TileOut {
-                        bx,
-                        bw,
-                        region,
-                        sol,
-                        cycles: st.cycles,
-                        residual: st.final_residual(),
-                    })
-                })
-                .collect();
-            let mut log = vec![f32::NAN; bh * grid.width];
-            let mut comp = vec![f32::NAN; bh * grid.width];
-            let mut labels = vec![NO_LABEL; bh * grid.width];
-            for r in results {
-                let tile = r?;
-                tiles += 1;
-                max_cycles = max_cycles.max(tile.cycles);
-                worst = worst.max(tile.residual);
-                let reg = &tile.region;
-                for yy in 0..bh {
-                    let ry = by + yy - reg.y0;
-                    for xx in 0..tile.bw {
-                        let rx = tile.bx + xx - reg.x0;
-                        let src = ry * reg.w + rx;
-                        let dst = yy * grid.width + tile.bx + xx;
-                        log[dst] = tile.sol[src];
-                        comp[dst] = reg.value[src];
-                        let l = reg.label[src];
-                        labels[dst] = if l == NO_LABEL {
-                            NO_LABEL
-                        } else {
-                            fine_views[l as usize].index as u32
-                        };
-                        if l != NO_LABEL {
-                            used[labels[dst] as usize] = true;
-                        }
+        let mut log = vec![f32::NAN; bh * grid.width];
+        let mut comp = vec![f32::NAN; bh * grid.width];
+        let mut labels = vec![NO_LABEL; bh * grid.width];
+        for r in results {
+            let tile = r?;
+            tally.tiles += 1;
+            tally.max_cycles = tally.max_cycles.max(tile.cycles);
+            tally.worst = tally.worst.max(tile.residual);
+            let reg = &tile.region;
+            for yy in 0..bh {
+                let ry = by + yy - reg.y0;
+                for xx in 0..tile.bw {
+                    let rx = tile.bx + xx - reg.x0;
+                    let src = ry * reg.w + rx;
+                    let dst = yy * grid.width + tile.bx + xx;
+                    log[dst] = tile.sol[src];
+                    comp[dst] = reg.value[src];
+                    let l = reg.label[src];
+                    labels[dst] = if l == NO_LABEL {
+                        NO_LABEL
+                    } else {
+                        fine_views[l as usize].index as u32
+                    };
+                    if l != NO_LABEL {
+                        used[labels[dst] as usize] = true;
                     }
                 }
             }
-            covered_px += emit(by, bh, &log, &comp, &labels)?;
-            progress("blending", by + bh, grid.height);
         }
-        images_used = used.iter().filter(|&&u| u).count();
+        out.emit(by, bh, &log, &comp, &labels)?;
+        progress("blending", by + bh, grid.height);
     }
-    let mut images_skipped: Vec<(PathBuf, String)> = skipped
-        .into_inner()
-        .expect("lock")
-        .into_iter()
-        .map(|(i, why)| (placements[i].file.clone(), why))
-        .collect();
-    images_skipped.sort();
-    images_skipped.dedup();
-    Ok(BlendStats {
-        width: grid.width,
-        height: grid.height,
-        coarse_factor: factor,
-        tiles,
-        covered_px,
-        max_solver_cycles: max_cycles,
-        worst_residual: worst,
-        tone_range: (tone.lo, tone.hi),
-        images_used,
-        images_skipped,
-        flat_field_images: flat.images,
-    })
+    tally.images_used = used.iter().filter(|&&u| u).count();
+    Ok(tally)
 }
 
 /// Mean intensity step across seams: for every pair of 4-neighbours with different labels, the jump
@@ -627,6 +859,8 @@ pub struct BlendedMosaic {
     pub labels: Vec<u32>,
     /// 8-bit output.
     pub gray: Vec<u8>,
+    /// 8-bit red, green, blue interleaved, when the frames are colour.
+    pub rgb: Option<Vec<u8>>,
     /// 8-bit coverage.
     pub alpha: Vec<u8>,
     /// What the blend did.
@@ -643,6 +877,7 @@ pub fn blend_to_memory(inputs: BlendInputs<'_>, progress: Progress<'_>) -> Resul
         composite: vec![f32::NAN; w * h],
         labels: vec![NO_LABEL; w * h],
         gray: vec![0; w * h],
+        rgb: None,
         alpha: vec![0; w * h],
         stats: BlendStats {
             width: w,
@@ -656,6 +891,7 @@ pub fn blend_to_memory(inputs: BlendInputs<'_>, progress: Progress<'_>) -> Resul
             images_used: 0,
             images_skipped: Vec::new(),
             flat_field_images: 0,
+            colour: None,
         },
     };
     let stats = {
@@ -665,6 +901,10 @@ pub fn blend_to_memory(inputs: BlendInputs<'_>, progress: Progress<'_>) -> Resul
             out.composite[span.clone()].copy_from_slice(rows.composite);
             out.labels[span.clone()].copy_from_slice(rows.labels);
             out.gray[span.clone()].copy_from_slice(rows.gray);
+            if let Some(rgb) = rows.rgb {
+                let all = out.rgb.get_or_insert_with(|| vec![0; 3 * w * h]);
+                all[3 * span.start..3 * span.end].copy_from_slice(rgb);
+            }
             out.alpha[span].copy_from_slice(rows.alpha);
             Ok(())
         };

@@ -3,16 +3,18 @@
 use super::*;
 use crate::poisson::{CellKind, PoissonSolver};
 
-/// The coarse solution's correction (blended − composite), upsampled to fine pixels.
-pub(super) struct CoarseCorrection {
+/// A raster on a grid coarser by `factor` ([`MosaicGrid::coarsened`]), read at fine pixels: the coarse
+/// solution's correction (blended − composite), or the chroma.
+pub(super) struct CoarseRaster {
     pub(super) factor: usize,
     pub(super) w: usize,
     pub(super) h: usize,
     /// NaN where the coarse grid has no coverage.
-    pub(super) corr: Vec<f32>,
+    pub(super) data: Vec<f32>,
 }
 
-impl CoarseCorrection {
+impl CoarseRaster {
+    /// The value at fine pixel (x, y): bilinear over the covered coarse neighbours.
     pub(super) fn at(&self, x: usize, y: usize) -> f32 {
         let f = self.factor as f64;
         let o = (f - 1.0) / 2.0;
@@ -29,7 +31,7 @@ impl CoarseCorrection {
             (x0, y1, (1.0 - fx) * fy),
             (x1, y1, fx * fy),
         ] {
-            let v = self.corr[yy * self.w + xx];
+            let v = self.data[yy * self.w + xx];
             if v.is_finite() && wt > 0.0 {
                 acc += wt * v as f64;
                 wsum += wt;
@@ -48,7 +50,7 @@ impl CoarseCorrection {
                 if xx < 0 || yy < 0 || xx as usize >= self.w || yy as usize >= self.h {
                     continue;
                 }
-                let v = self.corr[yy as usize * self.w + xx as usize];
+                let v = self.data[yy as usize * self.w + xx as usize];
                 let d = ((xx as f64 - cx).powi(2) + (yy as f64 - cy).powi(2)).sqrt();
                 if v.is_finite() && d < bd {
                     (best, bd) = (v, d);
@@ -77,7 +79,7 @@ pub(super) fn solve_region(
     cam: &Cam,
     config: &BlendConfig,
     solver: &PoissonSolver,
-    coarse: Option<(&CoarseCorrection, [usize; 4])>,
+    coarse: Option<(&CoarseRaster, [usize; 4])>,
 ) -> Result<(Vec<f32>, crate::poisson::SolveStats), BlendError> {
     let mut s = config.screening;
     let (w, h) = (r.w, r.h);
