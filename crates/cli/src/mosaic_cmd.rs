@@ -34,17 +34,20 @@ pub struct MosaicArgs {
     /// With `--frames`: σ of each frame's georeferenced heading, degrees.
     #[arg(long, default_value_t = 1.0, requires = "frames")]
     pub frame_sigma_deg: f64,
-    /// With `--frames`: the camera's horizontal field of view, degrees.
-    #[arg(long, default_value_t = 42.0, requires = "frames")]
+    /// With `--frames`, or `--images` without `--camera`: the camera's horizontal field of view, degrees
+    /// (without a calibration the bundle adjustment then estimates the focal length from it).
+    #[arg(long, default_value_t = 42.0)]
     pub hfov_deg: f64,
     /// User data: CSV of `time,file` (paths relative to the CSV).
-    #[arg(long, requires_all = ["nav", "camera", "out"], conflicts_with = "dive")]
+    #[arg(long, requires_all = ["nav", "out"], conflicts_with = "dive")]
     pub images: Option<PathBuf>,
     /// User data: navigation CSV (`time,latitude,longitude,depth,altitude,yaw`, optional
     /// `roll,pitch,std_x,std_y`).
     #[arg(long, requires = "images")]
     pub nav: Option<PathBuf>,
-    /// User data: camera TOML (`width,height,fx,fy,cx,cy`, optional `k1,k2,p1,p2,k3,mount_yaw_deg`).
+    /// User data: camera TOML (`width,height,fx,fy,cx,cy`, optional `k1,k2,p1,p2,k3,mount_yaw_deg`; or
+    /// OpenCV's `camera_matrix` and `distortion_coefficients`). Without it the camera is a pinhole of
+    /// `--hfov-deg` and the bundle adjustment estimates its focal length.
     #[arg(long, requires = "images")]
     pub camera: Option<PathBuf>,
     /// TOML file with optional `[register]`, `[relief]`, `[blend]`, `[output]` and `[grid]` sections.
@@ -117,17 +120,34 @@ pub fn run(args: MosaicArgs) -> Result<()> {
                 .clone()
                 .unwrap_or_else(|| dive_io::DiveFolder::new(dive).mosaic_tif()),
         ),
-        (None, Some(images), Some(nav), Some(camera)) => {
+        (None, Some(images), Some(nav), camera) => {
             let Some(out) = args.out.clone() else {
                 bail!("--out is required with --images")
             };
-            (mosaic::inputs::user_inputs(images, nav, camera)?, out)
+            let source = match camera {
+                Some(toml) => mosaic::inputs::CameraSource::File(toml),
+                None => mosaic::inputs::CameraSource::FieldOfView(args.hfov_deg),
+            };
+            // Without a calibration the focal length is a guess: the adjustment estimates it, unless
+            // the configuration says otherwise.
+            let b = &mut config.register.bundle;
+            b.estimate_focal = Some(b.estimate_focal.unwrap_or(camera.is_none()));
+            (mosaic::inputs::user_inputs(images, nav, source)?, out)
         }
-        _ => bail!("give either a DIVE folder or --images/--nav/--camera"),
+        _ => bail!("give either a DIVE folder, --frames DIR, or --images/--nav (and --camera)"),
     };
     let mut progress = Progress::new(args.timings);
     let products = mosaic::pipeline::run(&inputs, &config, &out, &mut progress)?;
     progress.finish();
+    if let Some(f) = products
+        .registration
+        .stats
+        .bundle
+        .as_ref()
+        .and_then(|b| b.calibration.as_ref())
+    {
+        eprintln!("{}", f.summary());
+    }
     println!("{}", out.display());
     eprintln!(
         "wrote {} ({} images, {} covered px), {} and {}",

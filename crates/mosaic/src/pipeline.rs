@@ -345,6 +345,18 @@ pub fn run(
     }
     obs.send(Event::Images(inputs.poses.len()));
     let registration = register_images(inputs, config, &obs)?;
+    // A focal length the bundle adjustment estimated is the camera of every stage after it.
+    let calibrated;
+    let inputs = match &registration.camera {
+        Some(camera) => {
+            calibrated = MosaicInputs {
+                camera: camera.clone(),
+                ..inputs.clone()
+            };
+            &calibrated
+        }
+        None => inputs,
+    };
     let drawable = screen(&registration, inputs, &obs);
     let relief = height_map(&registration, &drawable.placements, inputs, config, &obs);
     let placements = if config.keep_unlinked || relief.is_some() {

@@ -277,6 +277,10 @@ pub struct Registration {
     /// not written to `mosaic.json`.
     #[serde(skip)]
     pub tie_points: Vec<TiePoint>,
+    /// The camera with the focal length the bundle adjustment estimated
+    /// ([`BundleConfig::estimate_focal`]), which the placements are through; None: the input's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<types::CameraModel>,
 }
 
 impl Registration {
@@ -876,7 +880,7 @@ fn cache_key(
         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
         .map_or(0, |d| d.as_nanos());
     format!(
-        "{}|{:?}|{}x{} {} {} {} {} {} {}|{len}|{mtime}",
+        "{}|{:?}|{}x{} {} {} {} {} {:?}|{len}|{mtime}",
         detector.name(),
         cfg.normalise,
         camera.width,
@@ -885,8 +889,7 @@ fn cache_key(
         camera.fy,
         camera.cx,
         camera.cy,
-        camera.k1,
-        camera.k2
+        camera.distortion()
     )
 }
 
@@ -1298,6 +1301,7 @@ pub fn register(
         .collect();
     let mut bundle = None;
     let mut tie_points = Vec::new();
+    let mut calibrated = None;
     if bundle_runs {
         let mut pairs: Vec<(usize, usize)> = tried.iter().copied().collect();
         pairs.sort_unstable();
@@ -1315,10 +1319,18 @@ pub fn register(
             done: 1,
             total: 1,
         });
+        // A self-calibrated camera places the images through its own camera matrix.
+        let (k_b, k_b_inv) = match &res.camera {
+            Some(c) => {
+                let k = camera_matrix(c);
+                (k, k.try_inverse().unwrap_or(k_inv))
+            }
+            None => (st.k, k_inv),
+        };
         for (i, p) in placements.iter_mut().enumerate() {
             let pose = res.camera(i, camera);
-            let (depth, slope) = crate::bundle::image_plane(&res, i, &pose, &st.k, st.poses[i].altitude_m);
-            p.image_to_world = crate::pose::plane_homography(&pose, depth, slope) * k_inv;
+            let (depth, slope) = crate::bundle::image_plane(&res, i, &pose, &k_b, st.poses[i].altitude_m);
+            p.image_to_world = crate::pose::plane_homography(&pose, depth, slope) * k_b_inv;
             p.camera = Some(crate::PlacedCamera {
                 centre: pose.centre,
                 r_wc: std::array::from_fn(|k| pose.r_wc[(k / 3, k % 3)]),
@@ -1326,6 +1338,7 @@ pub fn register(
         }
         bundle = Some(res.stats.clone());
         tie_points = res.points;
+        calibrated = res.camera;
     }
     let pairs = accepted
         .iter()
@@ -1359,6 +1372,7 @@ pub fn register(
             bundle,
         },
         tie_points,
+        camera: calibrated,
     })
 }
 

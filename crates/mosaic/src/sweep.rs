@@ -560,6 +560,7 @@ mod tests {
             k1: 0.0,
             k2: 0.0,
             offset_m: [0.0; 3],
+            ..Default::default()
         }
     }
 

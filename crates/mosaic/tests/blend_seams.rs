@@ -23,6 +23,7 @@ fn camera() -> CameraModel {
         k1: -0.05,
         k2: 0.0,
         offset_m: [0.0; 3],
+        ..Default::default()
     }
 }
 

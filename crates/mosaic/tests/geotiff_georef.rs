@@ -21,6 +21,7 @@ fn camera() -> CameraModel {
         k1: 0.0,
         k2: 0.0,
         offset_m: [0.0; 3],
+        ..Default::default()
     }
 }
 

@@ -54,6 +54,7 @@ fn user_data_end_to_end_gives_a_geotiff_in_the_right_utm_zone() {
         k1: 0.0,
         k2: 0.0,
         offset_m: [0.0; 3],
+        ..Default::default()
     };
     write(
         &dir,
@@ -87,7 +88,12 @@ fn user_data_end_to_end_gives_a_geotiff_in_the_right_utm_zone() {
     let nav_p = write(&dir, "nav.csv", &nav);
     let imgs_p = write(&dir, "images.csv", &imgs);
     let out = dir.join("out/mosaic.tif");
-    let inputs = mosaic::inputs::user_inputs(&imgs_p, &nav_p, &dir.join("camera.toml")).unwrap();
+    let inputs = mosaic::inputs::user_inputs(
+        &imgs_p,
+        &nav_p,
+        mosaic::inputs::CameraSource::File(&dir.join("camera.toml")),
+    )
+    .unwrap();
     let mut config = mosaic::pipeline::MosaicConfig::default();
     config.grid.resolution_m = Some(0.01);
     config.grid.max_megapixels = 100;

@@ -482,8 +482,9 @@ impl Renderer {
         if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0) {
             return Err(RenderError::Camera("focal lengths must be positive".into()));
         }
-        if ![c.cx, c.cy, c.k1, c.k2]
+        if ![c.cx, c.cy]
             .iter()
+            .chain(&c.distortion())
             .chain(&c.offset_m)
             .all(|v| v.is_finite())
         {

@@ -15,7 +15,7 @@ pub mod geometry;
 mod messages;
 pub mod stats;
 
-pub use camera::CameraModel;
+pub use camera::{CameraModel, Lens};
 pub use frames::{DiveInfo, Geodetic, wrap_angle};
 pub use gaussian::Gaussian;
 pub use messages::*;

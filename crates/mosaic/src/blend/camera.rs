@@ -1,7 +1,7 @@
 //! The camera as the blend samples it: undistorted ↔ distorted pixels, and each pixel's weight.
 
 use super::*;
-use types::CameraModel;
+use types::{CameraModel, Lens};
 
 /// A view's distorted pixel (u, v) of a grid pixel and, for an ortho view, its undistorted pixel and
 /// distance along the optical axis (what the occlusion test takes).
@@ -13,8 +13,8 @@ pub(super) struct Cam {
     pub(super) fy: f64,
     pub(super) cx: f64,
     pub(super) cy: f64,
-    pub(super) k1: f64,
-    pub(super) k2: f64,
+    /// The lens's distortion ([`types::Lens`], the one implementation).
+    pub(super) lens: Lens,
     pub(super) w: f64,
     pub(super) h: f64,
     pub(super) half_u: f64,
@@ -29,8 +29,7 @@ impl Cam {
             fy: c.fy,
             cx: c.cx,
             cy: c.cy,
-            k1: c.k1,
-            k2: c.k2,
+            lens: c.lens(),
             w,
             h,
             half_u: c.cx.max(w - 1.0 - c.cx).max(0.5),
@@ -86,26 +85,15 @@ impl Cam {
         self.distort(uu, vv).map(|(u, v)| (u, v, Some((uu, vv, z))))
     }
 
-    /// Stored (distorted) pixel → undistorted pixel, by fixed-point iteration.
+    /// Stored (distorted) pixel → undistorted pixel ([`Lens::undistort_pixel`]).
     pub(super) fn undistort(&self, u: f64, v: f64) -> (f64, f64) {
-        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..30 {
-            let r2 = x * x + y * y;
-            let d = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
-            x = xd / d;
-            y = yd / d;
-        }
-        (self.cx + self.fx * x, self.cy + self.fy * y)
+        self.lens.undistort_pixel(u, v)
     }
 
     /// Undistorted pixel → stored (distorted) pixel, or None outside the image.
     #[inline]
     pub(super) fn distort(&self, uu: f64, vv: f64) -> Option<(f64, f64)> {
-        let (xn, yn) = ((uu - self.cx) / self.fx, (vv - self.cy) / self.fy);
-        let r2 = xn * xn + yn * yn;
-        let d = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
-        let (u, v) = (self.cx + self.fx * xn * d, self.cy + self.fy * yn * d);
+        let (u, v) = self.lens.distort_pixel(uu, vv);
         (u >= 0.0 && v >= 0.0 && u <= self.w - 1.0 && v <= self.h - 1.0).then_some((u, v))
     }
 

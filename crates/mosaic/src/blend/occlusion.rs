@@ -237,6 +237,7 @@ mod occlusion_tests {
             k1: 0.0,
             k2: 0.0,
             offset_m: [0.0; 3],
+            ..Default::default()
         };
         let cam = Cam::new(&model);
         // Looking down, image u along east.

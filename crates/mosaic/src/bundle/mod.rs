@@ -189,6 +189,19 @@ pub struct BundleConfig {
     /// half of the adjustment's time; at 10⁻⁵ they stop, and the geometry measured against the truth
     /// is unchanged on five dives (within ±0.2 px, both ways).
     pub coarse_tolerance: f64,
+    /// Estimate the focal length in the adjustment (self-calibration, as photogrammetry suites do): one
+    /// focal length shared by every image, about the input camera's with [`Self::sigma_focal_rel`]'s
+    /// prior, so that it stays put where the data cannot tell. `None` (the library's default): off;
+    /// `inspecsub mosaic` turns it on when no calibration (`--camera`) was given.
+    pub estimate_focal: Option<bool>,
+    /// With [`Self::estimate_focal`], also the radial distortion k1, k2 left in the observations
+    /// (the lens's own when the input camera has none), about 0 with [`Self::sigma_distortion`].
+    pub estimate_distortion: bool,
+    /// Prior standard deviation of the focal length, relative to the input camera's: the default field
+    /// of view of an uncalibrated camera is a guess good to a few tens of percent.
+    pub sigma_focal_rel: f64,
+    /// Prior standard deviation of k1 and k2 about 0.
+    pub sigma_distortion: f64,
 }
 
 impl Default for BundleConfig {
@@ -228,7 +241,57 @@ impl Default for BundleConfig {
             max_iterations: 100,
             tolerance: 1e-7,
             coarse_tolerance: 1e-5,
+            estimate_focal: None,
+            estimate_distortion: false,
+            sigma_focal_rel: 0.2,
+            sigma_distortion: 0.2,
         }
+    }
+}
+
+impl BundleConfig {
+    /// Which of the intrinsics (focal scale, k1, k2) the adjustment estimates.
+    pub(crate) fn estimated_intrinsics(&self) -> [bool; 3] {
+        let f = self.estimate_focal == Some(true);
+        [f, f && self.estimate_distortion, f && self.estimate_distortion]
+    }
+}
+
+/// The camera the adjustment estimated (self-calibration, [`BundleConfig::estimate_focal`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// The input camera's focal length along u, pixels.
+    pub focal_px_initial: f64,
+    /// The estimate, pixels (fy scales with it).
+    pub focal_px: f64,
+    /// Its standard deviation from the adjustment's information (observations at `sigma_px`, the
+    /// priors), pixels.
+    pub focal_sigma_px: f64,
+    /// Whether k1, k2 were estimated.
+    pub distortion_estimated: bool,
+    /// The radial distortion estimated (0 when not).
+    pub k1: f64,
+    /// The same, r⁴.
+    pub k2: f64,
+    /// Their standard deviations (0 when not estimated).
+    pub k_sigma: [f64; 2],
+}
+
+impl Calibration {
+    /// One line for a terminal.
+    pub fn summary(&self) -> String {
+        let rel = 100.0 * (self.focal_px / self.focal_px_initial - 1.0);
+        let mut s = format!(
+            "focal length estimated: {:.1} ± {:.1} px ({rel:+.1} % from the {:.1} px assumed)",
+            self.focal_px, self.focal_sigma_px, self.focal_px_initial
+        );
+        if self.distortion_estimated {
+            s += &format!(
+                ", k1 {:.4} ± {:.4}, k2 {:.4} ± {:.4}",
+                self.k1, self.k_sigma[0], self.k2, self.k_sigma[1]
+            );
+        }
+        s
     }
 }
 
@@ -317,6 +380,9 @@ pub struct BundleStats {
     /// Soundings the last pass dropped ([`BundleConfig::range_outlier_sigma`]).
     #[serde(default)]
     pub soundings_rejected: usize,
+    /// The camera estimated, when [`BundleConfig::estimate_focal`] is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<Calibration>,
 }
 
 /// The adjusted poses and points.
@@ -332,6 +398,9 @@ pub struct BundleResult {
     pub observed: Vec<Vec<u32>>,
     /// Statistics.
     pub stats: BundleStats,
+    /// The input camera with the focal length (and distortion) estimated, when it was
+    /// ([`BundleConfig::estimate_focal`]).
+    pub camera: Option<types::CameraModel>,
 }
 
 impl BundleResult {
@@ -382,6 +451,8 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         range_outliers: HashSet::new(),
         odometry,
         cfg,
+        intr: solver::IntrinsicsCell::default(),
+        free: cfg.estimated_intrinsics(),
     };
     let mut x = Vec::new();
     let mut guides = DepthGuides::default();
@@ -398,7 +469,16 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         // depths the first pass saw (a homography's gate admits a wrong twin along the epipolar line
         // at another depth, which two views cannot tell).
         let homographies: &[Option<Matrix3<f64>>] = if pass == 0 { &inp.homographies } else { &[] };
-        let (points, obs) = tracks(inp, &cams, &guides, threshold, homographies, cfg, &mut stats);
+        // Self-calibrating, the later passes match with the focal length the earlier estimated (the
+        // distortion estimated is left to the adjustment).
+        let scaled;
+        let matching = if prob.calibrating() && pass > 0 {
+            scaled = with_focal_scale(inp, prob.intr.get().theta[0]);
+            &scaled
+        } else {
+            inp
+        };
+        let (points, obs) = tracks(matching, &cams, &guides, threshold, homographies, cfg, &mut stats);
         x = points;
         prob.obs = obs;
         prob.range_outliers.clear();
@@ -423,6 +503,36 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         sq[o.point as usize].1 += 1;
     }
     stats.cameras_tied = observed.iter().filter(|v| !v.is_empty()).count();
+    let camera = prob.calibrating().then(|| {
+        let cov = prob
+            .intrinsics_covariance(&q, &x)
+            .unwrap_or_else(|| Matrix3::from_element(f64::NAN));
+        let [s, k1, k2] = prob.intr.get().theta;
+        let sd = |k: usize| {
+            if prob.free[k] {
+                cov[(k, k)].max(0.0).sqrt()
+            } else {
+                0.0
+            }
+        };
+        let c = inp.camera;
+        stats.calibration = Some(Calibration {
+            focal_px_initial: inp.k[(0, 0)],
+            focal_px: s * inp.k[(0, 0)],
+            focal_sigma_px: sd(0) * inp.k[(0, 0)],
+            distortion_estimated: prob.free[1],
+            k1,
+            k2,
+            k_sigma: [sd(1), sd(2)],
+        });
+        types::CameraModel {
+            fx: s * inp.k[(0, 0)],
+            fy: s * inp.k[(1, 1)],
+            k1: c.k1 + k1,
+            k2: c.k2 + k2,
+            ..c.clone()
+        }
+    });
     Ok(BundleResult {
         positions: q.iter().map(|q| [q[0], q[1], q[2]]).collect(),
         attitudes: q.iter().map(|q| [q[3], q[4], q[5]]).collect(),
@@ -437,5 +547,23 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
             .collect(),
         observed,
         stats,
+        camera,
     })
+}
+
+/// `inp` with its camera matrix's focal lengths scaled by `s` (what the matching of a self-calibrating
+/// pass uses).
+fn with_focal_scale<'a>(inp: &BundleInput<'a>, s: f64) -> BundleInput<'a> {
+    let mut k = inp.k;
+    k[(0, 0)] *= s;
+    k[(1, 1)] *= s;
+    BundleInput {
+        features: inp.features.clone(),
+        k,
+        camera: inp.camera,
+        cameras: inp.cameras.clone(),
+        pairs: inp.pairs.clone(),
+        homographies: inp.homographies.clone(),
+        seed: inp.seed,
+    }
 }

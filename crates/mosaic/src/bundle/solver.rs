@@ -1,9 +1,9 @@
 //! The adjustment itself (step 4): the problem's costs and priors, Levenberg–Marquardt over the
 //! cameras with the points eliminated, and the outlier rounds.
 
-use super::camera::{camera_of, pixel, to_camera};
+use super::camera::{Intrinsics, camera_of, pixel, to_camera};
 use super::echo::{RangeObs, range_terms};
-use super::system::{CamPart, Linearised, ObsLin, Pattern, lin_row3, lin_row6, split_by};
+use super::system::{CamPart, IntrinsicsLin, Linearised, ObsLin, Pattern, lin_row3, lin_row6, split_by};
 use super::tracks::Obs;
 use super::{BundleCamera, BundleConfig, BundleInput, BundleStats, CameraDerivatives, M23, M26, M63};
 use faer::Side;
@@ -26,7 +26,30 @@ pub(super) struct Problem<'a> {
     /// (i, j = i + 1, σ) of each odometry term.
     pub(super) odometry: Vec<(usize, usize, f64)>,
     pub(super) cfg: &'a BundleConfig,
+    /// The intrinsics as the adjustment stands, and which of them (focal scale, k1, k2) it estimates:
+    /// with none the projection is the input's camera matrix, exactly.
+    pub(super) intr: IntrinsicsCell,
+    pub(super) free: [bool; 3],
 }
+
+/// The intrinsics as the adjustment stands, shared with the parallel terms (a lock never held across
+/// a computation: read once per cost or linearisation, written when a step is accepted).
+#[derive(Debug, Default)]
+pub(super) struct IntrinsicsCell(std::sync::Mutex<Intrinsics>);
+
+impl IntrinsicsCell {
+    pub(super) fn get(&self) -> Intrinsics {
+        // A poisoned lock means a panic elsewhere already: the value is a plain copy.
+        *self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    pub(super) fn set(&self, v: Intrinsics) {
+        *self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = v;
+    }
+}
+
+/// One damped step: cameras, points, intrinsics, and the intrinsics' reduced information matrix.
+pub(super) type Step = (Vec<Vector6<f64>>, Vec<Vector3<f64>>, Vector3<f64>, Matrix3<f64>);
 
 pub(super) fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
@@ -54,6 +77,39 @@ pub(super) fn odometry_step(ci: &BundleCamera, cj: &BundleCamera) -> [f64; 2] {
 }
 
 impl Problem<'_> {
+    /// Whether the adjustment estimates intrinsics.
+    pub(super) fn calibrating(&self) -> bool {
+        self.free.iter().any(|&f| f)
+    }
+
+    /// The pixel of camera-frame point `xc` with intrinsics `intr`.
+    pub(super) fn project(&self, xc: &Vector3<f64>, intr: &Intrinsics) -> [f64; 2] {
+        if self.calibrating() {
+            intr.pixel(&self.inp.k, xc)
+        } else {
+            pixel(&self.inp.k, xc)
+        }
+    }
+
+    /// The intrinsics' prior σ: the focal scale's about 1, k1's and k2's about 0.
+    fn intrinsic_sigma(&self) -> [f64; 3] {
+        let (f, k) = (self.cfg.sigma_focal_rel, self.cfg.sigma_distortion);
+        [f, k, k]
+    }
+
+    /// Whitened residuals of the intrinsics' prior (0 for those held).
+    fn intrinsic_prior(&self, intr: &Intrinsics) -> Vector3<f64> {
+        let sig = self.intrinsic_sigma();
+        let centre = Intrinsics::default().theta;
+        Vector3::from_fn(|k, _| {
+            if self.free[k] {
+                (intr.theta[k] - centre[k]) / sig[k]
+            } else {
+                0.0
+            }
+        })
+    }
+
     pub(super) fn odometry_step(&self, i: usize, j: usize) -> [f64; 2] {
         odometry_step(&self.inp.cameras[i], &self.inp.cameras[j])
     }
@@ -69,6 +125,11 @@ impl Problem<'_> {
     }
 
     pub(super) fn cost(&self, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> f64 {
+        self.cost_at(q, x, &self.intr.get())
+    }
+
+    /// The cost with intrinsics `intr`.
+    pub(super) fn cost_at(&self, q: &[Vector6<f64>], x: &[Vector3<f64>], intr: &Intrinsics) -> f64 {
         let cams: Vec<_> = q.iter().map(|q| camera_of(q, &self.offset)).collect();
         let s = self.cfg.sigma_px;
         let per_obs: Vec<f64> = self
@@ -78,7 +139,7 @@ impl Problem<'_> {
                 let (c, r) = &cams[o.cam as usize];
                 match to_camera(c, r, &x[o.point as usize]) {
                     Some(xc) => {
-                        let p = pixel(&self.inp.k, &xc);
+                        let p = self.project(&xc, intr);
                         huber((p[0] - o.uv[0]) / s, self.cfg.huber).1
                             + huber((p[1] - o.uv[1]) / s, self.cfg.huber).1
                     }
@@ -100,6 +161,9 @@ impl Problem<'_> {
         for ro in &self.ranges {
             let s = self.sounding_range(&cams[ro.cam as usize], &x[ro.point as usize]);
             cost += huber((s - ro.range) / ro.sigma, self.cfg.huber).1;
+        }
+        if self.calibrating() {
+            cost += self.intrinsic_prior(intr).norm_squared();
         }
         cost
     }
@@ -179,6 +243,22 @@ impl Problem<'_> {
         before - self.obs.len() + dropped_ranges
     }
 
+    /// The intrinsics' covariance at the current state (the inverse of their information with the
+    /// cameras and points eliminated, undamped); None when not estimated or singular.
+    pub(super) fn intrinsics_covariance(
+        &self,
+        q: &[Vector6<f64>],
+        x: &[Vector3<f64>],
+    ) -> Option<Matrix3<f64>> {
+        if !self.calibrating() {
+            return None;
+        }
+        let pattern = Pattern::new(self, q.len(), x.len());
+        let lin = self.linearise(&pattern, q, x);
+        let (_, _, _, info) = self.step(&lin, &pattern, 0.0, q.len())?;
+        info.try_inverse()
+    }
+
     /// Levenberg–Marquardt; returns the iterations taken.
     pub(super) fn solve(
         &self,
@@ -198,14 +278,19 @@ impl Problem<'_> {
             let mut accepted = false;
             for _ in 0..8 {
                 match self.step(&lin, &pattern, lambda, n) {
-                    Some((dq, dx)) => {
+                    Some((dq, dx, dt, _)) => {
                         let qn: Vec<Vector6<f64>> = q.iter().zip(&dq).map(|(a, b)| a + b).collect();
                         let xn: Vec<Vector3<f64>> = x.iter().zip(&dx).map(|(a, b)| a + b).collect();
-                        let c1 = self.cost(&qn, &xn);
+                        let it = self.intr.get();
+                        let itn = Intrinsics {
+                            theta: std::array::from_fn(|k| it.theta[k] + dt[k]),
+                        };
+                        let c1 = self.cost_at(&qn, &xn, &itn);
                         if c1 < cost {
                             let rel = (cost - c1) / cost.max(1e-300);
                             q.copy_from_slice(&qn);
                             x.copy_from_slice(&xn);
+                            self.intr.set(itn);
                             cost = c1;
                             lambda = (lambda * 0.3).max(1e-9);
                             accepted = rel > tolerance;
@@ -247,6 +332,7 @@ impl Problem<'_> {
             .collect();
         let s2 = 1.0 / (self.cfg.sigma_px * self.cfg.sigma_px);
         let (fx, fy) = (self.inp.k[(0, 0)], self.inp.k[(1, 1)]);
+        let (intr, calibrating) = (self.intr.get(), self.calibrating());
         let obs: Vec<ObsLin> = self
             .obs
             .par_iter()
@@ -258,18 +344,28 @@ impl Problem<'_> {
                 if xc.z <= 1e-6 {
                     return ObsLin::default();
                 }
-                let p = pixel(&self.inp.k, &xc);
+                let (p, jp, jt) = if calibrating {
+                    let (jp, mut jt) = intr.jacobians(&self.inp.k, &xc);
+                    for (k, free) in self.free.iter().enumerate() {
+                        if !free {
+                            jt.set_column(k, &nalgebra::Vector2::zeros());
+                        }
+                    }
+                    (intr.pixel(&self.inp.k, &xc), jp, jt)
+                } else {
+                    let jp = M23::new(
+                        fx / xc.z,
+                        0.0,
+                        -fx * xc.x / (xc.z * xc.z),
+                        0.0,
+                        fy / xc.z,
+                        -fy * xc.y / (xc.z * xc.z),
+                    );
+                    (pixel(&self.inp.k, &xc), jp, M23::zeros())
+                };
                 let res = [p[0] - o.uv[0], p[1] - o.uv[1]];
                 let w: [f64; 2] =
                     std::array::from_fn(|a| s2 * huber(res[a] * self.cfg.sigma_px.recip(), self.cfg.huber).0);
-                let jp = M23::new(
-                    fx / xc.z,
-                    0.0,
-                    -fx * xc.x / (xc.z * xc.z),
-                    0.0,
-                    fy / xc.z,
-                    -fy * xc.y / (xc.z * xc.z),
-                );
                 let (dc, dr) = &derivs[o.cam as usize];
                 let mut jc = M26::zeros();
                 for k in 0..6 {
@@ -277,7 +373,13 @@ impl Problem<'_> {
                     jc.set_column(k, &(jp * dxc));
                 }
                 let jx = jp * r.transpose();
-                ObsLin { jc, jx, r: res, w }
+                ObsLin {
+                    jc,
+                    jx,
+                    jt,
+                    r: res,
+                    w,
+                }
             })
             .collect();
         // Priors and odometry on the cameras.
@@ -404,6 +506,7 @@ impl Problem<'_> {
                     couple(pat.range_slot[k as usize], *w * jc * jx.transpose());
                 }
             });
+        let intrinsics = calibrating.then(|| self.linearise_intrinsics(&intr, &obs, n, m));
         Linearised {
             u,
             gc,
@@ -411,18 +514,42 @@ impl Problem<'_> {
             gp,
             couplings,
             cross,
+            intrinsics,
         }
     }
 
-    /// One damped Gauss–Newton step (points eliminated).
-    #[allow(clippy::type_complexity)]
-    pub(super) fn step(
-        &self,
-        lin: &Linearised,
-        pattern: &Pattern,
-        lambda: f64,
-        n: usize,
-    ) -> Option<(Vec<Vector6<f64>>, Vec<Vector3<f64>>)> {
+    /// The intrinsics' rows of the normal equations: their own block and gradient (with the prior), and
+    /// their couplings to each camera and each point. A held intrinsic keeps a unit diagonal and no
+    /// coupling, so its step is 0.
+    fn linearise_intrinsics(&self, intr: &Intrinsics, obs: &[ObsLin], n: usize, m: usize) -> IntrinsicsLin {
+        let mut h = Matrix3::zeros();
+        let mut g = Vector3::zeros();
+        let mut cam = vec![M63::zeros(); n];
+        let mut point = vec![Matrix3::zeros(); m];
+        for (o, l) in self.obs.iter().zip(obs) {
+            for a in 0..2 {
+                let (jt, jc, jx) = (lin_row3(&l.jt, a), lin_row6(&l.jc, a), lin_row3(&l.jx, a));
+                h += l.w[a] * jt * jt.transpose();
+                g += l.w[a] * l.r[a] * jt;
+                cam[o.cam as usize] += l.w[a] * jc * jt.transpose();
+                point[o.point as usize] += l.w[a] * jt * jx.transpose();
+            }
+        }
+        let (r, sig) = (self.intrinsic_prior(intr), self.intrinsic_sigma());
+        for k in 0..3 {
+            if self.free[k] {
+                h[(k, k)] += 1.0 / (sig[k] * sig[k]);
+                g[k] += r[k] / sig[k];
+            } else {
+                h[(k, k)] = 1.0;
+            }
+        }
+        IntrinsicsLin { h, g, cam, point }
+    }
+
+    /// One damped Gauss–Newton step (points eliminated; the intrinsics, when estimated, by a second
+    /// Schur complement over the reduced camera system's factor).
+    pub(super) fn step(&self, lin: &Linearised, pattern: &Pattern, lambda: f64, n: usize) -> Option<Step> {
         let (mut u, gc, v, gp) = (lin.u.clone(), &lin.gc, &lin.v, &lin.gp);
         let m = v.len();
         for ui in &mut u {
@@ -485,7 +612,47 @@ impl Problem<'_> {
         let dim = 6 * n;
         let b = faer::Col::<f64>::from_fn(dim, |k| rhs[k / 6][k % 6]);
         let sol = llt.solve(&b);
-        let dq: Vec<Vector6<f64>> = (0..n).map(|i| Vector6::from_fn(|k, _| sol[6 * i + k])).collect();
+        let mut dq: Vec<Vector6<f64>> = (0..n).map(|i| Vector6::from_fn(|k, _| sol[6 * i + k])).collect();
+        let (mut dt, mut info) = (Vector3::zeros(), Matrix3::identity());
+        if let Some(th) = &lin.intrinsics {
+            // Points eliminated: S δc + B δθ = rhs_c, Bᵀ δc + C δθ = rhs_θ; then δθ from C − Bᵀ S⁻¹ B.
+            let mut bc = th.cam.clone();
+            let mut c = th.h;
+            for k in 0..3 {
+                c[(k, k)] = c[(k, k)] * (1.0 + lambda) + 1e-12;
+            }
+            let mut rt = -th.g;
+            for (p, vi) in v_inv.iter().enumerate() {
+                let wtv = th.point[p] * vi;
+                c -= wtv * th.point[p].transpose();
+                rt += wtv * gp[p];
+                for sa in pat.slot_start[p]..pat.slot_start[p + 1] {
+                    bc[pat.slot_cam[sa]] -= lin.couplings[sa] * wtv.transpose();
+                }
+            }
+            let y: Vec<faer::Col<f64>> = (0..3)
+                .map(|k| llt.solve(&faer::Col::<f64>::from_fn(dim, |r| bc[r / 6][(r % 6, k)])))
+                .collect();
+            // Bᵀ v for a column v of the reduced camera system.
+            let bt = |v: &dyn Fn(usize) -> f64| {
+                Vector3::from_fn(|r, _| (0..dim).map(|i| bc[i / 6][(i % 6, r)] * v(i)).sum::<f64>())
+            };
+            let mut m = c;
+            for (k, yk) in y.iter().enumerate() {
+                m.set_column(k, &(c.column(k) - bt(&|i| yk[i])));
+            }
+            let rt = rt - bt(&|i| sol[i]);
+            dt = m.try_inverse()? * rt;
+            for (i, d) in dq.iter_mut().enumerate() {
+                for r in 0..6 {
+                    d[r] -= (0..3).map(|k| y[k][6 * i + r] * dt[k]).sum::<f64>();
+                }
+            }
+            if !dt.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            info = m;
+        }
         if dq.iter().any(|d| !d.iter().all(|v| v.is_finite())) {
             return None;
         }
@@ -496,16 +663,20 @@ impl Problem<'_> {
                 for k in pat.slot_start[p]..pat.slot_start[p + 1] {
                     b -= lin.couplings[k].transpose() * dq[pat.slot_cam[k]];
                 }
+                if let Some(th) = &lin.intrinsics {
+                    b -= th.point[p].transpose() * dt;
+                }
                 v_inv[p] * b
             })
             .collect();
-        Some((dq, dx))
+        Some((dq, dx, dt, info))
     }
 }
 
 /// RMS reprojection error and each observation's error, pixels.
 pub(super) fn rms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> (f64, Vec<f64>) {
     let cams: Vec<_> = q.iter().map(|q| camera_of(q, &prob.offset)).collect();
+    let intr = prob.intr.get();
     let errs: Vec<f64> = prob
         .obs
         .iter()
@@ -517,7 +688,7 @@ pub(super) fn rms(prob: &Problem<'_>, q: &[Vector6<f64>], x: &[Vector3<f64>]) ->
             to_camera(c, r, &x[o.point as usize])
                 .filter(|xc| xc.z > 0.5 * prob.cfg.min_range_m && xc.z < far)
                 .map_or(f64::INFINITY, |xc| {
-                    let p = pixel(&prob.inp.k, &xc);
+                    let p = prob.project(&xc, &intr);
                     (p[0] - o.uv[0]).hypot(p[1] - o.uv[1])
                 })
         })

@@ -21,6 +21,8 @@ pub(super) fn lin_row3(j: &M23, a: usize) -> Vector3<f64> {
 pub(super) struct ObsLin {
     pub(super) jc: M26,
     pub(super) jx: M23,
+    /// By the intrinsics (zero when none is estimated).
+    pub(super) jt: M23,
     pub(super) r: [f64; 2],
     pub(super) w: [f64; 2],
 }
@@ -33,6 +35,19 @@ pub(super) struct Linearised {
     pub(super) gp: Vec<Vector3<f64>>,
     /// Per coupling slot of [`Pattern`], its W = Jcᵀ w Jx block.
     pub(super) couplings: Vec<M63>,
+    /// The intrinsics' rows, when the adjustment estimates them.
+    pub(super) intrinsics: Option<IntrinsicsLin>,
+}
+
+/// The intrinsics' (focal scale, k1, k2) rows of the normal equations.
+pub(super) struct IntrinsicsLin {
+    /// Their own block (undamped) and gradient, priors included.
+    pub(super) h: Matrix3<f64>,
+    pub(super) g: Vector3<f64>,
+    /// Per camera, Jcᵀ w Jθ (6 × 3).
+    pub(super) cam: Vec<M63>,
+    /// Per point, Jθᵀ w Jx (3 × 3).
+    pub(super) point: Vec<Matrix3<f64>>,
 }
 
 /// The sparsity of the normal equations while the observations stay the same (one [`Problem::solve`]):

@@ -384,3 +384,83 @@ fn soundings_the_tie_points_cannot_explain_are_dropped() {
     assert_eq!((stats.soundings, stats.soundings_rejected), (13, 3), "{stats:?}");
     assert!(dropped.abs() < 1e-3, "bottom {dropped} m off; {stats:?}");
 }
+
+/// The relief scene seen through the true camera, adjusted from a camera matrix whose focal length is
+/// `wrong` × the true one: the focal length estimated (None: not estimated), the consecutive baselines'
+/// RMS error against the truth (m) and the points' RMS height error (m).
+fn focal_run(
+    wrong: f64,
+    estimate: bool,
+    distortion: bool,
+    sounding_sigma: f64,
+) -> (Option<Calibration>, f64, f64) {
+    let scene = bump_scene();
+    let mut input = scene.input(|i| (scene.first_returns[i], sounding_sigma));
+    let mut camera = scene.camera.clone();
+    camera.fx *= wrong;
+    camera.fy *= wrong;
+    input.camera = &camera;
+    input.k = crate::register::camera_matrix(&camera);
+    let cfg = BundleConfig {
+        odometry_sigma_min_m: 0.05,
+        sigma_first_return_m: 0.0015,
+        sigma_altitude_m: 1.0,
+        sigma_tilt_rad: 2f64.to_radians(),
+        estimate_focal: Some(estimate),
+        estimate_distortion: distortion,
+        ..BundleConfig::default()
+    };
+    let res = bundle_adjust(&input, &cfg).unwrap();
+    let truth = &scene.truth;
+    let d = |v: &[[f64; 3]], i: usize| Vector3::from(v[i]) - Vector3::from(v[i - 1]);
+    let baselines = (1..truth.len())
+        .map(|i| (d(&res.positions, i) - d(truth, i)).norm_squared())
+        .sum::<f64>()
+        / (truth.len() - 1) as f64;
+    let e = scene.point_errors(&res);
+    let heights = (e.iter().map(|e| e * e).sum::<f64>() / e.len() as f64).sqrt();
+    assert_eq!(res.camera.is_some(), estimate);
+    (res.stats.calibration, baselines.sqrt(), heights)
+}
+
+/// Self-calibration: started 9 % long, the focal length comes back to the true one; held at the
+/// wrong one, the reconstruction is off.
+#[test]
+fn the_adjustment_estimates_a_wrong_focal_length() {
+    let truth = types::CameraModel::ictineu_downward().fx;
+    let (none, base_fixed, h_fixed) = focal_run(1.09, false, false, 0.0015);
+    assert!(none.is_none());
+    let (cal, base_est, h_est) = focal_run(1.09, true, false, 0.0015);
+    let cal = cal.unwrap();
+    let err = cal.focal_px / truth - 1.0;
+    eprintln!(
+        "fixed: baselines {base_fixed} m, heights {h_fixed} m; estimated {cal:?}: baselines {base_est} m, heights {h_est} m"
+    );
+    assert!(err.abs() < 0.01, "focal {} px against {truth} px", cal.focal_px);
+    // The soundings' 1.5 mm over 0.7 m hold it to a few percent at 1 px per observation.
+    assert!(
+        cal.focal_sigma_px > 0.0 && cal.focal_sigma_px < 0.05 * truth,
+        "{cal:?}"
+    );
+    assert!(base_est < 0.5 * base_fixed && h_est < 0.5 * h_fixed);
+    // With k1, k2 free too (the true lens has none left in the observations).
+    let (cal, _, _) = focal_run(1.09, true, true, 0.0015);
+    let cal = cal.unwrap();
+    eprintln!("with distortion: {cal:?}");
+    assert!(
+        (cal.focal_px / truth - 1.0).abs() < 0.01 && cal.k1.abs() < 0.02,
+        "{cal:?}"
+    );
+}
+
+/// Started at the true focal length, the estimate stays there (within the half percent that the
+/// first return modelled on a 2 cm lattice of tie points leaves in this scene's scale).
+#[test]
+fn a_right_focal_length_stays_put() {
+    let (cal, _, _) = focal_run(1.0, true, false, 0.0015);
+    let cal = cal.unwrap();
+    assert!(
+        (cal.focal_px / cal.focal_px_initial - 1.0).abs() < 0.01,
+        "{cal:?}"
+    );
+}

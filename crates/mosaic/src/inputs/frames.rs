@@ -232,6 +232,7 @@ pub fn frames_inputs(dir: &Path, prior: &FramePrior) -> Result<MosaicInputs, Inp
                 k1: 0.0,
                 k2: 0.0,
                 offset_m: [0.0; 3],
+                ..Default::default()
             }
         });
         poses.push(PoseInput {

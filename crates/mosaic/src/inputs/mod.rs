@@ -16,7 +16,7 @@ mod user;
 
 pub use dive::dive_inputs;
 pub use frames::{FramePrior, frame_files, frames_inputs};
-pub use user::user_inputs;
+pub use user::{CameraSource, user_inputs};
 
 use crate::PoseInput;
 use std::path::PathBuf;

@@ -106,6 +106,7 @@ pub fn camera() -> types::CameraModel {
         k1: -0.05,
         k2: 0.0,
         offset_m: [0.0, 0.0, 0.0],
+        ..Default::default()
     }
 }
 
