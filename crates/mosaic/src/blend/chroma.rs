@@ -260,6 +260,9 @@ fn sample_views(ctx: &Context<'_>, cgrid: &MosaicGrid, views: &[View], progress:
             .into_par_iter()
             .map(|y| {
                 let mut row = Vec::new();
+                // The views the relief hides the cell from, used only where none sees it (as the
+                // composite draws the luminance there from the best hidden view).
+                let mut hidden = Vec::new();
                 let row_views: Vec<usize> = band_views
                     .iter()
                     .copied()
@@ -267,13 +270,15 @@ fn sample_views(ctx: &Context<'_>, cgrid: &MosaicGrid, views: &[View], progress:
                     .collect();
                 for x in 0..w {
                     let d = depth.as_ref().map_or(f32::NAN, |d| d[(y - by) * w + x]);
+                    let seen_before = row.len();
+                    hidden.clear();
                     for &k in &row_views {
                         let v = &views[k];
                         if x < v.bbox[0] || x >= v.bbox[1] {
                             continue;
                         }
                         let img = &cache[&v.index];
-                        let Some((u, vv, true)) =
+                        let Some((u, vv, seen)) =
                             ctx.cam.view_point(v, img.zbuf.as_ref(), x as f64, y as f64, d)
                         else {
                             continue;
@@ -281,15 +286,20 @@ fn sample_views(ctx: &Context<'_>, cgrid: &MosaicGrid, views: &[View], progress:
                         let (rho, clipped) = img.sample(v.level, u, vv);
                         let wt = ctx.cam.weight(u, vv) as f32 * (1.0 - clipped).powi(2);
                         if wt > 0.0 && rho.iter().all(|r| r.is_finite()) {
-                            row.push((
-                                x,
-                                Sample {
-                                    view: k as u32,
-                                    rho,
-                                    w: wt,
-                                },
-                            ));
+                            let s = Sample {
+                                view: k as u32,
+                                rho,
+                                w: wt,
+                            };
+                            if seen {
+                                row.push((x, s));
+                            } else {
+                                hidden.push((x, s));
+                            }
                         }
+                    }
+                    if row.len() == seen_before {
+                        row.append(&mut hidden);
                     }
                 }
                 row
