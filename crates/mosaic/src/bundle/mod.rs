@@ -267,6 +267,9 @@ pub struct Calibration {
     /// Its standard deviation from the adjustment's information (observations at `sigma_px`, the
     /// priors), pixels.
     pub focal_sigma_px: f64,
+    /// The prior's standard deviation ([`BundleConfig::sigma_focal_rel`] × the input's), pixels.
+    #[serde(default)]
+    pub prior_sigma_px: f64,
     /// Whether k1, k2 were estimated.
     pub distortion_estimated: bool,
     /// The radial distortion estimated (0 when not).
@@ -285,6 +288,11 @@ impl Calibration {
             "focal length estimated: {:.1} ± {:.1} px ({rel:+.1} % from the {:.1} px assumed)",
             self.focal_px, self.focal_sigma_px, self.focal_px_initial
         );
+        // Pulled more than twice the prior's σ from a guess the prior already allows to be 20 % off, the
+        // estimate is more likely explaining an error of the navigation's scale than the lens.
+        if (self.focal_px - self.focal_px_initial).abs() > 2.0 * self.prior_sigma_px {
+            s += "; far beyond its prior: the soundings or the navigation's baselines may be what is wrong";
+        }
         if self.distortion_estimated {
             s += &format!(
                 ", k1 {:.4} ± {:.4}, k2 {:.4} ± {:.4}",
@@ -520,6 +528,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
             focal_px_initial: inp.k[(0, 0)],
             focal_px: s * inp.k[(0, 0)],
             focal_sigma_px: sd(0) * inp.k[(0, 0)],
+            prior_sigma_px: cfg.sigma_focal_rel * inp.k[(0, 0)],
             distortion_estimated: prob.free[1],
             k1,
             k2,
