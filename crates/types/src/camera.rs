@@ -137,7 +137,7 @@ impl Lens {
     /// by less than 1e-13 (≈ 1e-10 px at a focal length of 1000 px). Where it has not converged after
     /// 50 iterations (a strong fisheye-like distortion far out in the corners) Newton's method on the
     /// forward model finishes it. Round trip `project(unproject(u, v))` to under 1e-9 px across the
-    /// image for OpenCV calibrations of ordinary lenses (the unit tests' ones).
+    /// image for the unit tests' OpenCV calibrations.
     pub fn unproject_normalised(&self, u: f64, v: f64) -> (f64, f64) {
         let xd = (u - self.cx) / self.fx;
         let yd = (v - self.cy) / self.fy;
@@ -287,23 +287,10 @@ mod tests {
         ]
     }
 
+    /// The Ictineu's lens and OpenCV calibrations of two others, tangential and k3 terms included (a
+    /// wide lens and an ordinary machine-vision lens): the round trip holds to a nanopixel.
     #[test]
     fn unproject_inverts_project_across_the_frame() {
-        let cam = CameraModel::ictineu_downward();
-        for (u, v) in corners_and_centre(&cam) {
-            let (x, y) = cam.unproject_normalised(u, v);
-            let (u2, v2) = cam.project_normalised(x, y);
-            assert!(
-                (u - u2).abs() < 1e-9 && (v - v2).abs() < 1e-9,
-                "{u},{v} -> {u2},{v2}"
-            );
-        }
-    }
-
-    /// OpenCV calibrations of real lenses, tangential and k3 terms included (a GoPro-like wide lens whose
-    /// corners need the Newton finish, and an ordinary machine-vision lens).
-    #[test]
-    fn opencv_distortion_round_trips_to_a_nanopixel() {
         let wide = CameraModel {
             width: 1920,
             height: 1080,
@@ -332,7 +319,7 @@ mod tests {
             k3: 0.2,
             ..Default::default()
         };
-        for cam in [wide, ordinary] {
+        for cam in [CameraModel::ictineu_downward(), wide, ordinary] {
             for (u, v) in corners_and_centre(&cam) {
                 let (x, y) = cam.unproject_normalised(u, v);
                 let (u2, v2) = cam.project_normalised(x, y);
@@ -342,6 +329,25 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The Newton finish alone, from the distorted point itself, inverts a strong distortion.
+    #[test]
+    fn newton_inverts_the_distortion_from_a_poor_start() {
+        let lens = CameraModel {
+            k1: -0.3,
+            k2: 0.1,
+            p1: 0.002,
+            p2: -0.001,
+            k3: 0.05,
+            ..Default::default()
+        }
+        .lens();
+        let (x, y) = (0.55, -0.4);
+        let (d, tx, ty) = lens.terms(x, y);
+        let (xd, yd) = (x * d + tx, y * d + ty);
+        let (x2, y2) = lens.newton(xd, yd, xd, yd);
+        assert!((x2 - x).abs() < 1e-12 && (y2 - y).abs() < 1e-12, "{x2},{y2}");
     }
 
     /// The forward model against OpenCV's `projectPoints` formula written out by hand.
