@@ -53,6 +53,11 @@
 //!    apart from the lane are linked to it mostly so). The second pass matches with the adjusted
 //!    cameras and the guided band alone (the homography's disc would admit a twin at another depth).
 //! 7. **Odometry** from the navigation's dead reckoning when it has one (`PoseInput::dead_reckoning`).
+//! 8. **Self-calibration** ([`BundleConfig::estimate_focal`], on when a user gives no calibration): one
+//!    focal length for every image (and optionally k1, k2) joins the unknowns with a prior about the
+//!    assumed one; after the points, it is eliminated by a second Schur complement over the reduced
+//!    camera system's factor (three more solves per step). What fixes it is the scale the soundings and
+//!    the navigation give to the baselines and heights against the features' motion in pixels.
 //!
 //! What is left: frames with no image linking them to the lane across a crest are held only by the
 //! navigation's velocity, and sit as far off as its error over their time apart.
