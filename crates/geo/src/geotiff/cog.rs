@@ -470,7 +470,7 @@ fn downsample(a: &[u8], b: &[u8], w: usize, c: usize) -> Vec<u8> {
         if n > 0 {
             let px = &mut out[c * x..c * (x + 1)];
             for (o, s) in px[..c - 1].iter_mut().zip(&sum) {
-                *o = ((s + n / 2) / n) as u8;
+                *o = ((s + n / 2).checked_div(n).unwrap_or(0)) as u8;
             }
             px[c - 1] = 255;
         }

@@ -506,9 +506,10 @@ mod tests {
         let (before, after) = overlap_rms(&pairs, &g);
         assert!(before > 0.1 && after < 3e-3, "before {before}, after {after}");
         // … and the weighted mean gain is zero: the common cast is the frames' (frame 1 moves most).
+        let own: Vec<f64> = (0..3).map(|v| pairs[&(v as u32, v as u32)].0).collect();
         for c in 0..3 {
-            let own: Vec<f64> = (0..3).map(|v| pairs[&(v as u32, v as u32)].0).collect();
-            let mean: f64 = (0..3).map(|v| own[v] * g[v][c]).sum::<f64>() / own.iter().sum::<f64>();
+            let mean: f64 =
+                own.iter().zip(&g).map(|(w, gv)| w * gv[c]).sum::<f64>() / own.iter().sum::<f64>();
             assert!(mean.abs() < 1e-9, "channel {c}: mean gain {mean}");
         }
         assert!(g[1][0] > 0.1 && g[1][0] > 1.5 * g[0][0].abs(), "{g:?}");
