@@ -378,6 +378,7 @@ fn main() {
     let inputs = MosaicInputs {
         poses: poses.clone(),
         camera: camera.clone(),
+        calibration: mosaic::inputs::CameraPrior::Calibrated,
         frame,
         left_out: Vec::new(),
     };

@@ -27,6 +27,7 @@ pub mod pairs;
 pub mod pipeline;
 pub mod poisson;
 pub mod pose;
+pub mod quality;
 pub mod ransac;
 pub mod register;
 pub mod relief;

@@ -342,6 +342,10 @@ pub struct MosaicReport {
     pub registration: Option<Registration>,
     /// What the blending did.
     pub blend: BlendStats,
+    /// How much of the mosaic was drawn on measured relief, with the quality raster's path
+    /// ([`crate::quality`]); none for a planar mosaic.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relief_quality: Option<crate::quality::ReliefQuality>,
 }
 
 /// Everything [`write_products`] needs.
@@ -387,8 +391,14 @@ pub fn write_products(
     CogWriter::check(&spec)?;
     let mut writer: Option<CogWriter> = None;
     let mut preview = Preview::new(g.grid.width, g.grid.height, inputs.output.preview_max_px as usize);
+    let mut quality = inputs
+        .relief
+        .map(|map| crate::quality::QualityRaster::new(tif, spec.clone(), map, &g.grid));
     let mut sink = |rows: &BlendedRows<'_>| -> Result<(), BlendError> {
         let sink_err = |e: GeoTiffError| BlendError::Sink(e.to_string());
+        if let Some(q) = &mut quality {
+            q.write(rows).map_err(sink_err)?;
+        }
         let w = match &mut writer {
             Some(w) => w,
             None => {
@@ -424,6 +434,10 @@ pub fn write_products(
     writer
         .ok_or_else(|| OutputError::Grid("the blend gave no rows".into()))?
         .finish()?;
+    let relief_quality = match quality {
+        Some(q) => q.finish()?,
+        None => None,
+    };
     let png = tif.with_extension("png");
     preview.save(&png)?;
     let m = Matrix3::new(
@@ -461,6 +475,7 @@ pub fn write_products(
         images,
         registration: inputs.registration.cloned(),
         blend: stats,
+        relief_quality,
     };
     let json = tif.with_extension("json");
     let text = serde_json::to_string_pretty(&report).map_err(|e| OutputError::Write {

@@ -13,7 +13,7 @@
 
 use crate::blend::{BlendConfig, FileImages};
 use crate::bundle::{BundleStats, TiePoint};
-use crate::inputs::MosaicInputs;
+use crate::inputs::{CameraPrior, MosaicInputs};
 use crate::output::{GeoGrid, MosaicReport, OutputConfig, ProductInputs, plan_grid, write_products};
 use crate::relief::{HeightMap, HeightMapConfig, HeightMapStats};
 use crate::sweep::SweepStats;
@@ -183,23 +183,39 @@ impl std::fmt::Display for Event<'_> {
                 f,
                 "registration: {pairs} pairs, RMS {rms_px:.2} px after global alignment, {loop_rounds} loop rounds"
             ),
-            Event::Bundle(b) => write!(
-                f,
-                "bundle adjustment: {} tie points in {} images, RMS {:.2} px; scale from {} soundings ({} dropped: \
-                 their first return is not on the bottom the tie points describe)",
-                b.points, b.cameras_tied, b.rms_px, b.soundings, b.soundings_rejected
-            ),
-            Event::HeightMap { stats, ties, config } => write!(
-                f,
-                "height map: {} of {ties} tie points gridded ({} rejected as outliers), {} cells of {} m \
-                 measured, {} filled; the mosaic is drawn within {} m of a measured cell",
-                stats.points,
-                stats.rejected,
-                stats.cells_measured,
-                config.cell_m,
-                stats.cells_filled,
-                config.max_gap_m
-            ),
+            Event::Bundle(b) => {
+                write!(
+                    f,
+                    "bundle adjustment: {} tie points in {} images, RMS {:.2} px; scale from {} soundings ({} dropped: \
+                     their first return is not on the bottom the tie points describe)",
+                    b.points, b.cameras_tied, b.rms_px, b.soundings, b.soundings_rejected
+                )?;
+                match &b.scale {
+                    Some(check) => write!(f, "; {check}"),
+                    None => write!(f, "; no sounding: the scale is the navigation's baselines alone"),
+                }
+            }
+            Event::HeightMap { stats, ties, config } => {
+                write!(
+                    f,
+                    "height map: {} of {ties} tie points gridded ({} rejected as outliers), {} cells of {} m \
+                     measured, {} filled; ",
+                    stats.points, stats.rejected, stats.cells_measured, config.cell_m, stats.cells_filled,
+                )?;
+                if config.strict {
+                    write!(
+                        f,
+                        "the mosaic is drawn within {} m of a measured cell",
+                        config.max_gap_m
+                    )
+                } else {
+                    write!(
+                        f,
+                        "the mosaic is drawn on it everywhere, trusted within {} m of a measured cell",
+                        config.max_gap_m
+                    )
+                }
+            }
             Event::NoHeightMap(why) => {
                 write!(
                     f,
@@ -344,6 +360,14 @@ pub fn run(
         return Err(PipelineError::NoImages);
     }
     obs.send(Event::Images(inputs.poses.len()));
+    let resolved;
+    let config = match self_calibration(inputs, config) {
+        Some(c) => {
+            resolved = c;
+            &resolved
+        }
+        None => config,
+    };
     let registration = register_images(inputs, config, &obs)?;
     // A focal length the bundle adjustment estimated is the camera of every stage after it.
     let calibrated;
@@ -395,6 +419,28 @@ pub fn run(
         tif: out.to_path_buf(),
         ties,
     })
+}
+
+/// The configuration with the self-calibration on, when the camera is a guess
+/// ([`MosaicInputs::calibration`]) and `[register.bundle] estimate_focal` leaves it to the inputs: the
+/// radial distortion is then estimated, and the focal length too unless the ground pixel size is known,
+/// as photogrammetry suites do with an unknown camera. A real lens behind a flat port has a strong
+/// pincushion that, left unmodelled, domes a survey: the cameras tilt outward by degrees and the bottom
+/// recedes, and the scale with it.
+fn self_calibration(inputs: &MosaicInputs, config: &MosaicConfig) -> Option<MosaicConfig> {
+    /// The focal length's σ when it is held, relative.
+    const HELD: f64 = 1e-4;
+    if inputs.calibration == CameraPrior::Calibrated || config.register.bundle.estimate_focal.is_some() {
+        return None;
+    }
+    let mut c = config.clone();
+    let b = &mut c.register.bundle;
+    b.estimate_focal = Some(true);
+    b.estimate_distortion = true;
+    if inputs.calibration == CameraPrior::PixelSize {
+        b.sigma_focal_rel = HELD;
+    }
+    Some(c)
 }
 
 /// Features, pairs, global alignment, loops and the bundle adjustment ([`crate::register`]).
@@ -475,7 +521,8 @@ fn height_map(
     }
     obs.send(Event::Bundle(bundle));
     let relief = &config.relief;
-    let map = match HeightMap::from_tie_points(&registration.tie_points, relief) {
+    let cover = footprints_extent(drawable, &inputs.camera);
+    let map = match HeightMap::from_tie_points_covering(&registration.tie_points, relief, cover) {
         Ok((map, stats)) => {
             obs.send(Event::HeightMap {
                 stats: &stats,
@@ -490,7 +537,7 @@ fn height_map(
         }
     };
     if !relief.sweep.enabled {
-        return Some(map);
+        return Some(map.with_strict_drawing(relief.strict));
     }
     let images = crate::sweep::load_images(drawable, &FileImages, relief.sweep.image_scale);
     let out = match crate::sweep::refine_height_map(&map, &images, &inputs.camera, relief, &relief.sweep) {
@@ -507,7 +554,26 @@ fn height_map(
         }
     };
     obs.send(Event::StageEnd("height map sweep"));
-    Some(out)
+    Some(out.with_strict_drawing(relief.strict))
+}
+
+/// North min, north max, east min, east max (m, {W}) of the images' footprints on their planes: the
+/// bottom the height map must give a surface to.
+fn footprints_extent(placements: &[ImagePlacement], camera: &types::CameraModel) -> Option<[f64; 4]> {
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    let corners = [[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]];
+    let mut extent: Option<[f64; 4]> = None;
+    for p in placements {
+        for c in corners {
+            let [n, e] = crate::homography::apply(&p.image_to_world, c);
+            if !(n.is_finite() && e.is_finite()) {
+                continue;
+            }
+            let x = extent.get_or_insert([n, n, e, e]);
+            *x = [x[0].min(n), x[1].max(n), x[2].min(e), x[3].max(e)];
+        }
+    }
+    extent
 }
 
 /// Without a height map the planar placements of images registration did not link to the main part of

@@ -112,12 +112,24 @@ impl HeightMap {
         ties: &[crate::bundle::TiePoint],
         config: &HeightMapConfig,
     ) -> Result<(Self, HeightMapStats), ReliefError> {
+        Self::from_tie_points_covering(ties, config, None)
+    }
+
+    /// [`Self::from_tie_points`] on a grid that also covers `cover` (north min, north max, east min,
+    /// east max, m): the images' footprints, so that the bottom the tie points do not reach — a
+    /// footprint's outer edge, a blank patch — still has a surface to be drawn on, the measured relief
+    /// extended by the membrane.
+    pub fn from_tie_points_covering(
+        ties: &[crate::bundle::TiePoint],
+        config: &HeightMapConfig,
+        cover: Option<[f64; 4]>,
+    ) -> Result<(Self, HeightMapStats), ReliefError> {
         let pts: Vec<[f64; 3]> = ties
             .iter()
             .filter(|t| t.views >= 3 || t.rms_px as f64 <= config.two_view_max_rms_px)
             .map(|t| t.position)
             .collect();
-        Self::from_points(&pts, config)
+        Self::grid_points(&pts, config, cover)
     }
 
     /// Grids sparse points `[north, east, down]` (m, {W}) as the module documentation says: the grid
@@ -125,6 +137,15 @@ impl HeightMap {
     pub fn from_points(
         points: &[[f64; 3]],
         config: &HeightMapConfig,
+    ) -> Result<(Self, HeightMapStats), ReliefError> {
+        Self::grid_points(points, config, None)
+    }
+
+    /// [`Self::from_points`], the grid also covering `cover` when given.
+    fn grid_points(
+        points: &[[f64; 3]],
+        config: &HeightMapConfig,
+        cover: Option<[f64; 4]>,
     ) -> Result<(Self, HeightMapStats), ReliefError> {
         let cell = config.cell_m;
         if !(cell.is_finite() && cell > 0.0) {
@@ -167,6 +188,9 @@ impl HeightMap {
         let (mut n0, mut n1, mut e0, mut e1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for p in &pts {
             (n0, n1, e0, e1) = (n0.min(p[0]), n1.max(p[0]), e0.min(p[1]), e1.max(p[1]));
+        }
+        if let Some([cn0, cn1, ce0, ce1]) = cover.filter(|c| c.iter().all(|v| v.is_finite())) {
+            (n0, n1, e0, e1) = (n0.min(cn0), n1.max(cn1), e0.min(ce0), e1.max(ce1));
         }
         let m = config.margin_m;
         let north0 = ((n0 - m) / cell).floor() * cell;

@@ -148,7 +148,7 @@ fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
         // Twice the frames' pixel: the coverage is measured, not the detail, and the test stays quick.
         config.grid.resolution_m = Some(0.0025);
         let out = tmp.join(&name).join("mosaic.tif");
-        mosaic::pipeline::run(&inputs, &config, &out, &mut mosaic::pipeline::Quiet).unwrap();
+        let products = mosaic::pipeline::run(&inputs, &config, &out, &mut mosaic::pipeline::Quiet).unwrap();
         let m = geo::geotiff::read(&out).unwrap();
         let c = coverage(&m, &frames);
         let got_epsg = m.georef.crs.map(|c| c.epsg());
@@ -160,12 +160,29 @@ fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
             c.centroid_offset_m
         );
         // One piece, the frames' CRS, and the drawing where the frames' own georeference puts it. The
-        // coverage bounds hold the planar alignment to within about a tenth of a frame of the
-        // georeference; the target is 97 % drawn and 8 % outside, which needs registrations that hold the
-        // placements' scale and tilt on this relief (docs/results.md has the figures per run).
+        // georeference is an affine per frame, blind to the lens: the self-calibrated pincushion
+        // (k1 ≈ 0.15–0.22) makes each frame's true footprint 5–9 % smaller than its affine one, so the
+        // mosaic, drawn through the lens, covers a little less than their union (docs/results.md).
+        let report = &products.report;
+        let quality = report.relief_quality.as_ref();
+        println!(
+            "  scale check {:?}; calibration {:?}; on measured relief {:?}",
+            report
+                .registration
+                .as_ref()
+                .and_then(|r| r.stats.bundle.as_ref())
+                .and_then(|b| b.scale),
+            report
+                .registration
+                .as_ref()
+                .and_then(|r| r.stats.bundle.as_ref())
+                .and_then(|b| b.calibration.clone()),
+            quality.map(|q| q.on_measured_relief)
+        );
         if c.pieces != 1
             || c.union_drawn < 0.90
-            || c.drawn_outside > 0.20
+            || c.drawn_outside > 0.08
+            || quality.is_none()
             || c.centroid_offset_m > 0.3
             || got_epsg != Some(epsg)
         {

@@ -69,7 +69,7 @@ fn simulate(seed: u64, outliers: f64) -> SimDive {
         messages
             .iter()
             .filter_map(|m| match m {
-                Message::TruthPose(p) => Some(p.clone()),
+                Message::TruthPose(p) => Some(*p),
                 _ => None,
             })
             .collect(),

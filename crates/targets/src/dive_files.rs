@@ -84,7 +84,8 @@ pub fn mosaic_geotiff(dive: &Path, geotiff: &Path) -> PathBuf {
 pub struct MosaicRaster {
     /// Grey levels 0–255 as f32.
     pub gray: Vec<f32>,
-    /// Covered pixels (alpha > 0).
+    /// Pixels to count on: covered (alpha > 0) and, where the mosaic has a quality raster, drawn on
+    /// measured relief ([`mosaic::quality`]): elsewhere a shell's position is a guess.
     pub valid: Vec<bool>,
     /// The products' description (`mosaic.json`).
     pub report: MosaicReport,
@@ -96,12 +97,31 @@ pub fn read_mosaic(dive: &Path) -> Result<MosaicRaster, DiveFileError> {
     let tif = mosaic_geotiff(dive, &report.geotiff);
     // The same reader the geometry check uses (8-bit grey, optionally with alpha, and its georeference).
     let raster = mosaic::truth_check::read_geotiff(&tif).map_err(|e| DiveFileError::file(&tif, e))?;
-    let (w, h, gray, valid) = (raster.width, raster.height, raster.gray, raster.valid);
+    let (w, h, gray, mut valid) = (raster.width, raster.height, raster.gray, raster.valid);
     if (w, h) != (report.grid.grid.width, report.grid.grid.height) {
         return Err(DiveFileError::file(
             &tif,
             "raster size differs from mosaic.json's grid",
         ));
+    }
+    if let Some(q) = &report.relief_quality {
+        // As the mosaic's: the path `mosaic.json` names, else beside the mosaic (a moved dive folder).
+        let named = DiveFolder::new(dive).file(&q.raster);
+        let path = if named.exists() {
+            named
+        } else {
+            mosaic::quality::quality_beside(&tif)
+        };
+        let quality = mosaic::truth_check::read_geotiff(&path).map_err(|e| DiveFileError::file(&path, e))?;
+        if (quality.width, quality.height) != (w, h) {
+            return Err(DiveFileError::file(
+                &path,
+                "raster size differs from the mosaic's",
+            ));
+        }
+        for (v, (&class, &drawn)) in valid.iter_mut().zip(quality.gray.iter().zip(&quality.valid)) {
+            *v = *v && drawn && class == 0.0;
+        }
     }
     Ok(MosaicRaster { gray, valid, report })
 }

@@ -108,8 +108,8 @@ pub(super) fn composite(
     }
 }
 
-/// The bottom depth at every pixel of rectangle `rect` of `grid`, NaN where the map is a guess
-/// ([`HeightMap::supports`]: no ortho-rectified view draws where the depth is NaN).
+/// The bottom depth at every pixel of rectangle `rect` of `grid`, NaN where the map does not draw
+/// ([`HeightMap::draws`]: no ortho-rectified view draws where the depth is NaN).
 pub(super) fn depth_raster(map: &HeightMap, grid: &MosaicGrid, rect: [usize; 4]) -> Vec<f32> {
     let [x0, x1, y0, y1] = rect;
     let w = x1 - x0;
@@ -117,7 +117,7 @@ pub(super) fn depth_raster(map: &HeightMap, grid: &MosaicGrid, rect: [usize; 4])
     depth.par_chunks_mut(w).enumerate().for_each(|(ry, drow)| {
         for (rx, d) in drow.iter_mut().enumerate() {
             let (n, e) = grid.world((x0 + rx) as f64, (y0 + ry) as f64);
-            if map.supports(n, e) {
+            if map.draws(n, e) {
                 *d = map.depth_at(n, e) as f32;
             }
         }

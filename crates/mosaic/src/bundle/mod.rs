@@ -68,6 +68,7 @@ mod camera;
 mod echo;
 mod epipolar;
 mod plane;
+mod scale;
 mod solver;
 mod system;
 #[cfg(test)]
@@ -78,6 +79,7 @@ use camera::camera_of;
 pub use echo::modelled_first_return;
 use epipolar::DepthGuides;
 pub use plane::image_plane;
+pub use scale::{ScaleCheck, ScaleVerdict};
 use solver::{Problem, odometry_step, rms};
 use tracks::tracks;
 
@@ -393,6 +395,9 @@ pub struct BundleStats {
     /// Soundings the last pass dropped ([`BundleConfig::range_outlier_sigma`]).
     #[serde(default)]
     pub soundings_rejected: usize,
+    /// What the soundings said of the adjustment's scale (none without soundings).
+    #[serde(default)]
+    pub scale: Option<ScaleCheck>,
     /// The camera estimated, when [`BundleConfig::estimate_focal`] is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<Calibration>,

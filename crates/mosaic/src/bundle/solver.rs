@@ -227,14 +227,20 @@ impl Problem<'_> {
         stats.outliers += before - keep.len();
         // Soundings, against the points as the adjustment left them (before compaction renumbers them).
         let cams: Vec<_> = q.iter().map(|q| camera_of(q, &self.offset)).collect();
+        let modelled: Vec<f64> = self
+            .ranges
+            .iter()
+            .map(|ro| self.sounding_range(&cams[ro.cam as usize], &x[ro.point as usize]))
+            .collect();
+        let verdict = super::scale::judge(&self.ranges, &modelled, self.cfg.range_outlier_sigma);
         let mut dropped_ranges = 0;
-        for ro in &self.ranges {
-            let s = self.sounding_range(&cams[ro.cam as usize], &x[ro.point as usize]);
-            if (s - ro.range).abs() > self.cfg.range_outlier_sigma * ro.sigma
-                && self.range_outliers.insert(ro.cam)
-            {
+        for (ro, off) in self.ranges.iter().zip(&verdict.outlier) {
+            if *off && self.range_outliers.insert(ro.cam) {
                 dropped_ranges += 1;
             }
+        }
+        if !self.ranges.is_empty() {
+            stats.scale = Some(verdict.summary.after(stats.scale));
         }
         // The next round's `range_terms` leaves the dropped soundings out.
         let (xs, os) = compact(x, keep);

@@ -113,6 +113,7 @@ pub fn dive_inputs(dive: &Path) -> Result<MosaicInputs, InputError> {
     Ok(MosaicInputs {
         poses,
         camera,
+        calibration: super::CameraPrior::Calibrated,
         frame,
         left_out,
     })

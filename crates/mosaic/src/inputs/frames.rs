@@ -22,7 +22,7 @@ pub struct FramePrior {
     /// σ of each frame's heading, degrees.
     pub sigma_yaw_deg: f64,
     /// Horizontal field of view assumed for the camera, degrees: it fixes the focal length, and with the
-    /// frames' pixel size the camera's height above the bottom (a planar mosaic does not depend on it).
+    /// frames' pixel size the camera's height above the bottom; the bundle adjustment refines it.
     pub hfov_deg: f64,
 }
 
@@ -86,6 +86,14 @@ fn natural_key(path: &Path) -> Vec<(String, u128)> {
     key.push((text, last));
     key
 }
+
+/// σ of a camera's height above the bottom read from its frame's pixel size, relative: the pixel size
+/// was written from the vehicle's altimeter, good to a few per cent over rugose bottom.
+const ALTITUDE_SIGMA_REL: f64 = 0.05;
+
+/// σ of a camera's depth, m: a frame carries none, so the depths are free (about a common 0) and the
+/// heights above the bottom, from the pixel sizes, place the cameras over the relief.
+const UNKNOWN_DEPTH_SIGMA_M: f64 = 1.0;
 
 /// One frame's georeference as a pose prior in {W}.
 struct FramePose {
@@ -188,8 +196,8 @@ fn frame_pose(file: &Path, frame: &mut Option<geo::LocalFrame>) -> Result<(Frame
 
 /// The poses of a folder of georeferenced frames ([`frame_files`] order, one second apart on the
 /// dive clock): each frame's georeference as a prior of `prior`'s σ, a pinhole camera of `prior`'s
-/// field of view, and each camera's height from its pixel size. Every frame must have the first one's
-/// size and a UTM CRS; the frames have no depth, so the mosaic is planar.
+/// field of view (a guess: the bundle adjustment estimates the distortion, [`super::CameraPrior::PixelSize`]), and each camera's height above the bottom from its pixel size, taken as a
+/// sounding. Every frame must have the first one's size and a UTM CRS.
 pub fn frames_inputs(dir: &Path, prior: &FramePrior) -> Result<MosaicInputs, InputError> {
     if !(prior.hfov_deg > 1.0 && prior.hfov_deg < 170.0) {
         return Err(InputError::Format {
@@ -242,12 +250,12 @@ pub fn frames_inputs(dir: &Path, prior: &FramePrior) -> Result<MosaicInputs, Inp
             east: pose.east,
             yaw_rad: pose.yaw_rad,
             altitude_m: pose.pixel_m * cam.fx,
-            sigma_altitude: f64::NAN,
+            sigma_altitude: ALTITUDE_SIGMA_REL * pose.pixel_m * cam.fx,
             sigma_north: prior.sigma_m,
             sigma_east: prior.sigma_m,
             sigma_yaw: prior.sigma_yaw_deg.to_radians(),
-            depth_m: f64::NAN,
-            sigma_depth: f64::NAN,
+            depth_m: 0.0,
+            sigma_depth: UNKNOWN_DEPTH_SIGMA_M,
             roll_pitch_rad: [0.0; 2],
             dead_reckoning: [f64::NAN; 2],
         });
@@ -261,6 +269,7 @@ pub fn frames_inputs(dir: &Path, prior: &FramePrior) -> Result<MosaicInputs, Inp
     Ok(MosaicInputs {
         poses,
         camera,
+        calibration: super::CameraPrior::PixelSize,
         frame,
         left_out: Vec::new(),
     })

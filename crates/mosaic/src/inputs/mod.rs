@@ -29,10 +29,27 @@ pub struct MosaicInputs {
     pub poses: Vec<PoseInput>,
     /// The camera.
     pub camera: CameraModel,
+    /// What is known of the camera: it decides what the bundle adjustment estimates, unless
+    /// `[register.bundle] estimate_focal` says otherwise.
+    pub calibration: CameraPrior,
     /// The local frame {W} the poses are in (its origin georeferences the mosaic).
     pub frame: geo::LocalFrame,
     /// Images that could not be given a pose, each with the reason.
     pub left_out: Vec<String>,
+}
+
+/// What the inputs know of the camera.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraPrior {
+    /// A calibration: nothing of the camera is estimated.
+    Calibrated,
+    /// A default field of view and no distortion, a guess: the focal length and the radial distortion
+    /// are estimated.
+    FieldOfView,
+    /// The ground pixel size is known (georeferenced frames), the focal length is only the unit the
+    /// cameras' heights above the bottom are given in: the radial distortion is estimated, the focal
+    /// length held (estimated with it, it trades against those heights, which the frames fix).
+    PixelSize,
 }
 
 /// What is wrong with an input file; every variant names the file, and the line and column where one

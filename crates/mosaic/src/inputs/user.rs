@@ -350,6 +350,11 @@ pub fn user_inputs(
     Ok(MosaicInputs {
         poses,
         camera,
+        calibration: if hfov.is_none() {
+            super::CameraPrior::Calibrated
+        } else {
+            super::CameraPrior::FieldOfView
+        },
         frame,
         left_out,
     })

@@ -27,6 +27,12 @@ pub struct HeightMapConfig {
     /// ortho-mosaic leaves the bottom beyond it uncovered rather than draw it off by the membrane's
     /// error times the view's obliquity. About the points' spacing plus a cell.
     pub max_gap_m: f64,
+    /// Draw only where the map is trusted (within [`Self::max_gap_m`] of measured relief): the strict
+    /// drawing, which leaves the bottom beyond uncovered. Off by default: a user expects every
+    /// footprint drawn, so the bottom beyond the trust radius is drawn on the best surface known (the
+    /// measured relief extended by the membrane), and the quality raster beside the mosaic says how
+    /// far each pixel lies from measured relief.
+    pub strict: bool,
     /// A trusted patch of the map smaller than this, m², that no trusted node links to the rest
     /// (8-connected) is not trusted: a few tie points alone in a hole neither they nor the sweep could
     /// measure, with no neighbour to check them against (a rock top clipped white by the lights is
@@ -50,6 +56,7 @@ impl Default for HeightMapConfig {
             outlier_k: 4.0,
             outlier_min_m: 0.006,
             max_gap_m: 0.025,
+            strict: false,
             min_island_m2: 0.01,
             two_view_max_rms_px: 0.3,
             sweep: SweepConfig::default(),

@@ -81,6 +81,7 @@ impl HeightMap {
             map.drop_islands(min_nodes.min(1e9) as usize);
         }
         map.measured = measured;
+        map.gap_m = gap;
         Ok((map, cells_filled, fill_cycles))
     }
 

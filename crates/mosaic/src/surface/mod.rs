@@ -55,6 +55,10 @@ pub struct HeightMap {
     trusted: Vec<bool>,
     /// Per node, whether it was measured rather than filled (all, for a map given whole).
     measured: Vec<bool>,
+    /// Per node, its distance to the nearest measured node, m (0 for a map given whole).
+    gap_m: Vec<f32>,
+    /// Whether [`Self::draws`] keeps to the trusted nodes ([`HeightMapConfig::strict`]).
+    strict: bool,
 }
 
 impl HeightMap {
@@ -102,6 +106,8 @@ impl HeightMap {
             rows,
             trusted: vec![true; depth.len()],
             measured: vec![true; depth.len()],
+            gap_m: vec![0.0; depth.len()],
+            strict: false,
             depth,
             min_m,
             max_m,
@@ -194,6 +200,32 @@ impl HeightMap {
     #[inline]
     pub fn supports(&self, north: f64, east: f64) -> bool {
         self.nearest_node(north, east).is_some_and(|k| self.trusted[k])
+    }
+
+    /// The map drawing as [`HeightMapConfig::strict`] says.
+    pub fn with_strict_drawing(mut self, strict: bool) -> Self {
+        self.strict = strict;
+        self
+    }
+
+    /// Whether the ortho-mosaic draws the bottom at (north, east): where the map is trusted
+    /// ([`Self::supports`]) when the drawing is strict, else wherever the map has a depth.
+    #[inline]
+    pub fn draws(&self, north: f64, east: f64) -> bool {
+        if self.strict {
+            self.supports(north, east)
+        } else {
+            self.nearest_node(north, east)
+                .is_some_and(|k| self.depth[k].is_finite())
+        }
+    }
+
+    /// Distance from (north, east)'s nearest node to the nearest measured node, m: 0 on measured
+    /// relief, NaN beyond the grid. How far the surface drawn there is a guess.
+    #[inline]
+    pub fn gap_at(&self, north: f64, east: f64) -> f64 {
+        self.nearest_node(north, east)
+            .map_or(f64::NAN, |k| f64::from(self.gap_m[k]))
     }
 
     /// (shallowest, deepest) known depth, m.
