@@ -29,7 +29,8 @@ fn file_err(path: &Path, reason: impl ToString) -> ReportError {
 
 /// When the dive has the simulator's truth orthophoto (`truth/orthophoto_utm.tif`): the mosaic's geometry
 /// against it ([`mosaic::truth_check`]: NCC displacement field, best similarity removed), as a table and
-/// in the summary.
+/// in the summary. Measured where the mosaic was drawn on measured relief (its quality raster), as the
+/// counts are: elsewhere the position is a guess the quality raster already states.
 fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
     let truth_path = DiveFolder::new(dive).truth_orthophoto_utm_tif();
     if !truth_path.exists() {
@@ -37,7 +38,19 @@ fn geometry_against_truth(dive: &Path, geotiff: &Path, d: &mut ReportData) {
     }
     let tif = dive_files::mosaic_geotiff(dive, geotiff);
     let key = "Mosaic geometry vs truth orthophoto (best similarity removed)";
-    let checked = mosaic::truth_check::read_geotiff(&tif).and_then(|m| {
+    let measured = dive_files::read_mosaic_report(dive)
+        .ok()
+        .and_then(|r| {
+            let size = (r.grid.grid.width, r.grid.grid.height);
+            dive_files::on_measured_relief(dive, &r, &tif, size).ok()
+        })
+        .flatten();
+    let checked = mosaic::truth_check::read_geotiff(&tif).and_then(|mut m| {
+        if let Some(mask) = measured.filter(|mask| mask.len() == m.valid.len()) {
+            for (v, k) in m.valid.iter_mut().zip(mask) {
+                *v = *v && k;
+            }
+        }
         let truth = mosaic::truth_check::read_geotiff(&truth_path)?;
         mosaic::truth_check::truth_check(&m, &truth, &Default::default())
     });

@@ -104,26 +104,47 @@ pub fn read_mosaic(dive: &Path) -> Result<MosaicRaster, DiveFileError> {
             "raster size differs from mosaic.json's grid",
         ));
     }
-    if let Some(q) = &report.relief_quality {
-        // As the mosaic's: the path `mosaic.json` names, else beside the mosaic (a moved dive folder).
-        let named = DiveFolder::new(dive).file(&q.raster);
-        let path = if named.exists() {
-            named
-        } else {
-            mosaic::quality::quality_beside(&tif)
-        };
-        let quality = mosaic::truth_check::read_geotiff(&path).map_err(|e| DiveFileError::file(&path, e))?;
-        if (quality.width, quality.height) != (w, h) {
-            return Err(DiveFileError::file(
-                &path,
-                "raster size differs from the mosaic's",
-            ));
-        }
-        for (v, (&class, &drawn)) in valid.iter_mut().zip(quality.gray.iter().zip(&quality.valid)) {
-            *v = *v && drawn && class == 0.0;
+    if let Some(measured) = on_measured_relief(dive, &report, &tif, (w, h))? {
+        for (v, m) in valid.iter_mut().zip(measured) {
+            *v = *v && m;
         }
     }
     Ok(MosaicRaster { gray, valid, report })
+}
+
+/// Per pixel of the mosaic `tif` (`size` columns × rows), whether it was drawn on measured relief, from
+/// the quality raster `mosaic.json` names ([`mosaic::quality`]); `None` for a mosaic without one (planar).
+pub fn on_measured_relief(
+    dive: &Path,
+    report: &MosaicReport,
+    tif: &Path,
+    size: (usize, usize),
+) -> Result<Option<Vec<bool>>, DiveFileError> {
+    let Some(q) = &report.relief_quality else {
+        return Ok(None);
+    };
+    // As the mosaic's: the path `mosaic.json` names, else beside the mosaic (a moved dive folder).
+    let named = DiveFolder::new(dive).file(&q.raster);
+    let path = if named.exists() {
+        named
+    } else {
+        mosaic::quality::quality_beside(tif)
+    };
+    let quality = mosaic::truth_check::read_geotiff(&path).map_err(|e| DiveFileError::file(&path, e))?;
+    if (quality.width, quality.height) != size {
+        return Err(DiveFileError::file(
+            &path,
+            "raster size differs from the mosaic's",
+        ));
+    }
+    Ok(Some(
+        quality
+            .gray
+            .iter()
+            .zip(&quality.valid)
+            .map(|(&class, &drawn)| drawn && class == 0.0)
+            .collect(),
+    ))
 }
 
 /// The largest horizontal standard deviation of the navigation over the dive (`nav.csv`'s `std_x`,
