@@ -346,6 +346,9 @@ pub struct MosaicReport {
     /// ([`crate::quality`]); none for a planar mosaic.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub relief_quality: Option<crate::quality::ReliefQuality>,
+    /// The step left across the seams between images ([`crate::quality::SeamConsistency`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seams: Option<crate::quality::SeamConsistency>,
 }
 
 /// Everything [`write_products`] needs.
@@ -394,8 +397,10 @@ pub fn write_products(
     let mut quality = inputs
         .relief
         .map(|map| crate::quality::QualityRaster::new(tif, spec.clone(), map, &g.grid));
+    let mut seams = crate::quality::SeamMeter::default();
     let mut sink = |rows: &BlendedRows<'_>| -> Result<(), BlendError> {
         let sink_err = |e: GeoTiffError| BlendError::Sink(e.to_string());
+        seams.add(rows);
         if let Some(q) = &mut quality {
             q.write(rows).map_err(sink_err)?;
         }
@@ -476,6 +481,7 @@ pub fn write_products(
         registration: inputs.registration.cloned(),
         blend: stats,
         relief_quality,
+        seams: seams.finish(),
     };
     let json = tif.with_extension("json");
     let text = serde_json::to_string_pretty(&report).map_err(|e| OutputError::Write {

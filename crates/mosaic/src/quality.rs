@@ -1,5 +1,5 @@
-//! How much to trust each pixel of an ortho-mosaic: `X-quality.tif` beside `X.tif`, and its summary in
-//! `mosaic.json`.
+//! How much to trust each pixel of an ortho-mosaic — `X-quality.tif` beside `X.tif`, and its summary in
+//! `mosaic.json` — and how consistent its seams are.
 //!
 //! Key decision: the mosaic draws every footprint (the default, [`HeightMapConfig::strict`] off), also
 //! where the height map is a guess — the membrane's extension of the measured relief — because a user
@@ -121,5 +121,56 @@ impl<'a> QualityRaster<'a> {
             beyond_median_m: if count > 0 { percentile(0.5) } else { 0.0 },
             beyond_p95_m: if count > 0 { percentile(0.95) } else { 0.0 },
         }))
+    }
+}
+
+/// Seam consistency in `mosaic.json`: the intensity step across the seams between images, blended and
+/// in the plain composite ([`crate::blend::seam_step`], log intensity, over the rows as written).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeamConsistency {
+    /// Seam neighbours measured.
+    pub seam_pairs: u64,
+    /// Mean step across the seams of the blended mosaic, ln units.
+    pub blended_step: f64,
+    /// The same in the composite before blending.
+    pub unblended_step: f64,
+    /// Their ratio: how much of the seams' step the blending left (0 = seamless).
+    pub ratio: f64,
+}
+
+/// Accumulates [`SeamConsistency`] over the blend's row blocks (a seam along a block boundary is not
+/// counted: a sample, not a census).
+#[derive(Default)]
+pub(crate) struct SeamMeter {
+    blended: f64,
+    unblended: f64,
+    pairs: u64,
+}
+
+impl SeamMeter {
+    /// Adds the seams of one block of rows.
+    pub(crate) fn add(&mut self, rows: &BlendedRows<'_>) {
+        let (b, n) = crate::blend::seam_step_sum(rows.log, rows.labels, rows.width, rows.rows);
+        let (u, _) = crate::blend::seam_step_sum(rows.composite, rows.labels, rows.width, rows.rows);
+        self.blended += b;
+        self.unblended += u;
+        self.pairs += n as u64;
+    }
+
+    /// The summary; none without a seam.
+    pub(crate) fn finish(self) -> Option<SeamConsistency> {
+        (self.pairs > 0).then(|| {
+            let n = self.pairs as f64;
+            SeamConsistency {
+                seam_pairs: self.pairs,
+                blended_step: self.blended / n,
+                unblended_step: self.unblended / n,
+                ratio: if self.unblended > 0.0 {
+                    self.blended / self.unblended
+                } else {
+                    0.0
+                },
+            }
+        })
     }
 }

@@ -179,10 +179,13 @@ fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
                 .and_then(|b| b.calibration.clone()),
             quality.map(|q| q.on_measured_relief)
         );
+        println!("  seams {:?}", report.seams);
         if c.pieces != 1
             || c.union_drawn < 0.90
             || c.drawn_outside > 0.08
             || quality.is_none()
+            // The blending must lower the step across the seams the composite has.
+            || !report.seams.as_ref().is_some_and(|s| s.ratio < 1.0)
             || c.centroid_offset_m > 0.3
             || got_epsg != Some(epsg)
         {

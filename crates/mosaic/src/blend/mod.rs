@@ -308,6 +308,12 @@ pub fn blend(
 /// seam scores near zero and an exposure step scores its height). Values are any per-pixel quantity
 /// (e.g. blended or composite log intensity); NaN pixels are skipped.
 pub fn seam_step(values: &[f32], labels: &[u32], width: usize, height: usize) -> f64 {
+    let (sum, n) = seam_step_sum(values, labels, width, height);
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+/// [`seam_step`]'s sum of steps and its count of seam neighbours, to accumulate over row blocks.
+pub fn seam_step_sum(values: &[f32], labels: &[u32], width: usize, height: usize) -> (f64, usize) {
     let (mut sum, mut n) = (0.0f64, 0usize);
     let ok = |i: usize| labels[i] != NO_LABEL && values[i].is_finite();
     for y in 0..height {
@@ -330,7 +336,7 @@ pub fn seam_step(values: &[f32], labels: &[u32], width: usize, height: usize) ->
             }
         }
     }
-    if n == 0 { 0.0 } else { sum / n as f64 }
+    (sum, n)
 }
 
 /// The whole blended mosaic in memory (for tests, previews and small mosaics).
