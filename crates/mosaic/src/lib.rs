@@ -62,6 +62,9 @@ pub enum MosaicError {
     /// The global alignment's linear system could not be solved.
     #[error("global alignment failed: {0}")]
     Alignment(String),
+    /// The bundle adjustment was given an input it cannot read.
+    #[error("bundle adjustment failed: {0}")]
+    Bundle(#[from] bundle::BundleError),
 }
 
 /// Where one image lies on the bottom.

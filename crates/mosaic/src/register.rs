@@ -1432,7 +1432,7 @@ fn bundle_from_state(
         homographies,
         seed: cfg.seed,
     };
-    bundle_adjust(&input, b).map_err(MosaicError::Alignment)
+    bundle_adjust(&input, b).map_err(MosaicError::Bundle)
 }
 
 fn run_alignment(

@@ -67,6 +67,7 @@
 mod camera;
 mod echo;
 mod epipolar;
+mod error;
 mod plane;
 mod scale;
 mod solver;
@@ -78,6 +79,7 @@ mod tracks;
 use camera::camera_of;
 pub use echo::modelled_first_return;
 use epipolar::DepthGuides;
+pub use error::BundleError;
 pub use plane::image_plane;
 pub use scale::{ScaleCheck, ScaleVerdict};
 use solver::{Problem, odometry_step, rms};
@@ -436,10 +438,16 @@ fn start_of(c: &BundleCamera) -> Vector6<f64> {
 }
 
 /// Runs the bundle adjustment.
-pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<BundleResult, String> {
+///
+/// # Errors
+/// [`BundleError::FeatureCount`] when `inp` does not hold one feature set per camera.
+pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<BundleResult, BundleError> {
     let n = inp.cameras.len();
     if inp.features.len() != n {
-        return Err(format!("{} feature sets for {n} cameras", inp.features.len()));
+        return Err(BundleError::FeatureCount {
+            features: inp.features.len(),
+            cameras: n,
+        });
     }
     let offset = Vector3::from(inp.camera.offset_m);
     // Camera frame → {V} is fixed: the transducer's lever arm from the camera, in the camera frame.
@@ -503,7 +511,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         if pass == 0 {
             stats.rms_px_initial = rms(&prob, &q, &x).0;
         }
-        stats.iterations += prob.adjust(&mut q, &mut x, &mut stats, pass + 1 == cfg.passes.max(1))?;
+        stats.iterations += prob.adjust(&mut q, &mut x, &mut stats, pass + 1 == cfg.passes.max(1));
     }
     stats.soundings = prob.ranges.len();
     stats.soundings_rejected = prob.range_outliers.len();

@@ -183,7 +183,7 @@ impl Problem<'_> {
         x: &mut Vec<Vector3<f64>>,
         stats: &mut BundleStats,
         last_pass: bool,
-    ) -> Result<usize, String> {
+    ) -> usize {
         let cfg = self.cfg;
         let rounds = cfg.rounds.max(1);
         let mut iterations = 0;
@@ -192,19 +192,19 @@ impl Problem<'_> {
             let last_round = round + 1 == rounds;
             let fine = last_pass && last_round;
             let tol = if fine { cfg.tolerance } else { cfg.coarse_tolerance };
-            iterations += self.solve(q, x, tol)?;
+            iterations += self.solve(q, x, tol);
             if last_round {
                 break;
             }
             if self.drop_outliers(q, x, stats) == 0 {
                 // Nothing left to drop: this round was the last, so finish it to the fine tolerance.
                 if last_pass {
-                    iterations += self.solve(q, x, cfg.tolerance)?;
+                    iterations += self.solve(q, x, cfg.tolerance);
                 }
                 break;
             }
         }
-        Ok(iterations)
+        iterations
     }
 
     /// Drops the observations off by more than the outlier threshold (or out of their camera's sight),
@@ -265,13 +265,9 @@ impl Problem<'_> {
         info.try_inverse()
     }
 
-    /// Levenberg–Marquardt; returns the iterations taken.
-    pub(super) fn solve(
-        &self,
-        q: &mut [Vector6<f64>],
-        x: &mut [Vector3<f64>],
-        tolerance: f64,
-    ) -> Result<usize, String> {
+    /// Levenberg–Marquardt; returns the iterations taken. It cannot fail: a step whose normal system is
+    /// singular (the Cholesky factorisation fails) is retried with ten times the damping.
+    pub(super) fn solve(&self, q: &mut [Vector6<f64>], x: &mut [Vector3<f64>], tolerance: f64) -> usize {
         let n = q.len();
         let cfg = self.cfg;
         let mut lambda = 1e-3;
@@ -311,7 +307,7 @@ impl Problem<'_> {
                 break;
             }
         }
-        Ok(iterations)
+        iterations
     }
 
     pub(super) fn linearise(&self, pattern: &Pattern, q: &[Vector6<f64>], x: &[Vector3<f64>]) -> Linearised {

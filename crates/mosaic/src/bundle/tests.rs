@@ -464,3 +464,28 @@ fn a_right_focal_length_stays_put() {
         "{cal:?}"
     );
 }
+
+#[test]
+fn one_feature_set_per_camera_or_a_typed_error() {
+    let scene = bump_scene();
+    let mut input = scene.input(|i| (scene.first_returns[i], 0.0015));
+    let cameras = input.cameras.len();
+    input.features.pop();
+    let err = bundle_adjust(&input, &BundleConfig::default()).unwrap_err();
+    assert_eq!(
+        err,
+        BundleError::FeatureCount {
+            features: cameras - 1,
+            cameras
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        format!("{} feature sets for {cameras} cameras", cameras - 1)
+    );
+    let mosaic = crate::MosaicError::from(err);
+    assert!(
+        mosaic.to_string().starts_with("bundle adjustment failed: "),
+        "{mosaic}"
+    );
+}
