@@ -3,29 +3,13 @@
 //! frames saw, where they saw it, in their CRS. The evidence is the frames' own georeference: the union
 //! of their footprints on the map.
 
-use geo::geotiff::{GeoImage, GeoTransform, Samples};
+use geo::geotiff::{GeoImage, Samples};
 use inspecsub_mosaic as mosaic;
-use std::path::{Path, PathBuf};
 
-fn acfr() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/underwater/acfr");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("SKIPPED: {} is absent", dir.display());
-        None
-    }
-}
-
-/// The map point → pixel inverse of a geotransform.
-fn inverse(t: &GeoTransform) -> impl Fn(f64, f64) -> (f64, f64) + use<> {
-    let c = t.0;
-    let det = c[1] * c[5] - c[2] * c[4];
-    move |x, y| {
-        let (dx, dy) = (x - c[0], y - c[3]);
-        ((c[5] * dx - c[2] * dy) / det, (-c[4] * dx + c[1] * dy) / det)
-    }
-}
+#[path = "common/acfr.rs"]
+mod acfr;
+use acfr::{acfr, inverse};
+use std::path::PathBuf;
 
 /// What a mosaic drew against the union of the frames' footprints, on the mosaic's grid.
 struct Coverage {

@@ -6,28 +6,13 @@
 //! luma Y, which the luminance's tone stretch leaves alone (a ratio of summed channels would weigh the
 //! stretched bright pixels more in the mosaic than in the frames).
 
-use geo::geotiff::{GeoImage, GeoTransform, Layout, Samples};
+use geo::geotiff::{GeoImage, Layout, Samples};
 use inspecsub_mosaic as mosaic;
-use std::path::{Path, PathBuf};
 
-fn acfr() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/underwater/acfr");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("SKIPPED: {} is absent", dir.display());
-        None
-    }
-}
-
-fn inverse(t: &GeoTransform) -> impl Fn(f64, f64) -> (f64, f64) + use<> {
-    let c = t.0;
-    let det = c[1] * c[5] - c[2] * c[4];
-    move |x, y| {
-        let (dx, dy) = (x - c[0], y - c[3]);
-        ((c[5] * dx - c[2] * dy) / det, (-c[4] * dx + c[1] * dy) / det)
-    }
-}
+#[path = "common/acfr.rs"]
+mod acfr;
+use acfr::{acfr, inverse};
+use std::path::PathBuf;
 
 fn u8_samples(img: &GeoImage) -> &[u8] {
     let Samples::U8(px) = &img.samples else {
