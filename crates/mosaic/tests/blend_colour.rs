@@ -11,19 +11,11 @@ use nalgebra::Matrix3;
 use std::path::PathBuf;
 use types::CameraModel;
 
+#[path = "common/small_camera.rs"]
+mod small_camera;
+
 fn camera() -> CameraModel {
-    CameraModel {
-        width: 160,
-        height: 120,
-        fx: 150.0,
-        fy: 150.0,
-        cx: 79.5,
-        cy: 59.5,
-        k1: -0.05,
-        k2: 0.0,
-        offset_m: [0.0; 3],
-        ..Default::default()
-    }
+    small_camera::small_camera(-0.05)
 }
 
 /// The true bottom's linear RGB at {W} (north, east): a textured luminance 50–190 and a chroma that

@@ -12,19 +12,11 @@ use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 use types::CameraModel;
 
+#[path = "common/small_camera.rs"]
+mod small_camera;
+
 fn camera() -> CameraModel {
-    CameraModel {
-        width: 160,
-        height: 120,
-        fx: 150.0,
-        fy: 150.0,
-        cx: 79.5,
-        cy: 59.5,
-        k1: -0.05,
-        k2: 0.0,
-        offset_m: [0.0; 3],
-        ..Default::default()
-    }
+    small_camera::small_camera(-0.05)
 }
 
 /// The true bottom: linear albedo 40–200 at {W} (north, east) metres; smooth enough to sample.

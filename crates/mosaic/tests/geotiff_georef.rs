@@ -10,19 +10,11 @@ use nalgebra::Matrix3;
 use std::path::PathBuf;
 use types::{CameraModel, Geodetic};
 
+#[path = "common/small_camera.rs"]
+mod small_camera;
+
 fn camera() -> CameraModel {
-    CameraModel {
-        width: 160,
-        height: 120,
-        fx: 150.0,
-        fy: 150.0,
-        cx: 79.5,
-        cy: 59.5,
-        k1: 0.0,
-        k2: 0.0,
-        offset_m: [0.0; 3],
-        ..Default::default()
-    }
+    small_camera::small_camera(0.0)
 }
 
 fn placement(cam: &CameraModel, north: f64, east: f64, alt: f64) -> Matrix3<f64> {
