@@ -9,7 +9,6 @@ use inspecsub_mosaic as mosaic;
 #[path = "common/acfr.rs"]
 mod acfr;
 use acfr::{acfr, inverse};
-use std::path::PathBuf;
 
 /// What a mosaic drew against the union of the frames' footprints, on the mosaic's grid.
 struct Coverage {
@@ -110,12 +109,7 @@ fn pieces(drawn: &[bool], w: usize, h: usize) -> usize {
 #[test]
 fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
     let Some(root) = acfr() else { return };
-    let mut runs: Vec<PathBuf> = std::fs::read_dir(&root)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_dir())
-        .collect();
-    runs.sort();
+    let runs = acfr::runs(&root);
     assert!(runs.len() >= 5, "{runs:?}");
     let tmp = std::env::temp_dir().join(format!("inspecsub-real-frames-{}", std::process::id()));
     let mut failures = Vec::new();

@@ -12,7 +12,6 @@ use inspecsub_mosaic as mosaic;
 #[path = "common/acfr.rs"]
 mod acfr;
 use acfr::{acfr, inverse};
-use std::path::PathBuf;
 
 fn u8_samples(img: &GeoImage) -> &[u8] {
     let Samples::U8(px) = &img.samples else {
@@ -58,12 +57,7 @@ fn worst(a: [f64; 3], b: [f64; 3]) -> f64 {
 #[test]
 fn acfr_runs_mosaic_in_colour_with_the_frames_colour() {
     let Some(root) = acfr() else { return };
-    let mut runs: Vec<PathBuf> = std::fs::read_dir(&root)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_dir())
-        .collect();
-    runs.sort();
+    let runs = acfr::runs(&root);
     let tmp = std::env::temp_dir().join(format!("inspecsub-real-colour-{}", std::process::id()));
     let mut failures = Vec::new();
     // How far the most tinted run's frames are from grey: what a grey mosaic would miss by.

@@ -228,21 +228,7 @@ pub fn frames_inputs(dir: &Path, prior: &FramePrior) -> Result<MosaicInputs, Inp
                 reason: format!("{w}×{h} px, but the first frame is {w0}×{h0}: one camera takes every frame"),
             });
         }
-        let cam = camera.get_or_insert_with(|| {
-            let fx = f64::from(w) / 2.0 / (prior.hfov_deg.to_radians() / 2.0).tan();
-            CameraModel {
-                width: w,
-                height: h,
-                fx,
-                fy: fx,
-                cx: (f64::from(w) - 1.0) / 2.0,
-                cy: (f64::from(h) - 1.0) / 2.0,
-                k1: 0.0,
-                k2: 0.0,
-                offset_m: [0.0; 3],
-                ..Default::default()
-            }
-        });
+        let cam = camera.get_or_insert_with(|| CameraModel::from_fov(w, h, prior.hfov_deg));
         poses.push(PoseInput {
             file,
             time: k as f64,

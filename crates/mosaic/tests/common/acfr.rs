@@ -15,6 +15,17 @@ pub fn acfr() -> Option<PathBuf> {
     }
 }
 
+/// The runs (sub-folders) of the ACFR folder, in name order.
+pub fn runs(root: &Path) -> Vec<PathBuf> {
+    let mut runs: Vec<PathBuf> = std::fs::read_dir(root)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .collect();
+    runs.sort();
+    runs
+}
+
 /// The map point → pixel inverse of a geotransform.
 pub fn inverse(t: &GeoTransform) -> impl Fn(f64, f64) -> (f64, f64) + use<> {
     let c = t.0;
