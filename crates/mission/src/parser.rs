@@ -1,8 +1,8 @@
 //! Lexer and recursive-descent parser of the MCL. The grammar is in `docs/mcl.md`; it is small enough
 //! that a hand-written parser gives better line:column errors than a generator would.
 
-use crate::MissionError;
 use crate::ast::{Mission, Param, Span, Stmt, StmtKind, Value};
+use crate::MissionError;
 
 #[derive(Debug, Clone, PartialEq)]
 enum Tok {
@@ -28,9 +28,12 @@ impl<'a> Lexer<'a> {
         }
     }
 
+    /// Takes one character, counting lines that end in LF, CRLF or a lone CR (old Mac editors), so
+    /// every error's line:column matches what the user's editor shows.
     fn bump(&mut self) -> Option<char> {
         let c = self.chars.next()?;
-        if c == '\n' {
+        let ends_line = c == '\n' || (c == '\r' && self.chars.peek() != Some(&'\n'));
+        if ends_line {
             self.line += 1;
             self.column = 1;
         } else {
@@ -44,7 +47,7 @@ impl<'a> Lexer<'a> {
         loop {
             while let Some(&c) = self.chars.peek() {
                 if c == '#' {
-                    while self.chars.peek().is_some_and(|&c| c != '\n') {
+                    while self.chars.peek().is_some_and(|&c| c != '\n' && c != '\r') {
                         self.bump();
                     }
                 } else if c.is_whitespace() || c == ';' {
@@ -97,7 +100,9 @@ impl<'a> Lexer<'a> {
                 loop {
                     match self.bump() {
                         Some('"') => break,
-                        Some('\n') | None => return Err(MissionError::at(span, "unterminated string")),
+                        Some('\n' | '\r') | None => {
+                            return Err(MissionError::at(span, "unterminated string"));
+                        }
                         Some(c) => s.push(c),
                     }
                 }
@@ -113,9 +118,15 @@ impl<'a> Lexer<'a> {
     }
 }
 
+/// The deepest nesting of statements (and of `[` lists) a mission may have. Real missions nest a
+/// handful of levels; the bound keeps the recursive parser, and every recursive pass over the tree
+/// after it, far from the thread's stack limit on hostile input.
+pub const MAX_NESTING: usize = 100;
+
 struct Parser {
     toks: Vec<(Tok, Span)>,
     pos: usize,
+    depth: usize,
 }
 
 fn describe(t: &Tok) -> String {
@@ -220,7 +231,28 @@ impl Parser {
         Ok(Box::new(self.block(span)?))
     }
 
+    /// Runs `parse` one nesting level deeper, refusing past [`MAX_NESTING`].
+    fn nested<T>(
+        &mut self,
+        parse: impl FnOnce(&mut Self) -> Result<T, MissionError>,
+    ) -> Result<T, MissionError> {
+        if self.depth >= MAX_NESTING {
+            return Err(MissionError::at(
+                self.peek().1,
+                format!("nested more than {MAX_NESTING} levels deep"),
+            ));
+        }
+        self.depth += 1;
+        let out = parse(self);
+        self.depth -= 1;
+        out
+    }
+
     fn stmt(&mut self) -> Result<Stmt, MissionError> {
+        self.nested(Self::unnested_stmt)
+    }
+
+    fn unnested_stmt(&mut self) -> Result<Stmt, MissionError> {
         let (word, span) = self.ident("a statement")?;
         let kind = match word.as_str() {
             "sequence" => return self.block(span),
@@ -370,6 +402,10 @@ impl Parser {
     }
 
     fn value(&mut self) -> Result<Value, MissionError> {
+        self.nested(Self::unnested_value)
+    }
+
+    fn unnested_value(&mut self) -> Result<Value, MissionError> {
         match self.next() {
             (Tok::Number(v), _) => Ok(Value::Number(v)),
             (Tok::Text(s), _) => Ok(Value::Text(s)),
@@ -406,7 +442,12 @@ impl Parser {
 /// Parses MCL source into a [`Mission`]; errors name line:column.
 pub fn parse(source: &str) -> Result<Mission, MissionError> {
     let toks = Lexer::new(source).tokens()?;
-    Parser { toks, pos: 0 }.mission()
+    Parser {
+        toks,
+        pos: 0,
+        depth: 0,
+    }
+    .mission()
 }
 
 #[cfg(test)]
@@ -443,5 +484,47 @@ mod tests {
         assert_eq!(e.line, 3, "{e}");
         let e = parse("mission \"x\" { repeat 2.5 { wait 1 } }").unwrap_err();
         assert_eq!((e.line, e.column), (1, 22), "{e}");
+    }
+
+    #[test]
+    fn deep_nesting_is_refused_with_a_position_not_a_stack_overflow() {
+        for (open, close) in [("try { ", " } recover { wait 1 }"), ("sequence { ", " }")] {
+            let depth = 10_000;
+            let src = format!(
+                "mission \"deep\" {{ {}wait 1{} }}",
+                open.repeat(depth),
+                close.repeat(depth)
+            );
+            let e = parse(&src).unwrap_err();
+            assert!(e.to_string().contains("nested more than"), "{e}");
+            assert_eq!(e.line, 1);
+        }
+        let unclosed = format!("mission \"deep\" {{ {}", "try { ".repeat(8_000));
+        assert!(parse(&unclosed)
+            .unwrap_err()
+            .to_string()
+            .contains("nested more than"));
+        let lists = format!("mission \"l\" {{ GoTo(x = {}0) }}", "[".repeat(5_000));
+        assert!(parse(&lists)
+            .unwrap_err()
+            .to_string()
+            .contains("nested more than"));
+        // The bound itself is reachable: a mission nested just below it parses.
+        let ok = format!(
+            "mission \"ok\" {{ {}wait 1{} }}",
+            "sequence { ".repeat(MAX_NESTING - 1),
+            " }".repeat(MAX_NESTING - 1)
+        );
+        parse(&ok).unwrap();
+    }
+
+    #[test]
+    fn cr_crlf_and_lf_line_endings_give_the_same_positions() {
+        let lf = "mission \"x\" {\n  # note\n  wait 1\n  KeepDepth(depth 3)\n}";
+        for ending in ["\n", "\r\n", "\r"] {
+            let src = lf.replace('\n', ending);
+            let e = parse(&src).unwrap_err();
+            assert_eq!((e.line, e.column), (4, 19), "ending {ending:?}: {e}");
+        }
     }
 }
