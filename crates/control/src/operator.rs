@@ -3,7 +3,7 @@
 //! field left out keeps its previous value. Blank lines and lines starting with `#` are skipped.
 
 use serde::{Deserialize, Serialize};
-use std::io::BufRead;
+use std::io::{BufRead, Read};
 
 /// The control modes of the vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -98,13 +98,16 @@ pub struct OperatorScript {
 
 impl OperatorScript {
     /// Reads a script; `file` names the source in errors. Times must not decrease.
-    pub fn from_reader(reader: impl BufRead, file: &str) -> Result<Self, OperatorError> {
-        let mut commands: Vec<OperatorCommand> = Vec::new();
-        for (i, line) in reader.lines().enumerate() {
-            let line = line.map_err(|source| OperatorError::Io {
+    pub fn from_reader(mut reader: impl BufRead, file: &str) -> Result<Self, OperatorError> {
+        let mut whole = String::new();
+        reader
+            .read_to_string(&mut whole)
+            .map_err(|source| OperatorError::Io {
                 file: file.into(),
                 source,
             })?;
+        let mut commands: Vec<OperatorCommand> = Vec::new();
+        for (i, line) in types::text::lines(&whole).enumerate() {
             let text = line.trim();
             if text.is_empty() || text.starts_with('#') {
                 continue;
@@ -205,5 +208,20 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("y:1:") && e.contains("warp"), "{e}");
+    }
+
+    #[test]
+    fn cr_and_crlf_scripts_read_like_lf_ones() {
+        let lf = "{\"t\": 1, \"surge_mps\": 0.2}\n# note\n{\"t\": 0.5}\n";
+        for ending in ["\r", "\r\n"] {
+            let e = OperatorScript::from_reader(lf.replace('\n', ending).as_bytes(), "x.jsonl")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("x.jsonl:3:"), "{ending:?}: {e}");
+        }
+        let good = "{\"t\": 1, \"surge_mps\": 0.2}\r{\"t\": 9, \"end\": true}\r";
+        let mut s = OperatorScript::from_reader(good.as_bytes(), "x.jsonl").unwrap();
+        assert_eq!(s.advance(2.0).dof, [Some(0.2), None, None, None]);
+        assert!(s.advance(9.0).ended);
     }
 }

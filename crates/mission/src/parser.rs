@@ -1,8 +1,8 @@
 //! Lexer and recursive-descent parser of the MCL. The grammar is in `docs/mcl.md`; it is small enough
 //! that a hand-written parser gives better line:column errors than a generator would.
 
-use crate::ast::{Mission, Param, Span, Stmt, StmtKind, Value};
 use crate::MissionError;
+use crate::ast::{Mission, Param, Span, Stmt, StmtKind, Value};
 
 #[derive(Debug, Clone, PartialEq)]
 enum Tok {
@@ -500,15 +500,19 @@ mod tests {
             assert_eq!(e.line, 1);
         }
         let unclosed = format!("mission \"deep\" {{ {}", "try { ".repeat(8_000));
-        assert!(parse(&unclosed)
-            .unwrap_err()
-            .to_string()
-            .contains("nested more than"));
+        assert!(
+            parse(&unclosed)
+                .unwrap_err()
+                .to_string()
+                .contains("nested more than")
+        );
         let lists = format!("mission \"l\" {{ GoTo(x = {}0) }}", "[".repeat(5_000));
-        assert!(parse(&lists)
-            .unwrap_err()
-            .to_string()
-            .contains("nested more than"));
+        assert!(
+            parse(&lists)
+                .unwrap_err()
+                .to_string()
+                .contains("nested more than")
+        );
         // The bound itself is reachable: a mission nested just below it parses.
         let ok = format!(
             "mission \"ok\" {{ {}wait 1{} }}",

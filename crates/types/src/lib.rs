@@ -14,6 +14,7 @@ mod gaussian;
 pub mod geometry;
 mod messages;
 pub mod stats;
+pub mod text;
 
 pub use camera::{CameraModel, Lens};
 pub use frames::{DiveInfo, Geodetic, wrap_angle};

@@ -9,7 +9,7 @@ use std::io::{self, BufRead};
 /// The longest line kept, in bytes: far above any real sentence, far below what hurts memory.
 pub const MAX_LINE_BYTES: usize = 1 << 20;
 
-/// One line of the input, without its `\n` or `\r\n`.
+/// One line of the input, without its `\n`, `\r\n` or lone `\r`.
 #[derive(Debug, PartialEq)]
 pub(crate) enum RawLine<'a> {
     /// A line of valid UTF-8.
@@ -26,6 +26,8 @@ pub(crate) struct BoundedLines<R> {
     buf: Vec<u8>,
     max_bytes: usize,
     line_no: u64,
+    /// The last line ended in `\r`: a `\n` right after it belongs to that line end (CRLF).
+    after_cr: bool,
 }
 
 impl<R: BufRead> BoundedLines<R> {
@@ -35,12 +37,27 @@ impl<R: BufRead> BoundedLines<R> {
             buf: Vec::new(),
             max_bytes,
             line_no: 0,
+            after_cr: false,
         }
     }
 
-    /// The next line, or `None` at the end of the input.
+    /// The next line, or `None` at the end of the input. A line ends at LF, CRLF or a lone CR: some
+    /// loggers and old Mac tools write CR alone, and reading such a capture as one line would lose it
+    /// whole.
     pub(crate) fn next_line(&mut self) -> io::Result<Option<(u64, RawLine<'_>)>> {
         self.buf.clear();
+        if std::mem::take(&mut self.after_cr) {
+            let chunk = loop {
+                match self.inner.fill_buf() {
+                    Ok(c) => break c,
+                    Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                    Err(e) => return Err(e),
+                }
+            };
+            if chunk.first() == Some(&b'\n') {
+                self.inner.consume(1);
+            }
+        }
         let mut len: u64 = 0;
         let mut too_long = false;
         let mut saw_bytes = false;
@@ -57,7 +74,8 @@ impl<R: BufRead> BoundedLines<R> {
                 break;
             }
             saw_bytes = true;
-            let newline = chunk.iter().position(|&b| b == b'\n');
+            let newline = chunk.iter().position(|&b| b == b'\n' || b == b'\r');
+            self.after_cr = newline.is_some_and(|i| chunk[i] == b'\r');
             let part = &chunk[..newline.unwrap_or(chunk.len())];
             len += part.len() as u64;
             if !too_long {
@@ -78,9 +96,6 @@ impl<R: BufRead> BoundedLines<R> {
         self.line_no += 1;
         if too_long {
             return Ok(Some((self.line_no, RawLine::TooLong(len))));
-        }
-        if self.buf.last() == Some(&b'\r') {
-            self.buf.pop();
         }
         let line = match std::str::from_utf8(&self.buf) {
             Ok(s) => RawLine::Text(s),
@@ -117,6 +132,14 @@ mod tests {
         .map(|(n, s)| (*n, s.to_string()))
         .collect();
         assert_eq!(got, want);
+    }
+
+    #[test]
+    fn a_lone_cr_ends_a_line_like_lf_and_crlf() {
+        let lf = collect(b"ab\ncd\n\nef\n", 100);
+        assert_eq!(collect(b"ab\rcd\r\ref\r", 100), lf);
+        assert_eq!(collect(b"ab\r\ncd\r\n\r\nef\r\n", 100), lf);
+        assert_eq!(collect(b"ab\rcd\n\r\nef", 100), lf);
     }
 
     #[test]
