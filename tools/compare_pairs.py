@@ -4,13 +4,19 @@
   tools/compare_pairs.py csv  REF.json PAIRS.csv          write the pairs of REF.json as a CSV for inspecsub
   tools/compare_pairs.py cmp  REF.json OURS.jsonl [TOL]   per-pair table and per-run summary
 
-The error of a homography against a reference is measured on the points of a 32 x 24 grid over A that
-the reference maps inside B (the overlap): the RMS and the largest distance, in B's pixels, between
-where the two put them. A pair agrees when that RMS is at most TOL (8 px). On real relief the
-reference is itself uncertain at the overlap's rim (OpenCV's own MAGSAC, RANSAC and USAC_ACCURATE
-answers differ there by tens of pixels on some pairs), so the table also gives the median transfer
-error of each homography on the reference's own verified SIFT correspondences (`pt_ours`, `pt_ref`):
-evidence independent of our features.
+The reference is `homography_overlap` of opencv_pairs.py (when REF.json has it; else its MAGSAC + ECC
+`homography`): the least-squares homography of OpenCV's epipolar-verified SIFT matches balanced over
+the overlap, i.e. the one homography that best explains the whole overlap of a bottom with relief (see
+opencv_pairs.py for why the one-surface MAGSAC answer is not defined there).
+
+The metric: the points of a 32 x 24 grid over A that the reference maps inside B (the overlap); the RMS
+(`rms_ref`) and the largest (`max_ref`) distance, in B's pixels, between where our homography and the
+reference put them. A pair agrees when it registered and that RMS is at most TOL (8 px). The same
+metric for OpenCV's own MAGSAC + ECC answer against the reference is `ocv_ref`: how far a careful
+one-surface fit lands from it. Also given: the RMS transfer error of ours and of the reference on the
+reference's balanced, verified correspondences (`ovl_ours`, `ovl_ref`; the reference minimises it, its
+value is the relief's parallax), and the median transfer error of ours and MAGSAC's on MAGSAC's own
+inliers (`pt_ours`, `pt_ocv`).
 """
 import json
 import statistics
@@ -45,6 +51,16 @@ def point_error(h, pts):
     return float(np.median(np.hypot(*(q[:2] / q[2] - p[:, 2:].T))))
 
 
+def rms_error(h, pts):
+    """RMS distance in B between h(a) and b over correspondences (x_a, y_a, x_b, y_b)."""
+    if h is None or not pts:
+        return float("nan")
+    p = np.array(pts, dtype=float)
+    q = h @ np.vstack([p[:, :2].T, np.ones(len(p))])
+    d = np.hypot(*(q[:2] / q[2] - p[:, 2:].T))
+    return float(np.sqrt((d * d).mean()))
+
+
 def mat(v):
     return None if v is None else np.array(v, dtype=float).reshape(3, 3)
 
@@ -64,37 +80,44 @@ def main():
         o = json.loads(line)
         ours[(o["a"], o["b"])] = o
     runs = {}
-    print(f"{'pair':24} {'gap':>3} {'ours':>5} {'ocv':>5} {'reg':>4} {'rms_ocv':>8} {'max_ocv':>8} "
-          f"{'pt_ours':>8} {'pt_ref':>7} {'rms_geo':>8} {'ocv_geo':>8}  note")
+    print(f"{'pair':24} {'gap':>3} {'ours':>5} {'ocv':>5} {'reg':>4} {'rms_ref':>8} {'max_ref':>8} "
+          f"{'ocv_ref':>8} {'ovl_ours':>8} {'ovl_ref':>7} {'pt_ours':>8} {'pt_ocv':>7} {'rms_geo':>8}  note")
     for p in ref:
         o = ours.get((p["a"], p["b"]))
-        ho, hr, hg = mat(o and o["homography"]), mat(p["homography"]), mat(p.get("homography_georef"))
+        ho, hg = mat(o and o["homography"]), mat(p.get("homography_georef"))
+        hc = mat(p["homography"])
+        hr = mat(p.get("homography_overlap", p["homography"]))
         nan = float("nan")
         wh = (p.get("width", W), p.get("height", H))
         e_ocv = grid_error(ho, hr, *wh, rms=True) if ho is not None and hr is not None else nan
         m_ocv = grid_error(ho, hr, *wh) if ho is not None and hr is not None else nan
         e_geo = grid_error(ho, hg, *wh, rms=True) if ho is not None and hg is not None else nan
         r_geo = grid_error(hr, hg, *wh, rms=True) if hr is not None and hg is not None else nan
-        pt_o, pt_r = point_error(ho, p.get("inlier_points")), point_error(hr, p.get("inlier_points"))
+        c_ref = grid_error(hc, hr, *wh, rms=True) if hc is not None and hr is not None else nan
+        pt_o, pt_r = point_error(ho, p.get("inlier_points")), point_error(hc, p.get("inlier_points"))
+        ov_o, ov_r = rms_error(ho, p.get("overlap_points")), rms_error(hr, p.get("overlap_points"))
         ok = ho is not None and e_ocv <= tol
         name = f"{p['run']} {p['a'].split('/')[-1]}->{p['b'].split('/')[-1]}"
         note = (o or {}).get("error", "") or ""
         print(f"{name:24} {p['gap']:>3} {(o or {}).get('inliers', 0):>5} {p['inliers']:>5} "
-              f"{'yes' if ok else 'NO':>4} {e_ocv:8.2f} {m_ocv:8.2f} {pt_o:8.2f} {pt_r:7.2f} {e_geo:8.2f} "
-              f"{r_geo:8.2f}  {note}")
+              f"{'yes' if ok else 'NO':>4} {e_ocv:8.2f} {m_ocv:8.2f} {c_ref:8.2f} {ov_o:8.2f} {ov_r:7.2f} "
+              f"{pt_o:8.2f} {pt_r:7.2f} {e_geo:8.2f}  {note}")
         runs.setdefault((p["run"], p["gap"]), []).append(
-            (ok, (o or {}).get("inliers", 0), p["inliers"], e_ocv, e_geo, r_geo, m_ocv, pt_o, pt_r))
+            (ok, (o or {}).get("inliers", 0), p["inliers"], e_ocv, e_geo, r_geo, m_ocv, pt_o, pt_r,
+             c_ref <= tol))
     print()
     print(f"{'run':12} {'gap':>3} {'registered':>10} {'inl ours':>8} {'inl ocv':>8} {'ratio':>6} "
-          f"{'rms_ocv med/max':>16} {'max_ocv med':>11} {'pt ours/ref':>11} {'rms_geo med/max':>16} "
-          f"{'ocv_geo med/max':>16}")
+          f"{'rms_ref med/max':>16} {'max_ref med':>11} {'pt ours/ocv':>11} {'rms_geo med/max':>16} "
+          f"{'ref_geo med/max':>16}")
     tot = {1: [0, 0], 2: [0, 0]}
+    ocv_ok = {}
     ratios = []
     for (run, gap), rows in sorted(runs.items()):
         n_ok = sum(r[0] for r in rows)
         tot.setdefault(gap, [0, 0])
         tot[gap][0] += n_ok
         tot[gap][1] += len(rows)
+        ocv_ok[gap] = ocv_ok.get(gap, 0) + sum(r[9] for r in rows)
         eo = [r[3] for r in rows if r[3] == r[3]]
         eg = [r[4] for r in rows if r[4] == r[4]]
         rg = [r[5] for r in rows if r[5] == r[5]]
@@ -111,7 +134,8 @@ def main():
               f"{f(eg):>16} {f(rg):>16}")
     for gap, (k, n) in sorted(tot.items()):
         if n:
-            print(f"gap {gap}: {k}/{n} registered within {tol} px of OpenCV ({100 * k / n:.0f} %)")
+            print(f"gap {gap}: {k}/{n} registered within {tol} px of the reference ({100 * k / n:.0f} %); "
+                  f"OpenCV's MAGSAC + ECC within {tol} px of it: {ocv_ok[gap]}/{n}")
     if ratios:
         print(f"median inlier ratio ours/OpenCV: {statistics.median(ratios):.2f}")
 

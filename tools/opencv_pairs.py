@@ -4,7 +4,28 @@
 For every run folder under DATA/acfr (or the folders given), and every pair of frames 1 and 2 apart,
 registers A -> B with OpenCV: SIFT (8000 features) on the luminance, Lowe's ratio test (0.75),
 USAC_MAGSAC homography, then an ECC (MOTION_HOMOGRAPHY) refinement at half resolution when it
-converges. Writes one JSON document: per pair the homography (A pixels -> B pixels, row-major), the
+converges (`homography`).
+
+The study's reference is `homography_overlap`, built so that it is defined on a bottom with relief,
+where no single homography maps every point of the overlap and "the" homography of the pair is not
+defined (OpenCV's own MAGSAC, RANSAC and USAC_ACCURATE answers differ by tens of pixels there, each
+fitting another part of the relief). It is the homography that best explains the whole overlap:
+  1. the ratio-tested SIFT matches verified by a fundamental matrix (USAC_MAGSAC, 1 px): the epipolar
+     constraint holds for every point of a rigid scene whatever its relief, so it removes false matches
+     without preferring any surface; and within 4 % of the image diagonal (68 px here) of where the
+     MAGSAC homography puts them: no relief in these runs moves a point further off that surface (the
+     largest residual kept is printed), while on a thin overlap the epipolar lines run along the strip
+     and let false matches through that a least-squares fit would follow; duplicates (SIFT's second
+     orientation at one place) counted once;
+  2. balanced over the overlap: at most 8 correspondences (evenly chosen) in each cell of a 16 x 12 grid
+     over A, so that each part of the overlap counts by its area, not by how much texture it has;
+  3. the least-squares homography of those (cv2.findHomography, method 0: DLT, then Levenberg-Marquardt on
+     the transfer error), refitted without the correspondences beyond 3 RMS of its residuals until none
+     is dropped (removes the false matches the epipolar test lets through along epipolar lines; a
+     relief's parallax, spread over the whole residual distribution, stays).
+Its residual RMS (`overlap_rms_px`) is the relief's parallax that no homography removes.
+
+Writes one JSON document: per pair both homographies (A pixels -> B pixels, row-major), the
 inlier count, the CPU seconds of SIFT+matching+MAGSAC for that pair (each image's SIFT counted in the
 pair, as our `inspecsub register A B` also prepares both images), up to 400 of its inlier
 correspondences (x_a, y_a, x_b, y_b), and the georeference's prediction
@@ -113,7 +134,51 @@ def register(ga, gb, sift, ecc):
         except cv2.error:
             res["ecc"] = False
     res["homography"] = (h / h[2, 2]).ravel().tolist()
+    res.update(overlap_reference(pa, pb, res_h(res), ga.shape[1], ga.shape[0]))
     return res
+
+
+def res_h(res):
+    return np.array(res["homography_magsac"]).reshape(3, 3)
+
+
+def transfer(hm, a):
+    q = np.hstack([a, np.ones((len(a), 1))]) @ hm.T
+    return q[:, :2] / q[:, 2:]
+
+
+def overlap_reference(pa, pb, h_magsac, w, h, nx=16, ny=12, per_cell=8, parallax_fraction=0.04):
+    """The least-squares homography of the epipolar-verified matches balanced over A (module doc)."""
+    f, fm = cv2.findFundamentalMat(pa, pb, cv2.USAC_MAGSAC, 1.0, 0.999, 10000)
+    if f is None:
+        return {}
+    pa, pb = pa.astype(np.float64), pb.astype(np.float64)
+    near = np.hypot(*(transfer(h_magsac, pa) - pb).T) < parallax_fraction * np.hypot(w, h)
+    ok = (fm.ravel() > 0) & near
+    _, first = np.unique(np.hstack([pa, pb]).round(1), axis=0, return_index=True)
+    ok[np.setdiff1d(np.arange(len(pa)), first)] = False
+    va, vb = pa[ok], pb[ok]
+    cell = np.minimum(ny - 1, (va[:, 1] / h * ny).astype(int)) * nx + np.minimum(nx - 1, (va[:, 0] / w * nx).astype(int))
+    keep = []
+    for c in np.unique(cell):
+        idx = np.flatnonzero(cell == c)
+        keep += idx[np.linspace(0, len(idx) - 1, min(per_cell, len(idx))).round().astype(int)].tolist()
+    sel = np.unique(keep)
+    hm = None
+    for _ in range(20):
+        if len(sel) < 8:
+            return {}
+        hm, _ = cv2.findHomography(va[sel], vb[sel], 0)
+        if hm is None:
+            return {}
+        d = np.hypot(*(transfer(hm, va[sel]) - vb[sel]).T)
+        rms = float(np.sqrt((d * d).mean()))
+        if (d <= 3 * rms).all():
+            break
+        sel = sel[d <= 3 * rms]
+    return {"homography_overlap": (hm / hm[2, 2]).ravel().tolist(), "overlap_rms_px": rms,
+            "overlap_points_n": int(len(sel)), "overlap_max_px": float(d.max()), "epipolar_inliers": int(len(va)),
+            "overlap_points": np.hstack([va[sel], vb[sel]]).round(2).tolist()}
 
 
 def main():
