@@ -1,5 +1,5 @@
-//! The georeferenced output: a Cloud-Optimised GeoTIFF (COG) of 8-bit grey + alpha or RGB + alpha
-//! ([`Bands`]), written as rows stream in.
+//! The georeferenced output: a Cloud-Optimised GeoTIFF (COG) of 8-bit grey + alpha, RGB + alpha, or one
+//! Float32 band with a nodata value ([`Bands`]), written as rows stream in.
 //!
 //! What GDAL/QGIS get: a projected CRS by EPSG code (the survey's UTM zone, `ProjectedCSTypeGeoKey`,
 //! `GTModelTypeGeoKey` = projected, `GTRasterTypeGeoKey` = PixelIsArea), a north-up geotransform
@@ -8,6 +8,13 @@
 //! (`PhotometricInterpretation` RGB), 256×256 tiles compressed with Deflate and the horizontal
 //! predictor, and reduced-resolution IFDs (overviews, halving until the image fits one tile) so a large
 //! mosaic opens at once.
+//!
+//! A Float32 raster (a height map, a density) has no alpha: the pixels outside its coverage hold the
+//! nodata value, named by GDAL's `GDAL_NODATA` tag in every IFD, and its band's description and unit go
+//! in `GDAL_METADATA` (what `gdalinfo` shows as `description` and `unit`). Its tiles use the
+//! floating-point predictor (TIFF Technical Note 3, `Predictor` = 3: each row's bytes split into planes,
+//! most significant first, then differenced), which a smooth surface compresses far better than raw
+//! floats; overviews average the children that hold data, and are nodata where none does.
 //!
 //! Key decision: the TIFF structure is written here, by hand, with `zlib-rs` for Deflate. The `tiff`
 //! crate's encoder writes strips only and places each IFD after its image data, while a COG needs tiles
@@ -20,7 +27,7 @@
 //! the same level with smaller streams, and its match finder hashes the same way on every CPU, so the
 //! file's bytes still depend on the input alone.
 
-use super::{GeoTiffError, io_err as io, projected_geokeys};
+use super::{io_err as io, projected_geokeys, GeoTiffError};
 use rayon::prelude::*;
 use std::fs::File;
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
@@ -47,7 +54,7 @@ pub struct GeoTiffSpec {
     pub deflate_level: u32,
 }
 
-/// The bands of a COG's pixel, in file order; the last is always alpha.
+/// The bands of a COG's pixel, in file order: 8-bit colour bands with alpha last, or one Float32 band.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Bands {
@@ -56,6 +63,8 @@ pub enum Bands {
     GrayAlpha,
     /// Red, green, blue, alpha.
     RgbAlpha,
+    /// One 32-bit IEEE float band, a nodata value outside coverage ([`FloatBand`]).
+    Float32,
 }
 
 impl Bands {
@@ -64,8 +73,28 @@ impl Bands {
         match self {
             Bands::GrayAlpha => 2,
             Bands::RgbAlpha => 4,
+            Bands::Float32 => 1,
         }
     }
+
+    /// Bytes per pixel.
+    pub fn bytes_per_pixel(self) -> usize {
+        match self {
+            Bands::GrayAlpha => 2,
+            Bands::RgbAlpha | Bands::Float32 => 4,
+        }
+    }
+}
+
+/// What a Float32 COG's band is: its nodata value and what `gdalinfo` names it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FloatBand {
+    /// The value of pixels without data (finite: NaN is not a value every GIS compares equal).
+    pub nodata: f32,
+    /// The band's description (`gdalinfo`: `description`).
+    pub description: String,
+    /// The unit of its values (`gdalinfo`: `unit`), e.g. `m` or `1/m2`.
+    pub unit: String,
 }
 
 impl GeoTiffSpec {
@@ -105,6 +134,8 @@ pub struct CogWriter {
     scratch: BufWriter<File>,
     scratch_len: u64,
     levels: Vec<LevelState>,
+    /// The Float32 band's nodata and names; `None` for 8-bit bands.
+    float: Option<FloatBand>,
 }
 
 impl CogWriter {
@@ -149,6 +180,41 @@ impl CogWriter {
     /// Starts writing `path` with the given bands (a scratch file `path.tiles` holds the tiles until
     /// [`Self::finish`]).
     pub fn with_bands(path: &Path, spec: GeoTiffSpec, bands: Bands) -> Result<Self, GeoTiffError> {
+        if bands == Bands::Float32 {
+            return Err(GeoTiffError::Invalid(
+                "a Float32 COG needs its nodata value: CogWriter::float32".into(),
+            ));
+        }
+        Self::open(path, spec, bands, None)
+    }
+
+    /// Starts writing a one-band Float32 `path` whose pixels without data hold `band.nodata`
+    /// ([`Self::write_f32_rows`]).
+    pub fn float32(path: &Path, spec: GeoTiffSpec, band: FloatBand) -> Result<Self, GeoTiffError> {
+        if !band.nodata.is_finite() {
+            return Err(GeoTiffError::Invalid(format!(
+                "nodata {} is not a finite number",
+                band.nodata
+            )));
+        }
+        let ascii_ok = |s: &str| {
+            s.chars()
+                .all(|c| c.is_ascii() && !c.is_ascii_control() && c != '<' && c != '&')
+        };
+        if !ascii_ok(&band.description) || !ascii_ok(&band.unit) {
+            return Err(GeoTiffError::Invalid(
+                "a band's description and unit are plain ASCII without '<' or '&'".into(),
+            ));
+        }
+        Self::open(path, spec, Bands::Float32, Some(band))
+    }
+
+    fn open(
+        path: &Path,
+        spec: GeoTiffSpec,
+        bands: Bands,
+        float: Option<FloatBand>,
+    ) -> Result<Self, GeoTiffError> {
         Self::check(&spec)?;
         let mut scratch_path = path.as_os_str().to_owned();
         scratch_path.push(".tiles");
@@ -162,7 +228,7 @@ impl CogWriter {
                 w: w as usize,
                 h: h as usize,
                 tiles_x: (w as usize).div_ceil(t),
-                band: vec![0; t * w as usize * bands.samples()],
+                band: vec![0; t * w as usize * bands.bytes_per_pixel()],
                 band_rows: 0,
                 rows_done: 0,
                 pending: None,
@@ -177,7 +243,37 @@ impl CogWriter {
             scratch,
             scratch_len: 0,
             levels,
+            float,
         })
+    }
+
+    /// Appends `rows` full rows of a Float32 file: `values` is `rows × width`; a value that is not finite
+    /// is written as the nodata value.
+    pub fn write_f32_rows(&mut self, values: &[f32], rows: usize) -> Result<(), GeoTiffError> {
+        let Some(nodata) = self.float.as_ref().map(|f| f.nodata) else {
+            return Err(GeoTiffError::Invalid(format!(
+                "Float32 rows written to a {:?} file",
+                self.bands
+            )));
+        };
+        let w = self.spec.width as usize;
+        if values.len() != rows * w {
+            return Err(GeoTiffError::Invalid(format!(
+                "{rows} rows of width {w} need {} values",
+                rows * w
+            )));
+        }
+        if self.levels[0].rows_done + self.levels[0].band_rows + rows > self.levels[0].h {
+            return Err(GeoTiffError::Invalid("more rows than the raster's height".into()));
+        }
+        let mut row = vec![0u8; 4 * w];
+        for r in values.chunks_exact(w.max(1)).take(rows) {
+            for (px, &v) in row.chunks_exact_mut(4).zip(r) {
+                px.copy_from_slice(&(if v.is_finite() { v } else { nodata }).to_le_bytes());
+            }
+            self.push_row(0, &row)?;
+        }
+        Ok(())
     }
 
     /// Appends `rows` full rows of a grey + alpha file: `gray` and `alpha` are `rows × width` each.
@@ -232,7 +328,7 @@ impl CogWriter {
         let t = self.spec.tile_px as usize;
         {
             let l = &mut self.levels[level];
-            let w2 = self.bands.samples() * l.w;
+            let w2 = self.bands.bytes_per_pixel() * l.w;
             l.band[l.band_rows * w2..(l.band_rows + 1) * w2].copy_from_slice(row);
             l.band_rows += 1;
         }
@@ -249,19 +345,27 @@ impl CogWriter {
                     let last =
                         self.levels[level].rows_done + self.levels[level].band_rows == self.levels[level].h;
                     if last {
-                        let half = downsample(row, row, self.levels[level].w, self.bands.samples());
+                        let half = self.downsample(row, row, self.levels[level].w);
                         self.push_row(level + 1, &half)?;
                     } else {
                         self.levels[level].pending = Some(row.to_vec());
                     }
                 }
                 Some(prev) => {
-                    let half = downsample(&prev, row, self.levels[level].w, self.bands.samples());
+                    let half = self.downsample(&prev, row, self.levels[level].w);
                     self.push_row(level + 1, &half)?;
                 }
             }
         }
         Ok(())
+    }
+
+    /// One row of the next level from two rows of this one, as the bands say.
+    fn downsample(&self, a: &[u8], b: &[u8], w: usize) -> Vec<u8> {
+        match &self.float {
+            Some(f) => downsample_f32(a, b, w, f.nodata),
+            None => downsample(a, b, w, self.bands.samples()),
+        }
     }
 
     fn flush_band(&mut self, level: usize) -> Result<(), GeoTiffError> {
@@ -274,7 +378,8 @@ impl CogWriter {
         // in tile order, so the file's bytes do not depend on the threads.
         let band = &self.levels[level].band;
         let level_deflate = self.spec.deflate_level.min(9) as i32;
-        let c = self.bands.samples();
+        let c = self.bands.bytes_per_pixel();
+        let float = self.bands == Bands::Float32;
         let compressed: Vec<Result<Vec<u8>, GeoTiffError>> = (0..tiles_x)
             .into_par_iter()
             .map(|tx| {
@@ -285,10 +390,17 @@ impl CogWriter {
                     let src = &band[(r * w + x0) * c..(r * w + x0 + cols) * c];
                     tile[r * t * c..r * t * c + cols * c].copy_from_slice(src);
                 }
-                // Horizontal predictor (TIFF Predictor = 2), per sample, right to left within each row.
-                for row in tile.chunks_exact_mut(t * c) {
-                    for i in (c..row.len()).rev() {
-                        row[i] = row[i].wrapping_sub(row[i - c]);
+                if float {
+                    let mut planes = vec![0u8; t * c];
+                    for row in tile.chunks_exact_mut(t * c) {
+                        float_predictor(row, &mut planes);
+                    }
+                } else {
+                    // Horizontal predictor (TIFF Predictor = 2), per sample, right to left within each row.
+                    for row in tile.chunks_exact_mut(t * c) {
+                        for i in (c..row.len()).rev() {
+                            row[i] = row[i].wrapping_sub(row[i - c]);
+                        }
                     }
                 }
                 let mut out = vec![0u8; zlib_rs::compress_bound(tile.len())];
@@ -368,9 +480,12 @@ impl CogWriter {
                 offset += len as u64 + 4;
             }
         }
-        let out_file = File::create(&self.path).map_err(io(&self.path))?;
-        let mut out = BufWriter::new(out_file);
+        // The file is written under a temporary name beside it and renamed when complete, so a write
+        // cut short never leaves a file that looks like a whole GeoTIFF.
+        let tmp = partial_path(&self.path);
         let p = self.path.clone();
+        let out_file = File::create(&tmp).map_err(io(&tmp))?;
+        let mut out = BufWriter::new(out_file);
         out.write_all(b"II").map_err(io(&p))?;
         out.write_all(&42u16.to_le_bytes()).map_err(io(&p))?;
         out.write_all(&(ifd_offsets[0] as u32).to_le_bytes())
@@ -405,6 +520,8 @@ impl CogWriter {
             }
         }
         out.flush().map_err(io(&p))?;
+        drop(out);
+        std::fs::rename(&tmp, &p).map_err(io(&p))?;
         drop(scratch);
         std::fs::remove_file(&self.scratch_path).map_err(io(&self.scratch_path))?;
         Ok(())
@@ -417,22 +534,35 @@ impl CogWriter {
         ifd.long(256, w);
         ifd.long(257, h);
         let c = self.bands.samples();
-        ifd.shorts(258, &vec![8; c]); // BitsPerSample
+        let float = self.float.as_ref();
+        ifd.shorts(258, &vec![if float.is_some() { 32 } else { 8 }; c]); // BitsPerSample
         ifd.short(259, 8); // Compression: Adobe Deflate
         let photometric = match self.bands {
-            Bands::GrayAlpha => 1, // BlackIsZero
-            Bands::RgbAlpha => 2,  // RGB
+            Bands::GrayAlpha | Bands::Float32 => 1, // BlackIsZero
+            Bands::RgbAlpha => 2,                   // RGB
         };
         ifd.short(262, photometric); // PhotometricInterpretation
         ifd.short(277, c as u16); // SamplesPerPixel
         ifd.short(284, 1); // PlanarConfiguration: contiguous
-        ifd.short(317, 2); // Predictor: horizontal differencing
+                           // Predictor: floating point (3) or horizontal differencing (2).
+        ifd.short(317, if float.is_some() { 3 } else { 2 });
         ifd.short(322, t as u16); // TileWidth
         ifd.short(323, t as u16); // TileLength
         ifd.set_longs(TAG_TILE_OFFSETS, &vec![0; tiles]);
         ifd.set_longs(TAG_TILE_BYTE_COUNTS, &vec![0; tiles]);
-        ifd.shorts(338, &[2]); // ExtraSamples: unassociated alpha
-        ifd.shorts(339, &vec![1; c]); // SampleFormat: unsigned
+        match float {
+            Some(f) => {
+                ifd.shorts(339, &[3]); // SampleFormat: IEEE float
+                ifd.ascii(TAG_GDAL_NODATA, &format_nodata(f.nodata));
+                if level == 0 {
+                    ifd.ascii(TAG_GDAL_METADATA, &gdal_metadata(f));
+                }
+            }
+            None => {
+                ifd.shorts(338, &[2]); // ExtraSamples: unassociated alpha
+                ifd.shorts(339, &vec![1; c]); // SampleFormat: unsigned
+            }
+        }
         if level == 0 {
             let scale = s.pixel_size_m;
             ifd.doubles(33550, &[scale, scale, 0.0]); // ModelPixelScale
@@ -444,6 +574,16 @@ impl CogWriter {
         }
         ifd
     }
+}
+
+/// The temporary name a file is written under before it is renamed onto `path`: `.NAME.partial-PID`
+/// beside it (the dive folder's rule, `docs/dive-format.md`), in the same file system so the rename is
+/// atomic.
+pub(crate) fn partial_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(|| "file".into(), |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }
 
 /// One 2× box-filtered row pair of `c` samples per pixel (alpha last): each colour sample averaged over
@@ -478,8 +618,72 @@ fn downsample(a: &[u8], b: &[u8], w: usize, c: usize) -> Vec<u8> {
     out
 }
 
+/// Two rows of Float32 pixels (little-endian bytes) → one row of the next level: each pixel the mean of
+/// its children that hold data, nodata where none does.
+fn downsample_f32(a: &[u8], b: &[u8], w: usize, nodata: f32) -> Vec<u8> {
+    let hw = w.div_ceil(2);
+    let value = |row: &[u8], x: usize| {
+        let v = f32::from_le_bytes([row[4 * x], row[4 * x + 1], row[4 * x + 2], row[4 * x + 3]]);
+        (v != nodata && v.is_finite()).then_some(f64::from(v))
+    };
+    let mut out = vec![0u8; 4 * hw];
+    for x in 0..hw {
+        let (x0, x1) = (2 * x, (2 * x + 1).min(w - 1));
+        let (mut sum, mut n) = (0.0, 0u32);
+        for row in [a, b] {
+            for xx in [x0, x1] {
+                if let Some(v) = value(row, xx) {
+                    sum += v;
+                    n += 1;
+                }
+            }
+        }
+        let v = if n > 0 {
+            (sum / f64::from(n)) as f32
+        } else {
+            nodata
+        };
+        out[4 * x..4 * x + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// TIFF's floating-point predictor (Technical Note 3, as libtiff's `fpDiff`) on one tile row of
+/// little-endian f32: the bytes regrouped into four planes, most significant byte first, then each
+/// byte less its left neighbour across the whole row. `planes` is scratch of the row's length.
+fn float_predictor(row: &mut [u8], planes: &mut [u8]) {
+    let n = row.len() / 4;
+    for k in 0..n {
+        for byte in 0..4 {
+            planes[(3 - byte) * n + k] = row[4 * k + byte];
+        }
+    }
+    row.copy_from_slice(planes);
+    for i in (1..row.len()).rev() {
+        row[i] = row[i].wrapping_sub(row[i - 1]);
+    }
+}
+
+/// The nodata value as GDAL writes it: the shortest text that reads back to the same f32.
+fn format_nodata(v: f32) -> String {
+    format!("{v}")
+}
+
+/// GDAL's `GDAL_METADATA` XML naming band 1's description and unit.
+fn gdal_metadata(f: &FloatBand) -> String {
+    format!(
+        "<GDALMetadata>\n  <Item name=\"DESCRIPTION\" sample=\"0\" role=\"description\">{}</Item>\n  \
+         <Item name=\"UNITTYPE\" sample=\"0\" role=\"unittype\">{}</Item>\n</GDALMetadata>",
+        f.description, f.unit
+    )
+}
+
 const TAG_TILE_OFFSETS: u16 = 324;
 const TAG_TILE_BYTE_COUNTS: u16 = 325;
+/// GDAL's private tag for band metadata (XML).
+const TAG_GDAL_METADATA: u16 = 42112;
+/// GDAL's private tag for the nodata value (ASCII).
+const TAG_GDAL_NODATA: u16 = 42113;
 
 /// A classic TIFF IFD under construction: entries (tag, type, count, payload bytes).
 #[derive(Default)]
@@ -514,6 +718,12 @@ impl Ifd {
             v.len() as u32,
             v.iter().flat_map(|x| x.to_le_bytes()).collect(),
         );
+    }
+    /// An ASCII value, NUL-terminated as TIFF requires.
+    fn ascii(&mut self, tag: u16, text: &str) {
+        let mut bytes = text.as_bytes().to_vec();
+        bytes.push(0);
+        self.put(tag, 2, bytes.len() as u32, bytes);
     }
     fn doubles(&mut self, tag: u16, v: &[f64]) {
         self.put(

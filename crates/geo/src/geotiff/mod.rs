@@ -1,4 +1,5 @@
-//! GeoTIFF, read and written in one place: the mosaic's Cloud-Optimised GeoTIFF ([`CogWriter`]), the
+//! GeoTIFF, read and written in one place: the Cloud-Optimised GeoTIFF of the mosaic and of the Float32
+//! layers (height map, density) ([`CogWriter`]), the
 //! simulator's plain strip GeoTIFF of a truth raster ([`write_gray_strips`]), and a reader for any
 //! 8/16-bit grey, grey + alpha, RGB or RGBA GeoTIFF with its georeference ([`read`]).
 //!
@@ -18,7 +19,7 @@ mod keys;
 mod read;
 mod strip;
 
-pub use cog::{Bands, CogWriter, GeoTiffSpec};
+pub use cog::{Bands, CogWriter, FloatBand, GeoTiffSpec};
 pub use keys::projected_geokeys;
 pub use read::{Crs, GeoImage, GeoReference, GeoTransform, Layout, Samples, read, read_header};
 pub use strip::{NorthUp, write_gray_strips};
