@@ -3,6 +3,7 @@
 //! script driving the lanes, the camera on), navigate with smoothing, mosaic, count mussels, report —
 //! with the time of each step and the key figures at the end.
 
+use crate::stdout::out;
 use crate::{dive, mosaic_cmd, navigate, report_cmd};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -167,17 +168,19 @@ pub fn run(args: DemoArgs) -> Result<()> {
         };
         let o = targets::multiview::run_dive(&dive, &cfg, &targets::multiview::MultiViewConfig::default())
             .with_context(|| format!("multiview count in {}", dive.display()))?;
-        println!(
+        out!(
             "{} shells triangulated from {} frames ({} registration ties); wrote targets-multiview.csv",
             o.shells.len(),
             o.frames,
             o.ties
-        );
+        )?;
         if let Some(e) = &o.evaluation {
-            println!(
+            out!(
                 "against truth ({} shells seen by two frames): precision {:.3}, recall {:.3}",
-                e.truth_in_coverage, e.score.precision, e.score.recall
-            );
+                e.truth_in_coverage,
+                e.score.precision,
+                e.score.recall
+            )?;
         }
         multiview = Some(o);
         Ok(())
@@ -186,7 +189,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         report_cmd::run_report(report_cmd::ReportArgs { dive: dive.clone() }).map(|_| ())
     })?;
 
-    println!("\nINSPECSUB demo — done. Files in {}:", dive.display());
+    out!("\nINSPECSUB demo — done. Files in {}:", dive.display())?;
     for p in [
         folder.log_mcap(),
         folder.images_dir(),
@@ -201,11 +204,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
         folder.report_html(),
     ] {
         if p.exists() {
-            println!("  {}", p.display());
+            out!("  {}", p.display())?;
         }
     }
     if let Some(f) = &flown {
-        println!(
+        out!(
             "Dive: {:.0} s flown, mission {}{}, {} images",
             f.duration_s,
             f.state,
@@ -214,48 +217,48 @@ pub fn run(args: DemoArgs) -> Result<()> {
                 .map(|r| format!(" ({r})"))
                 .unwrap_or_default(),
             f.images
-        );
+        )?;
     }
-    println!("Time per step:");
+    out!("Time per step:")?;
     for (name, s) in &times {
-        println!("  {name:<28} {s:7.1} s");
+        out!("  {name:<28} {s:7.1} s")?;
     }
-    println!(
+    out!(
         "  {:<28} {:7.1} s",
         "total",
         times.iter().map(|t| t.1).sum::<f64>()
-    );
+    )?;
     if let Ok(data) = report::dive::gather(&dive) {
-        println!("Key figures:");
+        out!("Key figures:")?;
         for (k, v) in data
             .summary
             .iter()
             .filter(|(k, _)| k.contains("RMSE") || k.contains("Mosaic") || k.contains("error"))
         {
-            println!("  {k}: {v}");
+            out!("  {k}: {v}")?;
         }
     }
     if let Some(o) = outcome
         && let Some(s) = o.score
     {
-        println!(
+        out!(
             "  Mussels on the mosaic: {} found, precision {:.3}, recall {:.3} against truth",
             o.found.len(),
             s.precision,
             s.recall
-        );
+        )?;
     }
     if let Some(o) = &multiview
         && let Some(e) = &o.evaluation
     {
-        println!(
+        out!(
             "  Mussels in the frames (multiview): {} found, precision {:.3}, recall {:.3} against truth",
             o.shells.len(),
             e.score.precision,
             e.score.recall
-        );
+        )?;
     }
-    println!("Open {} in a browser.", folder.report_html().display());
+    out!("Open {} in a browser.", folder.report_html().display())?;
     Ok(())
 }
 

@@ -10,6 +10,7 @@
 //! `StartCamera` asks for (the simulated camera has one rate per dive); pictures are rendered in parallel
 //! batches, each from its own seed, so the bytes do not depend on the batching.
 
+use crate::stdout::out;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::simulation::{SimPlant, control_config};
@@ -379,7 +380,7 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
     }
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
-    println!(
+    out!(
         "{}: mission \"{}\" {} ({}) after {end:.1} s, flown in {wall:.1} s ({:.0}× real time): {} messages, {images} images{}",
         out.display(),
         m.name,
@@ -390,7 +391,7 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
         sys.abort_reason()
             .map(|r| format!("; aborted: {r}"))
             .unwrap_or_default()
-    );
+    )?;
     Ok(DiveOutcome {
         duration_s: end,
         images,

@@ -1,5 +1,6 @@
 //! `inspecsub log import`: raw captures of real devices (NMEA 0183, RDI PD6, CSV) → a dive folder.
 
+use crate::stdout::out;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use dive_io::DiveWriter;
@@ -127,7 +128,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
     };
     let import = import_files(format, &args.files, &opts)?;
     for r in &import.reports {
-        println!("{r}");
+        out!("{r}")?;
     }
     for w in &import.warnings {
         eprintln!("warning: {w}");
@@ -145,7 +146,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
     writer
         .finish()
         .with_context(|| format!("finishing dive {}", args.out.display()))?;
-    println!(
+    out!(
         "wrote {} messages to {} (clock zero {} Unix s, origin {:.8}° {:.8}° {:.3} m)",
         import.messages.len(),
         args.out.display(),
@@ -153,7 +154,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
         import.info.origin.latitude_deg,
         import.info.origin.longitude_deg,
         import.info.origin.height_m
-    );
+    )?;
     let bad: u64 = import.reports.iter().map(|r| r.errors()).sum();
     if args.strict && bad > 0 {
         bail!("{bad} bad lines (--strict)");

@@ -3,6 +3,7 @@
 //! To add a `log` subcommand: one variant in [`LogCommand`] (its arguments in a struct, in its own
 //! file when it is more than a few lines) and one arm in [`run`].
 
+use crate::stdout::{StdoutError, out};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use dive_io::log::{ChannelStats, DiveReader, LogStats, export_csv};
@@ -59,41 +60,49 @@ fn open(dive: &std::path::Path) -> anyhow::Result<DiveReader> {
 fn info(args: &InfoArgs) -> anyhow::Result<()> {
     let reader = open(&args.dive)?;
     let info = reader.info();
-    println!("dive:        {}", args.dive.display());
-    println!("log:         {}", reader.log_path().display());
+    out!("dive:        {}", args.dive.display())?;
+    out!("log:         {}", reader.log_path().display())?;
     if !info.description.is_empty() {
-        println!("description: {}", info.description);
+        out!("description: {}", info.description)?;
     }
-    println!(
+    out!(
         "origin:      {:.8}° {:.8}° {:.3} m (WGS84){}",
         info.origin.latitude_deg,
         info.origin.longitude_deg,
         info.origin.height_m,
         if info.simulated { ", simulated" } else { "" }
-    );
-    println!("clock zero:  {} Unix s", info.start_unix_s);
+    )?;
+    out!("clock zero:  {} Unix s", info.start_unix_s)?;
     for c in reader.channels().iter().filter(|c| !c.known) {
-        println!(
+        out!(
             "foreign channel `{}` ({} messages) is not read",
-            c.topic, c.message_count
-        );
+            c.topic,
+            c.message_count
+        )?;
     }
     let stats = LogStats::from_reader(&reader)?;
     match stats.time_range() {
-        Some((a, b)) => println!(
+        Some((a, b)) => out!(
             "messages:    {} from {a:.3} s to {b:.3} s ({:.3} s)",
             stats.message_count(),
             b - a
-        ),
-        None => println!("messages:    none"),
+        )?,
+        None => out!("messages:    none")?,
     }
-    println!();
-    println!(
+    out!()?;
+    out!(
         "{:<18} {:>9} {:>10} {:>11} {:>11} {:>11} {:>6} {:>9}",
-        "channel", "messages", "rate Hz", "first s", "last s", "span s", "gaps", "backward"
-    );
+        "channel",
+        "messages",
+        "rate Hz",
+        "first s",
+        "last s",
+        "span s",
+        "gaps",
+        "backward"
+    )?;
     for c in &stats.channels {
-        println!(
+        out!(
             "{:<18} {:>9} {:>10} {:>11.3} {:>11.3} {:>11.3} {:>6} {:>9}",
             c.channel,
             c.count,
@@ -103,47 +112,48 @@ fn info(args: &InfoArgs) -> anyhow::Result<()> {
             c.span_s(),
             c.gaps.len(),
             c.backwards.len()
-        );
+        )?;
     }
     for c in &stats.channels {
-        print_problems(c, args.max_listed);
+        print_problems(c, args.max_listed)?;
     }
     Ok(())
 }
 
-fn print_problems(c: &ChannelStats, max_listed: usize) {
+fn print_problems(c: &ChannelStats, max_listed: usize) -> Result<(), StdoutError> {
     if c.gaps.is_empty() && c.backwards.is_empty() && c.repeated == 0 {
-        return;
+        return Ok(());
     }
-    println!();
+    out!()?;
     let period = c.median_period_s.map_or("-".into(), |p| format!("{p:.4} s"));
-    println!("{}: median period {period}", c.channel);
+    out!("{}: median period {period}", c.channel)?;
     for g in c.gaps.iter().take(max_listed) {
-        println!(
+        out!(
             "  gap       {:.3} s → {:.3} s ({:.3} s)",
             g.from_s,
             g.to_s,
             g.duration_s()
-        );
+        )?;
     }
     if c.gaps.len() > max_listed {
-        println!("  … and {} more gaps", c.gaps.len() - max_listed);
+        out!("  … and {} more gaps", c.gaps.len() - max_listed)?;
     }
     for b in c.backwards.iter().take(max_listed) {
-        println!(
+        out!(
             "  backwards message #{}: {:.6} s after {:.6} s ({:.6} s back; kept)",
             b.index,
             b.to_s,
             b.from_s,
             b.from_s - b.to_s
-        );
+        )?;
     }
     if c.backwards.len() > max_listed {
-        println!("  … and {} more backward steps", c.backwards.len() - max_listed);
+        out!("  … and {} more backward steps", c.backwards.len() - max_listed)?;
     }
     if c.repeated > 0 {
-        println!("  {} messages repeat the time of the one before", c.repeated);
+        out!("  {} messages repeat the time of the one before", c.repeated)?;
     }
+    Ok(())
 }
 
 fn export(args: &ExportArgs) -> anyhow::Result<()> {
@@ -151,7 +161,7 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
     let summary = export_csv(&reader, &args.csv)
         .with_context(|| format!("cannot export {} to {}", args.dive.display(), args.csv.display()))?;
     for (channel, (path, rows)) in &summary.files {
-        println!("{channel:<18} {rows:>9} rows  {}", path.display());
+        out!("{channel:<18} {rows:>9} rows  {}", path.display())?;
     }
     Ok(())
 }

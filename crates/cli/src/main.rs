@@ -14,6 +14,7 @@ mod navigate;
 mod register_cmd;
 mod report_cmd;
 mod simulate;
+mod stdout;
 
 #[derive(Parser)]
 #[command(
@@ -87,12 +88,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     init_diagnostics(cli.verbose, cli.errors_only);
     let result: anyhow::Result<()> = match cli.command {
-        Command::Channels => {
-            for c in types::Message::CHANNELS {
-                println!("{c}");
-            }
-            Ok(())
-        }
+        Command::Channels => types::Message::CHANNELS
+            .iter()
+            .try_for_each(|c| stdout::out!("{c}"))
+            .map_err(anyhow::Error::from),
         Command::Log { command } => log::run(command),
         Command::Mission(args) => mission_cmd::run(args),
         Command::Dive(args) => dive::run(args),
@@ -106,6 +105,14 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // A closed pipe (`| head`) ends the command as it ends `cat`: quietly, with the status a shell
+        // reports for a process stopped by SIGPIPE (128 + 13), so `set -o pipefail` scripts see the same.
+        Err(e)
+            if e.downcast_ref::<stdout::StdoutError>()
+                .is_some_and(|e| e.is_closed_pipe()) =>
+        {
+            ExitCode::from(141)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(1)

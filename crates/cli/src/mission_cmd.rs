@@ -1,6 +1,7 @@
 //! `inspecsub mission check FILE [--dot]`: parse, type-check, compile and prove a mission (the `mission`
 //! crate does the work; this file prints).
 
+use crate::stdout::{out, out_raw};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -32,7 +33,7 @@ pub fn run(args: MissionArgs) -> Result<()> {
     match args.command {
         MissionCommand::Check { file, dot } => check(&file, dot),
         MissionCommand::Behaviours => {
-            print!("{}", catalogue_text(&mission::Catalogue::ictineu()));
+            out_raw!("{}", catalogue_text(&mission::Catalogue::ictineu()))?;
             Ok(())
         }
     }
@@ -45,10 +46,10 @@ fn check(file: &std::path::Path, dot: bool) -> Result<()> {
         Err(e) => bail!("{}:{}:{}: {}", file.display(), e.line, e.column, e.message),
     };
     if dot {
-        print!("{}", net.to_dot());
+        out_raw!("{}", net.to_dot())?;
         return Ok(());
     }
-    println!(
+    out!(
         "{}: mission \"{}\" ok: {} tasks, {} places, {} transitions, {} reachable markings, 1-safe, no deadlock",
         file.display(),
         m.name,
@@ -56,8 +57,8 @@ fn check(file: &std::path::Path, dot: bool) -> Result<()> {
         net.places.len(),
         net.transitions.len(),
         analysis.markings
-    );
-    println!(
+    )?;
+    out!(
         "  ends: ok {}, fail {}",
         if analysis.ok_reachable {
             "reachable"
@@ -69,21 +70,21 @@ fn check(file: &std::path::Path, dot: bool) -> Result<()> {
         } else {
             "unreachable"
         }
-    );
+    )?;
     for t in &net.tasks {
         let params: Vec<String> = t
             .params
             .iter()
             .map(|(n, v)| format!("{n}={}", value_text(v)))
             .collect();
-        println!(
+        out!(
             "  task {} {}:{} {}({})",
             t.id,
             t.span.line,
             t.span.column,
             t.behaviour,
             params.join(", ")
-        );
+        )?;
     }
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! `inspecsub report DIVE` and `inspecsub targets DIVE`.
 
+use crate::stdout::out;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -37,7 +38,7 @@ pub struct TargetsArgs {
 pub fn run_report(args: ReportArgs) -> Result<PathBuf> {
     let path = report::dive::write_report(&args.dive)
         .with_context(|| format!("reporting {}", args.dive.display()))?;
-    println!("wrote {}", path.display());
+    out!("wrote {}", path.display())?;
     Ok(path)
 }
 
@@ -55,13 +56,13 @@ pub fn run_targets(args: TargetsArgs) -> Result<targets::mosaic_count::TargetsOu
     let o = targets::mosaic_count::run_targets(&args.dive, &cfg)
         .with_context(|| format!("targets in {}", args.dive.display()))?;
     targets::mosaic_count::write_targets_score(&args.dive, &o)?;
-    println!(
+    out!(
         "{} shells found; wrote targets.csv and density.csv (per m², {} m cells)",
         o.found.len(),
         o.cell_m
-    );
+    )?;
     if let Some(s) = o.score {
-        println!(
+        out!(
             "against truth ({} shells in coverage): precision {:.3}, recall {:.3}{}",
             o.truth_in_coverage,
             s.precision,
@@ -69,13 +70,14 @@ pub fn run_targets(args: TargetsArgs) -> Result<targets::mosaic_count::TargetsOu
             o.matched_rms_m
                 .map(|r| format!(", local position RMS {:.1} mm", r * 1e3))
                 .unwrap_or_default()
-        );
+        )?;
     }
     if let Some(b) = o.matched_bias_m {
-        println!(
+        out!(
             "mosaic georeference offset against truth: {:.3} m north, {:.3} m east",
-            b[0], b[1]
-        );
+            b[0],
+            b[1]
+        )?;
     }
     Ok(o)
 }

@@ -1,5 +1,6 @@
 //! `inspecsub simulate`: fly a simulated dive into a dive folder (the `sim` crate does the work).
 
+use crate::stdout::out;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -91,7 +92,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let (pings, outliers, dropouts) = summary.pings;
-    println!(
+    out!(
         "{}: {:.0} s simulated in {:.1} s ({:.0}× real time): {} messages, {} images, {} USBL pings ({} outliers, {} dropouts)",
         args.out.display(),
         cfg.duration_s,
@@ -102,7 +103,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         pings,
         outliers,
         dropouts
-    );
+    )?;
     Ok(())
 }
 

@@ -3,7 +3,7 @@
 //! field left out keeps its previous value. Blank lines and lines starting with `#` are skipped.
 
 use serde::{Deserialize, Serialize};
-use std::io::{BufRead, Read};
+use std::io::BufRead;
 
 /// The control modes of the vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
