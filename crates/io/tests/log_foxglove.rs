@@ -72,7 +72,8 @@ fn foxglove_python_reader_opens_the_log() {
             written.push(m);
         }
     }
-    let log = w.finish().unwrap().log;
+    let summary = w.finish().unwrap();
+    let log = summary.log;
 
     let out = Command::new("python3")
         .arg("-c")
@@ -88,7 +89,9 @@ fn foxglove_python_reader_opens_the_log() {
     let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
 
     assert_eq!(got["profile"], "inspecsub");
-    assert_eq!(got["stats_count"], written.len());
+    // Every message is counted: ours and the Foxglove copies beside them.
+    let copies: u64 = summary.foxglove_counts.values().sum();
+    assert_eq!(got["stats_count"], written.len() as u64 + copies);
     assert_eq!(got["dive_info"], serde_json::to_value(info()).unwrap());
     for channel in Message::CHANNELS {
         let n = written.iter().filter(|m| m.channel() == *channel).count();

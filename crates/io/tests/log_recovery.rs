@@ -6,7 +6,7 @@
 mod common;
 
 use common::*;
-use inspecsub_io::log::{DamageKind, DiveReader, DiveWriter, WriteConfig};
+use inspecsub_io::log::{DamageKind, DiveReader, DiveWriter, FoxgloveConfig, WriteConfig};
 use std::path::Path;
 use types::Message;
 
@@ -23,7 +23,12 @@ fn intact_log(dir: &Path) -> Intact {
     let config = WriteConfig {
         chunk_size_bytes: 4096,
     };
-    let mut w = DiveWriter::create_with(dir, &info(), &config).unwrap();
+    // Our channels only: the expected counts below are those of the messages written.
+    let no_copies = FoxgloveConfig {
+        enabled: false,
+        ..FoxgloveConfig::default()
+    };
+    let mut w = DiveWriter::create_with_foxglove(dir, &info(), &config, &no_copies).unwrap();
     let mut written = Vec::new();
     for k in 0..60 {
         for m in every_type(k as f64 * 0.1, k) {

@@ -104,7 +104,8 @@ fn messages_come_out_in_time_order_across_channels_and_chunks() {
         .collect();
     assert_eq!(fixes, expected_fixes);
 
-    let channels = reader.channels();
+    // Our channels (the Foxglove copies beside them are channels the reader does not decode).
+    let channels: Vec<_> = reader.channels().into_iter().filter(|c| c.known).collect();
     let names: Vec<&str> = channels.iter().map(|c| c.topic.as_str()).collect();
     assert_eq!(names, ["depth", "heading", "vehicle_fix"]);
     assert_eq!(channels[0].message_count, 2000);

@@ -109,6 +109,16 @@ pub enum DiveError {
         /// What.
         reason: String,
     },
+    /// A camera frame for the Foxglove image channel could not be read or re-encoded.
+    #[error("{}: image `{file}` for the Foxglove image channel: {reason}", path.display())]
+    Image {
+        /// The log file.
+        path: PathBuf,
+        /// The image file.
+        file: PathBuf,
+        /// The cause.
+        reason: String,
+    },
     /// A CSV file could not be written.
     #[error("{}: {reason}", path.display())]
     Csv {

@@ -11,22 +11,28 @@
 //! - Damage (a cut anywhere, flipped bytes) never aborts a read: everything intact is recovered and a
 //!   [`RecoveryReport`] says what was lost and where.
 //! - [`LogStats`] is what `inspecsub log info` prints; [`export_csv`] writes one CSV per channel.
+//! - [`foxglove`]: Foxglove's well-known channels that the writer adds beside ours (GPS and vehicle
+//!   fixes on the map, camera frames, the frame tree, mission lines), and `nav.mcap`.
 
 mod error;
 mod export;
 mod format;
+pub mod foxglove;
 mod reader;
 mod stats;
 mod writer;
 
 pub use error::DiveError;
 pub use export::{ExportSummary, export_csv, flatten_message};
+pub use foxglove::FoxgloveConfig;
 pub use reader::{ChannelInfo, Damage, DamageKind, DiveReader, Messages, RecoveryReport, read_dive_messages};
 pub use stats::{ChannelStats, Gap, LogStats, TimeStep};
 pub use writer::{DiveSummary, DiveWriter, WriteConfig};
 
 /// The log file inside a dive folder.
 pub const LOG_FILE: &str = "log.mcap";
+/// The navigated trajectory in Foxglove's terms inside a dive folder ([`foxglove::write_nav_log`]).
+pub const NAV_LOG_FILE: &str = "nav.mcap";
 /// The human-readable copy of the dive's [`types::DiveInfo`] inside a dive folder.
 pub const INFO_FILE: &str = "dive.toml";
 /// The folder of a dive that holds the image files its image events name.

@@ -1,3 +1,4 @@
+use super::foxglove::{Bridge, Channels, FoxgloveConfig};
 use super::{
     DiveError, IMAGES_DIR, INFO_FILE, INFO_METADATA, LOG_FILE, MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING,
 };
@@ -31,8 +32,10 @@ pub struct DiveSummary {
     pub log: PathBuf,
     /// Messages written.
     pub message_count: u64,
-    /// Messages per channel.
+    /// Messages per channel (ours).
     pub channel_counts: BTreeMap<String, u64>,
+    /// Messages per Foxglove topic (the copies beside ours, see [`super::foxglove`]).
+    pub foxglove_counts: BTreeMap<String, u64>,
     /// Earliest and latest message time on the dive clock, s (None when empty).
     pub time_range: Option<(f64, f64)>,
     /// Size of the log file, bytes.
@@ -60,17 +63,30 @@ pub struct DiveWriter {
     channels: Vec<Option<ChannelSlot>>,
     message_count: u64,
     time_range: Option<(f64, f64)>,
+    /// The Foxglove copies, unless turned off.
+    foxglove: Option<(Bridge, Channels)>,
 }
 
 impl DiveWriter {
     /// Creates the dive folder (and its `images/`) if needed and starts its log, replacing any
-    /// previous `log.mcap` and `dive.toml` there.
+    /// previous `log.mcap` and `dive.toml` there. The log gets Foxglove's channels beside ours, with
+    /// [`FoxgloveConfig::default`].
     pub fn create(dir: &Path, info: &DiveInfo) -> Result<DiveWriter, DiveError> {
         Self::create_with(dir, info, &WriteConfig::default())
     }
 
     /// [`DiveWriter::create`] with explicit settings.
     pub fn create_with(dir: &Path, info: &DiveInfo, config: &WriteConfig) -> Result<DiveWriter, DiveError> {
+        Self::create_with_foxglove(dir, info, config, &FoxgloveConfig::default())
+    }
+
+    /// [`DiveWriter::create`] with explicit settings for the log and for its Foxglove channels.
+    pub fn create_with_foxglove(
+        dir: &Path,
+        info: &DiveInfo,
+        config: &WriteConfig,
+        foxglove: &FoxgloveConfig,
+    ) -> Result<DiveWriter, DiveError> {
         check_info(dir, info)?;
         std::fs::create_dir_all(dir.join(IMAGES_DIR)).map_err(DiveError::io(dir))?;
         let info_toml = toml::to_string(info).map_err(|e| DiveError::InvalidInfo {
@@ -115,7 +131,14 @@ impl DiveWriter {
         };
         mcap.write_metadata(&metadata).map_err(mcap_err)?;
         mcap.flush().map_err(mcap_err)?;
+        let foxglove = foxglove.enabled.then(|| {
+            (
+                Bridge::new(foxglove.clone(), info, dir, &log),
+                Channels::default(),
+            )
+        });
         Ok(DiveWriter {
+            foxglove,
             start_ns: (info.start_unix_s * 1e9).round() as i128,
             start_unix_s: info.start_unix_s,
             mcap: Some(mcap),
@@ -170,6 +193,11 @@ impl DiveWriter {
                 path: self.log.clone(),
                 source,
             })?;
+        if let Some((bridge, channels)) = &mut self.foxglove {
+            for copy in bridge.translate(msg, log_time)? {
+                channels.write(mcap, &copy, log_time, &self.log)?;
+            }
+        }
         let index = channel_index(channel);
         let slot = self.channels[index].as_mut().expect("slot was just filled");
         slot.sequence = slot.sequence.wrapping_add(1);
@@ -214,6 +242,11 @@ impl DiveWriter {
             log: self.log.clone(),
             message_count: self.message_count,
             channel_counts,
+            foxglove_counts: self
+                .foxglove
+                .as_ref()
+                .map(|(_, c)| c.counts())
+                .unwrap_or_default(),
             time_range: self.time_range,
             bytes,
         })
