@@ -162,11 +162,25 @@ fn parse_file(path: &Path, input: impl BufRead, opts: &ImportOptions) -> Result<
 
 /// The first characters of a piece of input, for a report.
 pub(crate) fn clip(s: &str) -> String {
-    let mut out: String = s.chars().take(24).collect();
-    if out.len() < s.len() {
+    let mut out = escape_controls(&s.chars().take(24).collect::<String>());
+    if s.chars().nth(24).is_some() {
         out.push('…');
     }
     out
+}
+
+/// `s` with its control characters escaped (`\u{1b}`, `\r`): echoed raw, the escape sequences of a
+/// capture would drive the user's terminal.
+pub(crate) fn escape_controls(s: &str) -> String {
+    s.chars()
+        .flat_map(|c| {
+            let escaped = c.is_control().then(|| c.escape_default());
+            escaped
+                .into_iter()
+                .flatten()
+                .chain((!c.is_control()).then_some(c))
+        })
+        .collect()
 }
 
 /// Minimum number of data fields the crate's parser needs for each sentence we read.
@@ -292,8 +306,13 @@ fn parse_line(text: &str, n: u64, report: &mut FileReport) -> Option<Record> {
 
 type Parse = Result<(Option<f64>, Body), (Issue, String)>;
 
+/// The crate's error in words for people: its parsing errors display as a parser's debug dump.
 fn crate_error(e: nmea::Error<'_>) -> (Issue, String) {
-    (Issue::Malformed, e.to_string())
+    let text = match e {
+        nmea::Error::ParsingError(_) => "a field is not in the form this sentence needs".to_string(),
+        other => escape_controls(&other.to_string()),
+    };
+    (Issue::Malformed, text)
 }
 
 /// The text of field `i` as `f64` when the crate found a number there (see the module doc).
@@ -754,4 +773,27 @@ fn resolve(f: FileRecords, borrowed: Option<&(NaiveDate, PathBuf)>, opts: &Impor
         out.push(r.line, Clock::Unix, message);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{clip, crate_error, escape_controls};
+
+    #[test]
+    fn echoed_text_has_its_control_characters_escaped() {
+        assert_eq!(escape_controls("a\u{1b}[31mb\r"), "a\\u{1b}[31mb\\r");
+        assert_eq!(clip("\u{7}x"), "\\u{7}x");
+        assert!(clip(&"y".repeat(30)).ends_with('…'));
+    }
+
+    #[test]
+    fn the_crates_parse_errors_read_as_words_not_debug_dumps() {
+        let body = "GPGGA,092750.000,53x1.6802,N,00630.3372,W,1,8,1.03,61.7,M,55.2,M,,";
+        let checksum = body.bytes().fold(0u8, |x, b| x ^ b);
+        let sentence = format!("${body}*{checksum:02X}");
+        let e = nmea::parse_str(&sentence).unwrap_err();
+        assert!(matches!(e, nmea::Error::ParsingError(_)), "{e:?}");
+        let (_, text) = crate_error(e);
+        assert_eq!(text, "a field is not in the form this sentence needs");
+    }
 }
