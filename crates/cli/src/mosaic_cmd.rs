@@ -1,9 +1,10 @@
-//! `inspecsub mosaic`: a dive folder (or a user's images + navigation + camera) → `mosaic.tif` (COG),
+//! `inspecsub mosaic`: a dive folder (or a user's images + navigation + camera, or images alone, chained
+//! into a local frame and optionally tied to the map by ground control) → `mosaic.tif` (COG),
 //! `mosaic.png`, `mosaic.json`, `mosaic-ties.csv`. Parses the arguments, reads the inputs
 //! ([`mosaic::inputs`]), runs [`mosaic::pipeline::run`] and shows its progress; the input formats are
 //! documented in `docs/mosaic-inputs.md`.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use mosaic::pipeline::{Event, MosaicConfig, Observer};
 use std::path::PathBuf;
@@ -38,9 +39,25 @@ pub struct MosaicArgs {
     /// (without a calibration the bundle adjustment then estimates the focal length from it).
     #[arg(long, default_value_t = 42.0)]
     pub hfov_deg: f64,
-    /// User data: CSV of `time,file` (paths relative to the CSV).
-    #[arg(long, requires_all = ["nav", "out"], conflicts_with = "dive")]
+    /// User data: CSV of `time,file` (paths relative to the CSV). Without `--nav` also a folder of
+    /// images (natural name order), or a CSV of `file` (optional `time`) in its order: the frames are
+    /// chained into a mosaic in a local frame (the first frame's up is north, its right east), in metres
+    /// with `--gsd` or `--altitude`, else in pixels; `--gcps` ties it to the map. Default output without
+    /// `--nav`: `mosaic/mosaic.tif` in the folder (or beside the CSV).
+    #[arg(long, conflicts_with = "dive")]
     pub images: Option<PathBuf>,
+    /// Images without navigation: ground metres per pixel at the frames' typical altitude.
+    #[arg(long, value_name = "M_PER_PX", requires = "images", conflicts_with_all = ["nav", "altitude"])]
+    pub gsd: Option<f64>,
+    /// Images without navigation: the camera's height above the bottom, m (with the camera's focal
+    /// length, from `--camera` or `--hfov-deg`, it gives the scale).
+    #[arg(long, value_name = "M", requires = "images", conflicts_with = "nav")]
+    pub altitude: Option<f64>,
+    /// Images without navigation: ground control points, CSV `image,x,y` (the pixel in that image) and
+    /// `easting,northing,epsg` (WGS 84 / UTM), `latitude,longitude` (WGS 84), or `easting,northing`
+    /// alone (the site's own local frame, m), with `sigma` (m, default 0.05). Three or more.
+    #[arg(long, value_name = "GCPS_CSV", requires = "images", conflicts_with = "nav")]
+    pub gcps: Option<PathBuf>,
     /// User data: navigation CSV (`time,latitude,longitude,depth,altitude,yaw`, optional
     /// `roll,pitch,std_x,std_y`).
     #[arg(long, requires = "images")]
@@ -99,6 +116,9 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         config.grid.max_megapixels = mp;
     }
     config.keep_unlinked |= args.keep_unlinked;
+    if let (None, Some(images)) = (&args.nav, &args.images) {
+        return run_unnavigated(&args, images, config);
+    }
     let (inputs, out) = match (&args.dive, &args.images, &args.nav, &args.camera) {
         _ if args.frames.is_some() => {
             let dir = args.frames.as_deref().unwrap_or(std::path::Path::new("."));
@@ -122,7 +142,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         ),
         (None, Some(images), Some(nav), camera) => {
             let Some(out) = args.out.clone() else {
-                bail!("--out is required with --images")
+                bail!("--out is required with --images and --nav")
             };
             let source = match camera {
                 Some(toml) => mosaic::inputs::CameraSource::File(toml),
@@ -154,6 +174,141 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         out.display(),
         products.report.blend.images_used,
         products.report.blend.covered_px,
+        products.report.preview.display(),
+        out.with_extension("json").display()
+    );
+    Ok(())
+}
+
+/// `--images` without `--nav`: the frames chained into a layout in a local frame, the pipeline run on
+/// it (tied to the map first when `--gcps` is given), the products re-stated in the local frame when
+/// no map control georeferences them.
+fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: MosaicConfig) -> Result<()> {
+    use mosaic::inputs::Scale;
+    let scale = match (args.gsd, args.altitude) {
+        (Some(g), _) => Scale::Gsd(g),
+        (None, Some(a)) => Scale::Altitude(a),
+        (None, None) => Scale::Pixels,
+    };
+    let source = match &args.camera {
+        Some(toml) => mosaic::inputs::CameraSource::File(toml),
+        None => mosaic::inputs::CameraSource::FieldOfView(args.hfov_deg),
+    };
+    let out = args.out.clone().unwrap_or_else(|| {
+        let dir = if images.is_dir() {
+            images.to_path_buf()
+        } else {
+            images.parent().map(|p| p.to_path_buf()).unwrap_or_default()
+        };
+        dir.join("mosaic").join("mosaic.tif")
+    });
+    let chain_bar = std::sync::Mutex::new(Progress::new(args.timings));
+    let (inputs, layout) =
+        mosaic::inputs::unnavigated_inputs(images, source, scale, &config.register, &|d, t| {
+            if let Ok(mut p) = chain_bar.lock() {
+                p.update("chain", d, t);
+            }
+        })?;
+    if let Ok(mut p) = chain_bar.lock() {
+        p.finish();
+    }
+    let control = args
+        .gcps
+        .as_deref()
+        .map(|g| mosaic::inputs::gcps::read_gcps(g, &layout.files))
+        .transpose()?;
+    let metric = scale.metric() || control.is_some();
+    // The mosaic's resolution is in its own units: pixels of the first frame when the scale is unknown.
+    let unit_m = if metric { 1.0 } else { layout.pixel_m };
+    let georeferenced = control.as_ref().is_some_and(|c| c.georeferenced);
+    if georeferenced {
+        config.grid.resolution_m = args.resolution.or(config.grid.resolution_m);
+    } else {
+        // In {L} the mosaic's pixel is the resolution asked for (default: one pixel of the first frame, or
+        // its ground size rounded to 0.1 mm), on the carrier grid that many metres times its scale.
+        let r = match args.resolution.or(config.grid.resolution_m.map(|m| m / unit_m)) {
+            Some(r) => r,
+            None if metric => (layout.pixel_m * 1e4).round().max(1.0) / 1e4,
+            None => 1.0,
+        };
+        config.grid.resolution_m = Some(r * unit_m * mosaic::inputs::CARRIER_GRID_SCALE);
+    }
+    let scale_says = match (&control, scale) {
+        (Some(c), _) if c.georeferenced => "ground control (on the map)".to_string(),
+        (Some(_), _) => "ground control (the site's local frame, m)".to_string(),
+        (None, Scale::Gsd(g)) => format!("--gsd {g} m/px"),
+        (None, Scale::Altitude(a)) => format!("--altitude {a} m with the camera's focal length"),
+        (None, Scale::Pixels) => "unknown: the mosaic is in pixels of the first frame".to_string(),
+    };
+    eprintln!(
+        "no navigation: {} frames chained ({} links), scale from {scale_says}",
+        layout.files.len(),
+        layout.links.len()
+    );
+    let mut progress = Progress::new(args.timings);
+    let (products, control_report) = match &control {
+        Some(c) => {
+            let (p, r) = mosaic::inputs::gcps::run_with_control(&inputs, c, &config, &out, &mut progress)?;
+            (p, Some(r))
+        }
+        None => (
+            mosaic::pipeline::run(&inputs, &config, &out, &mut progress)?,
+            None,
+        ),
+    };
+    progress.finish();
+    if !georeferenced {
+        let mut tifs = vec![out.clone()];
+        if let Some(q) = &products.report.relief_quality {
+            tifs.push(q.raster.clone());
+        }
+        for t in &tifs {
+            mosaic::local_frame::restate_geotiff(t, &products.grid, unit_m, metric)?;
+        }
+    }
+    let note = serde_json::json!({
+        "navigation": "none: the frames were chained",
+        "crs": if georeferenced {
+            format!("EPSG:{} (tied to the map by ground control)", products.grid.epsg)
+        } else {
+            "local engineering frame: x = east = the first frame's image right, y = north = its image up, \
+             origin at its principal point (the `grid` section describes the carrier grid the mosaic was \
+             planned on)"
+                .to_string()
+        },
+        "units": if metric { "metre" } else { "pixel of the first frame" },
+        "scale_from": scale_says,
+        "nominal_pixel_m": if metric { serde_json::Value::Null } else { layout.pixel_m.into() },
+        "chain": layout.links,
+        "control": control_report,
+    });
+    mosaic::local_frame::annotate_json(&out.with_extension("json"), "local_frame", note)?;
+    if let Some(r) = &control_report {
+        eprintln!(
+            "ground control: {} points, the chained layout {:.4} m RMS off them after a scale of {:.4} and \
+             {:.2}°; the mosaic {:.4} m RMS (largest {:.4} m) after {} run(s)",
+            r.mosaic.points,
+            r.layout.rms_m,
+            r.layout.scale,
+            r.layout.rotation_deg,
+            r.mosaic.rms_m,
+            r.mosaic.max_m,
+            r.runs
+        );
+    }
+    println!("{}", out.display());
+    eprintln!(
+        "wrote {} ({} images, {} covered px) in {}, {} and {}",
+        out.display(),
+        products.report.blend.images_used,
+        products.report.blend.covered_px,
+        if georeferenced {
+            format!("EPSG:{}", products.grid.epsg)
+        } else if metric {
+            "a local engineering frame (metres)".to_string()
+        } else {
+            "a local engineering frame (pixels)".to_string()
+        },
         products.report.preview.display(),
         out.with_extension("json").display()
     );

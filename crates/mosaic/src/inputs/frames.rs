@@ -59,7 +59,7 @@ pub fn frame_files(dir: &Path) -> Result<Vec<PathBuf>, InputError> {
 }
 
 /// A name split into text and numbers, so that numbers compare by value.
-fn natural_key(path: &Path) -> Vec<(String, u128)> {
+pub(super) fn natural_key(path: &Path) -> Vec<(String, u128)> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

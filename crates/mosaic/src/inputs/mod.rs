@@ -2,20 +2,29 @@
 //! the navigator, the log's altitude and image events, `camera.toml`) or a user's own images and
 //! navigation ([`user_inputs`]: `images.csv`, a geodetic `nav.csv`, `camera.toml`; see
 //! `docs/mosaic-inputs.md`), or a folder of frames that each carry a GeoTIFF georeference
-//! ([`frames_inputs`]). Each gives one [`PoseInput`] per image and the names of the images that
+//! ([`frames_inputs`]), or images without navigation ([`unnavigated_inputs`]: a folder or an
+//! `images.csv`, chained into a layout in a local frame; ground control ties it to the map,
+//! [`gcps`]). Each gives one [`PoseInput`] per image and the names of the images that
 //! could not be given one.
 //!
 //! Key decision: the tables are read by column name, and every value is checked where it is read, so an
 //! error names the file, the line and the column; an image that cannot be placed is listed in
 //! [`MosaicInputs::left_out`] with its reason, never dropped silently.
 
+mod chain;
 mod dive;
 mod frames;
+pub mod gcps;
 mod series;
+mod unnavigated;
 mod user;
 
 pub use dive::dive_inputs;
 pub use frames::{FramePrior, frame_files, frames_inputs};
+pub use chain::{ChainLink, similarity_b_to_a};
+pub use unnavigated::{
+    CARRIER_GRID_SCALE, CARRIER_ORIGIN, Layout, NOMINAL_PIXEL_M, Scale, reseed_from_placements, sequence_files, unnavigated_inputs,
+};
 pub use user::{CameraSource, user_inputs};
 
 use crate::PoseInput;

@@ -141,7 +141,7 @@ fn intrinsics(uc: &CameraToml) -> Result<Lens, KeyFault> {
 }
 
 /// The camera of `camera_toml`, and its mounting yaw on the vehicle, radians.
-fn read_camera(camera_toml: &Path) -> Result<(CameraModel, f64), InputError> {
+pub(super) fn read_camera(camera_toml: &Path) -> Result<(CameraModel, f64), InputError> {
     let text = std::fs::read_to_string(camera_toml).map_err(|source| InputError::Read {
         file: camera_toml.to_path_buf(),
         source,

@@ -1,0 +1,439 @@
+//! Mosaics of images without navigation (`mosaic::inputs::unnavigated_inputs` then the same
+//! `mosaic::pipeline::run`): the real Skerki and ACFR frames each give one piece with every frame, the
+//! ACFR layout after the best similarity lies where the frames' own georeference (withheld from the
+//! mosaic) puts them, a simulated two-lane survey with its navigation withheld comes back within 2 px
+//! of its true geometry after the best similarity, and ground control of 5 mm σ ties it to the map
+//! within 1 cm.
+
+use geo::geotiff::GeoImage;
+use inspecsub_mosaic as mosaic;
+use mosaic::homography::{apply, Correspondence};
+use mosaic::inputs::{similarity_b_to_a, unnavigated_inputs, CameraSource, Scale};
+use mosaic::pipeline::{MosaicConfig, Products, Quiet};
+use mosaic::{ImagePlacement, PoseInput};
+use nalgebra::Matrix3;
+use std::path::{Path, PathBuf};
+use types::{CameraModel, Geodetic};
+
+#[path = "common/acfr.rs"]
+mod acfr;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("inspecsub-unnav-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The camera the placements are through (the self-calibrated one when the adjustment estimated it).
+fn camera_of(products: &Products, inputs: &mosaic::inputs::MosaicInputs) -> CameraModel {
+    products
+        .registration
+        .camera
+        .clone()
+        .unwrap_or(inputs.camera.clone())
+}
+
+/// A stored pixel → undistorted pixel of `camera`.
+fn undistort(camera: &CameraModel, p: [f64; 2]) -> [f64; 2] {
+    let (xn, yn) = camera.unproject_normalised(p[0], p[1]);
+    [camera.cx + camera.fx * xn, camera.cy + camera.fy * yn]
+}
+
+/// One piece: every frame placed, drawn, and linked to the others by registered pairs.
+fn assert_one_piece_with_every_frame(name: &str, products: &Products, frames: usize) {
+    let parts = products.registration.linked_parts();
+    let linked = parts.iter().all(|&p| p == parts[0]);
+    println!(
+        "{name}: {} of {frames} frames placed, {} drawn, {} pairs, linked in one part: {linked}",
+        products.placements.len(),
+        products.report.blend.images_used,
+        products.registration.pairs.len()
+    );
+    assert_eq!(products.placements.len(), frames, "{name}: every frame placed");
+    assert_eq!(
+        products.report.blend.images_used, frames,
+        "{name}: every frame drawn"
+    );
+    assert!(linked, "{name}: the frames are linked in one piece: {parts:?}");
+}
+
+/// RMS distance between `got` and `truth` (same handedness) after the best similarity got → truth.
+fn rms_after_similarity(got: &[[f64; 2]], truth: &[[f64; 2]]) -> f64 {
+    let corr: Vec<Correspondence> = got
+        .iter()
+        .zip(truth)
+        .map(|(&b, &a)| Correspondence { a, b })
+        .collect();
+    similarity_b_to_a(&corr).unwrap().1
+}
+
+#[test]
+fn skerki_frames_without_navigation_give_one_piece_with_every_frame() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/underwater/skerki");
+    if !dir.is_dir() {
+        eprintln!("SKIPPED: {} is absent", dir.display());
+        return;
+    }
+    let config = MosaicConfig::default();
+    let (inputs, layout) = unnavigated_inputs(
+        &dir,
+        CameraSource::FieldOfView(42.0),
+        Scale::Pixels,
+        &config.register,
+        &|_, _| {},
+    )
+    .unwrap();
+    println!("skerki: chain {:?}; left out {:?}", layout.links, inputs.left_out);
+    let out = tmp("skerki").join("mosaic.tif");
+    let products = mosaic::pipeline::run(&inputs, &config, &out, &mut Quiet).unwrap();
+    assert_one_piece_with_every_frame("skerki", &products, 6);
+}
+
+#[test]
+fn acfr_runs_without_their_georeference_give_one_piece_where_it_puts_the_frames() {
+    let Some(root) = acfr::acfr() else { return };
+    let mut config = MosaicConfig::default();
+    // 2.5 nominal pixels: the layout is measured, not the detail, and the test stays quick.
+    config.grid.resolution_m = Some(0.0025);
+    let work = tmp("acfr");
+    let mut worst = (0.0f64, 0.0f64);
+    for run in acfr::runs(&root) {
+        let name = run.file_name().unwrap().to_string_lossy().into_owned();
+        let (inputs, _) = unnavigated_inputs(
+            &run,
+            CameraSource::FieldOfView(42.0),
+            Scale::Pixels,
+            &config.register,
+            &|_, _| {},
+        )
+        .unwrap();
+        let frames: Vec<GeoImage> = mosaic::inputs::frame_files(&run)
+            .unwrap()
+            .iter()
+            .map(|f| geo::geotiff::read(f).unwrap())
+            .collect();
+        let products =
+            mosaic::pipeline::run(&inputs, &config, &work.join(&name).join("mosaic.tif"), &mut Quiet)
+                .unwrap();
+        assert_one_piece_with_every_frame(&name, &products, frames.len());
+        // The frames' centres and corners where their own georeference puts them (north, east) and
+        // where the mosaic placed them.
+        let camera = camera_of(&products, &inputs);
+        let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+        let mut got = (Vec::new(), Vec::new());
+        let mut truth = (Vec::new(), Vec::new());
+        for (f, p) in frames.iter().zip(&products.placements) {
+            for (k, px) in [[w / 2.0, h / 2.0], [0.0, 0.0], [w, 0.0], [0.0, h], [w, h]]
+                .iter()
+                .enumerate()
+            {
+                let (e, n) = f.georef.transform.apply(px[0], px[1]);
+                let g = apply(&p.image_to_world, undistort(&camera, *px));
+                let (gs, ts) = if k == 0 {
+                    (&mut got.0, &mut truth.0)
+                } else {
+                    (&mut got.1, &mut truth.1)
+                };
+                gs.push(g);
+                ts.push([n, e]);
+            }
+        }
+        let centres = rms_after_similarity(&got.0, &truth.0);
+        let corners = rms_after_similarity(&got.1, &truth.1);
+        println!(
+            "{name}: after the best similarity, frame centres {centres:.4} m RMS, corners {corners:.4} m RMS"
+        );
+        worst = (worst.0.max(centres), worst.1.max(corners));
+    }
+    println!(
+        "ACFR worst: centres {:.4} m, corners {:.4} m RMS",
+        worst.0, worst.1
+    );
+    // The frames' georeference is the AUV's navigation (centimetres between frames) and an affine blind
+    // to the lens (the self-calibrated pincushion moves the corners 5–9 % of the half-frame).
+    assert!(
+        worst.0 < 0.05,
+        "frame centres {:.4} m RMS off the frames' georeference",
+        worst.0
+    );
+    assert!(
+        worst.1 < 0.10,
+        "frame corners {:.4} m RMS off the frames' georeference",
+        worst.1
+    );
+    let _ = std::fs::remove_dir_all(&work);
+}
+
+/// Smooth multi-octave value noise in [0, 1] at (north, east) metres (the bottom of
+/// `pipeline_user_data.rs`): texture at every scale, so that features can be found.
+fn bottom(n: f64, e: f64) -> f64 {
+    let hash = |i: i64, j: i64, k: u64| {
+        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ k;
+        h ^= h >> 29;
+        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h ^= h >> 32;
+        (h % 10_000) as f64 / 10_000.0
+    };
+    let mut v = 0.0;
+    let mut amp = 0.5;
+    for (k, cell) in [0.2f64, 0.08, 0.03, 0.012].iter().enumerate() {
+        let (x, y) = (n / cell, e / cell);
+        let (i, j) = (x.floor(), y.floor());
+        let s = |t: f64| t * t * (3.0 - 2.0 * t);
+        let (sx, sy) = (s(x - i), s(y - j));
+        let (i, j) = (i as i64, j as i64);
+        let a = hash(i, j, k as u64) * (1.0 - sy) + hash(i, j + 1, k as u64) * sy;
+        let b = hash(i + 1, j, k as u64) * (1.0 - sy) + hash(i + 1, j + 1, k as u64) * sy;
+        v += amp * (a * (1.0 - sx) + b * sx);
+        amp *= 0.6;
+    }
+    v / 1.2
+}
+
+/// The simulated survey: two lanes east and back west over a flat textured bottom, 1.5 m up, the
+/// navigation withheld; its camera and the true pose of each image (in a frame at 41.4° N, 0.35° E).
+struct Survey {
+    dir: PathBuf,
+    camera: CameraModel,
+    poses: Vec<PoseInput>,
+    frame: geo::LocalFrame,
+}
+
+const ALTITUDE_M: f64 = 1.5;
+
+fn survey(name: &str) -> Survey {
+    let dir = tmp(name);
+    let camera = CameraModel {
+        width: 320,
+        height: 240,
+        fx: 300.0,
+        fy: 300.0,
+        cx: 159.5,
+        cy: 119.5,
+        ..Default::default()
+    };
+    std::fs::write(
+        dir.join("camera.toml"),
+        "width = 320\nheight = 240\nfx = 300\nfy = 300\ncx = 159.5\ncy = 119.5\n",
+    )
+    .unwrap();
+    let mut poses = Vec::new();
+    let mut csv = String::from("file\n");
+    for k in 0..16 {
+        // Lane 1 east at north 0, lane 2 back west 0.7 m south (0.5 m of side overlap), yaw along track.
+        let (lane, step) = (k / 8, (k % 8) as f64);
+        let east = if lane == 0 {
+            0.3 * step
+        } else {
+            0.3 * (7.0 - step) + 0.05
+        };
+        let north = -0.7 * lane as f64 + 0.01 * step;
+        let yaw: f64 = if lane == 0 {
+            std::f64::consts::FRAC_PI_2
+        } else {
+            -std::f64::consts::FRAC_PI_2
+        };
+        let yaw = yaw + 0.02 * (step - 3.5).sin();
+        let pose = PoseInput {
+            file: dir.join(format!("{k:02}.png")),
+            time: k as f64,
+            north,
+            east,
+            yaw_rad: yaw,
+            altitude_m: ALTITUDE_M,
+            sigma_altitude: f64::NAN,
+            sigma_north: 0.0,
+            sigma_east: 0.0,
+            sigma_yaw: 0.0,
+            depth_m: 0.0,
+            sigma_depth: 0.0,
+            roll_pitch_rad: [0.0; 2],
+            dead_reckoning: [f64::NAN; 2],
+        };
+        let s = truth_to_world(&pose, &camera);
+        let img = image::GrayImage::from_fn(camera.width, camera.height, |u, v| {
+            let [n, e] = apply(&s, [u as f64, v as f64]);
+            let (xn, yn) = (
+                (u as f64 - camera.cx) / camera.fx,
+                (v as f64 - camera.cy) / camera.fy,
+            );
+            let light = 1.0 - 0.3 * (xn * xn + yn * yn);
+            image::Luma([(40.0 + 200.0 * bottom(n, e) * light) as u8])
+        });
+        img.save(&pose.file).unwrap();
+        csv.push_str(&format!("{k:02}.png\n"));
+        poses.push(pose);
+    }
+    std::fs::write(dir.join("images.csv"), csv).unwrap();
+    let frame = geo::LocalFrame::new(Geodetic {
+        latitude_deg: 41.4,
+        longitude_deg: 0.35,
+        height_m: 0.0,
+    });
+    Survey {
+        dir,
+        camera,
+        poses,
+        frame,
+    }
+}
+
+/// A true pose's undistorted pixels → {W} on the flat bottom.
+fn truth_to_world(pose: &PoseInput, camera: &CameraModel) -> Matrix3<f64> {
+    let k = mosaic::register::camera_matrix(camera);
+    mosaic::register::nav_similarity(pose, camera) * k.try_inverse().unwrap()
+}
+
+/// Per image, a 5 × 4 lattice of its pixels: where the placement puts them and where they truly are.
+fn lattice(
+    survey: &Survey,
+    placements: &[ImagePlacement],
+    camera: &CameraModel,
+) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+    let (mut got, mut truth) = (Vec::new(), Vec::new());
+    for p in placements {
+        let t = survey.poses.iter().find(|q| q.file == p.file).unwrap();
+        let s = truth_to_world(t, &survey.camera);
+        for i in 0..5 {
+            for j in 0..4 {
+                let px = [
+                    f64::from(camera.width - 1) * i as f64 / 4.0,
+                    f64::from(camera.height - 1) * j as f64 / 3.0,
+                ];
+                got.push(apply(&p.image_to_world, undistort(camera, px)));
+                truth.push(apply(&s, px));
+            }
+        }
+    }
+    (got, truth)
+}
+
+#[test]
+fn a_simulated_survey_without_its_navigation_keeps_its_geometry_within_2_px() {
+    let s = survey("sim");
+    let config = MosaicConfig::default();
+    let gsd = ALTITUDE_M / s.camera.fx;
+    let (inputs, layout) = unnavigated_inputs(
+        &s.dir.join("images.csv"),
+        CameraSource::File(&s.dir.join("camera.toml")),
+        Scale::Gsd(gsd),
+        &config.register,
+        &|_, _| {},
+    )
+    .unwrap();
+    let products =
+        mosaic::pipeline::run(&inputs, &config, &s.dir.join("out/mosaic.tif"), &mut Quiet).unwrap();
+    assert_one_piece_with_every_frame("simulated survey", &products, 16);
+    let loops = products
+        .registration
+        .pairs
+        .iter()
+        .filter(|p| p.j > p.i + 1)
+        .count();
+    let camera = camera_of(&products, &inputs);
+    // The chained layout alone, and the mosaic: their geometry after the best similarity.
+    let chained: Vec<ImagePlacement> = inputs
+        .poses
+        .iter()
+        .map(|p| ImagePlacement {
+            file: p.file.clone(),
+            time: p.time,
+            image_to_world: truth_to_world(p, &inputs.camera),
+            camera: None,
+        })
+        .collect();
+    let (cg, ct) = lattice(&s, &chained, &inputs.camera);
+    let (g, t) = lattice(&s, &products.placements, &camera);
+    let chained_px = rms_after_similarity(&cg, &ct) / gsd;
+    let mosaic_px = rms_after_similarity(&g, &t) / gsd;
+    println!(
+        "simulated survey: {} chain links, {loops} non-consecutive pairs; after the best similarity the chained layout \
+         {chained_px:.2} px RMS, the mosaic {mosaic_px:.2} px RMS off the truth",
+        layout.links.len()
+    );
+    assert!(
+        loops >= 4,
+        "the return lane closes its loops with the first: {loops} non-consecutive pairs"
+    );
+    assert!(mosaic_px <= 2.0, "{mosaic_px:.2} px RMS");
+}
+
+#[test]
+fn ground_control_of_5_mm_ties_an_unnavigated_survey_to_the_map_within_1_cm() {
+    let s = survey("gcps");
+    let config = MosaicConfig::default();
+    // No scale given: the control sets it.
+    let (inputs, layout) = unnavigated_inputs(
+        &s.dir.join("images.csv"),
+        CameraSource::File(&s.dir.join("camera.toml")),
+        Scale::Pixels,
+        &config.register,
+        &|_, _| {},
+    )
+    .unwrap();
+    // Four control points on the bottom near the survey's corners, each marked in one image, their
+    // positions given to the map with a few millimetres of error (σ 5 mm).
+    let mut csv = String::from("image,x,y,latitude,longitude,sigma\n");
+    for (img, px, err) in [
+        (0usize, [60.0, 50.0], [0.003, -0.002]),
+        (7, [250.0, 70.0], [-0.002, 0.003]),
+        (8, [80.0, 180.0], [0.002, 0.002]),
+        (15, [270.0, 200.0], [-0.003, -0.001]),
+    ]
+    .iter()
+    {
+        let pose = &s.poses[*img];
+        let w = apply(&truth_to_world(pose, &s.camera), *px);
+        let g = s.frame.to_geodetic([w[0] + err[0], w[1] + err[1], 0.0]);
+        csv.push_str(&format!(
+            "{:02}.png,{},{},{:.10},{:.10},0.005\n",
+            img, px[0], px[1], g.latitude_deg, g.longitude_deg
+        ));
+    }
+    let gcps = s.dir.join("gcps.csv");
+    std::fs::write(&gcps, csv).unwrap();
+    let control = mosaic::inputs::gcps::read_gcps(&gcps, &layout.files).unwrap();
+    let (products, report) = mosaic::inputs::gcps::run_with_control(
+        &inputs,
+        &control,
+        &config,
+        &s.dir.join("out/mosaic.tif"),
+        &mut Quiet,
+    )
+    .unwrap();
+    assert_one_piece_with_every_frame("controlled survey", &products, 16);
+    // Every image's centre and corners on the map against the truth.
+    let camera = camera_of(&products, &inputs);
+    let mut worst: f64 = 0.0;
+    let mut ss = 0.0;
+    let mut n = 0.0;
+    for p in &products.placements {
+        let t = s.poses.iter().find(|q| q.file == p.file).unwrap();
+        for px in [
+            [159.5, 119.5],
+            [0.0, 0.0],
+            [319.0, 0.0],
+            [0.0, 239.0],
+            [319.0, 239.0],
+        ] {
+            let got = apply(&p.image_to_world, undistort(&camera, px));
+            let g = control.frame.to_geodetic([got[0], got[1], 0.0]);
+            let truth = apply(&truth_to_world(t, &s.camera), px);
+            let d = s.frame.to_ned(&g);
+            let e = (d[0] - truth[0]).hypot(d[1] - truth[1]);
+            worst = worst.max(e);
+            ss += e * e;
+            n += 1.0;
+        }
+    }
+    let rms = (ss / n).sqrt();
+    println!(
+        "ground control: layout {:.4} m RMS at the points (scale {:.4}); mosaic {:.4} m RMS at them after {} run(s); \
+         image centres and corners {rms:.4} m RMS, largest {worst:.4} m off the truth on the map",
+        report.layout.rms_m, report.layout.scale, report.mosaic.rms_m, report.runs
+    );
+    assert!(rms < 0.01 && worst < 0.02, "{rms:.4} m RMS, largest {worst:.4} m");
+}
