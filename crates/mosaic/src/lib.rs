@@ -21,6 +21,7 @@ pub mod homography;
 pub mod images;
 pub mod inputs;
 pub mod lighting;
+pub mod local_frame;
 pub mod matching;
 pub mod output;
 pub mod pairs;
