@@ -1,12 +1,23 @@
 //! The georeferenced products of a dive (paper §5, issue 6 item 6): the mosaic grid in the survey's UTM
 //! zone, `mosaic.tif` (COG), `mosaic.png` (preview) and `mosaic.json` (placements, pair graph,
-//! statistics).
+//! statistics), and the GIS layers beside it ([`write_layers`]): the height map as a DSM
+//! ([`dsm`]), the images' footprints ([`footprints`]) and the tie points as a point cloud ([`ply`]), all
+//! on the mosaic's map ([`georef`]).
 //!
 //! Key decision: the raster is north-up in the **UTM grid**, not in {W}: grid north and true north differ
 //! by the meridian convergence (up to ~2° within a zone), which over a few metres is centimetres — the
 //! whole error budget. {W} is local NED, so every output pixel is mapped UTM → {W} by an affine map fitted
 //! by least squares to exact conversions (`geo`) over the mosaic's extent; its worst residual is reported
 //! and is far below a millimetre for any mosaic a dive can make.
+
+pub mod dsm;
+pub mod footprints;
+mod georef;
+pub mod ply;
+
+pub use dsm::{DsmSummary, NODATA, write_dsm};
+pub use footprints::write_footprints;
+pub use ply::write_ties_ply;
 
 use crate::ImagePlacement;
 use crate::blend::{
@@ -493,6 +504,69 @@ pub fn write_products(
         reason: e.to_string(),
     })?;
     Ok(report)
+}
+
+/// Everything [`write_layers`] needs: what the pipeline made.
+pub struct LayerInputs<'a> {
+    /// The registration: every placement, the pair graph, the tie points.
+    pub registration: &'a Registration,
+    /// The placements the mosaic blended.
+    pub drawn: &'a [ImagePlacement],
+    /// The height map the mosaic was drawn on, if any.
+    pub relief: Option<&'a crate::relief::HeightMap>,
+    /// The camera.
+    pub camera: &'a CameraModel,
+    /// The mosaic's grid.
+    pub grid: &'a GeoGrid,
+    /// Tiles and compression of the DSM.
+    pub output: &'a OutputConfig,
+}
+
+/// The GIS layers written beside a mosaic.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Layers {
+    /// The height map as a DSM, when the mosaic had one.
+    pub dsm: Option<DsmSummary>,
+    /// The images' footprints.
+    pub footprints: PathBuf,
+    /// The tie points' point cloud, when the bundle adjustment made tie points.
+    pub ties_ply: Option<PathBuf>,
+}
+
+/// Writes the GIS layers of the mosaic `tif` beside it (`docs/gis-layers.md`): `STEM-dsm.tif`,
+/// `STEM-footprints.geojson`, `STEM-ties.ply`.
+pub fn write_layers(inputs: &LayerInputs<'_>, tif: &Path) -> Result<Layers, OutputError> {
+    let dsm = match inputs.relief {
+        Some(map) => Some(write_dsm(
+            map,
+            inputs.grid,
+            inputs.output,
+            &dive_io::folder::dsm_beside(tif),
+        )?),
+        None => None,
+    };
+    let footprints = dive_io::folder::footprints_beside(tif);
+    write_footprints(
+        inputs.registration,
+        inputs.drawn,
+        inputs.relief,
+        inputs.camera,
+        inputs.grid,
+        &footprints,
+    )?;
+    let ties = &inputs.registration.tie_points;
+    let ties_ply = if ties.is_empty() {
+        None
+    } else {
+        let path = dive_io::folder::ties_ply_beside(tif);
+        write_ties_ply(ties, inputs.grid, &path)?;
+        Some(path)
+    };
+    Ok(Layers {
+        dsm,
+        footprints,
+        ties_ply,
+    })
 }
 
 /// A box-filtered preview accumulated from streamed rows (grey + alpha or RGB + alpha, as the rows

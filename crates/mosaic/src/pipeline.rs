@@ -326,6 +326,8 @@ pub struct Products {
     pub tif: PathBuf,
     /// The tie points' CSV, when the bundle adjustment made tie points.
     pub ties: Option<PathBuf>,
+    /// The GIS layers beside the mosaic: DSM, footprints, tie points' PLY.
+    pub layers: crate::output::Layers,
 }
 
 /// The observer behind a lock, so that the parallel stages can report.
@@ -407,6 +409,17 @@ pub fn run(
         &obs,
     )?;
     let ties = write_ties(&registration.tie_points, out, &obs)?;
+    let layers = crate::output::write_layers(
+        &crate::output::LayerInputs {
+            registration: &registration,
+            drawn: &placements,
+            relief: relief.as_ref(),
+            camera: &inputs.camera,
+            grid: &grid,
+            output: &config.output,
+        },
+        out,
+    )?;
     for (file, why) in &report.blend.images_skipped {
         obs.left_out(LeftOutBy::Blend, &format!("{}: {why}", file.display()));
     }
@@ -418,6 +431,7 @@ pub fn run(
         report,
         tif: out.to_path_buf(),
         ties,
+        layers,
     })
 }
 

@@ -17,6 +17,7 @@ pub mod dive_files;
 pub mod error;
 mod filters;
 pub mod geometry;
+pub mod gis;
 pub mod mosaic_count;
 pub mod multiview;
 pub mod score;

@@ -1,6 +1,7 @@
 //! The count of mussels on the dive's mosaic (`inspecsub targets`): the shell detector on the mosaic
-//! in the blend's linear intensity, `targets.csv` and `density.csv`, and the score against the
-//! simulator's truth with the mosaic's offset removed, per connected part of it.
+//! in the blend's linear intensity, `targets.csv` and `density.csv` (in {W} and on the map), their GIS
+//! layers `targets.geojson` and `density.tif` ([`crate::gis`]), and the score against the simulator's
+//! truth with the mosaic's offset removed, per connected part of it.
 
 use crate::density::density;
 use crate::detect::{Detection, Raster, TargetConfig, detect};
@@ -68,6 +69,8 @@ pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, Di
             (d, [n, e])
         })
         .collect();
+    let geo = &m.report.grid;
+    let geo_err = |e: mosaic::output::OutputError| DiveFileError::file(&folder.mosaic_json(), e);
     let rows: Vec<TargetRow> = found
         .iter()
         .map(|(d, p)| {
@@ -75,32 +78,53 @@ pub fn run_targets(dive: &Path, cfg: &TargetConfig) -> Result<TargetsOutcome, Di
             let a = &grid.pixel_to_world;
             let (c, s) = (d.axis_rad.cos(), d.axis_rad.sin());
             let (dn, de) = (a[0][0] * c + a[0][1] * s, a[1][0] * c + a[1][1] * s);
-            TargetRow {
+            let (easting_m, northing_m) = geo.utm_of_pixel(d.col, d.row);
+            let g = geo.geodetic_of_utm(easting_m, northing_m).map_err(geo_err)?;
+            Ok(TargetRow {
                 x: p[0],
                 y: p[1],
+                easting_m,
+                northing_m,
+                latitude_deg: g.latitude_deg,
+                longitude_deg: g.longitude_deg,
+                epsg: geo.epsg,
                 diameter_m: d.diameter_m,
                 contrast: d.contrast,
                 width_m: d.width_m,
                 heading_deg: de.atan2(dn).to_degrees().rem_euclid(180.0),
                 snr: d.snr,
-            }
+            })
         })
-        .collect();
+        .collect::<Result<_, DiveFileError>>()?;
     folder.write_targets(&rows)?;
+    crate::gis::write_targets_geojson(&folder.targets_geojson(), &rows)?;
     let cell_m = 0.5;
     let pts: Vec<[f64; 2]> = found.iter().map(|f| f.1).collect();
     let dmap = density(&pts, cell_m);
     let mut cells = Vec::with_capacity(dmap.rows * dmap.cols);
     for r in 0..dmap.rows {
         for c in 0..dmap.cols {
+            let (x, y) = (
+                dmap.north0 + (r as f64 + 0.5) * cell_m,
+                dmap.east0 + (c as f64 + 0.5) * cell_m,
+            );
+            let (easting_m, northing_m) = geo.utm_of_world(x, y).map_err(geo_err)?;
+            let g = geo.geodetic_of_utm(easting_m, northing_m).map_err(geo_err)?;
             cells.push(DensityRow {
-                x: dmap.north0 + (r as f64 + 0.5) * cell_m,
-                y: dmap.east0 + (c as f64 + 0.5) * cell_m,
+                x,
+                y,
+                easting_m,
+                northing_m,
+                latitude_deg: g.latitude_deg,
+                longitude_deg: g.longitude_deg,
+                epsg: geo.epsg,
                 mussels_per_m2: dmap.per_m2[r * dmap.cols + c],
             });
         }
     }
     folder.write_density(&cells)?;
+    let at: Vec<(f64, f64)> = found.iter().map(|(d, _)| (d.col, d.row)).collect();
+    crate::gis::write_density_tif(&folder.density_tif(), &at, &m.valid, geo, cell_m)?;
 
     let (mut sc, mut inside, mut rms, mut bias) = (None, 0, None, None);
     if let Some(truth) = read_truth_targets(dive)? {

@@ -151,6 +151,31 @@ impl DiveFolder {
         ties_beside(&self.mosaic_tif())
     }
 
+    /// `mosaic-ties.ply`: the tie points as a point cloud in the mosaic's UTM zone.
+    pub fn ties_ply(&self) -> PathBuf {
+        ties_ply_beside(&self.mosaic_tif())
+    }
+
+    /// `mosaic-dsm.tif`: the bundle adjustment's height map, depth below the surface (Float32 COG).
+    pub fn dsm_tif(&self) -> PathBuf {
+        dsm_beside(&self.mosaic_tif())
+    }
+
+    /// `mosaic-footprints.geojson`: each image's footprint on the bottom, with its time and quality.
+    pub fn footprints_geojson(&self) -> PathBuf {
+        footprints_beside(&self.mosaic_tif())
+    }
+
+    /// `targets.geojson`: the mussels of `targets.csv` as WGS84 points with their properties.
+    pub fn targets_geojson(&self) -> PathBuf {
+        self.root.join("targets.geojson")
+    }
+
+    /// `density.tif`: mussels per m² on the mosaic's UTM grid (Float32 COG).
+    pub fn density_tif(&self) -> PathBuf {
+        self.root.join("density.tif")
+    }
+
     /// `targets.csv`: the mussels counted in the mosaic ([`TargetRow`]).
     pub fn targets_csv(&self) -> PathBuf {
         self.root.join("targets.csv")
@@ -323,6 +348,30 @@ pub fn ties_beside(tif: &Path) -> PathBuf {
         .file_stem()
         .map_or("mosaic".into(), |s| s.to_string_lossy().into_owned());
     tif.with_file_name(format!("{stem}-ties.csv"))
+}
+
+/// A file beside a mosaic written anywhere, named by the mosaic's stem: `DIR/STEM-SUFFIX` for
+/// `DIR/STEM.tif`.
+fn beside(tif: &Path, suffix: &str) -> PathBuf {
+    let stem = tif
+        .file_stem()
+        .map_or("mosaic".into(), |s| s.to_string_lossy().into_owned());
+    tif.with_file_name(format!("{stem}-{suffix}"))
+}
+
+/// The tie points' point cloud beside a mosaic: `DIR/STEM-ties.ply` for `DIR/STEM.tif`.
+pub fn ties_ply_beside(tif: &Path) -> PathBuf {
+    beside(tif, "ties.ply")
+}
+
+/// The height map's GeoTIFF beside a mosaic: `DIR/STEM-dsm.tif` for `DIR/STEM.tif`.
+pub fn dsm_beside(tif: &Path) -> PathBuf {
+    beside(tif, "dsm.tif")
+}
+
+/// The images' footprints beside a mosaic: `DIR/STEM-footprints.geojson` for `DIR/STEM.tif`.
+pub fn footprints_beside(tif: &Path) -> PathBuf {
+    beside(tif, "footprints.geojson")
 }
 
 /// Reads a TOML file as `T`.

@@ -183,13 +183,24 @@ csv_row!(TieRow, "{:.5},{:.5},{:.5},{},{:.3}", {
     rms_px: "rms_px" as f32,
 });
 
-/// One row of `targets.csv`: a mussel found in the mosaic.
+/// One row of `targets.csv`: a mussel found in the mosaic, in {W} and on the map (the mosaic's UTM grid
+/// and WGS84), so the file goes into a GIS as it is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TargetRow {
     /// North in {W}, m.
     pub x: f64,
     /// East in {W}, m.
     pub y: f64,
+    /// Easting in the mosaic's CRS (`epsg`), m.
+    pub easting_m: f64,
+    /// Northing in the mosaic's CRS, m.
+    pub northing_m: f64,
+    /// WGS84 latitude, degrees.
+    pub latitude_deg: f64,
+    /// WGS84 longitude, degrees.
+    pub longitude_deg: f64,
+    /// EPSG code of the mosaic's CRS (the survey's UTM zone).
+    pub epsg: u32,
     /// Shell length, m.
     pub diameter_m: f64,
     /// Contrast against the ring around it (the detector's measure).
@@ -202,9 +213,14 @@ pub struct TargetRow {
     pub snr: f64,
 }
 
-csv_row!(TargetRow, "{:.4},{:.4},{:.4},{:.3},{:.4},{:.1},{:.1}", {
+csv_row!(TargetRow, "{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{},{:.4},{:.3},{:.4},{:.1},{:.1}", {
     x: "x" as number,
     y: "y" as number,
+    easting_m: "easting_m" as number,
+    northing_m: "northing_m" as number,
+    latitude_deg: "latitude" as number,
+    longitude_deg: "longitude" as number,
+    epsg: "epsg" as integer,
     diameter_m: "diameter_m" as number,
     contrast: "contrast" as number,
     width_m: "width_m" as number,
@@ -241,19 +257,35 @@ csv_row!(MultiviewTargetRow, "{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.3}", {
     strength: "strength" as number,
 });
 
-/// One row of `density.csv`: mussels per square metre in one cell of the count grid.
+/// One row of `density.csv`: mussels per square metre in one cell of the count grid ({W}-aligned), its
+/// centre also on the map.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DensityRow {
     /// North of the cell's centre in {W}, m.
     pub x: f64,
     /// East of the cell's centre in {W}, m.
     pub y: f64,
+    /// Easting of the cell's centre in the mosaic's CRS (`epsg`), m.
+    pub easting_m: f64,
+    /// Northing of the cell's centre in the mosaic's CRS, m.
+    pub northing_m: f64,
+    /// WGS84 latitude of the cell's centre, degrees.
+    pub latitude_deg: f64,
+    /// WGS84 longitude of the cell's centre, degrees.
+    pub longitude_deg: f64,
+    /// EPSG code of the mosaic's CRS.
+    pub epsg: u32,
     /// Mussels per m².
     pub mussels_per_m2: f64,
 }
 
-csv_row!(DensityRow, "{:.3},{:.3},{}", {
+csv_row!(DensityRow, "{:.3},{:.3},{:.3},{:.3},{:.9},{:.9},{},{}", {
     x: "x" as number,
     y: "y" as number,
+    easting_m: "easting_m" as number,
+    northing_m: "northing_m" as number,
+    latitude_deg: "latitude" as number,
+    longitude_deg: "longitude" as number,
+    epsg: "epsg" as integer,
     mussels_per_m2: "mussels_per_m2" as number,
 });
