@@ -180,6 +180,12 @@ impl DiveWriter {
             channel,
             reason: e.to_string(),
         })?;
+        // The copies first: a message whose copy fails (a picture that does not decode) is not
+        // stored half.
+        let copies = match &mut self.foxglove {
+            Some((bridge, _)) => bridge.translate(msg, log_time)?,
+            None => Vec::new(),
+        };
         let slot = self.slot(channel)?;
         let header = mcap::records::MessageHeader {
             channel_id: slot.id,
@@ -193,9 +199,9 @@ impl DiveWriter {
                 path: self.log.clone(),
                 source,
             })?;
-        if let Some((bridge, channels)) = &mut self.foxglove {
-            for copy in bridge.translate(msg, log_time)? {
-                channels.write(mcap, &copy, log_time, &self.log)?;
+        if let Some((_, channels)) = &mut self.foxglove {
+            for copy in &copies {
+                channels.write(mcap, copy, log_time, &self.log)?;
             }
         }
         let index = channel_index(channel);
