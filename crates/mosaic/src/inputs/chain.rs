@@ -25,8 +25,9 @@ const LOOKBACK: usize = 3;
 
 /// Radius of the constant-velocity prediction's gate, as a fraction of the image diagonal: a frame the
 /// ungated matching cannot register is matched, then searched by correlation, near where its
-/// predecessor's motion repeated would put it (the vehicle's speed changes little from frame to frame).
-const PREDICTED_GATE_FRACTION: f64 = 0.15;
+/// predecessor's motion repeated would put it (the vehicle's speed changes little from frame to frame;
+/// on Skerki the fifth frame's motion repeated puts the sixth 100–120 px from where it registers).
+const PREDICTED_GATE_FRACTION: f64 = 0.25;
 
 /// One link of the chain: `child` registered to `parent`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
