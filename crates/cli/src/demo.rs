@@ -100,6 +100,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
             duration: Some(args.duration),
             seed: args.seed,
             no_camera: false,
+            // The demo owns its folder: a second demo replaces the first one's dive whole.
+            force: true,
         };
         let operator = control::OperatorScript::from_reader(
             std::io::Cursor::new(TELEOP),

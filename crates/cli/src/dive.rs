@@ -10,6 +10,7 @@
 //! `StartCamera` asks for (the simulated camera has one rate per dive); pictures are rendered in parallel
 //! batches, each from its own seed, so the bytes do not depend on the batching.
 
+use crate::staged_folder::StagedFolder;
 use crate::stdout::out;
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -61,6 +62,9 @@ pub struct DiveArgs {
     /// Do not render images (the image events are still logged).
     #[arg(long)]
     pub no_camera: bool,
+    /// Replace DIVE if it already holds files (the old folder stays whole until the new one is).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Parses `--inject` values.
@@ -234,7 +238,8 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
     let period = ccfg.period_s;
     let mut sys = ControlSystem::new(ccfg, (mode != Mode::Teleoperated).then_some(net), mode, operator)?;
 
-    let out = &args.out;
+    let staged = StagedFolder::begin(&args.out, args.force)?;
+    let out = staged.path();
     let mut writer = dive_io::DiveWriter::create(out, &sim::dive_info(&cfg))?;
     let dive = DiveFolder::new(out);
     dive.write_camera(&cfg.camera.model)?;
@@ -378,11 +383,12 @@ pub fn fly(args: &DiveArgs, src: &str, operator: Option<OperatorScript>) -> Resu
             out,
         )?;
     }
+    staged.commit()?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     out!(
         "{}: mission \"{}\" {} ({}) after {end:.1} s, flown in {wall:.1} s ({:.0}× real time): {} messages, {images} images{}",
-        out.display(),
+        args.out.display(),
         m.name,
         last_state,
         mode.name(),

@@ -40,9 +40,12 @@ pub struct ImportArgs {
     /// Capture files (a line may start with the host time it was received, then a space).
     #[arg(required = true, value_name = "FILE")]
     pub files: Vec<PathBuf>,
-    /// The dive folder to write (its log.mcap and dive.toml are replaced).
+    /// The dive folder to write (its log.mcap and dive.toml; an existing log only with --force).
     #[arg(long, value_name = "DIVE")]
     pub out: PathBuf,
+    /// Replace the log of a DIVE that already has one.
+    #[arg(long)]
+    pub force: bool,
     /// CSV: the channel of the rows (default: the file name, e.g. depth.csv → depth).
     #[arg(long)]
     pub channel: Option<String>,
@@ -120,6 +123,13 @@ fn options(args: &ImportArgs) -> anyhow::Result<ImportOptions> {
 
 /// Runs `log import`: reads every file, prints one summary per file, writes the dive.
 pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
+    let log = dive_io::DiveFolder::new(&args.out).log_mcap();
+    if log.exists() && !args.force {
+        bail!(
+            "{} already holds a dive log; give --force to replace it",
+            args.out.display()
+        );
+    }
     let opts = options(args)?;
     let format = match args.format {
         FormatArg::Nmea => Format::Nmea,

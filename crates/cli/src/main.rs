@@ -14,6 +14,7 @@ mod navigate;
 mod register_cmd;
 mod report_cmd;
 mod simulate;
+mod staged_folder;
 mod stdout;
 
 #[derive(Parser)]

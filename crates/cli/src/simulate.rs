@@ -1,5 +1,6 @@
 //! `inspecsub simulate`: fly a simulated dive into a dive folder (the `sim` crate does the work).
 
+use crate::staged_folder::StagedFolder;
 use crate::stdout::out;
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -32,6 +33,9 @@ pub struct SimulateArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Replace DIVE if it already holds files (the old folder stays whole until the new one is).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Runs the subcommand.
@@ -69,6 +73,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         .expect("static template")
         .progress_chars("=> "),
     );
+    let staged = StagedFolder::begin(&args.out, args.force)?;
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = args.threads {
         pool = pool.num_threads(n as usize);
@@ -77,7 +82,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let started = Instant::now();
     let summary = pool
         .install(|| {
-            sim::run_scenario(&cfg, &args.out, &mut |p| {
+            sim::run_scenario(&cfg, staged.path(), &mut |p| {
                 let msg = match p.stage {
                     sim::Stage::World => "building seabed".to_string(),
                     sim::Stage::Dive => format!("{:.0} s, {} img", p.sim_time_s, p.images),
@@ -89,6 +94,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             })
         })
         .with_context(|| format!("simulating {source} into {}", args.out.display()))?;
+    staged.commit()?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let (pings, outliers, dropouts) = summary.pings;

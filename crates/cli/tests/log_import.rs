@@ -36,8 +36,15 @@ fn pd6_capture_becomes_a_dive_and_bad_usage_exits_2() {
     );
     assert!(stdout.contains("line 5: :BS needs 4 fields"), "{stdout}");
     assert!(dive.join("log.mcap").is_file());
-    let (code, ..) = inspecsub(&["log", "import", "--format", "pd6", p, "--out", d, "--strict"]);
+    // A dive that has a log keeps it unless the user says --force.
+    let (code, _, stderr) = inspecsub(&["log", "import", "--format", "pd6", p, "--out", d]);
     assert_eq!(code, 1);
+    assert!(stderr.contains("--force"), "{stderr}");
+    let (code, _, stderr) = inspecsub(&[
+        "log", "import", "--format", "pd6", p, "--out", d, "--strict", "--force",
+    ]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("bad lines (--strict)"), "{stderr}");
     let (code, ..) = inspecsub(&["log", "import", "--format", "pd0", p, "--out", d]);
     assert_eq!(code, 2);
     let empty = dir.join("empty.pd6");
@@ -50,6 +57,7 @@ fn pd6_capture_becomes_a_dive_and_bad_usage_exits_2() {
         empty.to_str().unwrap(),
         "--out",
         d,
+        "--force",
     ]);
     assert_eq!(code, 1);
     assert!(stderr.contains("nothing to import"), "{stderr}");
