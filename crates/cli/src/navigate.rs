@@ -1,11 +1,14 @@
 //! `inspecsub navigate DIVE [--smooth] [--config nav.toml]`: runs the navigator (paper §4) over a dive
-//! log and writes `DIVE/nav.csv`; prints what was used, rejected and missing, and — for a simulated dive
-//! — how the raw fixes, the filter and the smoother compare with truth.
+//! log and writes `DIVE/nav.csv` and `DIVE/nav.mcap` (both the filtered and the smoothed track with
+//! their covariance, as Foxglove's LocationFix and frames); prints what was used, rejected and
+//! missing, and — for a simulated dive — how the raw fixes, the filter and the smoother compare with
+//! truth.
 
 use anyhow::{Context, Result};
 use clap::Args;
 use dive_io::DiveFolder;
 use dive_io::folder::NavRow;
+use dive_io::log::foxglove::{NavPoint, NavTrack, write_nav_log};
 use nav::model::{R, STATE_DIM, U, V, W, X, Y, YAW, Z};
 use nav::{Evaluation, NavConfig, NavEstimate, Sensor, Truth};
 use std::path::PathBuf;
@@ -14,7 +17,7 @@ use types::Message;
 /// Arguments of `navigate`.
 #[derive(Args)]
 pub struct NavigateArgs {
-    /// Dive folder (holds `log.mcap`); `nav.csv` is written into it.
+    /// Dive folder (holds `log.mcap`); `nav.csv` and `nav.mcap` are written into it.
     pub dive: PathBuf,
     /// Write the smoothed trajectory (fixed-interval RTS by default, see `smoother.method`) instead of
     /// the forward filter's.
@@ -77,8 +80,8 @@ pub fn run(args: NavigateArgs) -> Result<()> {
     );
     let times = output_times(&image_times, t_min, t_max, cfg.output_rate_hz);
     let truth = Truth::new(truth);
-    let want_smooth = args.smooth || !truth.is_empty();
-    let run = nav::run(messages, &times, &cfg, want_smooth);
+    // Always smoothed: `nav.mcap` carries both tracks, whichever one `nav.csv` gets.
+    let run = nav::run(messages, &times, &cfg, true);
     anyhow::ensure!(
         !run.filtered.is_empty(),
         "{}: the navigator never initialised (it needs a vehicle_fix and a heading within {} s of it)",
@@ -94,9 +97,36 @@ pub fn run(args: NavigateArgs) -> Result<()> {
     let out = dive.nav_csv();
     let rows: Vec<NavRow> = written.iter().map(|e| nav_row(e, &frame)).collect();
     dive.write_nav(&rows)?;
+    let filtered = nav_points(&run.filtered);
+    let smoothed = run.smoothed.as_deref().map(nav_points).unwrap_or_default();
+    let mut tracks = vec![NavTrack {
+        name: "filtered",
+        points: &filtered,
+    }];
+    if !smoothed.is_empty() {
+        tracks.push(NavTrack {
+            name: "smoothed",
+            points: &smoothed,
+        });
+    }
+    let nav_log = dive.root().join(dive_io::log::NAV_LOG_FILE);
+    let written_log = write_nav_log(&nav_log, reader.info(), &tracks)
+        .with_context(|| format!("writing {}", nav_log.display()))?;
 
     // Summary.
     let rep = &run.report;
+    println!(
+        "{}: {} filtered and {} smoothed estimates for Foxglove ({} kB{})",
+        nav_log.display(),
+        filtered.len(),
+        smoothed.len(),
+        written_log.bytes.div_ceil(1000),
+        if written_log.skipped > 0 {
+            format!(", {} not finite and left out", written_log.skipped)
+        } else {
+            String::new()
+        }
+    );
     println!(
         "{}: {} rows ({}), {:.1}–{:.1} s",
         out.display(),
@@ -244,6 +274,26 @@ fn nav_row(e: &NavEstimate, frame: &geo::LocalFrame) -> NavRow {
         std_z: e.std(Z),
         std_yaw_deg: e.std(YAW).to_degrees(),
     }
+}
+
+/// The estimates as `nav.mcap` points: position, heading, position covariance, and the velocity
+/// turned from {V} into {W} by the heading (the navigator's state has no roll or pitch).
+fn nav_points(estimates: &[NavEstimate]) -> Vec<NavPoint> {
+    estimates
+        .iter()
+        .map(|e| {
+            let m = &e.state.mean;
+            let c = &e.state.cov;
+            let (s, co) = m[YAW].sin_cos();
+            NavPoint {
+                time: e.time,
+                ned: [m[X], m[Y], m[Z]],
+                yaw_rad: m[YAW],
+                covariance: std::array::from_fn(|i| std::array::from_fn(|j| c[(X + i, X + j)])),
+                velocity_ned: [co * m[U] - s * m[V], s * m[U] + co * m[V], m[W]],
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]
