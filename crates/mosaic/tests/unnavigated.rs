@@ -75,7 +75,9 @@ fn skerki_frames_without_navigation_give_one_piece_with_every_frame() {
         eprintln!("SKIPPED: {} is absent", dir.display());
         return;
     }
-    let config = MosaicConfig::default();
+    let mut config = MosaicConfig::default();
+    // One pixel of the first frame in {L}: its nominal size on the carrier grid's scale.
+    config.grid.resolution_m = Some(mosaic::inputs::NOMINAL_PIXEL_M * mosaic::inputs::CARRIER_GRID_SCALE);
     let (inputs, layout) = unnavigated_inputs(
         &dir,
         CameraSource::FieldOfView(42.0),
@@ -88,6 +90,41 @@ fn skerki_frames_without_navigation_give_one_piece_with_every_frame() {
     let out = tmp("skerki").join("mosaic.tif");
     let products = mosaic::pipeline::run(&inputs, &config, &out, &mut Quiet).unwrap();
     assert_one_piece_with_every_frame("skerki", &products, 6);
+    // The GeoTIFF re-stated in {L}, in pixels: no EPSG code, one pixel a pixel, and the first frame's
+    // principal point (the origin of {L}) where the mosaic's grid puts it.
+    mosaic::local_frame::restate_geotiff(&out, &products.grid, mosaic::inputs::NOMINAL_PIXEL_M, false)
+        .unwrap();
+    let back = geo::geotiff::read(&out).unwrap();
+    let t = back.georef.transform.0;
+    assert!(back.georef.crs.is_none(), "{:?}", back.georef.crs);
+    assert!(
+        (t[1] - 1.0).abs() < 1e-6 && (t[5] + 1.0).abs() < 1e-6 && t[2] == 0.0 && t[4] == 0.0,
+        "{t:?}"
+    );
+    // The mosaic pixel (column, row) of {W}'s origin, from the grid's pixel-centre map, and {L}'s
+    // coordinates of it: (0, 0).
+    let g = &products.grid.grid.pixel_to_world;
+    let m = Matrix3::new(
+        g[0][0], g[0][1], g[0][2], g[1][0], g[1][1], g[1][2], 0.0, 0.0, 1.0,
+    );
+    let [col, row] = apply(&m.try_inverse().unwrap(), [0.0, 0.0]);
+    let (x, y) = back.georef.transform.apply(col + 0.5, row + 0.5);
+    assert!(
+        x.abs() < 1e-6 && y.abs() < 1e-6,
+        "the origin of {{L}} at ({x}, {y})"
+    );
+    // GDAL, where it is installed, reads a local engineering CRS.
+    if let Ok(o) = std::process::Command::new("gdalinfo").arg(&out).output() {
+        let text = String::from_utf8_lossy(&o.stdout);
+        println!(
+            "gdalinfo: {}",
+            text.lines()
+                .filter(|l| l.contains("CRS") || l.contains("Pixel Size"))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+        assert!(text.contains("ENGCRS") || text.contains("LOCAL_CS"), "{text}");
+    }
 }
 
 #[test]
