@@ -185,8 +185,33 @@ fn a_flipped_byte_costs_at_most_the_chunk_it_lands_in() {
                 Some(lost as u64),
                 "flip at {at}: {report}"
             );
+            // The report says when: every lost message lies in the time span the damage names (to the
+            // log's nanosecond clock).
+            let lost_times = lost_messages(&messages, &log.written).map(Message::time);
+            let (first, last) = lost_times.fold((f64::MAX, f64::MIN), |(a, b), t| (a.min(t), b.max(t)));
+            assert!(
+                report.damage.iter().any(|d| {
+                    d.between_s.0.is_none_or(|a| a <= first + 1e-9)
+                        && d.between_s.1.is_none_or(|b| last <= b + 1e-9)
+                        && d.between_s != (None, None)
+                }),
+                "flip at {at}: lost {first}..{last} s, not within any span of {report}"
+            );
         }
     }
+}
+
+/// The messages of `written` that `read` (a subsequence of it) lacks.
+fn lost_messages<'a>(read: &'a [Message], written: &'a [Message]) -> impl Iterator<Item = &'a Message> {
+    let mut kept = read.iter().peekable();
+    written.iter().filter(move |m| {
+        if kept.peek() == Some(m) {
+            kept.next();
+            false
+        } else {
+            true
+        }
+    })
 }
 
 #[test]

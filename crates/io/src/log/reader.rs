@@ -53,6 +53,10 @@ pub struct Damage {
     pub messages_lost: Option<u64>,
     /// Messages recovered from inside the damaged record (a cut chunk's complete messages).
     pub messages_salvaged: u64,
+    /// The dive times (s) of the last intact message before this place and of the first after it: what
+    /// was lost here lies between them (None: no intact message on that side). Taken from the intact
+    /// chunks around the damage, not from the damaged record's own header, which may be wrong too.
+    pub between_s: (Option<f64>, Option<f64>),
 }
 
 /// What a damaged log lost and where.
@@ -116,6 +120,12 @@ impl fmt::Display for RecoveryReport {
             if let Some(n) = d.messages_lost {
                 write!(f, "; {n} messages lost")?;
             }
+            match d.between_s {
+                (Some(a), Some(b)) => write!(f, "; lost messages lie between {a:.3} s and {b:.3} s")?,
+                (Some(a), None) => write!(f, "; nothing after {a:.3} s was read")?,
+                (None, Some(b)) => write!(f, "; nothing before {b:.3} s was read")?,
+                (None, None) => {}
+            }
         }
         Ok(())
     }
@@ -155,6 +165,27 @@ struct ChannelDef {
     topic: String,
     schema_id: u16,
     encoding: String,
+}
+
+/// The dive times of the last intact message before `d` and the first after it (see
+/// [`Damage::between_s`]).
+fn intact_times_around(chunks: &[ChunkEntry], d: &Damage, start_unix_s: f64) -> (Option<f64>, Option<f64>) {
+    // The writer's clock: log time = round(start_unix_s·1e9) + round(t·1e9) ns.
+    let start_ns = (start_unix_s * 1e9).round() as i128;
+    let dive_s = |ns: u64| (i128::from(ns) - start_ns) as f64 * 1e-9;
+    let end = d.end.unwrap_or(d.offset + 1);
+    let before = chunks
+        .iter()
+        // A cut chunk's salvaged prefix starts at the damage's own offset and counts as before it.
+        .filter(|c| c.record_offset <= d.offset)
+        .map(|c| c.end_ns)
+        .max();
+    let after = chunks
+        .iter()
+        .filter(|c| c.record_offset > d.offset && c.record_offset >= end)
+        .map(|c| c.start_ns)
+        .min();
+    (before.map(dive_s), after.map(dive_s))
 }
 
 /// An opened dive log: its info, its channels, and what (if anything) was lost.
@@ -207,6 +238,7 @@ impl DiveReader {
                                 kind: DamageKind::Info,
                                 messages_lost: Some(0),
                                 messages_salvaged: 0,
+                                between_s: (None, None),
                             },
                         );
                         info
@@ -255,6 +287,7 @@ impl DiveReader {
                 kind: DamageKind::UndefinedChannel(id),
                 messages_lost: Some(n),
                 messages_salvaged: 0,
+                between_s: (None, None),
             });
         }
         let recovered: u64 = counts
@@ -262,6 +295,17 @@ impl DiveReader {
             .filter(|(id, _)| channels.get(id).is_some_and(is_known))
             .map(|(_, n)| n)
             .sum();
+        for d in &mut damage {
+            if matches!(
+                d.kind,
+                DamageKind::Truncated
+                    | DamageKind::Unreadable
+                    | DamageKind::ChunkCrc
+                    | DamageKind::ChunkHeader
+            ) {
+                d.between_s = intact_times_around(&scan.chunks, d, info.start_unix_s);
+            }
+        }
         let recovery = (!damage.is_empty()).then(|| RecoveryReport {
             log: log.clone(),
             file_len: scan.file_len,
@@ -603,6 +647,7 @@ impl<'a> Scanner<'a> {
             kind,
             messages_lost: None,
             messages_salvaged: 0,
+            between_s: (None, None),
         });
         self.scan.damage.len() - 1
     }
