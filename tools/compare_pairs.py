@@ -3,6 +3,8 @@
 
   tools/compare_pairs.py csv  REF.json PAIRS.csv          write the pairs of REF.json as a CSV for inspecsub
   tools/compare_pairs.py cmp  REF.json OURS.jsonl [TOL]   per-pair table and per-run summary
+  tools/compare_pairs.py freeze REF.json OUT.csv         the reference homographies as the CSV that
+                                                         crates/mosaic/tests/real_pairs.rs reads
 
 The reference is `homography_overlap` of opencv_pairs.py (when REF.json has it; else its MAGSAC + ECC
 `homography`): the least-squares homography of OpenCV's epipolar-verified SIFT matches balanced over
@@ -73,6 +75,21 @@ def main():
             f.write("a,b\n")
             for p in ref:
                 f.write(f"{p['a']},{p['b']}\n")
+        return
+    if mode == "freeze":
+        with open(sys.argv[3], "w") as f:
+            f.write("# The study's reference of tools/opencv_pairs.py (homography_overlap: least squares on OpenCV's\n"
+                    "# epipolar-verified SIFT matches balanced over the overlap), frozen for the test. Made by\n"
+                    "# tools/opencv_pairs.py DATA ref.json && tools/compare_pairs.py freeze ref.json THIS.csv\n"
+                    f"# (OpenCV {__import__('cv2').__version__}). h00..h22: A pixels -> B pixels, row-major; "
+                    "overlap_rms_px: its residual RMS.\n")
+            f.write("run,a,b,gap," + ",".join(f"h{i}{j}" for i in range(3) for j in range(3)) + ",overlap_rms_px\n")
+            for p in ref:
+                h = p.get("homography_overlap")
+                if h is None:
+                    continue
+                f.write(f"{p['run']},{p['a'].split('/')[-1]},{p['b'].split('/')[-1]},{p['gap']},"
+                        + ",".join(repr(v) for v in h) + f",{p['overlap_rms_px']:.3f}\n")
         return
     tol = float(sys.argv[4]) if len(sys.argv) > 4 else 8.0
     ours = {}

@@ -4,7 +4,9 @@
 //! affine written from its navigation), so two frames' geotransforms composed give the navigation's
 //! pixel → pixel similarity, a prior good to centimetres. The test asserts that every tested pair
 //! registers and agrees with that prior to within the navigation's own error, and that registration is
-//! consistent with itself around a triangle of frames (1 → 2 → 3 against 1 → 3), which needs no prior.
+//! consistent with itself around a triangle of frames (1 → 2 → 3 against 1 → 3), which needs no prior;
+//! and that every pair one and two frames apart registers near the study's OpenCV reference, recorded
+//! once and frozen in `tests/data/acfr_opencv_reference.csv`.
 
 use inspecsub_mosaic as mosaic;
 
@@ -193,5 +195,149 @@ fn acfr_consecutive_pairs_register_and_agree_with_the_navigation_and_around_a_tr
     assert!(
         median < 0.04 * largest_diag,
         "median {median:.1} px RMS from the georeference"
+    );
+}
+
+/// RMS distance, pixels of B, between where `h` and `reference` put the points of a 32 × 24 grid over A
+/// (corners included) that `reference` maps inside B: the metric of `tools/compare_pairs.py`.
+fn grid_rms(h: &Matrix3<f64>, reference: &Matrix3<f64>, w: usize, hh: usize) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for gy in 0..24 {
+        for gx in 0..32 {
+            let p = [
+                gx as f64 / 31.0 * (w - 1) as f64,
+                gy as f64 / 23.0 * (hh - 1) as f64,
+            ];
+            let q = apply(reference, p);
+            if q[0] < 0.0 || q[1] < 0.0 || q[0] > (w - 1) as f64 || q[1] > (hh - 1) as f64 {
+                continue;
+            }
+            let r = apply(h, p);
+            sum += (r[0] - q[0]).powi(2) + (r[1] - q[1]).powi(2);
+            n += 1;
+        }
+    }
+    assert!(n > 0, "the reference leaves no overlap");
+    (sum / n as f64).sqrt()
+}
+
+/// One row of `tests/data/acfr_opencv_reference.csv`.
+struct Reference {
+    run: String,
+    a: String,
+    b: String,
+    gap: usize,
+    homography: Matrix3<f64>,
+    overlap_rms_px: f64,
+}
+
+fn read_reference(path: &Path) -> Vec<Reference> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut rows = Vec::new();
+    for (k, line) in text.lines().enumerate() {
+        if line.starts_with('#') || line.starts_with("run,") || line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(
+            f.len(),
+            14,
+            "{}: line {}: {} fields",
+            path.display(),
+            k + 1,
+            f.len()
+        );
+        let num = |i: usize| -> f64 {
+            f[i].parse()
+                .unwrap_or_else(|e| panic!("{}: line {}: field {}: {e}", path.display(), k + 1, i + 1))
+        };
+        rows.push(Reference {
+            run: f[0].into(),
+            a: f[1].into(),
+            b: f[2].into(),
+            gap: num(3) as usize,
+            homography: Matrix3::from_fn(|r, c| num(4 + 3 * r + c)),
+            overlap_rms_px: num(13),
+        });
+    }
+    rows
+}
+
+/// The study's independent reference, recorded once from OpenCV (`tools/opencv_pairs.py`: the
+/// least-squares homography of OpenCV's epipolar-verified SIFT matches balanced over the overlap, the
+/// one homography that best explains a bottom with relief) and frozen in the test data: every pair one
+/// and two frames apart registers, and ours lands within 8 px RMS over the overlap of it on most pairs.
+/// Measured (docs/results.md): 30/35 and 16/30 within 8 px, at most 30 px (OpenCV's own MAGSAC + ECC:
+/// 22/35 and 10/30, up to 70 px). The floors leave a pair or two of margin for a change of seed or of
+/// the machine's floating point; the bound on the largest error holds the rest: a pair that registers
+/// on the wrong part of the frame lands hundreds of pixels off.
+#[test]
+fn acfr_pairs_one_and_two_apart_agree_with_the_frozen_opencv_reference() {
+    use rayon::prelude::*;
+    let Some(dir) = data_dir() else { return };
+    let reference =
+        read_reference(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/acfr_opencv_reference.csv"));
+    assert_eq!(reference.len(), 65, "5 runs × (7 consecutive + 6 two apart)");
+    let cfg = RegisterConfig::default();
+    let detector = Surf::new(cfg.surf.clone());
+    let mut files: Vec<PathBuf> = reference
+        .iter()
+        .flat_map(|r| [dir.join(&r.run).join(&r.a), dir.join(&r.run).join(&r.b)])
+        .collect();
+    files.sort();
+    files.dedup();
+    let prepared: std::collections::HashMap<PathBuf, PreparedImage> = files
+        .par_iter()
+        .map(|f| {
+            let raw = load_gray(f).unwrap_or_else(|e| panic!("{e}"));
+            (
+                f.clone(),
+                PreparedImage::new(&raw, None, &detector, &cfg).unwrap(),
+            )
+        })
+        .collect();
+    let errors: Vec<f64> = reference
+        .par_iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let (a, b) = (
+                &prepared[&dir.join(&r.run).join(&r.a)],
+                &prepared[&dir.join(&r.run).join(&r.b)],
+            );
+            let reg = register_pair(a, b, None, &cfg, cfg.seed ^ k as u64)
+                .unwrap_or_else(|e| panic!("{} {}→{}: {e}", r.run, r.a, r.b));
+            grid_rms(&reg.homography, &r.homography, a.width(), a.height())
+        })
+        .collect();
+    let mut within = [0usize; 3];
+    let mut total = [0usize; 3];
+    for (r, e) in reference.iter().zip(&errors) {
+        eprintln!(
+            "{} {}→{}: {e:.1} px RMS from the reference (its own residual {:.1} px)",
+            r.run, r.a, r.b, r.overlap_rms_px
+        );
+        total[r.gap] += 1;
+        within[r.gap] += usize::from(*e <= 8.0);
+    }
+    eprintln!(
+        "within 8 px: {}/{} consecutive, {}/{} two apart",
+        within[1], total[1], within[2], total[2]
+    );
+    let largest = errors.iter().copied().fold(0.0, f64::max);
+    assert!(
+        within[1] >= 29,
+        "{}/{} consecutive pairs within 8 px",
+        within[1],
+        total[1]
+    );
+    assert!(
+        within[2] >= 14,
+        "{}/{} two-apart pairs within 8 px",
+        within[2],
+        total[2]
+    );
+    assert!(
+        largest < 45.0,
+        "a pair lands {largest:.1} px RMS from the reference"
     );
 }

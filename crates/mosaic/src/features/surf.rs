@@ -387,12 +387,24 @@ fn select_spread(kps: &mut Vec<Keypoint>, width: usize, height: usize, budget: u
     kps.retain(|_| *it.next().unwrap_or(&false));
 }
 
+/// Nearest integer of a pixel coordinate (halves away from zero for the coordinates of an image and its
+/// border, > −2²⁰): a cast, not `f64::round`, which is a libm call on the baseline x86-64 target and was a
+/// tenth of the descriptor's time.
+#[inline]
+fn round_px(v: f64) -> i64 {
+    const OFFSET: f64 = (1u64 << 20) as f64;
+    (v + (OFFSET + 0.5)) as i64 - (1i64 << 20)
+}
+
 /// Dominant orientation: Haar responses of side 4s at the points of radius 6s, Gaussian (σ = 2.5s) weighted,
 /// summed in a 60° window slid around the circle; the longest sum gives the angle.
+///
+/// The responses are sorted by angle once and each window's sum is a difference of prefix sums over the
+/// sorted circle (taken twice round), so the 42 windows cost one sort instead of 42 passes over them.
 fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
     const N: usize = 109;
-    let s = kp.scale.round().max(1.0) as i64;
-    let (xc, yc) = (kp.x.round() as i64, kp.y.round() as i64);
+    let s = round_px(kp.scale).max(1);
+    let (xc, yc) = (round_px(kp.x), round_px(kp.y));
     let two_pi = std::f64::consts::TAU;
     let weights = orientation_weights();
     let mut resp = [(0.0f64, 0.0f64, 0.0f64); N];
@@ -405,24 +417,38 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
             let g = weights[(j + 6) as usize][(i + 6) as usize];
             let (hx, hy) = haar_xy(ii, xc + i * s, yc + j * s, 4 * s);
             let (rx, ry) = (g * hx, g * hy);
-            // The angle in [0, 2π), so that the window test below needs no remainder.
+            // The angle in [0, 2π), so that the windows below need no remainder.
             let a = ry.atan2(rx);
             resp[n] = (rx, ry, if a < 0.0 { a + two_pi } else { a });
             n += 1;
         }
     }
+    let resp = &mut resp[..n];
+    resp.sort_unstable_by(|p, q| p.2.total_cmp(&q.2));
+    // Prefix sums over the circle twice round: entry k + n is entry k one turn later.
+    let mut angle = [0.0f64; 2 * N + 1];
+    let mut px = [0.0f64; 2 * N + 1];
+    let mut py = [0.0f64; 2 * N + 1];
+    for k in 0..2 * n {
+        let (rx, ry, a) = resp[k % n];
+        angle[k] = if k < n { a } else { a + two_pi };
+        px[k + 1] = px[k] + rx;
+        py[k + 1] = py[k] + ry;
+    }
+    angle[2 * n] = f64::INFINITY;
     let (mut best, mut best_ang) = (0.0, 0.0);
+    let (mut lo, mut hi) = (0usize, 0usize);
     let mut start = 0.0;
     while start < two_pi {
-        let (mut sx, mut sy) = (0.0, 0.0);
-        for &(rx, ry, a) in &resp[..n] {
-            // (a − start) mod 2π, with both in [0, 2π).
-            let d = if a >= start { a - start } else { a - start + two_pi };
-            if d < std::f64::consts::FRAC_PI_3 {
-                sx += rx;
-                sy += ry;
-            }
+        // The window is the angles in [start, start + π/3).
+        while lo < n && angle[lo] < start {
+            lo += 1;
         }
+        hi = hi.max(lo);
+        while angle[hi] < start + std::f64::consts::FRAC_PI_3 {
+            hi += 1;
+        }
+        let (sx, sy) = (px[hi] - px[lo], py[hi] - py[lo]);
         let m = sx * sx + sy * sy;
         if m > best {
             best = m;
@@ -438,14 +464,14 @@ fn descriptor(ii: &IntegralImage, kp: &Keypoint) -> Descriptor {
     let mut d = [0.0f32; 64];
     let s = kp.scale;
     let (c, sn) = (kp.orientation_rad.cos(), kp.orientation_rad.sin());
-    let haar = (2.0 * s.round()).max(2.0) as i64;
+    let haar = (2 * round_px(s)).max(2);
     let weights = descriptor_weights();
     for (l, row) in weights.iter().enumerate() {
         let v = (l as f64 - 9.5) * s;
         for (k, &g) in row.iter().enumerate() {
             let u = (k as f64 - 9.5) * s;
-            let x = (kp.x + u * c - v * sn).round() as i64;
-            let y = (kp.y + u * sn + v * c).round() as i64;
+            let x = round_px(kp.x + u * c - v * sn);
+            let y = round_px(kp.y + u * sn + v * c);
             let (rx, ry) = haar_xy(ii, x, y, haar);
             let du = (g * (rx * c + ry * sn)) as f32;
             let dv = (g * (-rx * sn + ry * c)) as f32;
@@ -466,6 +492,72 @@ fn descriptor(ii: &IntegralImage, kp: &Keypoint) -> Descriptor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sliding 60° window summed directly, for every start: what the prefix sums must reproduce.
+    fn orientation_by_direct_sums(ii: &IntegralImage, kp: &Keypoint) -> f64 {
+        let s = kp.scale.round().max(1.0) as i64;
+        let (xc, yc) = (kp.x.round() as i64, kp.y.round() as i64);
+        let two_pi = std::f64::consts::TAU;
+        let mut resp = Vec::new();
+        for j in -6i64..=6 {
+            for i in -6i64..=6 {
+                if i * i + j * j < 36 {
+                    let g = orientation_weights()[(j + 6) as usize][(i + 6) as usize];
+                    let (hx, hy) = haar_xy(ii, xc + i * s, yc + j * s, 4 * s);
+                    resp.push((g * hx, g * hy, (g * hy).atan2(g * hx).rem_euclid(two_pi)));
+                }
+            }
+        }
+        let (mut best, mut best_ang, mut start) = (0.0, 0.0, 0.0);
+        while start < two_pi {
+            let (mut sx, mut sy) = (0.0, 0.0);
+            for &(rx, ry, a) in &resp {
+                if (a - start).rem_euclid(two_pi) < std::f64::consts::FRAC_PI_3 {
+                    sx += rx;
+                    sy += ry;
+                }
+            }
+            if sx * sx + sy * sy > best {
+                best = sx * sx + sy * sy;
+                best_ang = f64::atan2(sy, sx);
+            }
+            start += 0.15;
+        }
+        best_ang
+    }
+
+    #[test]
+    fn orientation_by_prefix_sums_equals_the_direct_window_sums() {
+        let img = GrayImage::from_fn(120, 100, |x, y| {
+            let (x, y) = (x as f32, y as f32);
+            (0.5 + 0.3 * (0.31 * x + 0.17 * y).sin() * (0.07 * x * y / 50.0).cos() + 0.1 * (0.9 * y).sin())
+                .clamp(0.0, 1.0)
+        });
+        let ii = IntegralImage::new(&img);
+        let mut n = 0;
+        for (x, y, scale) in [
+            (60.0, 50.0, 1.6),
+            (30.5, 40.2, 2.4),
+            (90.0, 70.0, 3.2),
+            (10.0, 12.0, 1.2),
+        ] {
+            let kp = Keypoint {
+                x,
+                y,
+                scale,
+                orientation_rad: 0.0,
+                response: 1.0,
+                laplacian_positive: true,
+            };
+            let (fast, direct) = (orientation(&ii, &kp), orientation_by_direct_sums(&ii, &kp));
+            assert!(
+                (fast - direct).abs() < 1e-9,
+                "({x}, {y}) s {scale}: {fast} vs {direct}"
+            );
+            n += 1;
+        }
+        assert_eq!(n, 4);
+    }
 
     #[test]
     fn shared_corner_haar_equals_the_two_box_sums_inside_and_at_the_border() {

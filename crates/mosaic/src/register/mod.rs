@@ -121,6 +121,19 @@ pub struct RegisterConfig {
     /// The guided windows' radius, as a multiple of the first fit's inlier threshold (relief moves
     /// points off any one homography by about that threshold).
     pub guided_radius_factor: f64,
+    /// Refit the accepted homography to the whole overlap: least squares over every match (first and
+    /// guided pass) within `overlap_radius_fraction` of the image diagonal of where the consensus puts it,
+    /// at most `overlap_per_cell` per cell of a 16 × 12 grid over A, clipped at 3 RMS until stable. On a
+    /// bottom with relief no homography maps the whole overlap and the consensus is one part of the
+    /// relief; the refit is the homography that explains all of it best (each part by its area), which is
+    /// what a mosaic's seam needs. It is kept only when its residual RMS exceeds `ransac_threshold_px`
+    /// (a parallax the keypoints' localisation does not explain): on a flat bottom the consensus stays.
+    pub overlap_refit: bool,
+    /// See `overlap_refit`: the parallax a relief can add to a match's transfer error, fraction of the
+    /// image diagonal (the ACFR runs' largest is about 3 %).
+    pub overlap_radius_fraction: f64,
+    /// See `overlap_refit`.
+    pub overlap_per_cell: usize,
     /// RANSAC iterations, at most.
     pub ransac_max_iterations: usize,
     /// RANSAC confidence for the adaptive stop.
@@ -186,6 +199,9 @@ impl Default for RegisterConfig {
             max_log10_nfa: 0.0,
             guided_matching: true,
             guided_radius_factor: 2.0,
+            overlap_refit: true,
+            overlap_radius_fraction: 0.04,
+            overlap_per_cell: 8,
             ransac_max_iterations: 2000,
             ransac_confidence: 0.999,
             min_inliers: 15,

@@ -302,6 +302,80 @@ fn robust_fit(
     })
 }
 
+/// Cells of the grid over A that balances the overlap refit (the study's reference uses the same).
+const OVERLAP_GRID: [usize; 2] = [16, 12];
+
+/// The least-squares homography of the overlap (`RegisterConfig::overlap_refit`), from `h` (the
+/// consensus' fit), over `cands`; with the correspondences it rests on. `None` when too few remain.
+fn overlap_refit(
+    h: &Matrix3<f64>,
+    cands: &[Correspondence],
+    a: &PreparedImage,
+    b: &PreparedImage,
+    cfg: &RegisterConfig,
+    min_points: usize,
+) -> Option<(Matrix3<f64>, Vec<Correspondence>, f64)> {
+    let diag = (a.width.max(b.width) as f64).hypot(a.height.max(b.height) as f64);
+    let radius = cfg.overlap_radius_fraction * diag;
+    // Duplicates (the same pair of points from both passes) counted once, in a fixed order.
+    let mut near: Vec<Correspondence> = cands
+        .iter()
+        .filter(|c| {
+            let p = apply(h, c.a);
+            (p[0] - c.b[0]).hypot(p[1] - c.b[1]) < radius
+        })
+        .copied()
+        .collect();
+    let key = |c: &Correspondence| [c.a[0], c.a[1], c.b[0], c.b[1]].map(f64::to_bits);
+    near.sort_by_key(key);
+    near.dedup_by_key(|c| key(c));
+    let [nx, ny] = OVERLAP_GRID;
+    let cell = |c: &Correspondence| {
+        let cx = ((c.a[0] / a.width as f64 * nx as f64).max(0.0) as usize).min(nx - 1);
+        let cy = ((c.a[1] / a.height as f64 * ny as f64).max(0.0) as usize).min(ny - 1);
+        cy * nx + cx
+    };
+    let mut by_cell: Vec<Vec<Correspondence>> = vec![Vec::new(); nx * ny];
+    for c in near {
+        by_cell[cell(&c)].push(c);
+    }
+    // Evenly chosen within a cell: the first, the last and those between at equal steps of the cell's
+    // (deterministic) order.
+    let k = cfg.overlap_per_cell.max(1);
+    let mut set: Vec<Correspondence> = Vec::new();
+    for v in &by_cell {
+        if v.len() <= k {
+            set.extend_from_slice(v);
+        } else {
+            let mut picked: Vec<usize> = (0..k)
+                .map(|i| ((i * (v.len() - 1)) as f64 / (k - 1).max(1) as f64).round() as usize)
+                .collect();
+            picked.dedup();
+            set.extend(picked.into_iter().map(|i| v[i]));
+        }
+    }
+    let mut h = *h;
+    let mut rms = f64::INFINITY;
+    for _ in 0..20 {
+        if set.len() < min_points {
+            return None;
+        }
+        h = refine_lm(&dlt(&set).unwrap_or(h), &set, 20);
+        let hi = h.try_inverse()?;
+        let d: Vec<f64> = set
+            .iter()
+            .map(|c| (0.5 * symmetric_transfer_sq(&h, &hi, c)).sqrt())
+            .collect();
+        rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt();
+        if d.iter().all(|&v| v <= 3.0 * rms) {
+            break;
+        }
+        let mut it = d.iter();
+        set.retain(|_| it.next().is_some_and(|&v| v <= 3.0 * rms));
+    }
+    Some((h, set, rms))
+}
+
 /// Matches inside windows of `radius_px` around where `h` puts each of A's features in B (and its
 /// inverse each of B's in A): only the candidates inside a window are compared, found through a grid of
 /// the keypoints, so the pass costs a small fraction of the unguided one.
@@ -351,7 +425,10 @@ fn match_guided(
 /// is accepted on the a-contrario evidence of its consensus (`max_log10_nfa`) and its spread over the
 /// image. Then, when `guided_matching` is on, the features are matched again inside windows around where
 /// that homography puts them: the window removes the distant look-alikes that made the ratio test drop
-/// true matches, so the final fit rests on many more, better spread points.
+/// true matches, so the final fit rests on many more, better spread points. With `overlap_refit` the
+/// homography is then the least-squares one of the whole overlap (see [`RegisterConfig::overlap_refit`]):
+/// on a bottom with relief the consensus is one part of it, and the overlap's fit is what the mosaic's
+/// seams and the global alignment need.
 pub fn register_pair(
     a: &PreparedImage,
     b: &PreparedImage,
@@ -380,6 +457,7 @@ pub fn register_pair(
     }
     let mut n_matches = matches.len();
     let (mut h, mut inl) = (first.h, first.inliers);
+    let mut all = corr;
     if cfg.guided_matching {
         let (floor, _) = threshold_bounds(a, b, cfg);
         let guided = match_guided(
@@ -399,6 +477,7 @@ pub fn register_pair(
             inl = second.inliers;
             n_matches = guided.len();
         }
+        all.extend(gcorr);
     }
     if inl.len() < cfg.min_inliers {
         return Err(PairFailure::FewInliers(inl.len()));
@@ -415,6 +494,34 @@ pub fn register_pair(
     if hull < cfg.min_hull_fraction || ncells < cfg.min_grid_cells {
         return Err(PairFailure::PoorSpread { hull, cells: ncells });
     }
+    // The virtual correspondences of the pair: the consensus', or the overlap's when refitted.
+    let mut support = inl.clone();
+    // The refit takes over only where the overlap's residuals show a parallax beyond the keypoints' own
+    // localisation (`ransac_threshold_px`): on a flat bottom the consensus' core is the tighter estimate.
+    let (floor, _) = threshold_bounds(a, b, cfg);
+    if cfg.overlap_refit
+        && let Some((ho, set, rms)) = overlap_refit(&h, &all, a, b, cfg, min_first)
+        && rms > floor
+        && plausible(&ho, a.width, a.height)
+    {
+        h = ho;
+        support = set;
+        // The guided windows were centred on the consensus' part of the relief: matched again around
+        // the overlap's homography, within the parallax a relief can add, the other parts gain the
+        // matches their look-alikes elsewhere had taken from them, and the overlap is fitted once more.
+        if cfg.guided_matching {
+            let diag = (a.width.max(b.width) as f64).hypot(a.height.max(b.height) as f64);
+            let radius = (cfg.overlap_radius_fraction * diag).max(2.0 * floor);
+            let guided = match_guided(a, b, &h, radius, cfg);
+            all.extend(correspondences(&a.features, &b.features, &guided));
+            if let Some((ho, set, _)) = overlap_refit(&h, &all, a, b, cfg, min_first)
+                && plausible(&ho, a.width, a.height)
+            {
+                h = ho;
+                support = set;
+            }
+        }
+    }
     let mut direct_refined = false;
     if cfg.direct_refinement {
         let levels = cfg.direct.levels;
@@ -429,7 +536,7 @@ pub fn register_pair(
     let hi = h.try_inverse().ok_or(PairFailure::Implausible)?;
     let rms_px =
         (inl.iter().map(|c| symmetric_transfer_sq(&h, &hi, c)).sum::<f64>() / (2 * inl.len()) as f64).sqrt();
-    let points = inl
+    let points = support
         .iter()
         .map(|c| Correspondence {
             a: c.a,
