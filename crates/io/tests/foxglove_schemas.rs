@@ -282,7 +282,7 @@ fn every_foxglove_channel_decodes_with_foxglove_s_schemas_and_says_what_the_dive
         let (events, abort) = match k {
             3 => (vec!["start KeepDepth#2".to_string()], None),
             15 => (
-                vec!["alarm: battery low".to_string()],
+                vec!["warning: battery low".to_string()],
                 Some("battery low".to_string()),
             ),
             _ => (vec![], None),
@@ -474,7 +474,8 @@ fn every_foxglove_channel_decodes_with_foxglove_s_schemas_and_says_what_the_dive
     ));
     assert_eq!(topic(log, "/foxglove/vehicle_pose").len(), 20);
 
-    // The Log panel: mission steps and events at INFO, the abort at ERROR, the leak at FATAL.
+    // The Log panel: mission steps at INFO, a warning at WARNING, the abort at ERROR, the leak at
+    // FATAL.
     let lines: Vec<(i64, String)> = topic(log, "/foxglove/log")
         .iter()
         .map(|m| {
@@ -488,7 +489,7 @@ fn every_foxglove_channel_decodes_with_foxglove_s_schemas_and_says_what_the_dive
     assert!(has(2, "mode autonomous, mission running"), "{lines:?}");
     assert!(has(2, "active: KeepDepth#2"), "{lines:?}");
     assert!(has(2, "start KeepDepth#2"), "{lines:?}");
-    assert!(has(2, "alarm: battery low"), "{lines:?}");
+    assert!(has(3, "warning: battery low"), "{lines:?}");
     assert!(has(4, "mission aborted: battery low"), "{lines:?}");
     assert!(has(4, "safety level 2"), "{lines:?}");
     assert!(has(5, "water in the electronics housing"), "{lines:?}");

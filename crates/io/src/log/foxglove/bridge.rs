@@ -198,7 +198,7 @@ impl Bridge {
                     line(LogLevel::Info, format!("active: {}", now.active.join(", ")));
                 }
                 for e in &m.events {
-                    line(LogLevel::Info, e.clone());
+                    line(event_level(e), e.clone());
                 }
                 if before.as_ref().map_or(0, |b| b.safety_level) != now.safety_level {
                     let level = match now.safety_level {
@@ -252,7 +252,8 @@ impl Bridge {
         out: &mut Vec<FoxgloveMessage>,
     ) -> Result<(), DiveError> {
         let rate = self.config.image_rate_hz;
-        if !(rate > 0.0) {
+        // 0, negative or NaN: no frames.
+        if rate.is_nan() || rate <= 0.0 {
             return Ok(());
         }
         // A frame is due once a period has passed since the last one copied; the small tolerance
@@ -366,6 +367,18 @@ pub(crate) fn transform(
         child_frame_id: child.into(),
         translation: pose.position,
         rotation: pose.orientation,
+    }
+}
+
+/// The level of a mission event, by the supervisor's prefixes (`warning: …`, `abort: …`,
+/// `emergency: …`); other events (tasks started and ended) are information.
+fn event_level(event: &str) -> LogLevel {
+    let head = event.split(':').next().unwrap_or("");
+    match head {
+        "warning" => LogLevel::Warning,
+        "abort" | "mission aborted" => LogLevel::Error,
+        "emergency" => LogLevel::Fatal,
+        _ => LogLevel::Info,
     }
 }
 
