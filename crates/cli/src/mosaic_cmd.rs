@@ -4,7 +4,7 @@
 //! ([`mosaic::inputs`]), runs [`mosaic::pipeline::run`] and shows its progress; the input formats are
 //! documented in `docs/mosaic-inputs.md`.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use mosaic::pipeline::{Event, MosaicConfig, Observer};
 use std::path::PathBuf;
@@ -245,7 +245,11 @@ fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: Mosa
         layout.files.len(),
         layout.links.len()
     );
-    let mut progress = Progress::new(args.timings);
+    let mut progress = LocalProgress {
+        inner: Progress::new(args.timings),
+        unit_m: if georeferenced { None } else { Some(unit_m) },
+        metric,
+    };
     let (products, control_report) = match &control {
         Some(c) => {
             let (p, r) = mosaic::inputs::gcps::run_with_control(&inputs, c, &config, &out, &mut progress)?;
@@ -256,7 +260,7 @@ fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: Mosa
             None,
         ),
     };
-    progress.finish();
+    progress.inner.finish();
     if !georeferenced {
         let mut tifs = vec![out.clone()];
         if let Some(q) = &products.report.relief_quality {
@@ -313,6 +317,30 @@ fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: Mosa
         out.with_extension("json").display()
     );
     Ok(())
+}
+
+/// The pipeline's events for a mosaic in its local frame: the grid is told in {L}'s units, not on the
+/// carrier grid it was planned on.
+struct LocalProgress {
+    inner: Progress,
+    /// Metres of {L}'s unit; None when ground control put the mosaic on the map.
+    unit_m: Option<f64>,
+    metric: bool,
+}
+
+impl Observer for LocalProgress {
+    fn event(&mut self, event: &Event<'_>) {
+        match (event, self.unit_m) {
+            (Event::Grid(g), Some(unit)) => eprintln!(
+                "mosaic grid: {}×{} px at {:.6} {}/px, in the local engineering frame",
+                g.grid.width,
+                g.grid.height,
+                g.pixel_size_m / mosaic::inputs::CARRIER_GRID_SCALE / unit,
+                if self.metric { "m" } else { "px" }
+            ),
+            _ => self.inner.event(event),
+        }
+    }
 }
 
 /// The pipeline's events on the terminal: one progress bar per stage, replaced when the stage changes,

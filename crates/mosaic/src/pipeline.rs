@@ -107,7 +107,7 @@ pub enum Event<'a> {
         /// The image and the reason.
         what: &'a str,
     },
-    /// The images with navigation the pipeline starts from.
+    /// The images with a pose prior (navigation, or a chained layout) the pipeline starts from.
     Images(usize),
     /// Progress within a stage (`stage` changes when a new one begins).
     Progress {
@@ -172,7 +172,7 @@ impl std::fmt::Display for Event<'_> {
                 LeftOutBy::Screening => write!(f, "left out of the mosaic: {what}"),
                 LeftOutBy::Blend => write!(f, "left out of the blend: {what}"),
             },
-            Event::Images(n) => write!(f, "{n} images with navigation"),
+            Event::Images(n) => write!(f, "{n} images with a pose prior"),
             Event::Progress { stage, done, total } => write!(f, "{stage}: {done}/{total}"),
             Event::StageEnd(stage) => write!(f, "{stage}: done"),
             Event::Registered {

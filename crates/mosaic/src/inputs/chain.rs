@@ -10,11 +10,11 @@
 //! composing full homographies lets the perspective terms of every pair add up along the chain, while
 //! a downward camera's frame-to-frame motion is a similarity to first order.
 
-use crate::features::{load_gray, Surf, Undistorter};
+use crate::MosaicError;
+use crate::features::{Surf, Undistorter, load_gray};
 use crate::homography::Correspondence;
 use crate::matching::Gate;
-use crate::register::{register_pair, register_pair_by_search, PreparedImage, RegisterConfig};
-use crate::MosaicError;
+use crate::register::{PreparedImage, RegisterConfig, register_pair, register_pair_by_search};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -208,11 +208,12 @@ pub fn chain(
     }
     left_out.sort_by_key(|(j, _)| *j);
     // The main piece's first frame is the root: its pixels are the layout's.
-    if let Some(root) = (0..n).find(|&j| to_root[j].is_some()) {
-        if let Some(inv) = to_root[root].and_then(|r| r.try_inverse()) {
-            for t in to_root.iter_mut().flatten() {
-                *t = inv * *t;
-            }
+    if let Some(inv) = (0..n)
+        .find(|&j| to_root[j].is_some())
+        .and_then(|root| to_root[root].and_then(|r| r.try_inverse()))
+    {
+        for t in to_root.iter_mut().flatten() {
+            *t = inv * *t;
         }
     }
     links.retain(|l| to_root[l.child].is_some());

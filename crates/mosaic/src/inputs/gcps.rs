@@ -16,11 +16,11 @@
 //! control by more than a quarter of the control's σ, the pipeline runs once more from the adjusted layout
 //! carried onto the map ([`run_with_control`]).
 
-use super::unnavigated::{pose_of_similarity, reseed_from_placements, CARRIER_ORIGIN};
+use super::unnavigated::{CARRIER_ORIGIN, pose_of_similarity, reseed_from_placements};
 use super::{InputError, MosaicInputs};
+use crate::ImagePlacement;
 use crate::pipeline::{MosaicConfig, Observer, PipelineError, Products};
 use crate::register::{camera_matrix, nav_similarity};
-use crate::ImagePlacement;
 use dive_io::folder::CsvTable;
 use nalgebra::Matrix3;
 use std::path::{Path, PathBuf};

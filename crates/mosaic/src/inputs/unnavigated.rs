@@ -10,10 +10,10 @@
 //! tuned in metres (2 cm height-map cells, 15 cm levelling), so an unknown scale is carried as a nominal
 //! [`NOMINAL_PIXEL_M`] per pixel, a typical survey's, and the products say pixels.
 
-use super::chain::{chain, Chain, ChainLink};
+use super::chain::{Chain, ChainLink, chain};
 use super::user::read_camera;
 use super::{CameraPrior, CameraSource, InputError, MosaicInputs};
-use crate::register::{camera_matrix, RegisterConfig};
+use crate::register::{RegisterConfig, camera_matrix};
 use crate::{ImagePlacement, PoseInput};
 use dive_io::folder::CsvTable;
 use nalgebra::Matrix3;
