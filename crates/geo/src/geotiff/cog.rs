@@ -27,7 +27,7 @@
 //! the same level with smaller streams, and its match finder hashes the same way on every CPU, so the
 //! file's bytes still depend on the input alone.
 
-use super::{io_err as io, projected_geokeys, GeoTiffError};
+use super::{GeoTiffError, io_err as io, projected_geokeys};
 use rayon::prelude::*;
 use std::fs::File;
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
@@ -431,6 +431,18 @@ impl CogWriter {
     /// Writes the file: header, GDAL's structural metadata, every IFD, then the tiles, smallest overview
     /// first. Removes the scratch file.
     pub fn finish(mut self) -> Result<(), GeoTiffError> {
+        // The file is written under a temporary name beside it and renamed when complete, so a write
+        // cut short never leaves a file that looks like a whole GeoTIFF.
+        let tmp = partial_path(&self.path);
+        let written = self.write_file(&tmp);
+        if written.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        written
+    }
+
+    /// [`Self::finish`]'s work, into `tmp`, renamed onto the file's name at the end.
+    fn write_file(&mut self, tmp: &Path) -> Result<(), GeoTiffError> {
         if self.levels[0].rows_done != self.levels[0].h {
             return Err(GeoTiffError::Invalid(format!(
                 "only {} of {} rows were written",
@@ -480,11 +492,8 @@ impl CogWriter {
                 offset += len as u64 + 4;
             }
         }
-        // The file is written under a temporary name beside it and renamed when complete, so a write
-        // cut short never leaves a file that looks like a whole GeoTIFF.
-        let tmp = partial_path(&self.path);
         let p = self.path.clone();
-        let out_file = File::create(&tmp).map_err(io(&tmp))?;
+        let out_file = File::create(tmp).map_err(io(tmp))?;
         let mut out = BufWriter::new(out_file);
         out.write_all(b"II").map_err(io(&p))?;
         out.write_all(&42u16.to_le_bytes()).map_err(io(&p))?;
@@ -521,7 +530,7 @@ impl CogWriter {
         }
         out.flush().map_err(io(&p))?;
         drop(out);
-        std::fs::rename(&tmp, &p).map_err(io(&p))?;
+        std::fs::rename(tmp, &p).map_err(io(&p))?;
         drop(scratch);
         std::fs::remove_file(&self.scratch_path).map_err(io(&self.scratch_path))?;
         Ok(())
@@ -544,7 +553,7 @@ impl CogWriter {
         ifd.short(262, photometric); // PhotometricInterpretation
         ifd.short(277, c as u16); // SamplesPerPixel
         ifd.short(284, 1); // PlanarConfiguration: contiguous
-                           // Predictor: floating point (3) or horizontal differencing (2).
+        // Predictor: floating point (3) or horizontal differencing (2).
         ifd.short(317, if float.is_some() { 3 } else { 2 });
         ifd.short(322, t as u16); // TileWidth
         ifd.short(323, t as u16); // TileLength
