@@ -237,7 +237,7 @@ fn every_layer_of_a_flown_dive_is_read_by_gdal_and_the_dsm_is_the_true_bottom() 
         at.2
     );
     assert!(
-        at.1.abs() < 0.1,
+        at.1.abs() < 0.03,
         "DSM depth bias {:.4} m from the true bottom",
         at.1
     );
