@@ -212,6 +212,13 @@ fn every_foxglove_channel_decodes_with_foxglove_s_schemas_and_says_what_the_dive
     let camera = CameraModel {
         width: W,
         height: H,
+        cx: 31.5,
+        cy: 23.25,
+        k1: -0.1,
+        k2: 0.02,
+        p1: 0.001,
+        p2: -0.002,
+        k3: 0.003,
         offset_m: [0.25, -0.05, 0.3],
         ..CameraModel::default()
     };
@@ -361,6 +368,7 @@ fn every_foxglove_channel_decodes_with_foxglove_s_schemas_and_says_what_the_dive
     for s in [
         "foxglove.LocationFix",
         "foxglove.CompressedImage",
+        "foxglove.CameraCalibration",
         "foxglove.FrameTransform",
         "foxglove.PoseInFrame",
         "foxglove.Log",
@@ -426,6 +434,24 @@ fn every_foxglove_channel_decodes_with_foxglove_s_schemas_and_says_what_the_dive
             "JPEG differs from its PNG by {mad} grey levels on average"
         );
     }
+
+    // The calibration beside each frame: camera.toml's pinhole and distortion, at the picture's size.
+    let cal = topic(log, "/foxglove/camera/down/calibration");
+    assert_eq!(cal.len(), frames.len());
+    let c = &cal[0];
+    assert_eq!(
+        (c["width"].as_u64(), c["height"].as_u64()),
+        (Some(W as u64), Some(H as u64))
+    );
+    assert_eq!(c["frame_id"], "camera_down");
+    assert_eq!(c["distortion_model"], "plumb_bob");
+    let k: Vec<f64> = c["K"].as_array().unwrap().iter().map(f).collect();
+    assert_eq!(
+        (k[0], k[2], k[4], k[5], k[8]),
+        (camera.fx, camera.cx, camera.fy, camera.cy, 1.0)
+    );
+    let d: Vec<f64> = c["D"].as_array().unwrap().iter().map(f).collect();
+    assert_eq!(d, [camera.k1, camera.k2, camera.p1, camera.p2, camera.k3]);
 
     // The frame tree: map → world (NED under ENU), world → vehicle_truth / vehicle / boat,
     // vehicle → camera_down at camera.toml's offset.

@@ -12,8 +12,8 @@ use super::geometry::{
     self, BOAT_FRAME, BOAT_TRUTH_FRAME, MAP_FRAME, VEHICLE_FRAME, VEHICLE_TRUTH_FRAME, WORLD_FRAME,
 };
 use super::schema::{
-    COVARIANCE_KNOWN, CompressedImage, FoxgloveSchema, FrameTransform, LocationFix, Log, LogLevel,
-    PoseInFrame, Timestamp, Vector3,
+    COVARIANCE_KNOWN, CameraCalibration, CompressedImage, FoxgloveSchema, FrameTransform, LocationFix, Log,
+    LogLevel, PoseInFrame, Timestamp, Vector3,
 };
 use super::{FoxgloveConfig, topics};
 use crate::log::DiveError;
@@ -22,7 +22,7 @@ use geo::LocalFrame;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use types::{DiveInfo, Geodetic, Message};
+use types::{CameraModel, DiveInfo, Geodetic, Message};
 
 /// One Foxglove message to write.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,8 +41,8 @@ pub struct Bridge {
     frame: LocalFrame,
     dive_dir: PathBuf,
     log: PathBuf,
-    /// The down camera's centre in {V}, read from `camera.toml` on the first down frame.
-    camera_offset: BTreeMap<String, [f64; 3]>,
+    /// Each camera's model, read on its first frame (`camera.toml` for the down camera).
+    cameras: BTreeMap<String, Option<CameraModel>>,
     /// The boat's last GPS position in {W}.
     boat_ned: Option<[f64; 3]>,
     /// Dive-clock time of each camera's last frame copied.
@@ -70,7 +70,7 @@ impl Bridge {
             frame: LocalFrame::new(info.origin),
             dive_dir: dive_dir.to_path_buf(),
             log: log.to_path_buf(),
-            camera_offset: BTreeMap::new(),
+            cameras: BTreeMap::new(),
             boat_ned: None,
             last_frame: BTreeMap::new(),
             last_root_ns: None,
@@ -278,8 +278,9 @@ impl Bridge {
         })?;
         self.last_frame.insert(ev.camera.clone(), ev.time);
         let frame = geometry::camera_frame(&ev.camera);
+        let model = self.camera(&ev.camera)?;
         if let Some(rotation) = geometry::camera_in_vehicle(&ev.camera) {
-            let offset = self.camera_offset(&ev.camera)?;
+            let offset = model.as_ref().map_or([0.0; 3], |m| m.offset_m);
             let tf = FrameTransform {
                 timestamp: ts,
                 parent_frame_id: VEHICLE_FRAME.into(),
@@ -289,10 +290,20 @@ impl Bridge {
             };
             push_finite(out, topics::TF, FoxgloveSchema::FrameTransform, &tf);
         }
+        // The calibration of the picture as copied (shrunk or not), when the model is of its size.
+        if let Some(m) = model.filter(|m| (m.width, m.height) == jpeg.source_size) {
+            let cal = calibration(ts, &frame, &m, jpeg.size);
+            push_finite(
+                out,
+                &topics::camera_calibration(&ev.camera),
+                FoxgloveSchema::CameraCalibration,
+                &cal,
+            );
+        }
         let img = CompressedImage {
             timestamp: ts,
             frame_id: frame,
-            data: base64::engine::general_purpose::STANDARD.encode(jpeg),
+            data: base64::engine::general_purpose::STANDARD.encode(&jpeg.bytes),
             format: "jpeg".into(),
         };
         push(
@@ -304,20 +315,20 @@ impl Bridge {
         Ok(())
     }
 
-    /// The camera's centre in {V}: `camera.toml`'s offset for the down camera when the dive folder
-    /// has one, else {V}'s origin.
-    fn camera_offset(&mut self, camera: &str) -> Result<[f64; 3], DiveError> {
-        if let Some(o) = self.camera_offset.get(camera) {
-            return Ok(*o);
+    /// The camera's model: `camera.toml` for the down camera when the dive folder has one (its
+    /// centre in {V} and its lens); none otherwise (drawn at {V}'s origin, no calibration).
+    fn camera(&mut self, camera: &str) -> Result<Option<CameraModel>, DiveError> {
+        if let Some(m) = self.cameras.get(camera) {
+            return Ok(m.clone());
         }
         let folder = crate::folder::DiveFolder::new(&self.dive_dir);
-        let offset = if camera == "down" && folder.camera_toml().is_file() {
-            folder.camera()?.offset_m
+        let model = if camera == "down" && folder.camera_toml().is_file() {
+            Some(folder.camera()?)
         } else {
-            [0.0; 3]
+            None
         };
-        self.camera_offset.insert(camera.to_string(), offset);
-        Ok(offset)
+        self.cameras.insert(camera.to_string(), model.clone());
+        Ok(model)
     }
 }
 
@@ -393,14 +404,46 @@ fn log_line(ts: Timestamp, level: LogLevel, name: &str, message: String) -> Log 
     }
 }
 
+/// `foxglove.CameraCalibration` of `model` for its picture resized to `size`: OpenCV's pinhole and
+/// `plumb_bob` distortion (k1, k2, p1, p2, k3), which the model is. Resizing scales the focal
+/// lengths, and the principal point about the pixel edges (pixel centres sit at half-integers of the
+/// edge-based scale), while the distortion acts on normalised coordinates and does not change.
+fn calibration(ts: Timestamp, frame: &str, model: &CameraModel, size: (u32, u32)) -> CameraCalibration {
+    let sx = f64::from(size.0) / f64::from(model.width);
+    let sy = f64::from(size.1) / f64::from(model.height);
+    let (fx, fy) = (model.fx * sx, model.fy * sy);
+    let (cx, cy) = ((model.cx + 0.5) * sx - 0.5, (model.cy + 0.5) * sy - 0.5);
+    CameraCalibration {
+        timestamp: ts,
+        frame_id: frame.into(),
+        width: size.0,
+        height: size.1,
+        distortion_model: "plumb_bob".into(),
+        d: vec![model.k1, model.k2, model.p1, model.p2, model.k3],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    }
+}
+
+/// A picture as JPEG.
+struct Jpeg {
+    bytes: Vec<u8>,
+    /// Width and height of the file read, pixels.
+    source_size: (u32, u32),
+    /// Width and height of the JPEG, pixels.
+    size: (u32, u32),
+}
+
 /// Reads an image file, shrinks it to the configured longest side, and encodes it as JPEG.
-fn encode_jpeg(path: &Path, config: &FoxgloveConfig) -> Result<Vec<u8>, String> {
+fn encode_jpeg(path: &Path, config: &FoxgloveConfig) -> Result<Jpeg, String> {
     let img = image::ImageReader::open(path)
         .map_err(|e| e.to_string())?
         .with_guessed_format()
         .map_err(|e| e.to_string())?
         .decode()
         .map_err(|e| e.to_string())?;
+    let source_size = (img.width(), img.height());
     let side = config.image_max_side_px.max(1);
     let img = if img.width().max(img.height()) > side {
         img.resize(side, side, image::imageops::FilterType::Triangle)
@@ -417,7 +460,11 @@ fn encode_jpeg(path: &Path, config: &FoxgloveConfig) -> Result<Vec<u8>, String> 
     let encoder =
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, config.jpeg_quality.clamp(1, 100));
     img.write_with_encoder(encoder).map_err(|e| e.to_string())?;
-    Ok(bytes)
+    Ok(Jpeg {
+        bytes,
+        source_size,
+        size: (img.width(), img.height()),
+    })
 }
 
 fn push<T: Serialize>(out: &mut Vec<FoxgloveMessage>, topic: &str, schema: FoxgloveSchema, msg: &T) {
@@ -442,5 +489,32 @@ fn all_numbers_finite(v: &serde_json::Value) -> bool {
         serde_json::Value::Array(a) => a.iter().all(all_numbers_finite),
         serde_json::Value::Object(o) => o.values().all(all_numbers_finite),
         _ => true,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_calibration_shrunk_by_half_keeps_the_principal_point_on_the_same_scene_point() {
+        let m = CameraModel {
+            width: 768,
+            height: 576,
+            fx: 800.0,
+            fy: 810.0,
+            cx: 383.5,
+            cy: 287.5,
+            k1: -0.2,
+            ..CameraModel::default()
+        };
+        let ts = Timestamp { sec: 1, nsec: 0 };
+        let c = calibration(ts, "camera_down", &m, (384, 288));
+        assert_eq!((c.width, c.height), (384, 288));
+        assert_eq!((c.k[0], c.k[4]), (400.0, 405.0));
+        // The centre of a 768-wide image (383.5) is the centre of the 384-wide one (191.5).
+        assert_eq!((c.k[2], c.k[5]), (191.5, 143.5));
+        assert_eq!(c.d[0], -0.2);
+        assert_eq!(&c.p[..4], &[400.0, 0.0, 191.5, 0.0]);
     }
 }

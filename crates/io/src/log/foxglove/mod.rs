@@ -56,6 +56,11 @@ pub mod topics {
     pub fn camera(camera: &str) -> String {
         format!("/foxglove/camera/{camera}")
     }
+
+    /// `foxglove.CameraCalibration` of camera `camera` (`/foxglove/camera/down/calibration`).
+    pub fn camera_calibration(camera: &str) -> String {
+        format!("/foxglove/camera/{camera}/calibration")
+    }
 }
 
 /// The first MCAP channel id of the Foxglove channels; ours are numbered from 1 and stay below it.

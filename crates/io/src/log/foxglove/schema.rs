@@ -126,6 +126,34 @@ pub struct CompressedImage {
     pub format: String,
 }
 
+/// `foxglove.CameraCalibration`: a pinhole camera's intrinsics; the 3D panel projects the camera's
+/// images into the scene with it, the Image panel can undistort.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CameraCalibration {
+    /// Time of the calibration (that of the frame it goes with).
+    pub timestamp: Timestamp,
+    /// The camera's optical frame.
+    pub frame_id: String,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// `plumb_bob` (OpenCV's k1, k2, p1, p2, k3) or `rational_polynomial`.
+    pub distortion_model: String,
+    /// Distortion coefficients in the model's order.
+    #[serde(rename = "D")]
+    pub d: Vec<f64>,
+    /// Intrinsic matrix, row-major 3×3 (fx, cx, fy, cy in pixels).
+    #[serde(rename = "K")]
+    pub k: [f64; 9],
+    /// Rectification rotation, row-major 3×3 (identity: a single camera).
+    #[serde(rename = "R")]
+    pub r: [f64; 9],
+    /// Projection matrix, row-major 3×4.
+    #[serde(rename = "P")]
+    pub p: [f64; 12],
+}
+
 /// `foxglove.FrameTransform`: the pose of a child frame in its parent; the 3D panel builds its frame
 /// tree from these.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -201,6 +229,8 @@ pub enum FoxgloveSchema {
     LocationFix,
     /// `foxglove.CompressedImage`.
     CompressedImage,
+    /// `foxglove.CameraCalibration`.
+    CameraCalibration,
     /// `foxglove.FrameTransform`.
     FrameTransform,
     /// `foxglove.PoseInFrame`.
@@ -215,6 +245,7 @@ impl FoxgloveSchema {
         match self {
             FoxgloveSchema::LocationFix => "foxglove.LocationFix",
             FoxgloveSchema::CompressedImage => "foxglove.CompressedImage",
+            FoxgloveSchema::CameraCalibration => "foxglove.CameraCalibration",
             FoxgloveSchema::FrameTransform => "foxglove.FrameTransform",
             FoxgloveSchema::PoseInFrame => "foxglove.PoseInFrame",
             FoxgloveSchema::Log => "foxglove.Log",
@@ -283,6 +314,31 @@ impl FoxgloveSchema {
                     "format": string("Image format: jpeg, png, webp or avif")
                 }),
                 &["timestamp", "frame_id", "data", "format"],
+            ),
+            FoxgloveSchema::CameraCalibration => (
+                "Camera calibration parameters",
+                json!({
+                    "timestamp": time("Timestamp of calibration data"),
+                    "frame_id": string("Frame of reference for the camera. The origin of the frame is the optical center of the camera. +x points to the right in the image, +y points down, and +z points into the plane of the image."),
+                    "width": {"type": "integer", "minimum": 0, "description": "Image width"},
+                    "height": {"type": "integer", "minimum": 0, "description": "Image height"},
+                    "distortion_model": string("Name of distortion model: plumb_bob, rational_polynomial or kannala_brandt"),
+                    "D": numbers(None, "Distortion parameters"),
+                    "K": numbers(Some(9), "Intrinsic camera matrix (3x3 row-major matrix)"),
+                    "R": numbers(Some(9), "Rectification matrix (3x3 row-major matrix)"),
+                    "P": numbers(Some(12), "Projection/camera matrix (3x4 row-major matrix)")
+                }),
+                &[
+                    "timestamp",
+                    "frame_id",
+                    "width",
+                    "height",
+                    "distortion_model",
+                    "D",
+                    "K",
+                    "R",
+                    "P",
+                ],
             ),
             FoxgloveSchema::FrameTransform => (
                 "A transform between two reference frames in 3D space",
@@ -369,6 +425,15 @@ fn string(description: &str) -> Value {
 
 fn number(description: &str) -> Value {
     json!({"type": "number", "description": description})
+}
+
+fn numbers(len: Option<usize>, description: &str) -> Value {
+    let mut v = json!({"type": "array", "items": {"type": "number"}, "description": description});
+    if let Some(n) = len {
+        v["minItems"] = json!(n);
+        v["maxItems"] = json!(n);
+    }
+    v
 }
 
 fn vector3(description: &str) -> Value {
