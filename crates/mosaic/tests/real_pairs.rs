@@ -268,7 +268,7 @@ fn read_reference(path: &Path) -> Vec<Reference> {
 /// one homography that best explains a bottom with relief) and frozen in the test data: every pair one
 /// and two frames apart registers, and ours lands within 8 px RMS over the overlap of it on most pairs.
 /// Measured (docs/results.md): 30/35 and 16/30 within 8 px, at most 30 px (OpenCV's own MAGSAC + ECC:
-/// 22/35 and 10/30, up to 70 px). The floors leave a pair or two of margin for a change of seed or of
+/// 22/35 and 10/30, up to 46 px). The floors leave a pair or two of margin for a change of seed or of
 /// the machine's floating point; the bound on the largest error holds the rest: a pair that registers
 /// on the wrong part of the frame lands hundreds of pixels off.
 #[test]
