@@ -66,7 +66,7 @@ pub struct RecoveryReport {
     pub log: PathBuf,
     /// Its size, bytes.
     pub file_len: u64,
-    /// Messages that can be read.
+    /// Messages that can be read, on every channel (ours decoded, other tools' counted).
     pub messages_recovered: u64,
     /// Messages the file's statistics say it held, when its summary survived.
     pub messages_expected: Option<u64>,
@@ -290,9 +290,11 @@ impl DiveReader {
                 between_s: (None, None),
             });
         }
+        // Counted on every defined channel, ours and other tools' (Foxglove's), as the summary's
+        // statistics count them: otherwise every foreign message would be reported lost.
         let recovered: u64 = counts
             .iter()
-            .filter(|(id, _)| channels.get(id).is_some_and(is_known))
+            .filter(|(id, _)| channels.contains_key(id))
             .map(|(_, n)| n)
             .sum();
         for d in &mut damage {

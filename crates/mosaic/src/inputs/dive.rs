@@ -27,11 +27,16 @@ pub fn dive_inputs(dive: &Path) -> Result<MosaicInputs, InputError> {
     let frame = geo::LocalFrame::new(reader.info().origin);
     let mut altitude = Vec::new();
     let mut events = Vec::new();
+    let mut logged_files = std::collections::BTreeSet::new();
     for msg in reader
         .messages_on(&["altitude", "image"])
         .map_err(|e| log_error(&e))?
     {
-        match msg.map_err(|e| log_error(&e))? {
+        let msg = msg.map_err(|e| log_error(&e))?;
+        if let types::Message::Image(e) = &msg {
+            logged_files.insert(dive.join(&e.file));
+        }
+        match msg {
             types::Message::Altitude(a) => altitude.push((a.time, a.altitude_m, a.variance_m2)),
             types::Message::Image(e) if e.camera == "down" || e.camera.is_empty() => events.push(e),
             _ => {}
@@ -110,6 +115,9 @@ pub fn dive_inputs(dive: &Path) -> Result<MosaicInputs, InputError> {
             ],
         });
     }
+    if let Some(recovery) = reader.recovery() {
+        left_out.extend(lost_with_the_log(&folder, &logged_files, recovery));
+    }
     Ok(MosaicInputs {
         poses,
         camera,
@@ -117,4 +125,31 @@ pub fn dive_inputs(dive: &Path) -> Result<MosaicInputs, InputError> {
         frame,
         left_out,
     })
+}
+
+/// What a damaged log cost the mosaic, said so that nothing vanishes silently: the damage itself (the
+/// navigation and altitudes it held are gone too), then every image in the folder whose event was lost
+/// with it.
+fn lost_with_the_log(
+    folder: &DiveFolder,
+    logged: &std::collections::BTreeSet<std::path::PathBuf>,
+    recovery: &dive_io::RecoveryReport,
+) -> Vec<String> {
+    let mut out = vec![format!("{recovery}")];
+    let images = std::fs::read_dir(folder.images_dir())
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|entry| entry.path())
+        .filter(|p| p.is_file());
+    let mut orphans: Vec<_> = images.filter(|p| !logged.contains(p)).collect();
+    orphans.sort();
+    out.extend(orphans.iter().map(|p| {
+        format!(
+            "{}: its image event is not in the damaged log {}",
+            p.display(),
+            recovery.log.display()
+        )
+    }));
+    out
 }
