@@ -3,7 +3,7 @@
 //! ACFR layout after the best similarity lies where the frames' own georeference (withheld from the
 //! mosaic) puts them, a simulated two-lane survey with its navigation withheld comes back within 2 px
 //! of its true geometry after the best similarity, and ground control of 5 mm σ ties it to the map
-//! within 1 cm.
+//! within 1 cm; the Sparus clip's frames give one piece that turns as the clip's camera poses did.
 
 use geo::geotiff::GeoImage;
 use inspecsub_mosaic as mosaic;
@@ -475,4 +475,106 @@ fn ground_control_of_5_mm_ties_an_unnavigated_survey_to_the_map_within_1_cm() {
         report.layout.rms_m, report.layout.scale, report.mosaic.rms_m, report.runs
     );
     assert!(rms < 0.01 && worst < 0.02, "{rms:.4} m RMS, largest {worst:.4} m");
+}
+
+/// The heading about the vertical of a camera pose `qz, qw` (the clip's tilts, `qx`, `qy` ≈ 0.04, are
+/// left out), radians.
+fn quaternion_yaw(qz: f64, qw: f64) -> f64 {
+    2.0 * qz.atan2(qw)
+}
+
+#[test]
+fn sparus_frames_without_navigation_give_one_piece_that_turns_as_the_camera_did() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/underwater/sparus");
+    if !root.is_dir() {
+        eprintln!("SKIPPED: {} is absent", root.display());
+        return;
+    }
+    let config = MosaicConfig::default();
+    let (inputs, _) = unnavigated_inputs(
+        &root.join("frames"),
+        CameraSource::FieldOfView(42.0),
+        Scale::Pixels,
+        &config.register,
+        &|_, _| {},
+    )
+    .unwrap();
+    let frames = inputs.poses.len() + inputs.left_out.len();
+    let products =
+        mosaic::pipeline::run(&inputs, &config, &tmp("sparus").join("mosaic.tif"), &mut Quiet).unwrap();
+    assert_one_piece_with_every_frame("sparus", &products, frames);
+    // The camera's heading at each frame's time (5 frames a second from the video's start), from the
+    // clip's poses (10 Hz) interpolated.
+    let start: f64 = std::fs::read_to_string(root.join("sparus_time_offset.yaml"))
+        .unwrap()
+        .split(':')
+        .nth(1)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let table = dive_io::folder::CsvTable::read(&root.join("sparus_snippet.csv")).unwrap();
+    let poses: Vec<(f64, f64)> = table
+        .records()
+        .map(|r| {
+            let yaw = quaternion_yaw(r.number("qz").unwrap(), r.number("qw").unwrap());
+            (r.number("ts").unwrap() - start, yaw)
+        })
+        .collect();
+    let heading_at = |t: f64| {
+        let k = poses.partition_point(|p| p.0 <= t).clamp(1, poses.len() - 1);
+        let (a, b) = (poses[k - 1], poses[k]);
+        let f = ((t - a.0) / (b.0 - a.0)).clamp(0.0, 1.0);
+        a.1 + f * (b.1 - a.1)
+    };
+    // Each frame's image-right direction in the mosaic, and its time.
+    let camera = camera_of(&products, &inputs);
+    let c = [camera.cx, camera.cy];
+    let frame_dirs: Vec<(f64, f64)> = products
+        .placements
+        .iter()
+        .map(|p| {
+            let k: f64 = p.file.file_stem().unwrap().to_string_lossy()[6..]
+                .parse()
+                .unwrap();
+            let (a, b) = (
+                apply(&p.image_to_world, c),
+                apply(&p.image_to_world, [c[0] + 100.0, c[1]]),
+            );
+            ((b[1] - a[1]).atan2(b[0] - a[0]), k / 5.0)
+        })
+        .collect();
+    let wrap = types::wrap_angle;
+    let got: Vec<f64> = frame_dirs
+        .iter()
+        .map(|(g, _)| wrap(g - frame_dirs[0].0))
+        .collect();
+    // The poses' handedness against the mosaic's is not stated, nor how well the clip's clock meets
+    // the poses' (the first six poses repeat one value): the sign and the lag, within ±1 s, that fit.
+    let fit = |sign: f64, lag: f64| {
+        let h0 = heading_at(frame_dirs[0].1 + lag);
+        let ss: f64 = frame_dirs
+            .iter()
+            .zip(&got)
+            .map(|((_, t), g)| (g - sign * wrap(heading_at(t + lag) - h0)).powi(2))
+            .sum();
+        (ss / got.len() as f64).sqrt()
+    };
+    let (sign, lag, err) = [1.0, -1.0]
+        .iter()
+        .flat_map(|&s| (-20..=20).map(move |k| (s, 0.05 * k as f64)))
+        .map(|(s, l)| (s, l, fit(s, l)))
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+        .unwrap();
+    let turned = wrap(heading_at(frame_dirs.last().unwrap().1 + lag) - heading_at(frame_dirs[0].1 + lag));
+    println!(
+        "sparus: over the clip the camera turned {:.2}° (poses {lag:+.2} s from the clip's clock), the mosaic's \
+         frames {:.2}° (sign {sign}); {:.2}° RMS frame by frame; at the video's own clock {:.2}° RMS",
+        turned.to_degrees(),
+        got.last().unwrap().to_degrees(),
+        err.to_degrees(),
+        fit(sign, 0.0).to_degrees()
+    );
+    assert!(turned.abs() > 10f64.to_radians(), "the clip turns");
+    assert!(err < 1.5f64.to_radians(), "{:.2}° RMS", err.to_degrees());
 }
