@@ -131,6 +131,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             dive: dive.clone(),
             smooth: true,
             config: Some(path),
+            force: false,
         })
     })?;
     step("mosaic", &mut || {

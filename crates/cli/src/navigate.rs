@@ -4,7 +4,7 @@
 //! missing, and — for a simulated dive — how the raw fixes, the filter and the smoother compare with
 //! truth.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use dive_io::DiveFolder;
 use dive_io::folder::NavRow;
@@ -26,6 +26,10 @@ pub struct NavigateArgs {
     /// Navigation config (TOML, top level or a `[nav]` table); defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Replace an existing `nav.csv` even though the log is damaged (what the damage lost is missing
+    /// from the new one).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Runs the command.
@@ -41,10 +45,15 @@ pub fn run(args: NavigateArgs) -> Result<()> {
     let reader = dive_io::DiveReader::open(&args.dive)
         .with_context(|| format!("opening the dive log in {}", args.dive.display()))?;
     if let Some(rec) = reader.recovery() {
-        eprintln!(
-            "warning: {} is damaged; navigating what could be read: {rec:?}",
-            reader.log_path().display()
-        );
+        let nav_csv = dive_io::DiveFolder::new(&args.dive).nav_csv();
+        if nav_csv.exists() && !args.force {
+            bail!(
+                "{rec}\nthe log is damaged and {} exists: navigating now would replace it with what \
+                 could be read; give --force to do so",
+                nav_csv.display()
+            );
+        }
+        eprintln!("warning: {rec}\nnavigating what could be read");
     }
     let frame = geo::LocalFrame::try_new(reader.info().origin)
         .with_context(|| format!("{}: dive origin", reader.log_path().display()))?;

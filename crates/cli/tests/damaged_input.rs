@@ -35,7 +35,7 @@ fn simulate(dive: &Path, extra: &[&str]) -> (Option<i32>, String) {
 }
 
 #[test]
-fn a_damaged_log_is_said_by_mosaic_with_every_image_it_cost() {
+fn a_damaged_log_is_said_by_navigate_and_mosaic_with_every_image_it_cost() {
     let tmp = tempfile::tempdir().unwrap();
     let dive = tmp.path().join("dive");
     assert_eq!(simulate(&dive, &[]).0, Some(0));
@@ -57,6 +57,16 @@ fn a_damaged_log_is_said_by_mosaic_with_every_image_it_cost() {
     let middle = bytes.len() / 2;
     bytes[middle] ^= 0x40;
     std::fs::write(&log, bytes).unwrap();
+
+    // navigate would replace a good nav.csv with what the damaged log still holds: it asks for --force.
+    let nav_before = std::fs::read(dive.join("nav.csv")).unwrap();
+    let (code, stderr) = run(&["navigate", d]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains("damaged log") && stderr.contains("--force"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(dive.join("nav.csv")).unwrap(), nav_before);
 
     let (code, stderr) = run(&["mosaic", d, "--resolution", "0.004"]);
     assert_eq!(code, Some(0), "{stderr}");
