@@ -144,7 +144,8 @@ pub struct RegisterConfig {
     pub min_hull_fraction: f64,
     /// … and at least this many cells of an 8×6 grid over the image.
     pub min_grid_cells: usize,
-    /// Refine accepted homographies by direct alignment.
+    /// Refine accepted homographies by direct alignment (not those the overlap refit took over: see
+    /// `overlap_refit`).
     pub direct_refinement: bool,
     /// … also when the bundle adjustment runs. Off by default: the adjustment starts from the navigation
     /// and matches its own features, so the pairs' homographies only steer which loop candidates are

@@ -499,6 +499,7 @@ pub fn register_pair(
     // The refit takes over only where the overlap's residuals show a parallax beyond the keypoints' own
     // localisation (`ransac_threshold_px`): on a flat bottom the consensus' core is the tighter estimate.
     let (floor, _) = threshold_bounds(a, b, cfg);
+    let mut relief = false;
     if cfg.overlap_refit
         && let Some((ho, set, rms)) = overlap_refit(&h, &all, a, b, cfg, min_first)
         && rms > floor
@@ -506,6 +507,7 @@ pub fn register_pair(
     {
         h = ho;
         support = set;
+        relief = true;
         // The guided windows were centred on the consensus' part of the relief: matched again around
         // the overlap's homography, within the parallax a relief can add, the other parts gain the
         // matches their look-alikes elsewhere had taken from them, and the overlap is fitted once more.
@@ -523,7 +525,9 @@ pub fn register_pair(
         }
     }
     let mut direct_refined = false;
-    if cfg.direct_refinement {
+    // Where the overlap shows relief, one homography aligning all the pixels is no better defined than
+    // one through all the features, and the overlap's fit is the one wanted: no direct refinement.
+    if cfg.direct_refinement && !relief {
         let levels = cfg.direct.levels;
         let pyramids = DirectPyramid::from_u8(a.width, a.height, &a.pixels, levels)
             .zip(DirectPyramid::from_u8(b.width, b.height, &b.pixels, levels));
