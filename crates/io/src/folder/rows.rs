@@ -11,15 +11,20 @@ use super::FolderError;
 use super::table::{CsvRow, Record};
 
 /// Implements [`CsvRow`] for a row struct whose columns are its fields, in the file's order:
-/// `field: "column" as kind` (`number`, `f32`, `integer`, `text`), the header the columns joined by commas
+/// `field: "column" as kind` (`number`, `f32`, `integer`, `text`; `added_number`, `added_integer` for a
+/// column a later version added, listed in `added: [...]`), the header the columns joined by commas
 /// and the line the fields written with `format`, so a row's column list is written once.
 macro_rules! csv_row {
-    ($row:ty, $format:literal, {
+    ($row:ty, $format:literal, { $($body:tt)* }) => {
+        csv_row!($row, $format, added: [], { $($body)* });
+    };
+    ($row:ty, $format:literal, added: [$($added:literal),*], {
         $first:ident: $first_col:literal as $first_kind:ident
         $(, $field:ident: $col:literal as $kind:ident)* $(,)?
     }) => {
         impl CsvRow for $row {
             const HEADER: &'static str = concat!($first_col $(, ",", $col)*);
+            const ADDED: &'static [&'static str] = &[$($added),*];
 
             fn parse(r: &Record<'_>) -> Result<Self, FolderError> {
                 Ok(Self {
@@ -37,6 +42,8 @@ macro_rules! csv_row {
     (@get $r:ident, f32, $col:literal) => { $r.number($col)? as f32 };
     (@get $r:ident, integer, $col:literal) => { $r.integer($col)? };
     (@get $r:ident, text, $col:literal) => { $r.text($col)?.to_string() };
+    (@get $r:ident, added_number, $col:literal) => { $r.number_or_nan($col)? };
+    (@get $r:ident, added_integer, $col:literal) => { $r.integer_or($col, 0)? };
 }
 
 /// One row of `nav.csv`: the navigator's estimate (paper §4) at one output time.
@@ -191,15 +198,15 @@ pub struct TargetRow {
     pub x: f64,
     /// East in {W}, m.
     pub y: f64,
-    /// Easting in the mosaic's CRS (`epsg`), m.
+    /// Easting in the mosaic's CRS (`epsg`), m (NaN when read from a file written before the column).
     pub easting_m: f64,
-    /// Northing in the mosaic's CRS, m.
+    /// Northing in the mosaic's CRS, m (NaN likewise).
     pub northing_m: f64,
-    /// WGS84 latitude, degrees.
+    /// WGS84 latitude, degrees (NaN likewise).
     pub latitude_deg: f64,
-    /// WGS84 longitude, degrees.
+    /// WGS84 longitude, degrees (NaN likewise).
     pub longitude_deg: f64,
-    /// EPSG code of the mosaic's CRS (the survey's UTM zone).
+    /// EPSG code of the mosaic's CRS (the survey's UTM zone; 0 when read from an older file).
     pub epsg: u32,
     /// Shell length, m.
     pub diameter_m: f64,
@@ -213,14 +220,15 @@ pub struct TargetRow {
     pub snr: f64,
 }
 
-csv_row!(TargetRow, "{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{},{:.4},{:.3},{:.4},{:.1},{:.1}", {
+csv_row!(TargetRow, "{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{},{:.4},{:.3},{:.4},{:.1},{:.1}",
+    added: ["easting_m", "northing_m", "latitude", "longitude", "epsg"], {
     x: "x" as number,
     y: "y" as number,
-    easting_m: "easting_m" as number,
-    northing_m: "northing_m" as number,
-    latitude_deg: "latitude" as number,
-    longitude_deg: "longitude" as number,
-    epsg: "epsg" as integer,
+    easting_m: "easting_m" as added_number,
+    northing_m: "northing_m" as added_number,
+    latitude_deg: "latitude" as added_number,
+    longitude_deg: "longitude" as added_number,
+    epsg: "epsg" as added_integer,
     diameter_m: "diameter_m" as number,
     contrast: "contrast" as number,
     width_m: "width_m" as number,
@@ -279,13 +287,14 @@ pub struct DensityRow {
     pub mussels_per_m2: f64,
 }
 
-csv_row!(DensityRow, "{:.3},{:.3},{:.3},{:.3},{:.9},{:.9},{},{}", {
+csv_row!(DensityRow, "{:.3},{:.3},{:.3},{:.3},{:.9},{:.9},{},{}",
+    added: ["easting_m", "northing_m", "latitude", "longitude", "epsg"], {
     x: "x" as number,
     y: "y" as number,
-    easting_m: "easting_m" as number,
-    northing_m: "northing_m" as number,
-    latitude_deg: "latitude" as number,
-    longitude_deg: "longitude" as number,
-    epsg: "epsg" as integer,
+    easting_m: "easting_m" as added_number,
+    northing_m: "northing_m" as added_number,
+    latitude_deg: "latitude" as added_number,
+    longitude_deg: "longitude" as added_number,
+    epsg: "epsg" as added_integer,
     mussels_per_m2: "mussels_per_m2" as number,
 });

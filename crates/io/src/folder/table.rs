@@ -156,6 +156,23 @@ impl Record<'_> {
             .map_err(|_| self.bad(col, name, "is not a non-negative integer in range"))
     }
 
+    /// The finite number in column `name`, or NaN when the header has no such column (a column a later
+    /// version of the file added, read from a file written before it).
+    pub fn number_or_nan(&self, name: &str) -> Result<f64, FolderError> {
+        match self.table.column(name) {
+            Some(col) => self.number_at(col, name),
+            None => Ok(f64::NAN),
+        }
+    }
+
+    /// The integer in column `name`, or `absent` when the header has no such column.
+    pub fn integer_or<T: std::str::FromStr>(&self, name: &str, absent: T) -> Result<T, FolderError> {
+        match self.table.column(name) {
+            Some(_) => self.integer(name),
+            None => Ok(absent),
+        }
+    }
+
     /// The text in the required column `name`.
     pub fn text(&self, name: &str) -> Result<&str, FolderError> {
         Ok(self.cell(self.table.require(name)?))
@@ -167,6 +184,10 @@ pub trait CsvRow: Sized {
     /// The header line the writer puts first; its names are the columns the reader requires.
     const HEADER: &'static str;
 
+    /// The columns of [`Self::HEADER`] a later version of the file added: a file written before them
+    /// still reads (its rows get NaN or 0 there), so an older dive folder stays readable.
+    const ADDED: &'static [&'static str] = &[];
+
     /// Reads one row (the columns of [`Self::HEADER`] by name).
     fn parse(record: &Record<'_>) -> Result<Self, FolderError>;
 
@@ -174,11 +195,11 @@ pub trait CsvRow: Sized {
     fn write(&self, out: &mut dyn Write) -> std::io::Result<()>;
 }
 
-/// Reads every row of `path` as `T`; a header without one of `T`'s columns is rejected before any
-/// row is read.
+/// Reads every row of `path` as `T`; a header without one of `T`'s columns (other than those of
+/// [`CsvRow::ADDED`]) is rejected before any row is read.
 pub fn read_rows<T: CsvRow>(path: &Path) -> Result<Vec<T>, FolderError> {
     let table = CsvTable::read(path)?;
-    for name in T::HEADER.split(',') {
+    for name in T::HEADER.split(',').filter(|n| !T::ADDED.contains(n)) {
         table.require(name)?;
     }
     table.records().map(|r| T::parse(&r)).collect()

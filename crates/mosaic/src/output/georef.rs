@@ -16,7 +16,8 @@ impl GeoGrid {
     pub fn pixel_of_world(&self, north: f64, east: f64) -> Result<(f64, f64), OutputError> {
         let m = &self.grid.pixel_to_world;
         let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-        if !(det.abs() > 1e-300) {
+        // NaN fails this test too.
+        if det.abs() <= 1e-300 || det.is_nan() {
             return Err(OutputError::Grid("singular grid".into()));
         }
         let (dn, de) = (north - m[0][2], east - m[1][2]);
