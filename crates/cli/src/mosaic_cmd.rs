@@ -4,6 +4,7 @@
 //! ([`mosaic::inputs`]), runs [`mosaic::pipeline::run`] and shows its progress; the input formats are
 //! documented in `docs/mosaic-inputs.md`.
 
+use crate::stdout::out;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use mosaic::pipeline::{Event, MosaicConfig, Observer};
@@ -22,7 +23,7 @@ pub struct MosaicArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Mosaic resolution, metres per pixel (default: the images' median ground sampling distance).
-    #[arg(long, value_name = "M_PER_PX")]
+    #[arg(long, value_name = "M_PER_PX", value_parser = pixel_size)]
     pub resolution: Option<f64>,
     /// Georeferenced frames: a folder of GeoTIFF frames (in natural name order) whose own georeference
     /// (position, heading, pixel size, CRS) is the navigation prior. Default output:
@@ -47,7 +48,7 @@ pub struct MosaicArgs {
     #[arg(long, conflicts_with = "dive")]
     pub images: Option<PathBuf>,
     /// Images without navigation: ground metres per pixel at the frames' typical altitude.
-    #[arg(long, value_name = "M_PER_PX", requires = "images", conflicts_with_all = ["nav", "altitude"])]
+    #[arg(long, value_name = "M_PER_PX", requires = "images", conflicts_with_all = ["nav", "altitude"], value_parser = pixel_size)]
     pub gsd: Option<f64>,
     /// Images without navigation: the camera's height above the bottom, m (with the camera's focal
     /// length, from `--camera` or `--hfov-deg`, it gives the scale).
@@ -92,7 +93,46 @@ pub struct MosaicArgs {
 }
 
 /// Runs the command.
+/// A pixel size outside any camera's reach (a micrometre to ten kilometres: frame pixels when the
+/// scale is unknown, metres otherwise), refused while the arguments are read, before any work.
+#[derive(Debug, thiserror::Error)]
+#[error("`{0}` is not a pixel size between 1e-6 and 1e4 (metres, or frame pixels without a scale)")]
+struct NotAPixelSize(String);
+
+fn pixel_size(s: &str) -> Result<f64, NotAPixelSize> {
+    let shown: String = s.chars().take(24).collect();
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| (1e-6..=1e4).contains(v))
+        .ok_or(NotAPixelSize(shown))
+}
+
+/// The output's checks that need no input read: a folder or a missing parent is refused now, not after
+/// the registration.
+fn check_out(out: Option<&std::path::Path>) -> Result<()> {
+    let Some(out) = out else { return Ok(()) };
+    if out.is_dir() {
+        bail!(
+            "--out {} is a folder; give the GeoTIFF's file name, e.g. {}",
+            out.display(),
+            out.join("mosaic.tif").display()
+        );
+    }
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty())
+        && !parent.is_dir()
+    {
+        bail!(
+            "--out {}: the folder {} does not exist",
+            out.display(),
+            parent.display()
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: MosaicArgs) -> Result<()> {
+    check_out(args.out.as_deref())?;
     if let Some(n) = args.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
@@ -168,7 +208,7 @@ pub fn run(args: MosaicArgs) -> Result<()> {
     {
         eprintln!("{}", f.summary());
     }
-    println!("{}", out.display());
+    out!("{}", out.display())?;
     eprintln!(
         "wrote {} ({} images, {} covered px), {} and {}",
         out.display(),
@@ -300,7 +340,7 @@ fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: Mosa
             r.runs
         );
     }
-    println!("{}", out.display());
+    out!("{}", out.display())?;
     eprintln!(
         "wrote {} ({} images, {} covered px) in {}, {} and {}",
         out.display(),

@@ -170,3 +170,22 @@ fn an_existing_dive_is_replaced_only_with_force_and_then_whole() {
         .collect();
     assert_eq!(names, ["dive"]);
 }
+
+#[test]
+fn absurd_mosaic_arguments_are_refused_before_any_input_is_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    // The dive does not exist: an argument error that comes first proves nothing was read.
+    let missing = tmp.path().join("no-such-dive");
+    let m = missing.to_str().unwrap();
+    let (code, stderr) = run(&["mosaic", m, "--resolution", "1e-300"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("`1e-300` is not a pixel size"), "{stderr}");
+    assert!(stderr.len() < 400, "{stderr}");
+    let folder = tmp.path().to_str().unwrap();
+    let (code, stderr) = run(&["mosaic", m, "--out", folder]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("is a folder"), "{stderr}");
+    let (code, stderr) = run(&["mosaic", m, "--out", &format!("{folder}/absent/m.tif")]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("does not exist"), "{stderr}");
+}
