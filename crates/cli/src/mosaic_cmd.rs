@@ -92,7 +92,6 @@ pub struct MosaicArgs {
     pub timings: bool,
 }
 
-/// Runs the command.
 /// A pixel size outside any camera's reach (a micrometre to ten kilometres: frame pixels when the
 /// scale is unknown, metres otherwise), refused while the arguments are read, before any work.
 #[derive(Debug, thiserror::Error)]
@@ -131,6 +130,7 @@ fn check_out(out: Option<&std::path::Path>) -> Result<()> {
     Ok(())
 }
 
+/// Runs the command.
 pub fn run(args: MosaicArgs) -> Result<()> {
     check_out(args.out.as_deref())?;
     if let Some(n) = args.threads {
