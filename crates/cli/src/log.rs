@@ -74,9 +74,17 @@ fn info(args: &InfoArgs) -> anyhow::Result<()> {
     )?;
     out!("clock zero:  {} Unix s", info.start_unix_s)?;
     for c in reader.channels().iter().filter(|c| !c.known) {
+        // Our own copies in Foxglove's schemas (docs/foxglove.md) are for its panels; anything else
+        // another tool wrote.
+        let (what, why) = if c.schema_name.starts_with("foxglove.") {
+            ("Foxglove copy", "for Foxglove's panels")
+        } else {
+            ("foreign channel", "not read")
+        };
         out!(
-            "foreign channel `{}` ({} messages) is not read",
+            "{what} `{}` ({}, {} messages): {why}",
             c.topic,
+            c.schema_name,
             c.message_count
         )?;
     }
