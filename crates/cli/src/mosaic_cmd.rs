@@ -309,6 +309,20 @@ fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: Mosa
         for t in &tifs {
             mosaic::local_frame::restate_geotiff(t, &products.grid, unit_m, metric)?;
         }
+        // The GIS layers are in map coordinates (UTM, WGS84), which a mosaic without georeference
+        // does not have: drawn on the carrier grid they would sit somewhere on Earth, wrongly.
+        let l = &products.layers;
+        let map_layers = [
+            l.dsm.as_ref().map(|d| d.path.clone()),
+            Some(l.footprints.clone()),
+            l.ties_ply.clone(),
+        ];
+        for path in map_layers.into_iter().flatten() {
+            std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+        }
+        eprintln!(
+            "no map layers (DSM, footprints, tie points in UTM): the mosaic has no georeference; give --gcps for them"
+        );
     }
     let note = serde_json::json!({
         "navigation": "none: the frames were chained",

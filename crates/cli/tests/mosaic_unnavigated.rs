@@ -46,6 +46,13 @@ fn skerki_mosaics_in_a_local_frame_in_pixels_or_metres() {
         let back = geo::geotiff::read(&tif).unwrap();
         let t = back.georef.transform.0;
         assert!(back.georef.crs.is_none(), "{:?}", back.georef.crs);
+        // No layer in map coordinates the mosaic does not have.
+        for layer in ["mosaic-footprints.geojson", "mosaic-dsm.tif", "mosaic-ties.ply"] {
+            assert!(
+                !tmp.join(name).join(layer).exists(),
+                "{layer} written without a georeference"
+            );
+        }
         assert!(
             (t[1] - pixel).abs() < 1e-9 * pixel.max(1.0) && (t[5] + pixel).abs() < 1e-9 * pixel.max(1.0),
             "{t:?}"
