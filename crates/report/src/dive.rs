@@ -496,6 +496,7 @@ fn mosaic_products(dive: &Path, d: &mut ReportData) -> Result<(), ReportError> {
                 rep.grid.epsg
             ),
         ));
+        d.tables.push(crate::mosaic_quality::table(&rep));
         geometry_against_truth(dive, &rep.geotiff, d);
         let png_path = DiveFolder::new(dive).mosaic_png();
         if let Ok(png) = std::fs::read(&png_path) {

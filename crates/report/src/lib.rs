@@ -11,4 +11,5 @@
 
 pub mod dive;
 pub mod html;
+pub mod mosaic_quality;
 pub mod svg;
