@@ -531,4 +531,73 @@ mod tests {
             assert_eq!((e.line, e.column), (4, 19), "ending {ending:?}: {e}");
         }
     }
+
+    /// Token soups near the grammar: mostly wrong, sometimes a small valid mission.
+    fn mcl_soup() -> impl proptest::strategy::Strategy<Value = String> {
+        use proptest::prelude::*;
+        let token = prop::sample::select(vec![
+            "mission",
+            "\"m\"",
+            "{",
+            "}",
+            "(",
+            ")",
+            "[",
+            "]",
+            ",",
+            "=",
+            ";",
+            "\n",
+            "\r",
+            "# c\n",
+            "sequence",
+            "parallel",
+            "all",
+            "any",
+            "if",
+            "else",
+            "while",
+            "monitor",
+            "repeat",
+            "timeout",
+            "try",
+            "recover",
+            "wait",
+            "leak",
+            "low_visibility",
+            "1",
+            "-2.5e3",
+            "1e400",
+            "0",
+            "true",
+            "GoTo",
+            "x",
+            "y",
+            "z",
+            "yaw",
+            "Surface",
+            "KeepDepth",
+            "depth",
+            "\"unterminated",
+            "\u{1b}",
+        ]);
+        prop::collection::vec(token, 0..60).prop_map(|t| t.join(" "))
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(2000))]
+        /// Whatever the text, checking a mission answers (a mission or a positioned error): it never
+        /// panics, and an error's position lies inside the text.
+        #[test]
+        fn any_text_gets_an_answer_never_a_panic(src in proptest::prop_oneof![mcl_soup(), ".{0,200}"]) {
+            match crate::load(&src, &crate::Catalogue::ictineu()) {
+                Ok(_) => {}
+                Err(e) => {
+                    // Line ends as the lexer counts them: LF, CRLF, a lone CR.
+                    let ends = src.matches('\n').count() + src.matches('\r').count() - src.matches("\r\n").count();
+                    proptest::prop_assert!(e.line >= 1 && e.line <= ends + 1, "{e} in {src:?}");
+                }
+            }
+        }
+    }
 }
