@@ -669,16 +669,7 @@ fn write_ties(ties: &[TiePoint], out: &Path, obs: &Shared<'_>) -> Result<Option<
     // The sparse point cloud of the bottom in {W} (the dive's local frame), the images that see each
     // point and its reprojection error.
     let path = dive_io::folder::ties_beside(out);
-    let rows: Vec<TieRow> = ties
-        .iter()
-        .map(|t| TieRow {
-            north_m: t.position[0],
-            east_m: t.position[1],
-            down_m: t.position[2],
-            views: t.views,
-            rms_px: t.rms_px,
-        })
-        .collect();
+    let rows: Vec<TieRow> = ties.iter().map(|t| TieRow::at(t.position, t.views, t.rms_px)).collect();
     dive_io::folder::write_rows(&path, &rows)?;
     obs.send(Event::WroteTies(&path));
     Ok(Some(path))

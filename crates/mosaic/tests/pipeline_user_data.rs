@@ -14,15 +14,7 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 /// Smooth multi-octave value noise in [0, 1] at (north, east) metres: a bottom with texture at every
 /// scale, so that features can be found.
 fn bottom(n: f64, e: f64) -> f64 {
-    let hash = |i: i64, j: i64, k: u64| {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-            ^ k;
-        h ^= h >> 29;
-        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        h ^= h >> 32;
-        (h % 10_000) as f64 / 10_000.0
-    };
+    let hash = |i: i64, j: i64, k: u64| (testkit::lattice_hash(i, j, k) % 10_000) as f64 / 10_000.0;
     let mut v = 0.0;
     let mut amp = 0.5;
     for (k, cell) in [0.2f64, 0.08, 0.03, 0.012].iter().enumerate() {

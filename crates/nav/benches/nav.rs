@@ -9,7 +9,7 @@
 //! The scheduler may account CPU time in ticks of a few milliseconds, so every measured routine runs
 //! for tens of milliseconds or more and samples are flat (the same iteration count each).
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/nav_tests/common/mod.rs"]
 mod common;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};

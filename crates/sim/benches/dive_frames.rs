@@ -9,7 +9,7 @@
 
 use std::time::Instant;
 
-use inspecsub_sim::camera::{CameraPose, RenderConfig, Renderer};
+use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 
@@ -34,7 +34,7 @@ fn main() {
     let cam = CameraModel::ictineu_downward();
     let pose = |seabed: &Seabed, k: usize| {
         let x = -3.5 + k as f64 * 0.075;
-        CameraPose::level(x, 0.5, seabed.height_at(x, 0.5) - 0.7, 0.0)
+        VehiclePose::level(x, 0.5, seabed.height_at(x, 0.5) - 0.7, 0.0)
     };
     let (c0, w0) = (cpu_s(), Instant::now());
     let seabed = Seabed::generate(&cfg, 1).expect("seabed");

@@ -11,7 +11,7 @@
 //! splits the time into seabed, dive and truth files).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use inspecsub_sim::camera::{CameraPose, RenderConfig, Renderer};
+use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 
@@ -46,7 +46,7 @@ fn bench(c: &mut Criterion) {
                 // Walk along a lane 0.7 m above the bottom (vehicle altitude), one image per 10 cm.
                 k += 1;
                 let x = -4.0 + (k % 80) as f64 * 0.1;
-                let pose = CameraPose::level(x, 0.5, seabed.height_at(x, 0.5) - 0.7, 0.0);
+                let pose = VehiclePose::level(x, 0.5, seabed.height_at(x, 0.5) - 0.7, 0.0);
                 r.render(&seabed, &pose, k)
             })
         });
@@ -56,7 +56,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             r.render_albedo(
                 &seabed,
-                &CameraPose::level(0.0, 0.5, seabed.height_at(0.0, 0.5) - 0.7, 0.0),
+                &VehiclePose::level(0.0, 0.5, seabed.height_at(0.0, 0.5) - 0.7, 0.0),
             )
         })
     });

@@ -20,77 +20,17 @@ use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use types::{CameraModel, TruthPose, geometry};
+use types::CameraModel;
 
 use crate::world::Seabed;
-
-/// The vehicle's pose in {W} when the picture is taken; the camera's mounting comes from
-/// [`CameraModel::offset_m`] and its axes from [`CameraModel`]'s documentation (optical axis {V} +z,
-/// image u along {V} +y, image v along {V} −x).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct CameraPose {
-    /// North, m.
-    pub x: f64,
-    /// East, m.
-    pub y: f64,
-    /// Down, m.
-    pub z: f64,
-    /// Roll, rad.
-    pub roll: f64,
-    /// Pitch, rad.
-    pub pitch: f64,
-    /// Yaw, rad, clockwise from north.
-    pub yaw: f64,
-}
-
-impl CameraPose {
-    /// Level pose at (x, y, z) with heading `yaw`.
-    pub fn level(x: f64, y: f64, z: f64, yaw: f64) -> Self {
-        Self {
-            x,
-            y,
-            z,
-            roll: 0.0,
-            pitch: 0.0,
-            yaw,
-        }
-    }
-
-    /// The pose of a truth record.
-    pub fn from_truth(t: &TruthPose) -> Self {
-        Self {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-            roll: t.roll,
-            pitch: t.pitch,
-            yaw: t.yaw,
-        }
-    }
-
-    /// Rotation {V} → {W}, ZYX Euler (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll).
-    pub fn rotation(&self) -> Matrix3<f64> {
-        geometry::vehicle_rotation(self.roll, self.pitch, self.yaw)
-    }
-
-    /// The camera of this vehicle pose, mounted as `camera` says.
-    pub fn camera(&self, camera: &CameraModel) -> geometry::CameraPose {
-        geometry::CameraPose::from_vehicle(camera, self.x, self.y, self.z, self.roll, self.pitch, self.yaw)
-    }
-
-    /// The vehicle's origin in {W}.
-    pub fn position(&self) -> Vector3<f64> {
-        Vector3::new(self.x, self.y, self.z)
-    }
-}
 
 /// Side of the pixel tiles whose rays are cast as one bundle, pixels.
 const TILE_PX: usize = 8;
 
-pub use types::geometry::camera_to_vehicle;
+pub use types::geometry::{VehiclePose, camera_to_vehicle};
 
 /// Where a {W} point appears in the image (distorted pixel), or `None` behind the camera.
-pub fn project(camera: &CameraModel, pose: &CameraPose, p_w: &Vector3<f64>) -> Option<(f64, f64)> {
+pub fn project(camera: &CameraModel, pose: &VehiclePose, p_w: &Vector3<f64>) -> Option<(f64, f64)> {
     pose.camera(camera).project(camera, p_w)
 }
 
@@ -542,7 +482,7 @@ impl Renderer {
         &self.cfg
     }
 
-    fn frame(&self, pose: &CameraPose) -> Frame {
+    fn frame(&self, pose: &VehiclePose) -> Frame {
         let r_wv = pose.rotation();
         let p = pose.position();
         let camera = pose.camera(&self.camera);
@@ -709,19 +649,19 @@ impl Renderer {
 
     /// The picture the camera takes at `pose`: 8-bit grey, noise drawn from `rng_seed` (ChaCha8, one
     /// stream per row, so the bytes do not depend on the thread count).
-    pub fn render(&self, seabed: &Seabed, pose: &CameraPose, rng_seed: u64) -> GrayImage {
+    pub fn render(&self, seabed: &Seabed, pose: &VehiclePose, rng_seed: u64) -> GrayImage {
         self.render_exposed(seabed, pose, rng_seed).0
     }
 
     /// [`Self::render`], with the exposure time the picture was taken with, s: the configured
     /// `sensor.exposure_s`, or the shorter one automatic exposure chose for this frame.
-    pub fn render_exposed(&self, seabed: &Seabed, pose: &CameraPose, rng_seed: u64) -> (GrayImage, f64) {
+    pub fn render_exposed(&self, seabed: &Seabed, pose: &VehiclePose, rng_seed: u64) -> (GrayImage, f64) {
         let lin = self.render_linear(seabed, pose);
         sensor::expose(&lin, &self.vignette, &self.cfg.sensor, rng_seed)
     }
 
     /// Radiances before the sensor: bottom signal (attenuated, forward-scattered), veil, range.
-    pub fn render_linear(&self, seabed: &Seabed, pose: &CameraPose) -> LinearImage {
+    pub fn render_linear(&self, seabed: &Seabed, pose: &VehiclePose) -> LinearImage {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let frame = self.frame(pose);
         let water = water::Water::new(&self.cfg.water);
@@ -760,7 +700,7 @@ impl Renderer {
 
     /// The albedo seen through the camera at `pose` with no water, light or sensor: grey =
     /// round(255·albedo), 0 where a ray meets no bottom. The geometry reference for tests.
-    pub fn render_albedo(&self, seabed: &Seabed, pose: &CameraPose) -> GrayImage {
+    pub fn render_albedo(&self, seabed: &Seabed, pose: &VehiclePose) -> GrayImage {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let frame = self.frame(pose);
         let mut buf = vec![0u8; w * h];
@@ -790,7 +730,7 @@ pub fn render(
     seabed: &Seabed,
     camera: &CameraModel,
     cfg: &RenderConfig,
-    pose: &CameraPose,
+    pose: &VehiclePose,
     rng_seed: u64,
 ) -> Result<GrayImage, RenderError> {
     Ok(Renderer::new(camera, cfg)?.render(seabed, pose, rng_seed))
@@ -801,7 +741,7 @@ pub fn render_truth_albedo(
     seabed: &Seabed,
     camera: &CameraModel,
     cfg: &RenderConfig,
-    pose: &CameraPose,
+    pose: &VehiclePose,
 ) -> Result<GrayImage, RenderError> {
     Ok(Renderer::new(camera, cfg)?.render_albedo(seabed, pose))
 }

@@ -5,7 +5,7 @@
 //! messages are written in (time, production order), and images are rendered in parallel batches but each
 //! from its own seed (the image number), written in order. The same scenario and seed give the same bytes.
 
-use crate::camera::{CameraPose, RenderError, Renderer};
+use crate::camera::{VehiclePose, RenderError, Renderer};
 use crate::config::{ConfigError, ScenarioConfig};
 use crate::relief::Relief;
 use crate::sensors::VehicleTruth;
@@ -349,15 +349,7 @@ pub fn render_batch_exposed(
     batch
         .par_iter()
         .map(|req| {
-            let [x, y, z, roll, pitch, yaw] = req.truth.eta;
-            let pose = CameraPose {
-                x,
-                y,
-                z,
-                roll,
-                pitch,
-                yaw,
-            };
+            let pose = VehiclePose::from_eta(req.truth.eta);
             // One noise seed per image, so the bytes do not depend on batching or threads.
             let (img, exposure_s) = r.render_exposed(
                 seabed,

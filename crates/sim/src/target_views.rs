@@ -15,7 +15,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use types::CameraModel;
 
-use crate::camera::{CameraPose, project};
+use crate::camera::{VehiclePose, project};
 use crate::world::{OrthoView, Seabed, WorldError};
 
 /// Width of a shell over its length, as the renderer draws it.
@@ -48,24 +48,16 @@ pub struct Shot {
     /// Mid-exposure time, s.
     pub time: f64,
     /// The vehicle's true pose.
-    pub pose: CameraPose,
+    pub pose: VehiclePose,
 }
 
 impl Shot {
     /// The shot of a picture the sensor suite asked for.
     pub fn of(req: &crate::suite::ImageRequest) -> Self {
-        let [x, y, z, roll, pitch, yaw] = req.truth.eta;
         Self {
             index: req.index,
             time: req.time,
-            pose: CameraPose {
-                x,
-                y,
-                z,
-                roll,
-                pitch,
-                yaw,
-            },
+            pose: VehiclePose::from_eta(req.truth.eta),
         }
     }
 }
@@ -242,13 +234,13 @@ mod tests {
         let over_block = Shot {
             index: 1,
             time: 0.0,
-            pose: CameraPose::level(0.06 - offset.x, -offset.y, 24.25 - offset.z, 0.0),
+            pose: VehiclePose::level(0.06 - offset.x, -offset.y, 24.25 - offset.z, 0.0),
         };
         // Over the open bottom, south of the block: the foot shell is in plain view.
         let south = Shot {
             index: 2,
             time: 0.5,
-            pose: CameraPose::level(-0.3 - offset.x, 0.1 - offset.y, 24.55 - offset.z, 0.0),
+            pose: VehiclePose::level(-0.3 - offset.x, 0.1 - offset.y, 24.55 - offset.z, 0.0),
         };
         let views = target_views(&seabed, &camera, &view, &[over_block, south], 1.2);
         let of = |index: u64, target: usize| {

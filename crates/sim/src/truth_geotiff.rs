@@ -12,6 +12,7 @@
 
 use crate::world::{Area, Seabed};
 use geo::LocalFrame;
+use geo::geotiff::NorthUp;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -25,14 +26,10 @@ pub struct UtmOrthophotoInfo {
     pub width: u32,
     /// Rows.
     pub height: u32,
-    /// EPSG code of the UTM zone.
-    pub epsg: u32,
-    /// Easting of the top-left corner of pixel (0, 0), m.
-    pub origin_easting_m: f64,
-    /// Northing of the top-left corner of pixel (0, 0), m.
-    pub origin_northing_m: f64,
-    /// Pixel side, m.
-    pub pixel_size_m: f64,
+    /// The UTM zone's EPSG code, the top-left corner and the pixel side (written as the fields
+    /// `epsg`, `origin_easting_m`, `origin_northing_m`, `pixel_size_m`).
+    #[serde(flatten)]
+    pub place: NorthUp,
     /// Pixel value = round(255 · albedo).
     pub encoding: String,
 }
@@ -149,9 +146,8 @@ pub fn write_utm_orthophoto(
         reason,
     };
     std::fs::create_dir_all(&dir).map_err(|e| fail(e.to_string()))?;
-    let epsg = geo::epsg_code(zone, north_hemi);
-    let place = geo::geotiff::NorthUp {
-        epsg,
+    let place = NorthUp {
+        epsg: geo::epsg_code(zone, north_hemi),
         origin_easting_m: emin,
         origin_northing_m: nmax,
         pixel_size_m: px,
@@ -161,10 +157,7 @@ pub fn write_utm_orthophoto(
         file: "truth/orthophoto_utm.tif".into(),
         width: width as u32,
         height: height as u32,
-        epsg,
-        origin_easting_m: emin,
-        origin_northing_m: nmax,
-        pixel_size_m: px,
+        place,
         encoding: "round(255*albedo)".into(),
     };
     let json = dir.join("orthophoto_utm.json");

@@ -7,8 +7,9 @@
 //! image v along {V} −x. The lens (pinhole with k1, k2 radial distortion) is [`CameraModel`]'s own
 //! ([`CameraModel::project_normalised`], [`CameraModel::unproject_normalised`]).
 
-use crate::CameraModel;
+use crate::{CameraModel, TruthPose};
 use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
 
 /// Camera frame → {V}: camera x (image u) is {V} +y, camera y (image v) is {V} −x, camera z (the
 /// optical axis) is {V} +z.
@@ -33,6 +34,64 @@ pub fn vehicle_rotation(roll: f64, pitch: f64, yaw: f64) -> Matrix3<f64> {
         cp * sr,
         cp * cr,
     )
+}
+
+/// The vehicle's pose in {W}: the origin of {V} (north, east, down, m) and its ZYX Euler attitude (rad);
+/// the camera's mounting comes from [`CameraModel::offset_m`] and its axes from [`CameraModel`]'s
+/// documentation (optical axis {V} +z, image u along {V} +y, image v along {V} −x).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VehiclePose {
+    /// North, m.
+    pub x: f64,
+    /// East, m.
+    pub y: f64,
+    /// Down, m.
+    pub z: f64,
+    /// Roll, rad.
+    pub roll: f64,
+    /// Pitch, rad.
+    pub pitch: f64,
+    /// Yaw, rad, clockwise from north.
+    pub yaw: f64,
+}
+
+impl VehiclePose {
+    /// Level pose at (x, y, z) with heading `yaw`.
+    pub fn level(x: f64, y: f64, z: f64, yaw: f64) -> Self {
+        Self::from_eta([x, y, z, 0.0, 0.0, yaw])
+    }
+
+    /// The pose `eta` = `[x, y, z, roll, pitch, yaw]` (Fossen's notation, as a vehicle state holds it).
+    pub fn from_eta([x, y, z, roll, pitch, yaw]: [f64; 6]) -> Self {
+        Self {
+            x,
+            y,
+            z,
+            roll,
+            pitch,
+            yaw,
+        }
+    }
+
+    /// The pose of a truth record.
+    pub fn from_truth(t: &TruthPose) -> Self {
+        Self::from_eta([t.x, t.y, t.z, t.roll, t.pitch, t.yaw])
+    }
+
+    /// Rotation {V} → {W}, ZYX Euler (Fossen): R = Rz(yaw) · Ry(pitch) · Rx(roll).
+    pub fn rotation(&self) -> Matrix3<f64> {
+        vehicle_rotation(self.roll, self.pitch, self.yaw)
+    }
+
+    /// The camera of this vehicle pose, mounted as `camera` says.
+    pub fn camera(&self, camera: &CameraModel) -> CameraPose {
+        CameraPose::from_vehicle(camera, self.x, self.y, self.z, self.roll, self.pitch, self.yaw)
+    }
+
+    /// The vehicle's origin in {W}.
+    pub fn position(&self) -> Vector3<f64> {
+        Vector3::new(self.x, self.y, self.z)
+    }
 }
 
 /// A camera's centre in {W} (north, east, down, m) and its rotation camera → {W}.

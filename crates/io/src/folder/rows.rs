@@ -182,6 +182,20 @@ pub struct TieRow {
     pub rms_px: f32,
 }
 
+impl TieRow {
+    /// The row of a point at `[north, east, down]` m in {W}, seen in `views` images with `rms_px`
+    /// reprojection error.
+    pub fn at([north_m, east_m, down_m]: [f64; 3], views: u32, rms_px: f32) -> Self {
+        Self {
+            north_m,
+            east_m,
+            down_m,
+            views,
+            rms_px,
+        }
+    }
+}
+
 csv_row!(TieRow, "{:.5},{:.5},{:.5},{},{:.3}", {
     north_m: "north_m" as number,
     east_m: "east_m" as number,

@@ -8,7 +8,7 @@
 
 use inspecsub_targets::{Raster, TargetConfig, detect, erode_mask, score::match_pairs};
 use nalgebra::Vector3;
-use sim::camera::{CameraPose, RenderConfig, Renderer, project};
+use sim::camera::{VehiclePose, RenderConfig, Renderer, project};
 use sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 
@@ -28,7 +28,7 @@ fn ortho_frame(
 ) -> (Vec<f32>, Vec<bool>, usize, [f64; 2]) {
     let cam = renderer.camera().clone();
     let ground = seabed.height_at(north, east);
-    let pose = CameraPose::level(north, east, ground - ALTITUDE_M - cam.offset_m[2], yaw);
+    let pose = VehiclePose::level(north, east, ground - ALTITUDE_M - cam.offset_m[2], yaw);
     let img = renderer.render(seabed, &pose, seed);
     let side = (0.75 / MPP) as usize;
     let corner = [north + 0.5 * side as f64 * MPP, east - 0.5 * side as f64 * MPP];
@@ -59,7 +59,7 @@ fn ortho_frame(
 
 // About 45 s in the dev profile on two loaded cores (seabed, five rendered frames, detection), over the
 // suite's 20 s budget, hence ignored; run it with
-// `cargo test -p inspecsub-targets --test targets_sim -- --ignored --nocapture`
+// `cargo test -p inspecsub-targets --test targets_tests targets_sim:: -- --ignored --nocapture`
 // (`TARGETS_SIM_SEED=N` for another bottom, `TARGETS_SIM_PNG=DIR` for overlays of each frame).
 #[test]
 #[ignore]

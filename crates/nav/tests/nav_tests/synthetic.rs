@@ -1,6 +1,6 @@
 //! The done-when figures, on the self-contained synthetic dive of `common` (truth known).
 
-mod common;
+use crate::common;
 
 use common::{SynthConfig, generate, grid};
 use inspecsub_nav as nav;

@@ -2,7 +2,7 @@
 //! bottom is smooth) against casting every ray, over the rocky Mequinenza relief with boulders and
 //! ledges, level and tilted: the same hits, ranges and pictures.
 
-use inspecsub_sim::camera::{CameraPose, LinearImage, RenderConfig, Renderer};
+use inspecsub_sim::camera::{VehiclePose, LinearImage, RenderConfig, Renderer};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 
@@ -16,7 +16,7 @@ fn renderers(lattice: bool) -> Renderer {
 
 /// Poses over the roughest relief of the area (where occlusion is worst): the window of 0.4 m whose
 /// heights span most, seen from its centre 0.35–0.6 m above its highest point.
-fn poses(sb: &Seabed) -> Vec<CameraPose> {
+fn poses(sb: &Seabed) -> Vec<VehiclePose> {
     let window = |cx: f64, cy: f64| {
         let (mut lo, mut hi) = ((f64::INFINITY, 0.0, 0.0), (f64::NEG_INFINITY, 0.0, 0.0));
         for i in -4..=4 {
@@ -43,13 +43,13 @@ fn poses(sb: &Seabed) -> Vec<CameraPose> {
     let (span, (top, x, y)) = best;
     eprintln!("relief span {span:.3} m in the window at ({x:.2}, {y:.2})");
     vec![
-        CameraPose::level(x, y, top - 0.35, 0.3),
-        CameraPose {
+        VehiclePose::level(x, y, top - 0.35, 0.3),
+        VehiclePose {
             roll: 0.08,
             pitch: -0.06,
-            ..CameraPose::level(x + 0.1, y - 0.1, top - 0.5, 1.9)
+            ..VehiclePose::level(x + 0.1, y - 0.1, top - 0.5, 1.9)
         },
-        CameraPose::level(x - 0.2, y + 0.15, top - 0.6, -0.7),
+        VehiclePose::level(x - 0.2, y + 0.15, top - 0.6, -0.7),
     ]
 }
 

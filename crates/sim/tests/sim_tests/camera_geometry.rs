@@ -2,7 +2,7 @@
 //! look exactly like the analytic plane-to-image mapping of its texture, and relief must show the
 //! parallax the heights predict.
 
-use inspecsub_sim::camera::{CameraPose, RenderConfig, Renderer, project};
+use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer, project};
 use inspecsub_sim::world::{AlbedoRaster, HeightRaster, Seabed};
 use nalgebra::{Matrix3, Vector3};
 use types::CameraModel;
@@ -104,7 +104,7 @@ fn a_flat_bottom_renders_as_the_analytic_plane_mapping_of_its_texture() {
     let seabed = Seabed::from_rasters(raster(3.0, 0.002, texture), None, depth).unwrap();
     let cam = small_camera();
     let r = Renderer::new(&cam, &RenderConfig::default()).unwrap();
-    let pose = CameraPose {
+    let pose = VehiclePose {
         x: 0.1,
         y: -0.05,
         z: 8.9,
@@ -144,7 +144,7 @@ fn a_bright_disk_lands_where_the_camera_model_projects_it() {
     let cam = small_camera();
     let r = Renderer::new(&cam, &RenderConfig::default()).unwrap();
     for pose in [
-        CameraPose {
+        VehiclePose {
             x: 0.0,
             y: 0.0,
             z: 11.0,
@@ -152,7 +152,7 @@ fn a_bright_disk_lands_where_the_camera_model_projects_it() {
             pitch: 0.0,
             yaw: 0.0,
         },
-        CameraPose {
+        VehiclePose {
             x: 0.05,
             y: 0.1,
             z: 10.9,
@@ -189,7 +189,7 @@ fn picture_up_is_the_bow_and_right_is_starboard() {
     .unwrap();
     let cam = small_camera();
     let r = Renderer::new(&cam, &RenderConfig::default()).unwrap();
-    let img = r.render_albedo(&seabed, &CameraPose::level(0.0, 0.0, 9.0, 0.0));
+    let img = r.render_albedo(&seabed, &VehiclePose::level(0.0, 0.0, 9.0, 0.0));
     let ahead = centroid(&img, 60, (95.5, 71.5 - 0.2 / 0.75 * cam.fy), 12.0);
     let right = centroid(&img, 60, (95.5 + 0.2 / 0.75 * cam.fx, 71.5), 12.0);
     assert!((ahead.0 - 95.5).abs() < 1.0 && ahead.1 < 50.0, "{ahead:?}");
@@ -234,8 +234,8 @@ fn a_boulder_shows_the_parallax_its_height_predicts() {
     let bottom = Vector3::new(ground.0, ground.1, depth);
     // Two views 0.2 m apart along east, 1.2 m above the bottom.
     let views = [
-        CameraPose::level(-0.05, 0.05, 8.55, 0.0),
-        CameraPose::level(-0.05, 0.25, 8.55, 0.0),
+        VehiclePose::level(-0.05, 0.05, 8.55, 0.0),
+        VehiclePose::level(-0.05, 0.25, 8.55, 0.0),
     ];
     let mut shifts = Vec::new();
     for (name, p) in [("top", top), ("ground", bottom)] {

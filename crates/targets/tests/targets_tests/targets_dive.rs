@@ -3,7 +3,7 @@
 //! mosaic (the whole chain). A measuring aid, not a criterion: it prints precision and recall and writes
 //! every detection's features, labelled true or false, for study.
 //!
-//! `TARGETS_DIVE=/path/to/dive cargo test --release -p inspecsub-targets --test targets_dive -- --ignored
+//! `TARGETS_DIVE=/path/to/dive cargo test --release -p inspecsub-targets --test targets_tests targets_dive:: -- --ignored
 //! --nocapture` (the dive needs `mosaic.json`, `mosaic.tif` and `truth/`). Optional: `TARGETS_CONTRAST`
 //! (min_contrast), `TARGETS_OUT` (folder for `*_det.csv` and crops, default the system's temp folder),
 //! `TARGETS_AT="col,row[,half];…"` (crops of the mosaic with detections in red, truth in green).

@@ -3,7 +3,7 @@
 //! runner's loop without the folder), fed to the navigator in log order, and every estimate is compared
 //! with the simulator's truth.
 //!
-//! `cargo test -p inspecsub-nav --test mequinenza -- --nocapture` prints the figures per seed.
+//! `cargo test -p inspecsub-nav --test nav_tests mequinenza:: -- --nocapture` prints the figures per seed.
 
 use inspecsub_nav as nav;
 use nav::{Evaluation, NavConfig, NavEstimate, Sensor, Truth, evaluate_estimates, evaluate_fixes};

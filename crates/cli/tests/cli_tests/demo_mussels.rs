@@ -9,7 +9,7 @@
 //! drawn only where its height map is measured, so its scores are over fewer shells).
 //!
 //! Minutes of rendering and mosaicking, so ignored in the default suite; run it in release:
-//! `cargo test --release -p inspecsub --test demo_mussels -- --ignored --nocapture`
+//! `cargo test --release -p inspecsub --test cli_tests demo_mussels:: -- --ignored --nocapture`
 //! (`DEMO_MUSSELS_DURATION=S` for another dive length, default 200 s: the descent and the first lane and
 //! a half).
 //!

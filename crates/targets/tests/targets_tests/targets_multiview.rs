@@ -3,7 +3,7 @@
 //! Needs a finished dive folder (e.g. from `inspecsub demo --out DIR`, which runs the same count itself
 //! and writes `targets-multiview-score.json`); the frames' detection takes about 0.45 s of CPU a frame
 //! (`cargo run --release -p inspecsub-studies -- frame-detect DIR`). Run with
-//! `TARGETS_MV_DIVE=DIR cargo test --release -p inspecsub-targets --test targets_multiview -- --ignored --nocapture`.
+//! `TARGETS_MV_DIVE=DIR cargo test --release -p inspecsub-targets --test targets_tests targets_multiview:: -- --ignored --nocapture`.
 //! Knobs for the study: `TARGETS_MV_CACHE=FILE` keeps the detections, `TARGETS_MV_TRUTH_POSES=1` puts the
 //! frames at the simulator's poses (`TARGETS_MV_LEVEL=1`: taken level), `TARGETS_MV_DIAG=1` scores the
 //! per-frame detections against the projected truth and lists the misses and false shells,

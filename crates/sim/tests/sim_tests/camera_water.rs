@@ -2,7 +2,7 @@
 //! Mequinenza water veils the bottom beyond about a metre (paper §6: visibility 40–80 cm), clear water
 //! does not; renders are reproducible; the mussels of the truth are dark in the pictures.
 
-use inspecsub_sim::camera::{CameraPose, RenderConfig, Renderer, project};
+use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer, project};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use nalgebra::Vector3;
 use types::CameraModel;
@@ -29,8 +29,8 @@ fn seabed(seed: u64) -> Seabed {
 }
 
 /// Vehicle pose putting the camera `range` metres above the bottom at (x, y).
-fn above(seabed: &Seabed, cam: &CameraModel, x: f64, y: f64, range: f64) -> CameraPose {
-    CameraPose::level(x, y, seabed.height_at(x, y) - range - cam.offset_m[2], 0.4)
+fn above(seabed: &Seabed, cam: &CameraModel, x: f64, y: f64, range: f64) -> VehiclePose {
+    VehiclePose::level(x, y, seabed.height_at(x, y) - range - cam.offset_m[2], 0.4)
 }
 
 fn median(mut v: Vec<f32>) -> f32 {

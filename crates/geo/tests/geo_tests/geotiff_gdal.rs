@@ -2,8 +2,7 @@
 //! overviews and the pixels themselves. Without `gdalinfo` the test is skipped with a notice, except
 //! under CI (`CI=true`), where that is a failure.
 
-use inspecsub_mosaic as mosaic;
-use mosaic::geotiff::{CogWriter, GeoTiffSpec};
+use inspecsub_geo::geotiff::{Bands, CogWriter, GeoTiffSpec};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -276,7 +275,7 @@ fn gdal_reads_an_rgb_cog_as_red_green_blue_alpha_with_its_pixels() {
             }
         }
     }
-    let mut writer = CogWriter::with_bands(&path, spec, mosaic::geotiff::Bands::RgbAlpha).unwrap();
+    let mut writer = CogWriter::with_bands(&path, spec, Bands::RgbAlpha).unwrap();
     for (y0, rows) in [(0usize, 100usize), (100, 1), (101, 199)] {
         writer
             .write_rgb_rows(

@@ -20,15 +20,7 @@ fn inspecsub(args: &[&str]) -> (i32, String, String) {
 /// Smooth value noise: a hash on the integer lattice, bilinear between lattice points, summed over octaves
 /// (blob-like structure at every scale, the kind SURF finds).
 fn texture(x: f64, y: f64) -> f64 {
-    let lattice = |i: i64, j: i64, o: u64| {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-            ^ o;
-        h ^= h >> 29;
-        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        h ^= h >> 32;
-        (h >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let lattice = |i: i64, j: i64, o: u64| (testkit::lattice_hash(i, j, o) >> 11) as f64 / (1u64 << 53) as f64;
     let mut v = 0.0;
     for (o, cell) in [(1u64, 24.0), (2, 11.0), (3, 5.0)] {
         let (u, w) = (x / cell, y / cell);
