@@ -4,22 +4,8 @@
 
 use inspecsub_geo::geotiff::{Bands, CogWriter, GeoTiffSpec};
 use std::path::{Path, PathBuf};
+use crate::gdal::gdal_available;
 use std::process::Command;
-
-fn gdal_available() -> bool {
-    let found = Command::new("gdalinfo")
-        .arg("--version")
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !found {
-        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-            panic!("gdalinfo is required under CI (install gdal-bin)");
-        }
-        eprintln!("NOTICE: gdalinfo not found; skipping the GDAL read-back test (apt-get install gdal-bin)");
-    }
-    found
-}
 
 fn scratch_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("inspecsub-geotiff-{name}-{}", std::process::id()));

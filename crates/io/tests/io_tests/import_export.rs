@@ -1,7 +1,7 @@
 //! Import → dive log → CSV export: the exported values are the ones the manual and the sentences say,
 //! and an exported CSV imports back to the same messages.
 
-mod import_common;
+use crate::import_common;
 
 use import_common::{close, real_block, unix, write};
 use inspecsub_io::import::{CsvTime, Format, ImportOptions, import_files};

@@ -2,7 +2,7 @@
 //! April 2018, p. 222: "a realistic output from a Pathfinder locked onto the bottom"; PD13 is PD6 plus
 //! the `:RA` line) and the manual's field definitions (Table 50).
 
-mod import_common;
+use crate::import_common;
 
 use import_common::{close, unix, write};
 use inspecsub_io::import::{Format, ImportOptions, Issue, Pd6Options, import_files};

@@ -3,7 +3,7 @@
 //! The expected counts come from the intact file's own index, read with the `mcap` crate: where each
 //! message record ends in the file, and which chunk holds which bytes.
 
-mod common;
+use crate::common;
 
 use common::*;
 use inspecsub_io::log::{DamageKind, DiveReader, DiveWriter, FoxgloveConfig, WriteConfig};

@@ -4,22 +4,8 @@
 //! skipped with a notice, except under CI (`CI=true`), where that is a failure.
 
 use inspecsub_geo::geotiff::{Bands, CogWriter, FloatBand, GeoTiffSpec};
+use crate::gdal::gdal_available;
 use std::process::Command;
-
-fn gdal_available() -> bool {
-    let found = Command::new("gdalinfo")
-        .arg("--version")
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !found {
-        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-            panic!("gdalinfo is required under CI (install gdal-bin)");
-        }
-        eprintln!("NOTICE: gdalinfo not found; skipping the GDAL read-back test (apt-get install gdal-bin)");
-    }
-    found
-}
 
 const NODATA: f32 = -9999.0;
 

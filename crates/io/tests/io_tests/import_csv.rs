@@ -1,6 +1,6 @@
 //! Generic CSV import: the header names the channel's fields; errors name file, line and column.
 
-mod import_common;
+use crate::import_common;
 
 use import_common::{close, unix, write};
 use inspecsub_io::import::{CsvTime, Format, ImportError, ImportOptions, Issue, csv_columns, import_files};

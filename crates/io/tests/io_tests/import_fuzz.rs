@@ -1,6 +1,6 @@
 //! Arbitrary bytes and mangled sentences never panic an importer, and every line is accounted for.
 
-mod import_common;
+use crate::import_common;
 
 use import_common::with_checksum;
 use inspecsub_io::import::{self, Format, ImportOptions};

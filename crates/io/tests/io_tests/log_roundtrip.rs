@@ -1,7 +1,7 @@
 //! Write → read of the dive log: every type bit for bit, time order across channels, rejection of
 //! bad values at the edge.
 
-mod common;
+use crate::common;
 
 use common::*;
 use inspecsub_io::DiveError;

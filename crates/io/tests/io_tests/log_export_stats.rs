@@ -1,7 +1,7 @@
 //! CSV export (columns by field name, values that read back bit for bit) and the channel statistics
 //! `log info` prints (rates, gaps, clocks going backwards).
 
-mod common;
+use crate::common;
 
 use common::*;
 use inspecsub_io::log::{DiveReader, DiveWriter, LogStats, export_csv};

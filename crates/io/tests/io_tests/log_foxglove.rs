@@ -1,7 +1,7 @@
 //! Foxglove's own reader (the Python `mcap` package, 1.6.0 in CI) opens our logs: topics, schema
 //! names and encodings, message counts, and JSON that decodes to the fields we wrote.
 
-mod common;
+use crate::common;
 
 use common::*;
 use inspecsub_io::log::{DiveWriter, WriteConfig};

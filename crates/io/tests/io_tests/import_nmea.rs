@@ -1,7 +1,7 @@
 //! NMEA import against values read by hand from real sentences (tests/data/nmea, from pynmea2 and gpsd
 //! captures of real receivers) and against the definitions of NMEA 0183 fields.
 
-mod import_common;
+use crate::import_common;
 
 use import_common::{close, real_block, unix, with_checksum, write};
 use inspecsub_io::import::{Format, ImportOptions, Issue, NaiveDate, import_files};
