@@ -134,16 +134,7 @@ fn default_resolution_is_the_ground_sampling_distance() {
 
 #[test]
 fn gdal_reads_the_products_georeference() {
-    let found = std::process::Command::new("gdalinfo")
-        .arg("--version")
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !found {
-        assert!(
-            !std::env::var("CI").is_ok_and(|v| v == "true" || v == "1"),
-            "gdalinfo is required under CI"
-        );
-        eprintln!("NOTICE: gdalinfo not found; skipping");
+    if !testkit::gdal::available() {
         return;
     }
     let frame = geo::LocalFrame::new(Geodetic {
@@ -195,12 +186,7 @@ fn gdal_reads_the_products_georeference() {
             .unwrap()
             .contains("ID[\"EPSG\",32631]")
     );
-    let gt: Vec<f64> = info["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let gt = testkit::gdal::geo_transform(&info);
     assert!(
         (gt[0] - g.origin_easting_m).abs() < 0.01 && (gt[3] - g.origin_northing_m).abs() < 0.01,
         "{gt:?}"

@@ -4,7 +4,6 @@
 //! skipped with a notice, except under CI (`CI=true`), where that is a failure.
 
 use inspecsub_geo::geotiff::{Bands, CogWriter, FloatBand, GeoTiffSpec};
-use crate::gdal::gdal_available;
 use std::process::Command;
 
 const NODATA: f32 = -9999.0;
@@ -37,7 +36,7 @@ fn pattern(w: usize, h: usize) -> Vec<f32> {
 
 #[test]
 fn gdal_reads_a_float32_cog_with_nodata_description_unit_and_pixels() {
-    if !gdal_available() {
+    if !testkit::gdal::available() {
         return;
     }
     let dir = std::env::temp_dir().join(format!("geo-cog-f32-{}", std::process::id()));
@@ -88,12 +87,7 @@ fn gdal_reads_a_float32_cog_with_nodata_description_unit_and_pixels() {
     assert_eq!(info["metadata"]["IMAGE_STRUCTURE"]["PREDICTOR"], "3");
     let wkt = info["coordinateSystem"]["wkt"].as_str().unwrap();
     assert!(wkt.contains("ID[\"EPSG\",32631]"), "{wkt}");
-    let gt: Vec<f64> = info["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let gt = testkit::gdal::geo_transform(&info);
     let want = [274_188.02, 0.02, 0.0, 4_583_355.98, 0.0, -0.02];
     for (g, w) in gt.iter().zip(want) {
         assert!((g - w).abs() < 1e-9, "geotransform {gt:?} vs {want:?}");

@@ -4,7 +4,6 @@
 
 use inspecsub_geo::geotiff::{Bands, CogWriter, GeoTiffSpec};
 use std::path::{Path, PathBuf};
-use crate::gdal::gdal_available;
 use std::process::Command;
 
 fn scratch_dir(name: &str) -> PathBuf {
@@ -64,7 +63,7 @@ fn spec() -> GeoTiffSpec {
 
 #[test]
 fn gdal_reads_crs_geotransform_bands_tiling_overviews_and_pixels() {
-    if !gdal_available() {
+    if !testkit::gdal::available() {
         return;
     }
     let dir = scratch_dir("read");
@@ -100,12 +99,7 @@ fn gdal_reads_crs_geotransform_bands_tiling_overviews_and_pixels() {
         wkt.contains("UTM zone 31N") && wkt.contains("ID[\"EPSG\",32631]"),
         "{wkt}"
     );
-    let gt: Vec<f64> = info["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let gt = testkit::gdal::geo_transform(&info);
     let want = [301_234.56, 0.0025, 0.0, 4_600_321.25, 0.0, -0.0025];
     for (g, w) in gt.iter().zip(want) {
         assert!((g - w).abs() < 1e-9, "geotransform {gt:?} vs {want:?}");
@@ -231,7 +225,7 @@ fn bad_specs_and_row_counts_are_errors() {
 /// An RGB + alpha COG: bands Red/Green/Blue/Alpha, an alpha mask, the pixels as written, the overviews.
 #[test]
 fn gdal_reads_an_rgb_cog_as_red_green_blue_alpha_with_its_pixels() {
-    if !gdal_available() {
+    if !testkit::gdal::available() {
         return;
     }
     let dir = scratch_dir("rgb");

@@ -2,8 +2,6 @@
 //! under `tests/` would be a binary of its own, linking the whole dependency tree again (issue 22:
 //! CI time). Run one subject with `cargo test -p inspecsub-geo --test geo_tests SUBJECT::`.
 
-mod gdal;
-
 mod cog_float32;
 mod cog_rgb;
 mod geotiff;
