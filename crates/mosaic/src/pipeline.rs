@@ -669,7 +669,10 @@ fn write_ties(ties: &[TiePoint], out: &Path, obs: &Shared<'_>) -> Result<Option<
     // The sparse point cloud of the bottom in {W} (the dive's local frame), the images that see each
     // point and its reprojection error.
     let path = dive_io::folder::ties_beside(out);
-    let rows: Vec<TieRow> = ties.iter().map(|t| TieRow::at(t.position, t.views, t.rms_px)).collect();
+    let rows: Vec<TieRow> = ties
+        .iter()
+        .map(|t| TieRow::at(t.position, t.views, t.rms_px))
+        .collect();
     dive_io::folder::write_rows(&path, &rows)?;
     obs.send(Event::WroteTies(&path));
     Ok(Some(path))

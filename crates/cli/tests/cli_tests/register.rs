@@ -20,7 +20,8 @@ fn inspecsub(args: &[&str]) -> (i32, String, String) {
 /// Smooth value noise: a hash on the integer lattice, bilinear between lattice points, summed over octaves
 /// (blob-like structure at every scale, the kind SURF finds).
 fn texture(x: f64, y: f64) -> f64 {
-    let lattice = |i: i64, j: i64, o: u64| (testkit::lattice_hash(i, j, o) >> 11) as f64 / (1u64 << 53) as f64;
+    let lattice =
+        |i: i64, j: i64, o: u64| (testkit::lattice_hash(i, j, o) >> 11) as f64 / (1u64 << 53) as f64;
     let mut v = 0.0;
     for (o, cell) in [(1u64, 24.0), (2, 11.0), (3, 5.0)] {
         let (u, w) = (x / cell, y / cell);
