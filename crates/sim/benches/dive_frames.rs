@@ -9,7 +9,7 @@
 
 use std::time::Instant;
 
-use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer};
+use inspecsub_sim::camera::{RenderConfig, Renderer, VehiclePose};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 

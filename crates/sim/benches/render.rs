@@ -11,7 +11,7 @@
 //! splits the time into seabed, dive and truth files).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer};
+use inspecsub_sim::camera::{RenderConfig, Renderer, VehiclePose};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 

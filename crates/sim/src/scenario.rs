@@ -5,7 +5,7 @@
 //! messages are written in (time, production order), and images are rendered in parallel batches but each
 //! from its own seed (the image number), written in order. The same scenario and seed give the same bytes.
 
-use crate::camera::{VehiclePose, RenderError, Renderer};
+use crate::camera::{RenderError, Renderer, VehiclePose};
 use crate::config::{ConfigError, ScenarioConfig};
 use crate::relief::Relief;
 use crate::sensors::VehicleTruth;

@@ -2,7 +2,7 @@
 //! look exactly like the analytic plane-to-image mapping of its texture, and relief must show the
 //! parallax the heights predict.
 
-use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer, project};
+use inspecsub_sim::camera::{RenderConfig, Renderer, VehiclePose, project};
 use inspecsub_sim::world::{AlbedoRaster, HeightRaster, Seabed};
 use nalgebra::{Matrix3, Vector3};
 use types::CameraModel;

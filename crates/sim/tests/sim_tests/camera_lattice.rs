@@ -2,7 +2,7 @@
 //! bottom is smooth) against casting every ray, over the rocky Mequinenza relief with boulders and
 //! ledges, level and tilted: the same hits, ranges and pictures.
 
-use inspecsub_sim::camera::{VehiclePose, LinearImage, RenderConfig, Renderer};
+use inspecsub_sim::camera::{LinearImage, RenderConfig, Renderer, VehiclePose};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 

@@ -2,7 +2,7 @@
 //! Mequinenza water veils the bottom beyond about a metre (paper §6: visibility 40–80 cm), clear water
 //! does not; renders are reproducible; the mussels of the truth are dark in the pictures.
 
-use inspecsub_sim::camera::{VehiclePose, RenderConfig, Renderer, project};
+use inspecsub_sim::camera::{RenderConfig, Renderer, VehiclePose, project};
 use inspecsub_sim::world::{Area, Seabed, SeabedConfig};
 use nalgebra::Vector3;
 use types::CameraModel;

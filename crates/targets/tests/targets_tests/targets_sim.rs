@@ -8,7 +8,7 @@
 
 use inspecsub_targets::{Raster, TargetConfig, detect, erode_mask, score::match_pairs};
 use nalgebra::Vector3;
-use sim::camera::{VehiclePose, RenderConfig, Renderer, project};
+use sim::camera::{RenderConfig, Renderer, VehiclePose, project};
 use sim::world::{Area, Seabed, SeabedConfig};
 use types::CameraModel;
 
