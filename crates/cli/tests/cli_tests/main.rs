@@ -6,4 +6,5 @@ mod demo_mussels;
 mod dive_exposure;
 mod log_import;
 mod mission_check;
+mod navigate_foxglove;
 mod register;

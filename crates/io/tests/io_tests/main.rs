@@ -6,6 +6,7 @@ mod common;
 mod import_common;
 
 mod folder;
+mod foxglove_schemas;
 mod import_csv;
 mod import_export;
 mod import_fuzz;

@@ -2,6 +2,7 @@
 //! under `tests/` would be a binary of its own, linking the whole dependency tree again (issue 22:
 //! CI time). Run one subject with `cargo test -p inspecsub-targets --test targets_tests SUBJECT::`.
 
+mod gis_layers;
 mod targets_dive;
 mod targets_multiview;
 mod targets_sim;

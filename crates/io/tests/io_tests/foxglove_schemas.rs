@@ -12,7 +12,7 @@
 //! Needs python3 with `mcap` and `foxglove-schemas-protobuf` (`.ci/run` installs both); skipped with a
 //! message when they are missing, except under CI. `PYTHON` names another interpreter (a venv).
 
-mod common;
+use crate::common;
 
 use common::info;
 use inspecsub_io::log::foxglove::{NavPoint, NavTrack, write_nav_log};

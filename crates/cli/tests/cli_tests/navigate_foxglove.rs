@@ -139,7 +139,11 @@ fn navigate_writes_both_tracks_to_nav_mcap_and_truth_lies_inside_their_covarianc
             }
         }
         let share = inside as f64 / fixes.len() as f64;
-        eprintln!("{name}: {} fixes, truth inside 3σ for {:.1} %", fixes.len(), 100.0 * share);
+        eprintln!(
+            "{name}: {} fixes, truth inside 3σ for {:.1} %",
+            fixes.len(),
+            100.0 * share
+        );
         // 3σ (99.7 % for 2 dof) of a consistent estimator; 90 % leaves room for the correlation
         // of successive estimates.
         assert!(
