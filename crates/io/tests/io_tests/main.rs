@@ -5,6 +5,7 @@
 mod common;
 mod import_common;
 
+mod added_columns;
 mod folder;
 mod foxglove_schemas;
 mod import_csv;
