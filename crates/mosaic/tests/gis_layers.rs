@@ -17,25 +17,6 @@ use sim::world::{Area, Seabed, SeabedConfig};
 use std::process::Command;
 use types::{CameraModel, Geodetic};
 
-fn gdal_available() -> bool {
-    let found = ["gdalinfo", "ogrinfo"].iter().all(|tool| {
-        Command::new(tool)
-            .arg("--version")
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false)
-    });
-    if !found {
-        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-            panic!("gdalinfo and ogrinfo are required under CI (install gdal-bin)");
-        }
-        eprintln!(
-            "NOTICE: gdalinfo/ogrinfo not found; skipping the GDAL read-back (apt-get install gdal-bin)"
-        );
-    }
-    found
-}
-
 /// Three images in a row, 1 mm per pixel, north along −v, 0.4 m apart eastwards.
 fn placements(camera: &CameraModel) -> Vec<mosaic::ImagePlacement> {
     let s = 0.001;
@@ -200,7 +181,7 @@ fn the_dsm_footprints_and_tie_points_are_read_by_gdal_on_the_mosaics_map() {
         assert_eq!(u32::from_le_bytes(r[24..28].try_into().unwrap()), 3);
     }
 
-    if !gdal_available() {
+    if !testkit::gdal::available_with_ogr() {
         return;
     }
     // The DSM: Float32, nodata, depth in metres, the mosaic's CRS, origin and a whole number of its pixels.
@@ -212,12 +193,7 @@ fn the_dsm_footprints_and_tie_points_are_read_by_gdal_on_the_mosaics_map() {
     assert_eq!(band["type"], "Float32");
     assert_eq!(band["noDataValue"].as_f64(), Some(f64::from(NODATA)));
     assert_eq!(band["unit"], "m");
-    let g: Vec<f64> = info["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let g = testkit::gdal::geo_transform(&info);
     assert!((g[0] - grid.origin_easting_m).abs() < 1e-9 && (g[3] - grid.origin_northing_m).abs() < 1e-9);
     let k = g[1] / grid.pixel_size_m;
     assert!((k - k.round()).abs() < 1e-9 && k.round() as u32 == dsm.cell_px && (g[5] + g[1]).abs() < 1e-12);
@@ -227,21 +203,7 @@ fn the_dsm_footprints_and_tie_points_are_read_by_gdal_on_the_mosaics_map() {
     );
 
     // The depths as GDAL decodes them, against the true bottom at each cell's centre (exact UTM → {W}).
-    let raw = dir.join("dsm.raw");
-    assert!(
-        Command::new("gdal_translate")
-            .args(["-q", "-of", "ENVI"])
-            .arg(&dsm.path)
-            .arg(&raw)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let values: Vec<f32> = std::fs::read(&raw)
-        .unwrap()
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    let values = testkit::gdal::f32_band(&dsm.path, &dir.join("dsm.raw"));
     let (cols, rows) = (dsm.size.0 as usize, dsm.size.1 as usize);
     assert_eq!(values.len(), cols * rows);
     let (mut sq, mut n, mut nodata_east, mut data_east) = (0.0, 0usize, 0usize, 0usize);
@@ -288,19 +250,10 @@ fn the_dsm_footprints_and_tie_points_are_read_by_gdal_on_the_mosaics_map() {
     );
 
     // The footprints: WGS 84 polygons, one per placement, with time and quality.
-    let out = Command::new("ogrinfo")
-        .args(["-ro", "-al", "-so"])
-        .arg(&layers.footprints)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = testkit::gdal::ogr_summary(&layers.footprints);
     assert!(text.contains("Geometry: Polygon"), "{text}");
     assert!(text.contains("Feature Count: 3"), "{text}");
-    assert!(
-        text.contains("GEOGCRS[\"WGS 84\"") || text.contains("GEOGCS[\"WGS 84\""),
-        "{text}"
-    );
+    assert!(testkit::gdal::is_wgs84(&text), "{text}");
     for field in [
         "time_s: Real",
         "drawn: Integer(Boolean)",

@@ -33,20 +33,6 @@ fn json(tool: &str, path: &Path) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-fn ogr_summary(path: &Path) -> String {
-    let out = Command::new("ogrinfo")
-        .args(["-ro", "-al", "-so"])
-        .arg(path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "ogrinfo: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
 #[test]
 #[ignore = "minutes of rendering and mosaicking: run it in release (see the module doc)"]
 fn every_layer_of_a_flown_dive_is_read_by_gdal_and_the_dsm_is_the_true_bottom() {
@@ -89,12 +75,7 @@ fn every_layer_of_a_flown_dive_is_read_by_gdal_and_the_dsm_is_the_true_bottom() 
         epsg.starts_with("326"),
         "mosaic.tif's CRS is not a northern UTM zone: {epsg}"
     );
-    let mgt: Vec<f64> = mosaic["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let mgt = testkit::gdal::geo_transform(&mosaic);
 
     // The rasters: the mosaic's CRS and origin, whole multiples of its pixel, Float32 with nodata.
     for name in ["mosaic-dsm.tif", "density.tif"] {
@@ -102,12 +83,7 @@ fn every_layer_of_a_flown_dive_is_read_by_gdal_and_the_dsm_is_the_true_bottom() 
         assert_eq!(epsg_of(&info), epsg, "{name}");
         assert_eq!(info["bands"][0]["type"], "Float32", "{name}");
         assert!(info["bands"][0]["noDataValue"].is_number(), "{name}");
-        let g: Vec<f64> = info["geoTransform"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
+        let g = testkit::gdal::geo_transform(&info);
         assert!(
             (g[0] - mgt[0]).abs() < 1e-9 && (g[3] - mgt[3]).abs() < 1e-9,
             "{name}: {g:?} vs {mgt:?}"
@@ -125,7 +101,7 @@ fn every_layer_of_a_flown_dive_is_read_by_gdal_and_the_dsm_is_the_true_bottom() 
         ("mosaic-footprints.geojson", "Polygon"),
         ("targets.geojson", "Point"),
     ] {
-        let text = ogr_summary(&dive.join(name));
+        let text = testkit::gdal::ogr_summary(&dive.join(name));
         assert!(
             text.contains(&format!("Geometry: {geometry}")) || text.contains("Feature Count: 0"),
             "{name}: {text}"
@@ -146,32 +122,13 @@ fn every_layer_of_a_flown_dive_is_read_by_gdal_and_the_dsm_is_the_true_bottom() 
     let p2w: Vec<Vec<f64>> =
         serde_json::from_value(report["grid"]["grid"]["pixel_to_world"].clone()).unwrap();
     let dsm = json("gdalinfo", &dive.join("mosaic-dsm.tif"));
-    let g: Vec<f64> = dsm["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let g = testkit::gdal::geo_transform(&dsm);
     let (cols, rows) = (
         dsm["size"][0].as_u64().unwrap() as usize,
         dsm["size"][1].as_u64().unwrap() as usize,
     );
     let nodata = dsm["bands"][0]["noDataValue"].as_f64().unwrap() as f32;
-    let raw = dive.join("dsm.raw");
-    assert!(
-        Command::new("gdal_translate")
-            .args(["-q", "-of", "ENVI"])
-            .arg(dive.join("mosaic-dsm.tif"))
-            .arg(&raw)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let values: Vec<f32> = std::fs::read(&raw)
-        .unwrap()
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    let values = testkit::gdal::f32_band(&dive.join("mosaic-dsm.tif"), &dive.join("dsm.raw"));
     let k = g[1] / mgt[1];
     let mut cells = Vec::new();
     for r in 0..rows {

@@ -7,7 +7,19 @@ use dive_io::folder::{TruthTargetRow, write_atomic, write_json_pretty};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{Area, Seabed, WorldError};
+use super::{Area, Mussel, Seabed, WorldError};
+
+impl Mussel {
+    /// Its row of `truth/targets.csv`.
+    pub fn truth_row(&self) -> TruthTargetRow {
+        TruthTargetRow {
+            x: self.x,
+            y: self.y,
+            z: self.z,
+            diameter_m: self.diameter_m,
+        }
+    }
+}
 
 /// Which part of the bottom an orthophoto shows and at what pixel size.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,12 +106,7 @@ pub fn write(seabed: &Seabed, dir: &Path, view: &OrthoView) -> Result<Orthophoto
         .mussels()
         .iter()
         .filter(|m| view.area.contains(m.x, m.y))
-        .map(|m| TruthTargetRow {
-            x: m.x,
-            y: m.y,
-            z: m.z,
-            diameter_m: m.diameter_m,
-        })
+        .map(Mussel::truth_row)
         .collect();
     dive.write_truth_targets(&targets)?;
     Ok(info)

@@ -15,7 +15,7 @@ use dive_io::folder::TruthTargetRow;
 use inspecsub_targets::TargetConfig;
 use inspecsub_targets::mosaic_count::run_targets;
 use mosaic::output::{GeoGrid, MosaicReport, plan_grid};
-use sim::world::{Area, Seabed, SeabedConfig};
+use sim::world::{Area, Mussel, Seabed, SeabedConfig};
 use std::path::Path;
 use std::process::Command;
 use types::{CameraModel, Geodetic};
@@ -24,25 +24,6 @@ use types::{CameraModel, Geodetic};
 const MPP: f64 = 0.001;
 /// Side of the mosaicked square, m.
 const SIDE_M: f64 = 1.4;
-
-fn gdal_available() -> bool {
-    let found = ["gdalinfo", "ogrinfo"].iter().all(|tool| {
-        Command::new(tool)
-            .arg("--version")
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false)
-    });
-    if !found {
-        if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-            panic!("gdalinfo and ogrinfo are required under CI (install gdal-bin)");
-        }
-        eprintln!(
-            "NOTICE: gdalinfo/ogrinfo not found; skipping the GDAL read-back (apt-get install gdal-bin)"
-        );
-    }
-    found
-}
 
 fn origin() -> Geodetic {
     Geodetic {
@@ -172,16 +153,7 @@ fn targets_on_the_map_fall_on_their_shells_and_gdal_reads_the_layers() {
     let grid = grid_over(&frame, centre[0], centre[1]);
     write_mosaic(&dir, &seabed, &grid);
     let folder = DiveFolder::new(&dir);
-    let truth: Vec<TruthTargetRow> = seabed
-        .mussels()
-        .iter()
-        .map(|m| TruthTargetRow {
-            x: m.x,
-            y: m.y,
-            z: m.z,
-            diameter_m: m.diameter_m,
-        })
-        .collect();
+    let truth: Vec<TruthTargetRow> = seabed.mussels().iter().map(Mussel::truth_row).collect();
     folder.write_truth_targets(&truth).unwrap();
 
     let outcome = run_targets(&dir, &TargetConfig::default()).unwrap();
@@ -303,23 +275,14 @@ fn targets_on_the_map_fall_on_their_shells_and_gdal_reads_the_layers() {
         "targets offset {bias:?} m from their true shells"
     );
 
-    if !gdal_available() {
+    if !testkit::gdal::available_with_ogr() {
         return;
     }
     // targets.geojson: WGS 84 points, one per row of targets.csv, with its properties.
-    let out = Command::new("ogrinfo")
-        .args(["-ro", "-al", "-so"])
-        .arg(folder.targets_geojson())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = testkit::gdal::ogr_summary(&folder.targets_geojson());
     assert!(text.contains("Geometry: Point"), "{text}");
     assert!(text.contains(&format!("Feature Count: {n}")), "{text}");
-    assert!(
-        text.contains("GEOGCRS[\"WGS 84\"") || text.contains("GEOGCS[\"WGS 84\""),
-        "{text}"
-    );
+    assert!(testkit::gdal::is_wgs84(&text), "{text}");
     for field in [
         "easting_m: Real",
         "northing_m: Real",
@@ -370,12 +333,7 @@ fn targets_on_the_map_fall_on_their_shells_and_gdal_reads_the_layers() {
     let b = &info["bands"][0];
     assert_eq!(b["type"], "Float32");
     assert_eq!(b["noDataValue"].as_f64(), Some(f64::from(mosaic::output::NODATA)));
-    let g: Vec<f64> = info["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let g = testkit::gdal::geo_transform(&info);
     assert!((g[0] - grid.origin_easting_m).abs() < 1e-9 && (g[3] - grid.origin_northing_m).abs() < 1e-9);
     let k = g[1] / grid.pixel_size_m;
     assert!(
@@ -383,21 +341,7 @@ fn targets_on_the_map_fall_on_their_shells_and_gdal_reads_the_layers() {
         "{g:?}"
     );
     // Every cell the mosaic covers whole holds its targets per m².
-    let raw = dir.join("density.raw");
-    assert!(
-        Command::new("gdal_translate")
-            .args(["-q", "-of", "ENVI"])
-            .arg(folder.density_tif())
-            .arg(&raw)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let bytes = std::fs::read(&raw).unwrap();
-    let values: Vec<f32> = bytes
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    let values = testkit::gdal::f32_band(&folder.density_tif(), &dir.join("density.raw"));
     let cols = info["size"][0].as_u64().unwrap() as usize;
     let rows_n = info["size"][1].as_u64().unwrap() as usize;
     assert_eq!(values.len(), cols * rows_n);
