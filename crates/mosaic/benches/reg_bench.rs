@@ -20,7 +20,7 @@ use std::hint::black_box;
 mod cpu_time;
 use cpu_time::{CpuTime, cpu_seconds};
 
-#[path = "../tests/reg_common/mod.rs"]
+#[path = "../tests/mosaic_tests/reg_common/mod.rs"]
 mod reg_common;
 use reg_common::*;
 

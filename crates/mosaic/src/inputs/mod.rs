@@ -19,11 +19,12 @@ mod series;
 mod unnavigated;
 mod user;
 
+pub use chain::{ChainLink, similarity_b_to_a};
 pub use dive::dive_inputs;
 pub use frames::{FramePrior, frame_files, frames_inputs};
-pub use chain::{ChainLink, similarity_b_to_a};
 pub use unnavigated::{
-    CARRIER_GRID_SCALE, CARRIER_ORIGIN, Layout, NOMINAL_PIXEL_M, Scale, reseed_from_placements, sequence_files, unnavigated_inputs,
+    CARRIER_GRID_SCALE, CARRIER_ORIGIN, Layout, NOMINAL_PIXEL_M, Scale, reseed_from_placements,
+    sequence_files, unnavigated_inputs,
 };
 pub use user::{CameraSource, user_inputs};
 

@@ -12,8 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 use types::CameraModel;
 
-#[path = "common/small_camera.rs"]
-mod small_camera;
+use crate::small_camera;
 
 fn camera() -> CameraModel {
     small_camera::small_camera(-0.05)

@@ -5,7 +5,7 @@
 
 use inspecsub_mosaic as mosaic;
 
-mod reg_common;
+use crate::reg_common;
 
 use mosaic::register::{PairKind, PoseInput, RegisterConfig, register};
 use nalgebra::Matrix3;

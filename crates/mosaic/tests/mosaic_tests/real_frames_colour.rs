@@ -9,8 +9,7 @@
 use geo::geotiff::{GeoImage, Layout, Samples};
 use inspecsub_mosaic as mosaic;
 
-#[path = "common/acfr.rs"]
-mod acfr;
+use crate::acfr;
 use acfr::{acfr, inverse};
 
 fn u8_samples(img: &GeoImage) -> &[u8] {

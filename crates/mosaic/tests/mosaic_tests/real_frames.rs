@@ -6,8 +6,7 @@
 use geo::geotiff::{GeoImage, Samples};
 use inspecsub_mosaic as mosaic;
 
-#[path = "common/acfr.rs"]
-mod acfr;
+use crate::acfr;
 use acfr::{acfr, inverse};
 
 /// What a mosaic drew against the union of the frames' footprints, on the mosaic's grid.

@@ -3,7 +3,7 @@
 
 use inspecsub_mosaic as mosaic;
 
-mod reg_common;
+use crate::reg_common;
 
 use mosaic::features::{FeatureDetector, Surf, SurfConfig, Undistorter};
 use mosaic::homography::{Correspondence, HomographyEstimator, apply, dlt};

@@ -17,8 +17,7 @@ use types::{CameraModel, Geodetic};
 
 // The geotransform inverse of the shared file is for the coverage tests, not used here.
 #[allow(dead_code)]
-#[path = "common/acfr.rs"]
-mod acfr;
+use crate::acfr;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("inspecsub-unnav-{name}-{}", std::process::id()));

@@ -2,7 +2,7 @@
 //! field of view 9 % off in focal length. With the bundle adjustment estimating the focal length, it
 //! must come back to the true one, and the images' placements must land where the truth puts them.
 
-mod reg_common;
+use crate::reg_common;
 
 use inspecsub_mosaic as mosaic;
 use reg_common::{Seabed, Water, camera, render, save_png, temp_dir, true_world_from_normalised};

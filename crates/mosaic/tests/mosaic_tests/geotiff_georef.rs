@@ -10,8 +10,7 @@ use nalgebra::Matrix3;
 use std::path::PathBuf;
 use types::{CameraModel, Geodetic};
 
-#[path = "common/small_camera.rs"]
-mod small_camera;
+use crate::small_camera;
 
 fn camera() -> CameraModel {
     small_camera::small_camera(0.0)
