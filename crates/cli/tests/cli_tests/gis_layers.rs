@@ -4,7 +4,7 @@
 //! georeference offset (the acoustic navigation's, decimetres) is removed.
 //!
 //! Minutes of rendering and mosaicking, so ignored in the default suite; run it in release:
-//! `cargo test --release -p inspecsub --test gis_layers -- --ignored --nocapture`
+//! `cargo test --release -p inspecsub --test cli_tests gis_layers:: -- --ignored --nocapture`
 //! (`GIS_DIVE_DURATION=S` for another survey length, default 40 s).
 
 use std::path::Path;
