@@ -30,5 +30,14 @@ if grep -E 'CONSOLE.*(Uncaught|Error)' "$art/chromium.log"; then echo "browser t
 plots=$(grep -o 'data-plots="[0-9]*"' "$art/report-dom.html" | grep -o '[0-9]*' || echo 0)
 [ "${plots:-0}" -ge 5 ] || { echo "browser test: expected at least 5 plots, found ${plots:-0}"; fail=1; }
 [ -s "$art/report.png" ] || { echo "browser test: no screenshot"; fail=1; }
+# The report's quality table shows the mosaic's own figures: the tie points' RMS of mosaic.json, as rendered.
+python3 - "$dive/mosaic.json" "$art/report-dom.html" <<'PY' || fail=1
+import json, sys
+bundle = json.load(open(sys.argv[1]))["registration"]["stats"]["bundle"]
+dom = open(sys.argv[2]).read()
+want = f"{bundle['rms_px']:.2f} px RMS"
+if "Mosaic quality" not in dom or want not in dom:
+    sys.exit(f"browser test: the quality table does not show the tie points' {want} of mosaic.json")
+PY
 [ $fail -eq 0 ] && echo "browser test: report.html opened with no console error, every image decoded, $plots plots; screenshot $art/report.png"
 exit $fail

@@ -172,15 +172,15 @@ pub(crate) fn clip(s: &str) -> String {
 /// `s` with its control characters escaped (`\u{1b}`, `\r`): echoed raw, the escape sequences of a
 /// capture would drive the user's terminal.
 pub(crate) fn escape_controls(s: &str) -> String {
-    s.chars()
-        .flat_map(|c| {
-            let escaped = c.is_control().then(|| c.escape_default());
-            escaped
-                .into_iter()
-                .flatten()
-                .chain((!c.is_control()).then_some(c))
-        })
-        .collect()
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// Minimum number of data fields the crate's parser needs for each sentence we read.
