@@ -1,12 +1,14 @@
 //! The chain on real georeferenced AUV frames (`shared/data/underwater/acfr/`): each run of 8 colour
 //! frames, with only their own GeoTIFF georeference as navigation, gives one mosaic that draws what the
 //! frames saw, where they saw it, in their CRS. The evidence is the frames' own georeference: the union
-//! of their footprints on the map.
+//! of their footprints on the map. The same mosaics are checked for colour (`real_frames_colour`): one
+//! pipeline run per ACFR run serves both, the slowest work of the test suite.
 
 use geo::geotiff::{GeoImage, Samples};
 use inspecsub_mosaic as mosaic;
 
 use crate::acfr;
+use crate::real_frames_colour;
 use acfr::{acfr, inverse};
 
 /// What a mosaic drew against the union of the frames' footprints, on the mosaic's grid.
@@ -106,12 +108,15 @@ fn pieces(drawn: &[bool], w: usize, h: usize) -> usize {
 }
 
 #[test]
-fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
+fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints_in_the_frames_colour() {
     let Some(root) = acfr() else { return };
     let runs = acfr::runs(&root);
     assert!(runs.len() >= 5, "{runs:?}");
     let tmp = std::env::temp_dir().join(format!("inspecsub-real-frames-{}", std::process::id()));
     let mut failures = Vec::new();
+    let mut colour_failures = Vec::new();
+    // How far the most tinted run's frames are from grey: what a grey mosaic would miss by.
+    let mut most_cast = 0.0f64;
     for run in &runs {
         let name = run.file_name().unwrap().to_string_lossy().into_owned();
         let inputs = mosaic::inputs::frames_inputs(run, &mosaic::inputs::FramePrior::default()).unwrap();
@@ -122,7 +127,8 @@ fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
             .collect();
         let epsg = frames[0].georef.crs.unwrap().epsg();
         let mut config = mosaic::pipeline::MosaicConfig::default();
-        // Twice the frames' pixel: the coverage is measured, not the detail, and the test stays quick.
+        // Twice the frames' pixel: the coverage is measured, not the detail, and colour over windows of
+        // centimetres; the test stays quick.
         config.grid.resolution_m = Some(0.0025);
         let out = tmp.join(&name).join("mosaic.tif");
         let products = mosaic::pipeline::run(&inputs, &config, &out, &mut mosaic::pipeline::Quiet).unwrap();
@@ -166,9 +172,20 @@ fn each_acfr_run_mosaics_in_one_piece_over_the_frames_footprints() {
             || c.centroid_offset_m > 0.3
             || got_epsg != Some(epsg)
         {
-            failures.push(name);
+            failures.push(name.clone());
         }
+        let colour = real_frames_colour::check(&name, &frames, &out, &products);
+        colour_failures.extend(colour.failure);
+        most_cast = most_cast.max(colour.cast);
     }
     let _ = std::fs::remove_dir_all(&tmp);
     assert!(failures.is_empty(), "runs that fail the coverage: {failures:?}");
+    assert!(
+        most_cast > 0.1,
+        "no run is tinted enough ({most_cast:.3} from grey) for the checks to tell colour from grey"
+    );
+    assert!(
+        colour_failures.is_empty(),
+        "runs whose colour disagrees with the frames: {colour_failures:?}"
+    );
 }

@@ -1,6 +1,7 @@
 //! Colour on real AUV frames (`shared/data/underwater/acfr/`): the mosaic of a run of colour frames is
 //! RGB + alpha, and its colour is the frames' — over the whole mosaic and at every frame's centre, where
-//! that frame is drawn. The evidence is the frames' own pixels, placed by their own georeference.
+//! that frame is drawn. The evidence is the frames' own pixels, placed by their own georeference. The
+//! check runs on the mosaics `real_frames` makes (one pipeline run per ACFR run serves both).
 //!
 //! Colour is compared as the mean per-pixel chroma `ln((C + 1) / (Y + 1))` of each channel C to the
 //! luma Y, which the luminance's tone stretch leaves alone (a ratio of summed channels would weigh the
@@ -9,8 +10,7 @@
 use geo::geotiff::{GeoImage, Layout, Samples};
 use inspecsub_mosaic as mosaic;
 
-use crate::acfr;
-use acfr::{acfr, inverse};
+use crate::acfr::inverse;
 
 fn u8_samples(img: &GeoImage) -> &[u8] {
     let Samples::U8(px) = &img.samples else {
@@ -53,92 +53,76 @@ fn worst(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max)
 }
 
-#[test]
-fn acfr_runs_mosaic_in_colour_with_the_frames_colour() {
-    let Some(root) = acfr() else { return };
-    let runs = acfr::runs(&root);
-    let tmp = std::env::temp_dir().join(format!("inspecsub-real-colour-{}", std::process::id()));
-    let mut failures = Vec::new();
-    // How far the most tinted run's frames are from grey: what a grey mosaic would miss by.
-    let mut most_cast = 0.0f64;
-    for run in &runs {
-        let name = run.file_name().unwrap().to_string_lossy().into_owned();
-        let inputs = mosaic::inputs::frames_inputs(run, &mosaic::inputs::FramePrior::default()).unwrap();
-        let frames: Vec<GeoImage> = inputs
-            .poses
-            .iter()
-            .map(|p| geo::geotiff::read(&p.file).unwrap())
-            .collect();
-        assert!(
-            frames.iter().all(|f| f.layout == Layout::Rgb),
-            "{name}: the frames are RGB"
-        );
-        let mut config = mosaic::pipeline::MosaicConfig::default();
-        // Twice the frames' pixel: colour is compared over windows of centimetres.
-        config.grid.resolution_m = Some(0.0025);
-        let out = tmp.join(&name).join("mosaic.tif");
-        let products = mosaic::pipeline::run(&inputs, &config, &out, &mut mosaic::pipeline::Quiet).unwrap();
-        let colour = products.report.blend.colour.clone().expect("colour statistics");
-        let m = geo::geotiff::read(&out).unwrap();
-        assert_eq!(m.layout, Layout::Rgba, "{name}: the mosaic is RGB + alpha");
-        let png = image::open(out.with_extension("png")).unwrap();
-        assert_eq!(
-            png.color(),
-            image::ColorType::Rgba8,
-            "{name}: the preview is RGBA"
-        );
+/// How a run's colour mosaic compares with its frames.
+pub struct ColourCheck {
+    /// What failed, if anything.
+    pub failure: Option<String>,
+    /// How far the frames' mean chroma is from grey: what a grey mosaic would miss by.
+    pub cast: f64,
+}
 
-        // The whole mosaic against all the frames.
-        let whole = |img: &GeoImage| window_chroma(img, 0.0, 0.0, 1e9).0;
-        let want = frames.iter().map(whole).fold([0.0; 3], |a, s| {
-            std::array::from_fn(|c| a[c] + s[c] / frames.len() as f64)
-        });
-        let got = whole(&m);
-        let global = worst(want, got);
+/// The colour checks on the mosaic `out` that the pipeline made from `frames` (RGB) with `products`.
+pub fn check(
+    name: &str,
+    frames: &[GeoImage],
+    out: &std::path::Path,
+    products: &mosaic::pipeline::Products,
+) -> ColourCheck {
+    assert!(
+        frames.iter().all(|f| f.layout == Layout::Rgb),
+        "{name}: the frames are RGB"
+    );
+    let colour = products.report.blend.colour.clone().expect("colour statistics");
+    let m = geo::geotiff::read(out).unwrap();
+    assert_eq!(m.layout, Layout::Rgba, "{name}: the mosaic is RGB + alpha");
+    let png = image::open(out.with_extension("png")).unwrap();
+    assert_eq!(
+        png.color(),
+        image::ColorType::Rgba8,
+        "{name}: the preview is RGBA"
+    );
 
-        // At each frame's centre: a 40 cm window of the mosaic against the same ground in the frame (the
-        // window outgrows the registration's departures from the frames' own georeference).
-        let to_mosaic = inverse(&m.georef.transform);
-        let mosaic_px = m.georef.transform.north_up_pixel_m().unwrap();
-        let (mut worst_centre, mut spread) = (0.0f64, 0.0f64);
-        for f in &frames {
-            let (cu, cv) = (f.width as f64 / 2.0, f.height as f64 / 2.0);
-            let (x, y) = f.georef.transform.apply(cu, cv);
-            let (mx, my) = to_mosaic(x, y);
-            let c = f.georef.transform.0;
-            let frame_px = (c[1] * c[5] - c[2] * c[4]).abs().sqrt();
-            let (mc, mn) = window_chroma(&m, mx, my, 0.2 / mosaic_px);
-            let (fc, _) = window_chroma(f, cu, cv, 0.2 / frame_px);
-            assert!(mn > 100, "{name}: the mosaic draws a frame's centre");
-            worst_centre = worst_centre.max(worst(fc, mc));
-            // How far the frame's centre is from grey (chroma 0): what a grey mosaic would miss by.
-            spread = spread.max(worst(fc, [0.0; 3]));
-        }
-        println!(
-            "{name}: chroma frames {want:.4?} mosaic {got:.4?} (worst {global:.4}); frame centres: worst {worst_centre:.4}, \
-             {spread:.3} from grey; gains up to {:.4}; overlaps' chroma RMS {:.4} -> {:.4}",
-            colour.max_gain, colour.overlap_chroma_rms_before, colour.overlap_chroma_rms_after
-        );
-        // At a frame's centre the mosaic shows that frame, moved by its balance gain; over the whole
-        // mosaic the gains average out (their weighted mean is zero); the balance must take most of
-        // the overlaps' colour difference away.
-        if global > 0.02
-            || worst_centre > colour.max_gain + 0.05
-            || colour.overlap_chroma_rms_after > 0.5 * colour.overlap_chroma_rms_before
-        {
-            failures.push(format!(
-                "{name}: global {global:.4}, centre {worst_centre:.4}, spread {spread:.3}, {colour:?}"
-            ));
-        }
-        most_cast = most_cast.max(worst(want, [0.0; 3]));
+    // The whole mosaic against all the frames.
+    let whole = |img: &GeoImage| window_chroma(img, 0.0, 0.0, 1e9).0;
+    let want = frames.iter().map(whole).fold([0.0; 3], |a, s| {
+        std::array::from_fn(|c| a[c] + s[c] / frames.len() as f64)
+    });
+    let got = whole(&m);
+    let global = worst(want, got);
+
+    // At each frame's centre: a 40 cm window of the mosaic against the same ground in the frame (the
+    // window outgrows the registration's departures from the frames' own georeference).
+    let to_mosaic = inverse(&m.georef.transform);
+    let mosaic_px = m.georef.transform.north_up_pixel_m().unwrap();
+    let (mut worst_centre, mut spread) = (0.0f64, 0.0f64);
+    for f in frames {
+        let (cu, cv) = (f.width as f64 / 2.0, f.height as f64 / 2.0);
+        let (x, y) = f.georef.transform.apply(cu, cv);
+        let (mx, my) = to_mosaic(x, y);
+        let c = f.georef.transform.0;
+        let frame_px = (c[1] * c[5] - c[2] * c[4]).abs().sqrt();
+        let (mc, mn) = window_chroma(&m, mx, my, 0.2 / mosaic_px);
+        let (fc, _) = window_chroma(f, cu, cv, 0.2 / frame_px);
+        assert!(mn > 100, "{name}: the mosaic draws a frame's centre");
+        worst_centre = worst_centre.max(worst(fc, mc));
+        // How far the frame's centre is from grey (chroma 0): what a grey mosaic would miss by.
+        spread = spread.max(worst(fc, [0.0; 3]));
     }
-    let _ = std::fs::remove_dir_all(&tmp);
-    assert!(
-        most_cast > 0.1,
-        "no run is tinted enough ({most_cast:.3} from grey) for the checks to tell colour from grey"
+    println!(
+        "{name}: chroma frames {want:.4?} mosaic {got:.4?} (worst {global:.4}); frame centres: worst {worst_centre:.4}, \
+         {spread:.3} from grey; gains up to {:.4}; overlaps' chroma RMS {:.4} -> {:.4}",
+        colour.max_gain, colour.overlap_chroma_rms_before, colour.overlap_chroma_rms_after
     );
-    assert!(
-        failures.is_empty(),
-        "runs whose colour disagrees with the frames: {failures:?}"
-    );
+    // At a frame's centre the mosaic shows that frame, moved by its balance gain; over the whole
+    // mosaic the gains average out (their weighted mean is zero); the balance must take most of
+    // the overlaps' colour difference away.
+    let failed = global > 0.02
+        || worst_centre > colour.max_gain + 0.05
+        || colour.overlap_chroma_rms_after > 0.5 * colour.overlap_chroma_rms_before;
+    ColourCheck {
+        failure: failed.then(|| {
+            format!("{name}: global {global:.4}, centre {worst_centre:.4}, spread {spread:.3}, {colour:?}")
+        }),
+        cast: worst(want, [0.0; 3]),
+    }
 }
