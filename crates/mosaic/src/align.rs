@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 /// Weights and limits of the global alignment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct AlignConfig {
     /// Standard deviation of a correspondence's position, pixels.
     pub sigma_px: f64,

@@ -30,7 +30,7 @@ const MIN_CELL_SAMPLES: usize = 3;
 
 /// Parameters of the flat-field estimate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FlatFieldConfig {
     /// Side of the square cells whose mean log intensity is collected per image, pixels.
     pub cell_px: usize,

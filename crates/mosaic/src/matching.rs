@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 /// Matching parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct MatchConfig {
     /// Lowe's ratio: accept when nearest < ratio × second nearest (distances, not squared).
     pub ratio: f32,

@@ -59,7 +59,7 @@ pub enum CellKind {
 
 /// Parameters of the multigrid solver.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PoissonConfig {
     /// Stop when ‖b − Ax‖₂ / ‖b‖₂ falls below this (see the module documentation).
     pub tolerance: f64,

@@ -86,7 +86,7 @@ pub enum SeamGradients {
 
 /// Parameters of the blending; one TOML section `[blend]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct BlendConfig {
     /// Side of the square tiles of the fine pass, output pixels (the memory cap of one tile solve).
     pub tile_px: usize,

@@ -102,7 +102,7 @@ type PairMatches = ((usize, usize), Vec<(u32, u32)>);
 
 /// Parameters of the bundle adjustment; one TOML section `[register.bundle]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct BundleConfig {
     /// Run it (off: the placements are the planar alignment's, as the paper's, and the blend is planar).
     pub enabled: bool,

@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 /// Parameters of the direct refinement.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct DirectConfig {
     /// Pyramid levels used (1 = full resolution only).
     pub levels: usize,

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 /// Parameters of the exhaustive shift search that registers a pair when features find too little
 /// (nearly uniform bottoms: clear water over smooth sediment).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ShiftSearchConfig {
     /// Pyramid level searched (0 = full resolution, 1 = half …), capped by the pyramid.
     pub level: usize,

@@ -69,7 +69,7 @@ pub trait FeatureDetector: Send + Sync {
 
 /// How images are prepared before detection and direct alignment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct NormaliseConfig {
     /// Side of the box over which local mean and contrast are taken, as a fraction of the image's shorter
     /// side. Larger than the texture, smaller than the spots' fall-off.

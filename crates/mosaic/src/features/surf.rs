@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 /// Parameters of the fast-Hessian detector and the descriptor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SurfConfig {
     /// Octaves of box-filter sizes (octave o uses 4 filters of sizes 3·(2^(o+1)·(k+1)+1), k = 0..3).
     pub octaves: usize,

@@ -96,7 +96,7 @@ fn f64_nan() -> f64 {
 
 /// Parameters of the whole registration (one TOML section `[register]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RegisterConfig {
     /// Illumination normalisation.
     pub normalise: NormaliseConfig,

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 /// How [`HeightMap::from_points`](super::HeightMap::from_points) grids points; TOML section `[relief]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct HeightMapConfig {
     /// Node spacing, m: about the points' spacing (module documentation).
     pub cell_m: f64,
@@ -66,7 +66,7 @@ impl Default for HeightMapConfig {
 
 /// Parameters of the sweep; TOML section `[relief.sweep]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SweepConfig {
     /// Run the sweep (false: the tie points' map as it is).
     pub enabled: bool,

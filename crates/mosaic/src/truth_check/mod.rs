@@ -48,7 +48,7 @@ use similarity::{apply_similarity, consensus_similarity, fit_similarity};
 
 /// Parameters of the measurement.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TruthCheckConfig {
     /// Side of a full-resolution patch, mosaic pixels.
     pub patch_px: usize,
