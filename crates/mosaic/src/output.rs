@@ -14,6 +14,7 @@ pub mod dsm;
 pub mod footprints;
 mod georef;
 pub mod ply;
+pub mod staged;
 
 pub use dsm::{DsmSummary, NODATA, write_dsm};
 pub use footprints::write_footprints;
@@ -305,7 +306,7 @@ pub fn plan_grid(
 
 /// Where the products go and how they are made.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct OutputConfig {
     /// GeoTIFF tile side, pixels.
     pub tile_px: u32,
@@ -494,16 +495,18 @@ pub fn write_products(
         relief_quality,
         seams: seams.finish(),
     };
-    let json = tif.with_extension("json");
-    let text = serde_json::to_string_pretty(&report).map_err(|e| OutputError::Write {
-        path: json.clone(),
-        reason: e.to_string(),
-    })?;
-    std::fs::write(&json, text).map_err(|e| OutputError::Write {
-        path: json.clone(),
-        reason: e.to_string(),
-    })?;
+    write_report_json(&report, &tif.with_extension("json"))?;
     Ok(report)
+}
+
+/// Writes `mosaic.json` (under a temporary name, renamed when complete).
+pub fn write_report_json(report: &MosaicReport, json: &Path) -> Result<(), OutputError> {
+    let err = |reason: String| OutputError::Write {
+        path: json.to_path_buf(),
+        reason,
+    };
+    let text = serde_json::to_string_pretty(report).map_err(|e| err(e.to_string()))?;
+    dive_io::folder::write_atomic(json, text.as_bytes()).map_err(|e| err(e.to_string()))
 }
 
 /// Everything [`write_layers`] needs: what the pipeline made.

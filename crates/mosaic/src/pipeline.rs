@@ -11,9 +11,15 @@
 //! what happens through typed [`Event`]s to an [`Observer`] (progress bars, messages, timings are the
 //! caller's business) and never prints.
 
+mod checkpoint;
+pub mod digest;
+
+pub use checkpoint::Prepared;
+
 use crate::blend::{BlendConfig, FileImages};
 use crate::bundle::{BundleStats, TiePoint};
 use crate::inputs::{CameraPrior, MosaicInputs};
+use crate::output::staged::ProductSet;
 use crate::output::{GeoGrid, MosaicReport, OutputConfig, ProductInputs, plan_grid, write_products};
 use crate::relief::{HeightMap, HeightMapConfig, HeightMapStats};
 use crate::sweep::SweepStats;
@@ -162,6 +168,8 @@ pub enum Event<'a> {
     Grid(&'a GeoGrid),
     /// The tie points' CSV written.
     WroteTies(&'a Path),
+    /// Everything before the blend read back from this checkpoint: the run starts at the blend.
+    Resumed(&'a Path),
 }
 
 impl std::fmt::Display for Event<'_> {
@@ -247,6 +255,12 @@ impl std::fmt::Display for Event<'_> {
                 if g.north { 'N' } else { 'S' }
             ),
             Event::WroteTies(p) => write!(f, "wrote {} (the bundle adjustment's tie points)", p.display()),
+            Event::Resumed(p) => write!(
+                f,
+                "resumed from {}: registration, bundle adjustment and height map as the last run left them; \
+                 starting at the blend",
+                p.display()
+            ),
         }
     }
 }
@@ -354,6 +368,31 @@ pub fn run(
     out: &Path,
     observer: &mut dyn Observer,
 ) -> Result<Products, PipelineError> {
+    run_resumable(inputs, config, out, None, observer)
+}
+
+/// Where [`run_resumable`] keeps its checkpoint before the blend, and the digest of the inputs' content
+/// (images, navigation, camera: what the caller read them from) that keys it with the configuration.
+#[derive(Debug, Clone, Copy)]
+pub struct Resume<'a> {
+    /// The checkpoint file (e.g. `DIVE/.inspecsub/mosaic-prepared.cbor`).
+    pub checkpoint: &'a Path,
+    /// Digest of the content of every file the inputs were read from.
+    pub inputs_digest: &'a str,
+}
+
+/// [`run`], resumable: with `resume`, everything before the blend (registration, bundle adjustment,
+/// height map, screening, grid) is saved to a checkpoint keyed by the inputs' digest and the
+/// configuration of those steps, and a later run with the same key starts at the blend. The products
+/// are written as one set ([`crate::output::staged`]): a run stopped at any point leaves the previous
+/// set whole, or the previous set and a hidden staging folder.
+pub fn run_resumable(
+    inputs: &MosaicInputs,
+    config: &MosaicConfig,
+    out: &Path,
+    resume: Option<Resume<'_>>,
+    observer: &mut dyn Observer,
+) -> Result<Products, PipelineError> {
     let obs = Shared(Mutex::new(observer));
     for why in &inputs.left_out {
         obs.left_out(LeftOutBy::Inputs, why);
@@ -370,7 +409,112 @@ pub fn run(
         }
         None => config,
     };
-    let registration = register_images(inputs, config, &obs)?;
+    let key = resume.map(|r| checkpoint_key(r.inputs_digest, inputs, config));
+    let loaded = resume
+        .zip(key.as_deref())
+        .and_then(|(r, k)| checkpoint::load(r.checkpoint, k));
+    let prepared = match (loaded, resume) {
+        (Some(p), Some(r)) => {
+            obs.send(Event::Resumed(r.checkpoint));
+            for s in &p.registration.skipped {
+                obs.left_out(
+                    LeftOutBy::Registration,
+                    &format!("{}: {}", s.file.display(), s.reason),
+                );
+            }
+            p
+        }
+        _ => {
+            let p = prepare(inputs, config, &obs)?;
+            if let Some((r, k)) = resume.zip(key.as_deref()) {
+                checkpoint::save(r.checkpoint, k, &p)?;
+            }
+            p
+        }
+    };
+    let products = ProductSet::begin(out)?;
+    let staged = products.staged_tif();
+    let mut report = draw(&prepared, &config.blend, &config.output, &staged, &obs)?;
+    let staged_ties = write_ties(&prepared.registration.tie_points, &staged)?;
+    let mut layers = crate::output::write_layers(
+        &crate::output::LayerInputs {
+            registration: &prepared.registration,
+            drawn: &prepared.placements,
+            relief: prepared.relief.as_ref(),
+            camera: &prepared.camera,
+            grid: &prepared.grid,
+            output: &config.output,
+        },
+        &staged,
+    )?;
+    // `mosaic.json` names the products where they will be, not where they were written.
+    report.geotiff = products.final_path(&report.geotiff);
+    report.preview = products.final_path(&report.preview);
+    if let Some(q) = &mut report.relief_quality {
+        q.raster = products.final_path(&q.raster);
+    }
+    crate::output::write_report_json(&report, &staged.with_extension("json"))?;
+    let ties = staged_ties.map(|t| products.final_path(&t));
+    if let Some(d) = &mut layers.dsm {
+        d.path = products.final_path(&d.path);
+    }
+    layers.footprints = products.final_path(&layers.footprints);
+    layers.ties_ply = layers.ties_ply.map(|t| products.final_path(&t));
+    products.commit()?;
+    if let Some(t) = &ties {
+        obs.send(Event::WroteTies(t));
+    }
+    for (file, why) in &report.blend.images_skipped {
+        obs.left_out(LeftOutBy::Blend, &format!("{}: {why}", file.display()));
+    }
+    let Prepared {
+        registration,
+        placements,
+        relief,
+        grid,
+        ..
+    } = prepared;
+    Ok(Products {
+        registration,
+        placements,
+        relief,
+        grid,
+        report,
+        tif: out.to_path_buf(),
+        ties,
+        layers,
+    })
+}
+
+/// The checkpoint's key: the inputs' content digest, the poses and camera read from them, and the
+/// configuration of every step before the blend (the feature cache's folder left out: it changes
+/// where features are kept, not what they are), with the library's version.
+fn checkpoint_key(inputs_digest: &str, inputs: &MosaicInputs, config: &MosaicConfig) -> String {
+    let mut register = config.register.clone();
+    register.cache_dir = None;
+    digest::sha256_hex(
+        format!(
+            "inspecsub-mosaic {}\n{inputs_digest}\n{:?}\n{:?}\n{:?}\n{:?}\n{register:?}\n{:?}\n{:?}\n{}",
+            env!("CARGO_PKG_VERSION"),
+            inputs.poses,
+            inputs.camera,
+            inputs.calibration,
+            inputs.frame,
+            config.relief,
+            config.grid,
+            config.keep_unlinked
+        )
+        .as_bytes(),
+    )
+}
+
+/// Everything before the blend: registration, screening, height map, linked groups, grid.
+fn prepare(
+    inputs: &MosaicInputs,
+    config: &MosaicConfig,
+    obs: &Shared<'_>,
+) -> Result<Prepared, PipelineError> {
+    let registration = register_images(inputs, config, obs)?;
     // A focal length the bundle adjustment estimated is the camera of every stage after it.
     let calibrated;
     let inputs = match &registration.camera {
@@ -383,12 +527,12 @@ pub fn run(
         }
         None => inputs,
     };
-    let drawable = screen(&registration, inputs, &obs);
-    let relief = height_map(&registration, &drawable.placements, inputs, config, &obs);
+    let drawable = screen(&registration, inputs, obs);
+    let relief = height_map(&registration, &drawable.placements, inputs, config, obs);
     let placements = if config.keep_unlinked || relief.is_some() {
         drawable.placements
     } else {
-        linked_groups(&registration, drawable, &obs)
+        linked_groups(&registration, drawable, obs)
     };
     let grid = plan_grid(
         &placements,
@@ -398,40 +542,12 @@ pub fn run(
         config.grid.max_megapixels.saturating_mul(1_000_000),
     )?;
     obs.send(Event::Grid(&grid));
-    let report = draw(
-        &registration,
-        &placements,
-        relief.as_ref(),
-        &grid,
-        inputs,
-        config,
-        out,
-        &obs,
-    )?;
-    let ties = write_ties(&registration.tie_points, out, &obs)?;
-    let layers = crate::output::write_layers(
-        &crate::output::LayerInputs {
-            registration: &registration,
-            drawn: &placements,
-            relief: relief.as_ref(),
-            camera: &inputs.camera,
-            grid: &grid,
-            output: &config.output,
-        },
-        out,
-    )?;
-    for (file, why) in &report.blend.images_skipped {
-        obs.left_out(LeftOutBy::Blend, &format!("{}: {why}", file.display()));
-    }
-    Ok(Products {
+    Ok(Prepared {
+        camera: inputs.camera.clone(),
         registration,
         placements,
         relief,
         grid,
-        report,
-        tif: out.to_path_buf(),
-        ties,
-        layers,
     })
 }
 
@@ -620,33 +736,23 @@ fn linked_groups(registration: &Registration, drawable: Drawable, obs: &Shared<'
 
 /// Ortho-rectifies, levels, blends and writes the GeoTIFF, the preview and `mosaic.json`
 /// ([`crate::output::write_products`]).
-#[allow(clippy::too_many_arguments)]
 fn draw(
-    registration: &Registration,
-    placements: &[ImagePlacement],
-    relief: Option<&HeightMap>,
-    grid: &GeoGrid,
-    inputs: &MosaicInputs,
-    config: &MosaicConfig,
+    prepared: &Prepared,
+    blend: &BlendConfig,
+    output: &OutputConfig,
     out: &Path,
     obs: &Shared<'_>,
 ) -> Result<MosaicReport, PipelineError> {
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| PipelineError::Write {
-            file: dir.to_path_buf(),
-            source,
-        })?;
-    }
     let report = write_products(
         ProductInputs {
-            placements,
-            registration: Some(registration),
-            camera: &inputs.camera,
+            placements: &prepared.placements,
+            registration: Some(&prepared.registration),
+            camera: &prepared.camera,
             source: &FileImages,
-            grid,
-            blend: &config.blend,
-            output: &config.output,
-            relief,
+            grid: &prepared.grid,
+            blend,
+            output,
+            relief: prepared.relief.as_ref(),
         },
         out,
         &|stage, done, total| {
@@ -662,7 +768,7 @@ fn draw(
 }
 
 /// Writes the bundle adjustment's tie points beside the mosaic, when there are any.
-fn write_ties(ties: &[TiePoint], out: &Path, obs: &Shared<'_>) -> Result<Option<PathBuf>, PipelineError> {
+fn write_ties(ties: &[TiePoint], out: &Path) -> Result<Option<PathBuf>, PipelineError> {
     if ties.is_empty() {
         return Ok(None);
     }
@@ -674,6 +780,5 @@ fn write_ties(ties: &[TiePoint], out: &Path, obs: &Shared<'_>) -> Result<Option<
         .map(|t| TieRow::at(t.position, t.views, t.rms_px))
         .collect();
     dive_io::folder::write_rows(&path, &rows)?;
-    obs.send(Event::WroteTies(&path));
     Ok(Some(path))
 }

@@ -41,7 +41,7 @@ pub(crate) struct Lattice {
 ///
 /// Node (col, row) is at north = `north0_m + row · cell_m`, east = `east0_m + col · cell_m`; depths are
 /// NED down, m; NaN is unknown.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HeightMap {
     north0_m: f64,
     east0_m: f64,
