@@ -13,7 +13,7 @@ use std::time::Instant;
 
 /// Arguments of `inspecsub mosaic`.
 #[derive(Debug, clap::Args)]
-#[command(group(clap::ArgGroup::new("input").required(true).args(["dive", "images", "frames"])))]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["dive", "images", "frames", "video"])))]
 pub struct MosaicArgs {
     /// Dive folder: `nav.csv` (smoothed navigation), the dive log (altitude, image events), `images/`,
     /// `camera.toml`.
@@ -47,6 +47,15 @@ pub struct MosaicArgs {
     /// `--nav`: `mosaic/mosaic.tif` in the folder (or beside the CSV).
     #[arg(long, conflicts_with = "dive")]
     pub images: Option<PathBuf>,
+    /// A video without navigation: an MP4 (H.264) file, decoded in-process; its keyframes, chosen by the
+    /// overlap measured between frames, are written as PNGs with their times (`images.csv`) into
+    /// `STEM-keyframes/` beside the output and chained like `--images`. Default output:
+    /// `mosaic/mosaic.tif` beside the video.
+    #[arg(long, value_name = "FILE.mp4", conflicts_with_all = ["dive", "images", "frames", "nav"])]
+    pub video: Option<PathBuf>,
+    /// With `--video`: the overlap kept between consecutive keyframes, a fraction (0.6 to 0.9).
+    #[arg(long, value_name = "FRACTION", default_value_t = mosaic::inputs::DEFAULT_KEYFRAME_OVERLAP, requires = "video")]
+    pub keyframe_overlap: f64,
     /// Images without navigation: ground metres per pixel at the frames' typical altitude.
     #[arg(long, value_name = "M_PER_PX", requires = "images", conflicts_with_all = ["nav", "altitude"], value_parser = pixel_size)]
     pub gsd: Option<f64>,
@@ -156,6 +165,9 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         config.grid.max_megapixels = mp;
     }
     config.keep_unlinked |= args.keep_unlinked;
+    if let Some(video) = args.video.clone() {
+        return run_video(args, &video, config);
+    }
     if let (None, Some(images)) = (&args.nav, &args.images) {
         return run_unnavigated(&args, images, config);
     }
@@ -218,6 +230,30 @@ pub fn run(args: MosaicArgs) -> Result<()> {
         out.with_extension("json").display()
     );
     Ok(())
+}
+
+/// `--video`: the clip's keyframes written beside the output, then the images-only path on them.
+fn run_video(mut args: MosaicArgs, video: &std::path::Path, config: MosaicConfig) -> Result<()> {
+    let out = args.out.clone().unwrap_or_else(|| {
+        let dir = video.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+        dir.join("mosaic").join("mosaic.tif")
+    });
+    let stem = out.file_stem().unwrap_or_default().to_string_lossy();
+    let dir = out.with_file_name(format!("{stem}-keyframes"));
+    let kf = mosaic::inputs::video_keyframes(video, &dir, args.keyframe_overlap, &config.register)?;
+    eprintln!(
+        "video: {} frames of {}×{} decoded in {:.2} s ({:.1} ms a frame), {} keyframes at {:.0} % overlap in {}",
+        kf.frames,
+        kf.width,
+        kf.height,
+        kf.decode_s,
+        1e3 * kf.decode_s / kf.frames.max(1) as f64,
+        kf.keyframes.len(),
+        100.0 * args.keyframe_overlap,
+        dir.display()
+    );
+    args.out = Some(out);
+    run_unnavigated(&args, &kf.images_csv, config)
 }
 
 /// `--images` without `--nav`: the frames chained into a layout in a local frame, the pipeline run on

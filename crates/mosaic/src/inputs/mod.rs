@@ -18,6 +18,7 @@ pub mod gcps;
 mod series;
 mod unnavigated;
 mod user;
+mod video;
 
 pub use chain::{ChainLink, similarity_b_to_a};
 pub use dive::dive_inputs;
@@ -27,6 +28,9 @@ pub use unnavigated::{
     sequence_files, unnavigated_inputs,
 };
 pub use user::{CameraSource, user_inputs};
+pub use video::{
+    DEFAULT_KEYFRAME_OVERLAP, KEYFRAME_OVERLAP_RANGE, Keyframe, VideoKeyframes, video_keyframes,
+};
 
 use crate::PoseInput;
 use std::path::PathBuf;
