@@ -131,6 +131,13 @@ pub fn pool(runs: &[Evaluation]) -> Option<Evaluation> {
     })
 }
 
+/// The χ² 95 % band of an average NEES of `dof` degrees of freedom over `neff` independent samples.
+/// Pooling dives with one sample each (the least a dive holds: its error is dominated by the fix's
+/// slowly wandering error, shared by the whole track) gives the conservative band of a Monte-Carlo set.
+pub fn anees_band(dof: f64, neff: f64) -> (f64, f64) {
+    band(dof, neff)
+}
+
 fn band(dof: f64, neff: f64) -> (f64, f64) {
     ChiSquared::new(dof * neff)
         .map(|c| (c.inverse_cdf(0.025) / neff, c.inverse_cdf(0.975) / neff))

@@ -28,6 +28,6 @@ pub mod offline;
 pub mod smoother;
 
 pub use config::{ConfigError, LateFixPolicy, NavConfig, ProcessNoise, SmootherMethod};
-pub use evaluate::{Evaluation, Truth, evaluate_estimates, evaluate_fixes, pool};
+pub use evaluate::{Evaluation, Truth, anees_band, evaluate_estimates, evaluate_fixes, pool};
 pub use navigator::{Fed, Gap, NavEstimate, NavReport, Navigator, Rejection, Sensor, SensorStats, Stale};
 pub use offline::{OfflineRun, run};

@@ -4,5 +4,6 @@
 
 mod common;
 
+mod consistency;
 mod mequinenza;
 mod synthetic;
