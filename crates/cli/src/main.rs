@@ -6,11 +6,13 @@ use std::process::ExitCode;
 
 mod demo;
 mod dive;
+mod exit;
 mod import_cmd;
 mod log;
 mod mission_cmd;
 mod mosaic_cmd;
 mod navigate;
+mod process;
 mod register_cmd;
 mod report_cmd;
 mod simulate;
@@ -21,7 +23,10 @@ mod stdout;
 #[command(
     name = "inspecsub",
     version,
-    about = "Underwater visual inspection: from a dive to a georeferenced photomosaic"
+    about = "Underwater visual inspection: from a dive to a georeferenced photomosaic",
+    after_long_help = "Exit status: 0 done; 1 internal failure; 2 bad usage (arguments); 3 bad input data \
+                       (a file that cannot be read or parsed, a configuration key or value that is wrong, data that \
+                       give nothing to work on); 141 output pipe closed. See docs/cli.md."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -83,6 +88,10 @@ enum Command {
     Targets(report_cmd::TargetsArgs),
     /// Fly a simulated dive (vehicle, surface unit, sensors, camera) into a dive folder with its truth.
     Simulate(simulate::SimulateArgs),
+    /// The chain navigate → mosaic → targets → report with one configuration file, each stage skipped
+    /// when its inputs and configuration are those of its last run; a mosaic killed during its blend
+    /// resumes there (docs/process.md).
+    Process(process::ProcessArgs),
 }
 
 fn main() -> ExitCode {
@@ -101,6 +110,7 @@ fn main() -> ExitCode {
         Command::Register(args) => register_cmd::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Demo(args) => demo::run(args),
+        Command::Process(args) => process::run(args),
         Command::Report(args) => report_cmd::run_report(args).map(|_| ()),
         Command::Targets(args) => report_cmd::run_targets(args).map(|_| ()),
     };
@@ -116,7 +126,7 @@ fn main() -> ExitCode {
         }
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(1)
+            ExitCode::from(exit::code(&e))
         }
     }
 }
