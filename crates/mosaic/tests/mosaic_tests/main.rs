@@ -24,3 +24,4 @@ mod reg_pair;
 mod self_calibration;
 mod truth_check;
 mod unnavigated;
+mod video;

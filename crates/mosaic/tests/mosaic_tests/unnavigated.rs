@@ -42,7 +42,7 @@ fn undistort(camera: &CameraModel, p: [f64; 2]) -> [f64; 2] {
 }
 
 /// One piece: every frame placed, drawn, and linked to the others by registered pairs.
-fn assert_one_piece_with_every_frame(name: &str, products: &Products, frames: usize) {
+pub(crate) fn assert_one_piece_with_every_frame(name: &str, products: &Products, frames: usize) {
     let parts = products.registration.linked_parts();
     let linked = parts.iter().all(|&p| p == parts[0]);
     println!(
@@ -502,8 +502,25 @@ fn sparus_frames_without_navigation_give_one_piece_that_turns_as_the_camera_did(
     let products =
         mosaic::pipeline::run(&inputs, &config, &tmp("sparus").join("mosaic.tif"), &mut Quiet).unwrap();
     assert_one_piece_with_every_frame("sparus", &products, frames);
-    // The camera's heading at each frame's time (5 frames a second from the video's start), from the
-    // clip's poses (10 Hz) interpolated.
+    // The frames are 5 a second from the video's start.
+    assert_turns_as_the_poses("sparus", &root, &products, &inputs, &|p| {
+        let k: f64 = p.file.file_stem().unwrap().to_string_lossy()[6..]
+            .parse()
+            .unwrap();
+        k / 5.0
+    });
+}
+
+/// Checks that the mosaic's frames turn as the Sparus clip's camera poses did (in `root`):
+/// `time_of` gives a placed frame's time from the video's start, s.
+pub(crate) fn assert_turns_as_the_poses(
+    name: &str,
+    root: &Path,
+    products: &Products,
+    inputs: &mosaic::inputs::MosaicInputs,
+    time_of: &dyn Fn(&ImagePlacement) -> f64,
+) {
+    // The camera's heading at each frame's time, from the clip's poses (10 Hz) interpolated.
     let start: f64 = std::fs::read_to_string(root.join("sparus_time_offset.yaml"))
         .unwrap()
         .split(':')
@@ -527,20 +544,17 @@ fn sparus_frames_without_navigation_give_one_piece_that_turns_as_the_camera_did(
         a.1 + f * (b.1 - a.1)
     };
     // Each frame's image-right direction in the mosaic, and its time.
-    let camera = camera_of(&products, &inputs);
+    let camera = camera_of(products, inputs);
     let c = [camera.cx, camera.cy];
     let frame_dirs: Vec<(f64, f64)> = products
         .placements
         .iter()
         .map(|p| {
-            let k: f64 = p.file.file_stem().unwrap().to_string_lossy()[6..]
-                .parse()
-                .unwrap();
             let (a, b) = (
                 apply(&p.image_to_world, c),
                 apply(&p.image_to_world, [c[0] + 100.0, c[1]]),
             );
-            ((b[1] - a[1]).atan2(b[0] - a[0]), k / 5.0)
+            ((b[1] - a[1]).atan2(b[0] - a[0]), time_of(p))
         })
         .collect();
     let wrap = types::wrap_angle;
@@ -567,7 +581,7 @@ fn sparus_frames_without_navigation_give_one_piece_that_turns_as_the_camera_did(
         .unwrap();
     let turned = wrap(heading_at(frame_dirs.last().unwrap().1 + lag) - heading_at(frame_dirs[0].1 + lag));
     println!(
-        "sparus: over the clip the camera turned {:.2}° (poses {lag:+.2} s from the clip's clock), the mosaic's \
+        "{name}: over the clip the camera turned {:.2}° (poses {lag:+.2} s from the clip's clock), the mosaic's \
          frames {:.2}° (sign {sign}); {:.2}° RMS frame by frame; at the video's own clock {:.2}° RMS",
         turned.to_degrees(),
         got.last().unwrap().to_degrees(),
