@@ -4,6 +4,7 @@
 //! missing, and — for a simulated dive — how the raw fixes, the filter and the smoother compare with
 //! truth.
 
+use crate::exit::InputContext;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use dive_io::DiveFolder;
@@ -37,13 +38,13 @@ pub fn run(args: NavigateArgs) -> Result<()> {
     let cfg = match &args.config {
         Some(path) => {
             let text =
-                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            NavConfig::from_toml_str(&text).with_context(|| format!("{}", path.display()))?
+                std::fs::read_to_string(path).input_context(|| format!("reading {}", path.display()))?;
+            NavConfig::from_toml_str(&text).input_context(|| format!("{}", path.display()))?
         }
         None => NavConfig::default(),
     };
     let reader = dive_io::DiveReader::open(&args.dive)
-        .with_context(|| format!("opening the dive log in {}", args.dive.display()))?;
+        .input_context(|| format!("opening the dive log in {}", args.dive.display()))?;
     if let Some(rec) = reader.recovery() {
         let nav_csv = dive_io::DiveFolder::new(&args.dive).nav_csv();
         if nav_csv.exists() && !args.force {

@@ -10,4 +10,5 @@ mod log_import;
 mod mission_check;
 mod mosaic_unnavigated;
 mod navigate_foxglove;
+mod process;
 mod register;
