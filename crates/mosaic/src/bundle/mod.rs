@@ -287,6 +287,13 @@ pub struct Calibration {
     pub k2: f64,
     /// Their standard deviations (0 when not estimated).
     pub k_sigma: [f64; 2],
+    /// The a-posteriori standard deviation of unit weight: the reprojection residuals' RMS per
+    /// coordinate over their redundancy, in units of [`BundleConfig::sigma_px`]. The σ above are the
+    /// information's scaled by it (never below the formal ones), since the features' true scatter, and
+    /// whatever the model leaves (relief between the tie points, the lens), is what the observations'
+    /// weight should have been.
+    #[serde(default)]
+    pub sigma_scale: f64,
 }
 
 impl Calibration {
@@ -534,9 +541,10 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
             .intrinsics_covariance(&q, &x)
             .unwrap_or_else(|| Matrix3::from_element(f64::NAN));
         let [s, k1, k2] = prob.intr.get().theta;
+        let scale = unit_weight_sigma(&errs, n_free(&prob, x.len()), cfg.sigma_px);
         let sd = |k: usize| {
             if prob.free[k] {
-                cov[(k, k)].max(0.0).sqrt()
+                scale.max(1.0) * cov[(k, k)].max(0.0).sqrt()
             } else {
                 0.0
             }
@@ -551,6 +559,7 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
             k1,
             k2,
             k_sigma: [sd(1), sd(2)],
+            sigma_scale: scale,
         });
         types::CameraModel {
             fx: s * inp.k[(0, 0)],
@@ -576,6 +585,23 @@ pub fn bundle_adjust(inp: &BundleInput<'_>, cfg: &BundleConfig) -> Result<Bundle
         stats,
         camera,
     })
+}
+
+/// The unknowns the reprojections determine: six per camera tied, three per point, the intrinsics free.
+fn n_free(prob: &Problem<'_>, points: usize) -> usize {
+    let tied: HashSet<u32> = prob.obs.iter().map(|o| o.cam).collect();
+    6 * tied.len() + 3 * points + prob.free.iter().filter(|&&f| f).count()
+}
+
+/// √(Σ e² / σ² / (2·observations − unknowns)) over the finite reprojection errors `errs` (pixels, each
+/// the length of a 2-vector); NaN without redundancy.
+fn unit_weight_sigma(errs: &[f64], unknowns: usize, sigma_px: f64) -> f64 {
+    let fin: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
+    let redundancy = (2 * fin.len()).saturating_sub(unknowns);
+    if redundancy == 0 {
+        return f64::NAN;
+    }
+    (fin.iter().map(|e| e * e).sum::<f64>() / (sigma_px * sigma_px) / redundancy as f64).sqrt()
 }
 
 /// `inp` with its camera matrix's focal lengths scaled by `s` (what the matching of a self-calibrating

@@ -17,6 +17,7 @@ mod gis_layers;
 mod pipeline_user_data;
 mod real_frames;
 mod real_frames_colour;
+mod real_lens;
 mod real_pairs;
 mod reg_faint;
 mod reg_global;
