@@ -13,6 +13,7 @@ mod frame_detect;
 mod geometry_floor;
 mod geometry_rays;
 mod geometry_truth;
+mod nav_consistency;
 mod relief_truth;
 
 use clap::{Parser, Subcommand};
@@ -43,6 +44,8 @@ enum Study {
     FeatureTruth(feature_truth::Args),
     /// The time of the multiview count's per-frame shell detection on a dive's frames.
     FrameDetect(frame_detect::Args),
+    /// The navigator's NEES, RMSE and 3σ containment over many simulated dives with faults.
+    NavConsistency(nav_consistency::Args),
 }
 
 fn main() {
@@ -58,6 +61,7 @@ fn main() {
         Study::EchoTruth(a) => ("echo_truth", echo_truth::run(a)),
         Study::FeatureTruth(a) => ("feature_truth", feature_truth::run(a)),
         Study::FrameDetect(a) => ("frame_detect", frame_detect::run(a)),
+        Study::NavConsistency(a) => ("nav_consistency", nav_consistency::run(a)),
     };
     if let Err(e) = result {
         eprintln!("{name}: {e:#}");
