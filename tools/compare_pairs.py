@@ -4,12 +4,17 @@
   tools/compare_pairs.py csv  REF.json PAIRS.csv          write the pairs of REF.json as a CSV for inspecsub
   tools/compare_pairs.py cmp  REF.json OURS.jsonl [TOL]   per-pair table and per-run summary
   tools/compare_pairs.py freeze REF.json OUT.csv         the reference homographies as the CSV that
-                                                         crates/mosaic/tests/real_pairs.rs reads
+                                                         crates/mosaic/tests/mosaic_tests/real_pairs.rs
+                                                         reads
 
-The reference is `homography_overlap` of opencv_pairs.py (when REF.json has it; else its MAGSAC + ECC
-`homography`): the least-squares homography of OpenCV's epipolar-verified SIFT matches balanced over
-the overlap, i.e. the one homography that best explains the whole overlap of a bottom with relief (see
-opencv_pairs.py for why the one-surface MAGSAC answer is not defined there).
+The reference is `homography_dense` of dense_pairs.py when REF.json has it (the least-squares homography
+of a forward-backward-checked dense optical flow over the whole overlap: no keypoint detector, every
+part of the overlap weighed by its area; the most self-consistent of the estimates around triangles of
+frames, see dense_pairs.py), else `homography_overlap` of opencv_pairs.py (least squares on OpenCV's
+epipolar-verified SIFT matches balanced over the overlap), else its MAGSAC + ECC `homography`. On a
+bottom with relief no single homography maps every point of the overlap, and the one that best explains
+the overlap is the reference (see opencv_pairs.py for why the one-surface MAGSAC answer is not defined
+there).
 
 The metric: the points of a 32 x 24 grid over A that the reference maps inside B (the overlap); the RMS
 (`rms_ref`) and the largest (`max_ref`) distance, in B's pixels, between where our homography and the
@@ -78,18 +83,20 @@ def main():
         return
     if mode == "freeze":
         with open(sys.argv[3], "w") as f:
-            f.write("# The study's reference of tools/opencv_pairs.py (homography_overlap: least squares on OpenCV's\n"
-                    "# epipolar-verified SIFT matches balanced over the overlap), frozen for the test. Made by\n"
-                    "# tools/opencv_pairs.py DATA ref.json && tools/compare_pairs.py freeze ref.json THIS.csv\n"
+            f.write("# The study's reference (tools/dense_pairs.py, homography_dense: least squares on a\n"
+                    "# forward-backward-checked dense optical flow over the whole overlap, started from OpenCV's\n"
+                    "# SIFT answers of tools/opencv_pairs.py), frozen for the test. Made by\n"
+                    "# tools/opencv_pairs.py DATA ref.json && tools/dense_pairs.py ref.json dense.json &&\n"
+                    "# tools/compare_pairs.py freeze dense.json THIS.csv\n"
                     f"# (OpenCV {__import__('cv2').__version__}). h00..h22: A pixels -> B pixels, row-major; "
-                    "overlap_rms_px: its residual RMS.\n")
+                    "overlap_rms_px: its residual RMS (the relief's parallax).\n")
             f.write("run,a,b,gap," + ",".join(f"h{i}{j}" for i in range(3) for j in range(3)) + ",overlap_rms_px\n")
             for p in ref:
-                h = p.get("homography_overlap")
+                h = p.get("homography_dense")
                 if h is None:
                     continue
                 f.write(f"{p['run']},{p['a'].split('/')[-1]},{p['b'].split('/')[-1]},{p['gap']},"
-                        + ",".join(repr(v) for v in h) + f",{p['overlap_rms_px']:.3f}\n")
+                        + ",".join(repr(v) for v in h) + f",{p['dense_rms_px']:.3f}\n")
         return
     tol = float(sys.argv[4]) if len(sys.argv) > 4 else 8.0
     ours = {}
@@ -103,7 +110,7 @@ def main():
         o = ours.get((p["a"], p["b"]))
         ho, hg = mat(o and o["homography"]), mat(p.get("homography_georef"))
         hc = mat(p["homography"])
-        hr = mat(p.get("homography_overlap", p["homography"]))
+        hr = mat(p.get("homography_dense", p.get("homography_overlap", p["homography"])))
         nan = float("nan")
         wh = (p.get("width", W), p.get("height", H))
         e_ocv = grid_error(ho, hr, *wh, rms=True) if ho is not None and hr is not None else nan

@@ -97,46 +97,58 @@ pub fn match_features_where(
     }
     let ratio2 = cfg.ratio * cfg.ratio;
     let (a2, b2) = (squared_norms(a), squared_norms(b));
-    let bm = MatRef::from_column_major_slice(b.descriptors.as_flattened(), 64, nb);
-    let mut dots = vec![0.0f32; nb * BLOCK.min(na)];
     // Forward: (index in B, best², second²) per feature of A; backward: the nearest A of each B.
     let mut forward: Vec<Option<(usize, f32, f32)>> = vec![None; na];
     let mut col_best = vec![(f32::INFINITY, usize::MAX); nb];
-    for start in (0..na).step_by(BLOCK) {
-        let len = BLOCK.min(na - start);
-        let am = MatRef::from_column_major_slice(a.descriptors[start..start + len].as_flattened(), 64, len);
-        let dst = MatMut::from_column_major_slice_mut(&mut dots[..nb * len], nb, len);
-        matmul(dst, Accum::Replace, bm.transpose(), am, 1.0f32, Par::Seq);
-        for (j, col) in dots[..nb * len].chunks_exact(nb).enumerate() {
-            let ia = start + j;
-            let ka = &a.keypoints[ia];
-            let (mut best, mut second, mut idx) = (f32::INFINITY, f32::INFINITY, usize::MAX);
-            for (k, kb) in b.keypoints.iter().enumerate() {
-                if kb.laplacian_positive != ka.laplacian_positive {
-                    continue;
-                }
-                let d2 = (a2[ia] + b2[k] - 2.0 * col[k]).max(0.0);
-                // A candidate that can change neither A's two nearest nor B's nearest needs no gate:
-                // the gate (an epipolar segment's distance for the bundle adjustment) costs more than
-                // the distance, and most candidates are far in descriptor space.
-                if d2 >= second && d2 >= col_best[k].0 {
-                    continue;
-                }
-                let (fwd_ok, back_ok) = allowed(ia, k);
-                if fwd_ok {
-                    if d2 < best {
-                        second = best;
-                        best = d2;
-                        idx = k;
-                    } else if d2 < second {
-                        second = d2;
+    // Only features of equal Laplacian sign are compared: each sign is matched apart, which halves the
+    // distance products and the scan over them.
+    for sign in [false, true] {
+        let ia_of: Vec<usize> = (0..na)
+            .filter(|&i| a.keypoints[i].laplacian_positive == sign)
+            .collect();
+        let ib_of: Vec<usize> = (0..nb)
+            .filter(|&i| b.keypoints[i].laplacian_positive == sign)
+            .collect();
+        let (ma, mb) = (ia_of.len(), ib_of.len());
+        if ma == 0 || mb == 0 {
+            continue;
+        }
+        let da: Vec<Descriptor> = ia_of.iter().map(|&i| a.descriptors[i]).collect();
+        let db: Vec<Descriptor> = ib_of.iter().map(|&i| b.descriptors[i]).collect();
+        let bm = MatRef::from_column_major_slice(db.as_flattened(), 64, mb);
+        let mut dots = vec![0.0f32; mb * BLOCK.min(ma)];
+        for start in (0..ma).step_by(BLOCK) {
+            let len = BLOCK.min(ma - start);
+            let am = MatRef::from_column_major_slice(da[start..start + len].as_flattened(), 64, len);
+            let dst = MatMut::from_column_major_slice_mut(&mut dots[..mb * len], mb, len);
+            matmul(dst, Accum::Replace, bm.transpose(), am, 1.0f32, Par::Seq);
+            for (j, col) in dots[..mb * len].chunks_exact(mb).enumerate() {
+                let ia = ia_of[start + j];
+                let (mut best, mut second, mut idx) = (f32::INFINITY, f32::INFINITY, usize::MAX);
+                for (&k, &dot) in ib_of.iter().zip(col) {
+                    let d2 = (a2[ia] + b2[k] - 2.0 * dot).max(0.0);
+                    // A candidate that can change neither A's two nearest nor B's nearest needs no
+                    // gate: the gate (an epipolar segment's distance for the bundle adjustment) costs
+                    // more than the distance, and most candidates are far in descriptor space.
+                    if d2 >= second && d2 >= col_best[k].0 {
+                        continue;
+                    }
+                    let (fwd_ok, back_ok) = allowed(ia, k);
+                    if fwd_ok {
+                        if d2 < best {
+                            second = best;
+                            best = d2;
+                            idx = k;
+                        } else if d2 < second {
+                            second = d2;
+                        }
+                    }
+                    if back_ok && d2 < col_best[k].0 {
+                        col_best[k] = (d2, ia);
                     }
                 }
-                if back_ok && d2 < col_best[k].0 {
-                    col_best[k] = (d2, ia);
-                }
+                forward[ia] = (idx != usize::MAX).then_some((idx, best, second));
             }
-            forward[ia] = (idx != usize::MAX).then_some((idx, best, second));
         }
     }
     let mut out = Vec::new();

@@ -243,12 +243,26 @@ impl FeatureDetector for Surf {
         }
         let budget = self.config.budget(image.width(), image.height());
         select_spread(&mut kps, image.width(), image.height(), budget, &self.config);
-        let mut descriptors = Vec::with_capacity(kps.len());
-        for kp in &mut kps {
+        // Described in row-major order of bands a few descriptor windows tall: each keypoint's Haar
+        // samples then read integral-image rows its predecessors have just brought into the cache (in
+        // the order of their responses they jump across the whole image, several times the cache, and
+        // the Haar reads were the largest cost of a pair). The set keeps the order of the responses.
+        let band = 64.0;
+        let mut order: Vec<usize> = (0..kps.len()).collect();
+        order.sort_by(|&p, &q| {
+            let (p, q) = (&kps[p], &kps[q]);
+            ((p.y / band) as i64)
+                .cmp(&((q.y / band) as i64))
+                .then(p.x.total_cmp(&q.x))
+                .then(p.y.total_cmp(&q.y))
+        });
+        let mut descriptors = vec![[0.0f32; 64]; kps.len()];
+        for k in order {
+            let kp = &mut kps[k];
             if !self.config.upright {
                 kp.orientation_rad = orientation(&ii, kp);
             }
-            descriptors.push(descriptor(&ii, kp));
+            descriptors[k] = descriptor(&ii, kp);
         }
         FeatureSet {
             keypoints: kps,
@@ -396,6 +410,49 @@ fn round_px(v: f64) -> i64 {
     (v + (OFFSET + 0.5)) as i64 - (1i64 << 20)
 }
 
+/// One turn of [`pseudo_angle`].
+const PSEUDO_TURN: f64 = 4.0;
+
+/// A monotonic stand-in for the angle of (x, y) in [0, 2π): in [0, 4), 0 along +x, 1 along +y, 2
+/// along −x, 3 along −y (the "diamond angle"). Sorting and windowing by it is sorting and windowing by
+/// the angle, at the cost of a division instead of an `atan2`; the zero vector is at 0, as atan2 puts it.
+#[inline]
+fn pseudo_angle(x: f64, y: f64) -> f64 {
+    let l1 = x.abs() + y.abs();
+    if l1 == 0.0 {
+        return 0.0;
+    }
+    let p = y / l1;
+    if x < 0.0 {
+        2.0 - p
+    } else if y < 0.0 {
+        PSEUDO_TURN + p
+    } else {
+        p
+    }
+}
+
+/// The orientation's sliding windows: starts every 0.15 rad round the circle, each [start, start + π/3),
+/// as pseudo-angles (a window ending past a full turn ends past [`PSEUDO_TURN`]).
+fn orientation_windows() -> &'static [(f64, f64)] {
+    static W: std::sync::OnceLock<Vec<(f64, f64)>> = std::sync::OnceLock::new();
+    W.get_or_init(|| {
+        let two_pi = std::f64::consts::TAU;
+        let at = |a: f64| {
+            let turns = (a / two_pi).floor();
+            let r = a - turns * two_pi;
+            pseudo_angle(r.cos(), r.sin()) + turns * PSEUDO_TURN
+        };
+        let mut out = Vec::new();
+        let mut start = 0.0;
+        while start < two_pi {
+            out.push((at(start), at(start + std::f64::consts::FRAC_PI_3)));
+            start += 0.15;
+        }
+        out
+    })
+}
+
 /// Dominant orientation: Haar responses of side 4s at the points of radius 6s, Gaussian (σ = 2.5s) weighted,
 /// summed in a 60° window slid around the circle; the longest sum gives the angle.
 ///
@@ -405,7 +462,6 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
     const N: usize = 109;
     let s = round_px(kp.scale).max(1);
     let (xc, yc) = (round_px(kp.x), round_px(kp.y));
-    let two_pi = std::f64::consts::TAU;
     let weights = orientation_weights();
     let mut resp = [(0.0f64, 0.0f64, 0.0f64); N];
     let mut n = 0;
@@ -417,9 +473,7 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
             let g = weights[(j + 6) as usize][(i + 6) as usize];
             let (hx, hy) = haar_xy(ii, xc + i * s, yc + j * s, 4 * s);
             let (rx, ry) = (g * hx, g * hy);
-            // The angle in [0, 2π), so that the windows below need no remainder.
-            let a = ry.atan2(rx);
-            resp[n] = (rx, ry, if a < 0.0 { a + two_pi } else { a });
+            resp[n] = (rx, ry, pseudo_angle(rx, ry));
             n += 1;
         }
     }
@@ -431,21 +485,20 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
     let mut py = [0.0f64; 2 * N + 1];
     for k in 0..2 * n {
         let (rx, ry, a) = resp[k % n];
-        angle[k] = if k < n { a } else { a + two_pi };
+        angle[k] = if k < n { a } else { a + PSEUDO_TURN };
         px[k + 1] = px[k] + rx;
         py[k + 1] = py[k] + ry;
     }
     angle[2 * n] = f64::INFINITY;
     let (mut best, mut best_ang) = (0.0, 0.0);
     let (mut lo, mut hi) = (0usize, 0usize);
-    let mut start = 0.0;
-    while start < two_pi {
-        // The window is the angles in [start, start + π/3).
+    for &(start, end) in orientation_windows() {
+        // The window is the angles in [start, start + π/3), as pseudo-angles.
         while lo < n && angle[lo] < start {
             lo += 1;
         }
         hi = hi.max(lo);
-        while angle[hi] < start + std::f64::consts::FRAC_PI_3 {
+        while angle[hi] < end {
             hi += 1;
         }
         let (sx, sy) = (px[hi] - px[lo], py[hi] - py[lo]);
@@ -454,7 +507,6 @@ fn orientation(ii: &IntegralImage, kp: &Keypoint) -> f64 {
             best = m;
             best_ang = sy.atan2(sx);
         }
-        start += 0.15;
     }
     best_ang
 }

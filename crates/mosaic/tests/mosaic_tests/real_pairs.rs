@@ -5,8 +5,9 @@
 //! pixel → pixel similarity, a prior good to centimetres. The test asserts that every tested pair
 //! registers and agrees with that prior to within the navigation's own error, and that registration is
 //! consistent with itself around a triangle of frames (1 → 2 → 3 against 1 → 3), which needs no prior;
-//! and that every pair one and two frames apart registers near the study's OpenCV reference, recorded
-//! once and frozen in `tests/data/acfr_opencv_reference.csv`.
+//! and that every pair one and two frames apart registers near the study's independent reference (a dense
+//! optical flow's fit over the overlap, started from OpenCV's SIFT answers), recorded once and frozen in
+//! `tests/data/acfr_opencv_reference.csv`.
 
 use inspecsub_mosaic as mosaic;
 
@@ -263,14 +264,19 @@ fn read_reference(path: &Path) -> Vec<Reference> {
     rows
 }
 
-/// The study's independent reference, recorded once from OpenCV (`tools/opencv_pairs.py`: the
-/// least-squares homography of OpenCV's epipolar-verified SIFT matches balanced over the overlap, the
-/// one homography that best explains a bottom with relief) and frozen in the test data: every pair one
-/// and two frames apart registers, and ours lands within 8 px RMS over the overlap of it on most pairs.
-/// Measured (docs/results.md): 30/35 and 16/30 within 8 px, at most 30 px (OpenCV's own MAGSAC + ECC:
-/// 22/35 and 10/30, up to 46 px). The floors leave a pair or two of margin for a change of seed or of
-/// the machine's floating point; the bound on the largest error holds the rest: a pair that registers
-/// on the wrong part of the frame lands hundreds of pixels off.
+/// The study's independent reference, recorded once and frozen in the test data
+/// (`tools/dense_pairs.py` on the output of `tools/opencv_pairs.py`): the least-squares homography of a
+/// forward-backward-checked dense optical flow (OpenCV DIS) over the whole overlap, 3-RMS clipped. It
+/// uses no keypoint detector (ours is SURF, OpenCV's SIFT), weighs every part of the overlap by its area
+/// (the one homography that best explains a bottom with relief), does not depend on where its flow
+/// starts (from OpenCV's MAGSAC or its balanced SIFT fit: within 0.5 px on 57 of the 65 pairs, 3.4 px on
+/// all but one), and is the most consistent of the estimates around triangles of frames (median 2.8 px
+/// RMS between H(i→i+2) and H(i+1→i+2)·H(i→i+1), against 6.8 px for the balanced SIFT fit, 9.1 px for
+/// MAGSAC + ECC and 4.9 px for ours). Every pair one and two frames apart registers, and ours lands
+/// within 8 px RMS over the overlap of it on most pairs. Measured: 32/35 and 23/30 within 8 px, at most
+/// 13.1 px (OpenCV's own MAGSAC + ECC: 24/35 and 9/30). The floors leave a pair of margin for a change of
+/// seed or of the machine's floating point; the bound on the largest error holds the rest: a pair that
+/// registers on the wrong part of the frame lands hundreds of pixels off.
 #[test]
 fn acfr_pairs_one_and_two_apart_agree_with_the_frozen_opencv_reference() {
     use rayon::prelude::*;
@@ -325,19 +331,19 @@ fn acfr_pairs_one_and_two_apart_agree_with_the_frozen_opencv_reference() {
     );
     let largest = errors.iter().copied().fold(0.0, f64::max);
     assert!(
-        within[1] >= 29,
+        within[1] >= 31,
         "{}/{} consecutive pairs within 8 px",
         within[1],
         total[1]
     );
     assert!(
-        within[2] >= 14,
+        within[2] >= 22,
         "{}/{} two-apart pairs within 8 px",
         within[2],
         total[2]
     );
     assert!(
-        largest < 45.0,
+        largest < 20.0,
         "a pair lands {largest:.1} px RMS from the reference"
     );
 }
