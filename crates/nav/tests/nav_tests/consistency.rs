@@ -19,10 +19,6 @@ struct Dive {
 }
 
 fn simulate(d: &Dive) -> (Vec<Message>, Truth) {
-    simulate_pings(d).0
-}
-
-fn simulate_pings(d: &Dive) -> ((Vec<Message>, Truth), Vec<sim::suite::PingRecord>) {
     let mut cfg = ScenarioConfig::preset(d.preset).unwrap();
     cfg.seed = d.seed;
     cfg.duration_s = d.duration_s;
@@ -72,7 +68,7 @@ fn simulate_pings(d: &Dive) -> ((Vec<Message>, Truth), Vec<sim::suite::PingRecor
             })
             .collect(),
     );
-    ((messages, truth), suite.pings().to_vec())
+    (messages, truth)
 }
 
 fn figures(d: &Dive, cfg: &NavConfig) -> (Evaluation, Evaluation) {
