@@ -311,8 +311,8 @@ impl Calibration {
         }
         if self.distortion_estimated {
             s += &format!(
-                ", k1 {:.4} ± {:.4}, k2 {:.4} ± {:.4}",
-                self.k1, self.k_sigma[0], self.k2, self.k_sigma[1]
+                ", k1 {:.4} ± {:.4}, k2 {:.4} ± {:.4} (unit-weight σ {:.2})",
+                self.k1, self.k_sigma[0], self.k2, self.k_sigma[1], self.sigma_scale
             );
         }
         s

@@ -489,3 +489,18 @@ fn one_feature_set_per_camera_or_a_typed_error() {
         "{mosaic}"
     );
 }
+
+/// The unit-weight σ of errors drawn with a known scatter per coordinate comes back to it over σ_px,
+/// with the unknowns taken off the redundancy; lost observations (infinite) are left out.
+#[test]
+fn the_unit_weight_sigma_is_the_scatter_over_the_redundancy() {
+    // 2-D errors of length √2·0.5: 0.5 px per coordinate.
+    let mut errs = vec![0.5 * std::f64::consts::SQRT_2; 400];
+    errs.push(f64::INFINITY);
+    let s = unit_weight_sigma(&errs, 0, 1.0);
+    assert!((s - 0.5).abs() < 1e-12, "{s}");
+    // Half the 800 coordinates spent on unknowns: the same residuals weigh √2 as much.
+    let s = unit_weight_sigma(&errs, 400, 0.5);
+    assert!((s - 2f64.sqrt()).abs() < 1e-12, "{s}");
+    assert!(unit_weight_sigma(&errs, 800, 1.0).is_nan());
+}
