@@ -67,10 +67,12 @@ pub struct VideoKeyframes {
     pub width: u32,
     /// See [`VideoKeyframes::width`].
     pub height: u32,
-    /// Wall time demuxing and decoding (YUV to RGB included), s.
+    /// Wall time demuxing and decoding (YUV to RGB included, the tracking and writing not), s.
     pub decode_s: f64,
     /// Wall time measuring the overlaps, s.
     pub track_s: f64,
+    /// Wall time writing the keyframes' PNGs (the last one's included), s.
+    pub write_s: f64,
 }
 
 /// A decoded frame: its presentation time, its colour and its luma.
@@ -116,20 +118,24 @@ pub fn video_keyframes(
         });
         Ok(())
     };
-    let mut track_s = 0.0;
+    let (mut track_s, mut write_s) = (0.0, 0.0);
     let mut size = (0, 0);
-    let (frames, decode_s) = decode(video, &mut |frame| {
+    let (frames, wall_s) = decode(video, &mut |frame| {
         size = frame.rgb.dimensions();
         let t0 = Instant::now();
         let chosen = tracker.push(frame);
-        track_s += t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
         for (f, o) in &chosen {
             write(f, *o)?;
         }
+        track_s += (t1 - t0).as_secs_f64();
+        write_s += t1.elapsed().as_secs_f64();
         Ok(())
     })?;
     if let Some((f, o)) = tracker.finish() {
+        let t0 = Instant::now();
         write(&f, o)?;
+        write_s += t0.elapsed().as_secs_f64();
     }
     if keyframes.is_empty() {
         return Err(InputError::Format {
@@ -152,8 +158,9 @@ pub fn video_keyframes(
         frames,
         width: size.0,
         height: size.1,
-        decode_s: decode_s - track_s,
+        decode_s: wall_s - track_s - write_s,
         track_s,
+        write_s,
     })
 }
 
