@@ -4,7 +4,7 @@
 //! with the time of each step and the key figures at the end.
 
 use crate::stdout::out;
-use crate::{dive, mosaic_cmd, navigate, report_cmd};
+use crate::{dive, navigate, process, report_cmd};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -135,17 +135,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
         })
     })?;
     step("mosaic", &mut || {
-        let inputs = mosaic::inputs::dive_inputs(&dive)?;
-        let out = folder.mosaic_tif();
-        let mut progress = mosaic_cmd::Progress::new(false);
-        mosaic::pipeline::run(
-            &inputs,
-            &mosaic::pipeline::MosaicConfig::default(),
-            &out,
-            &mut progress,
-        )?;
-        progress.finish();
-        Ok(())
+        // `process`'s mosaic stage: the same products, with its checkpoint and feature cache.
+        process::mosaic_stage(&dive, &process::ProcessConfig::default())
     })?;
     let mut outcome = None;
     step("count mussels", &mut || {

@@ -332,6 +332,22 @@ fn run_stage(
     }
 }
 
+/// The mosaic stage of `dive` alone (the demo's mosaic step): its inputs fingerprinted as `process`
+/// does, the pipeline run with its checkpoint and feature cache.
+pub fn mosaic_stage(dive: &Path, config: &ProcessConfig) -> Result<()> {
+    let place = Place {
+        dive: dive.to_path_buf(),
+        own: dive.join(".inspecsub"),
+    };
+    let mut files = own_inputs(Stage::Mosaic, dive);
+    let nav = dive_io::DiveFolder::new(dive).nav_csv();
+    files.extend(nav.strip_prefix(dive).ok().map(Path::to_path_buf));
+    files.sort();
+    files.dedup();
+    let inputs = state::fingerprints(dive, &files, None)?;
+    run_mosaic(config, &place, &inputs)
+}
+
 /// The mosaic stage: the pipeline with its checkpoint and, unless turned off, the feature cache.
 fn run_mosaic(config: &ProcessConfig, place: &Place, inputs: &state::Files) -> Result<()> {
     let folder = dive_io::DiveFolder::new(&place.dive);
