@@ -28,10 +28,10 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Longest side of the copies the overlap is tracked on, px: halved down to at most this, a few hundred
-/// SURF features (enough for a pair registration) at a few milliseconds a frame, whatever the video's
-/// resolution.
-pub const TRACK_SIDE_PX: usize = 400;
+/// Longest side of the copies the overlap is tracked on, px: halved down to at most this (128 to 256 px),
+/// enough SURF features for a pair registration at a few milliseconds a frame, whatever the video's
+/// resolution; the overlap is a fraction of the frame, which the downscaling keeps.
+pub const TRACK_SIDE_PX: usize = 256;
 
 /// The overlap targets accepted: below 60 % the chain's pairs thin out on a hazy bottom, above 90 % the
 /// keyframes are nearly every frame.
