@@ -242,12 +242,14 @@ fn run_video(mut args: MosaicArgs, video: &std::path::Path, config: MosaicConfig
     let dir = out.with_file_name(format!("{stem}-keyframes"));
     let kf = mosaic::inputs::video_keyframes(video, &dir, args.keyframe_overlap, &config.register)?;
     eprintln!(
-        "video: {} frames of {}×{} decoded in {:.2} s ({:.1} ms a frame), {} keyframes at {:.0} % overlap in {}",
+        "video: {} frames of {}×{} decoded in {:.2} s ({:.1} ms a frame), overlaps tracked in {:.2} s, \
+         {} keyframes at {:.0} % overlap in {}",
         kf.frames,
         kf.width,
         kf.height,
         kf.decode_s,
         1e3 * kf.decode_s / kf.frames.max(1) as f64,
+        kf.track_s,
         kf.keyframes.len(),
         100.0 * args.keyframe_overlap,
         dir.display()
