@@ -6,7 +6,10 @@ registers A -> B with OpenCV: SIFT (8000 features) on the luminance, Lowe's rati
 USAC_MAGSAC homography, then an ECC (MOTION_HOMOGRAPHY) refinement at half resolution when it
 converges (`homography`).
 
-The study's reference is `homography_overlap`, built so that it is defined on a bottom with relief,
+The study's frozen reference is now tools/dense_pairs.py's `homography_dense` (a dense optical flow's fit
+over the overlap, started from this tool's answers; more self-consistent around triangles of frames and
+free of any keypoint detector). This tool's own `homography_overlap` is built so that it is defined on a
+bottom with relief,
 where no single homography maps every point of the overlap and "the" homography of the pair is not
 defined (OpenCV's own MAGSAC, RANSAC and USAC_ACCURATE answers differ by tens of pixels there, each
 fitting another part of the relief). It is the homography that best explains the whole overlap:
