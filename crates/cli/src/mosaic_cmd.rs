@@ -53,9 +53,10 @@ pub struct MosaicArgs {
     /// `mosaic/mosaic.tif` beside the video.
     #[arg(long, value_name = "FILE.mp4", conflicts_with_all = ["dive", "images", "frames", "nav"])]
     pub video: Option<PathBuf>,
-    /// With `--video`: the overlap kept between consecutive keyframes, a fraction (0.6 to 0.9).
-    #[arg(long, value_name = "FRACTION", default_value_t = mosaic::inputs::DEFAULT_KEYFRAME_OVERLAP, requires = "video")]
-    pub keyframe_overlap: f64,
+    /// With `--video`: the overlap kept between consecutive keyframes, a fraction (0.6 to 0.9; default
+    /// 0.7).
+    #[arg(long, value_name = "FRACTION", requires = "video")]
+    pub keyframe_overlap: Option<f64>,
     /// Images without navigation: ground metres per pixel at the frames' typical altitude.
     #[arg(long, value_name = "M_PER_PX", requires = "images", conflicts_with_all = ["nav", "altitude"], value_parser = pixel_size)]
     pub gsd: Option<f64>,
@@ -240,7 +241,10 @@ fn run_video(mut args: MosaicArgs, video: &std::path::Path, config: MosaicConfig
     });
     let stem = out.file_stem().unwrap_or_default().to_string_lossy();
     let dir = out.with_file_name(format!("{stem}-keyframes"));
-    let kf = mosaic::inputs::video_keyframes(video, &dir, args.keyframe_overlap, &config.register)?;
+    let overlap = args
+        .keyframe_overlap
+        .unwrap_or(mosaic::inputs::DEFAULT_KEYFRAME_OVERLAP);
+    let kf = mosaic::inputs::video_keyframes(video, &dir, overlap, &config.register)?;
     eprintln!(
         "video: {} frames of {}×{} decoded in {:.2} s ({:.1} ms a frame), overlaps tracked in {:.2} s, \
          {} keyframes at {:.0} % overlap in {}",
@@ -251,7 +255,7 @@ fn run_video(mut args: MosaicArgs, video: &std::path::Path, config: MosaicConfig
         1e3 * kf.decode_s / kf.frames.max(1) as f64,
         kf.track_s,
         kf.keyframes.len(),
-        100.0 * args.keyframe_overlap,
+        100.0 * overlap,
         dir.display()
     );
     args.out = Some(out);
