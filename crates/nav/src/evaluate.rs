@@ -26,6 +26,19 @@ impl Truth {
         Self { poses }
     }
 
+    /// Truth from the `truth_pose` messages among a dive's messages.
+    pub fn from_messages(messages: &[types::Message]) -> Self {
+        Self::new(
+            messages
+                .iter()
+                .filter_map(|m| match m {
+                    types::Message::TruthPose(p) => Some(*p),
+                    _ => None,
+                })
+                .collect(),
+        )
+    }
+
     /// True when no pose is known.
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
@@ -73,6 +86,22 @@ impl Evaluation {
     /// The average NEES is inside its band: neither over- nor under-confident.
     pub fn anees_consistent(&self) -> bool {
         self.anees >= self.anees_band.0 && self.anees <= self.anees_band.1
+    }
+}
+
+/// One line of the figures, as the tests and studies print them.
+impl std::fmt::Display for Evaluation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rmse {:.3} m  anees {:.2} band ({:.2}, {:.2}) n_eff {:.0}  inside 3σ {:.1}%",
+            self.rmse_horizontal_m,
+            self.anees,
+            self.anees_band.0,
+            self.anees_band.1,
+            self.effective_samples,
+            100.0 * self.inside_3sigma
+        )
     }
 }
 

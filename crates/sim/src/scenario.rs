@@ -115,6 +115,10 @@ pub struct RunSummary {
     pub fix_errors: u64,
 }
 
+/// How far behind the newest tick the runner drains the sensors: nothing produced later can be older
+/// than that (the USBL's reply is the longest a message waits).
+pub const DRAIN_LAG_S: f64 = 2.0;
+
 /// Builds the bottom of a scenario.
 pub fn build_seabed(cfg: &ScenarioConfig) -> Result<Seabed, WorldError> {
     match &cfg.orthophoto {
@@ -236,8 +240,7 @@ pub fn run_scenario(
                 if i.is_multiple_of(traj_every) {
                     traj.write(&TruthPoseRow::of_state(t, s.eta, s.nu))?;
                 }
-                // Nothing produced later can be more than a couple of seconds older than the tick.
-                log.hold(suite.drain(t - 2.0));
+                log.hold(suite.drain(t - DRAIN_LAG_S));
                 log.flush(&mut writer)?;
                 if i.is_multiple_of(report_every) {
                     report(t, images, Stage::Dive);

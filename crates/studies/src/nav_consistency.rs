@@ -19,7 +19,6 @@
 use anyhow::Context;
 use nav::{Evaluation, NavConfig, Truth, evaluate_estimates};
 use serde_json::json;
-use sim::{ScenarioConfig, SensorSuite, VehicleTruth};
 use std::path::PathBuf;
 use types::Message;
 
@@ -101,57 +100,17 @@ fn cases(a: &Args) -> Vec<Case> {
 /// error of its inlier fixes (what no estimator can remove when the fix error wanders slower than the
 /// dive is long: the floor of the smoothed RMSE).
 fn simulate(c: &Case) -> anyhow::Result<(Vec<Message>, Truth, f64)> {
-    let mut cfg = ScenarioConfig::preset(&c.preset)?;
-    cfg.seed = c.seed;
-    cfg.duration_s = c.duration_s;
-    cfg.camera.enabled = false;
-    cfg.truth.orthophoto = false;
+    let mut cfg = sim::sensor_flight::sensor_scenario(&c.preset, c.seed, c.duration_s)?;
     if let Some(p) = c.outlier_probability {
         cfg.sensors.usbl.outlier_probability = p;
     }
     cfg.validate("nav-consistency")?;
     let seabed = sim::build_seabed(&cfg)?;
-    let mut flyer = sim::survey::SurveyFlyer::new(cfg.survey.clone(), &seabed, cfg.seed);
-    let mut suite = SensorSuite::new(&cfg, &seabed);
-    let mut messages = Vec::new();
-    let ticks = (cfg.duration_s / cfg.tick_s).round() as u64;
-    // How far behind the newest tick the runner drains: the longest a message waits (the USBL reply).
-    let lag = 2.0;
-    for i in 0..=ticks {
-        let t = i as f64 * cfg.tick_s;
-        let s = flyer.advance(t, if i == 0 { 0.0 } else { cfg.tick_s }, &seabed);
-        suite.advance(VehicleTruth {
-            time: t,
-            eta: s.eta,
-            nu: s.nu,
-        });
-        messages.extend(suite.drain(t - lag));
-    }
-    messages.extend(
-        suite
-            .drain_all()
-            .into_iter()
-            .filter(|m| m.time() <= cfg.duration_s),
-    );
+    let (mut messages, suite) = sim::fly_sensors(&cfg, &seabed);
     if let Some((start, end)) = c.lock_loss {
-        for m in &mut messages {
-            if let Message::Dvl(d) = m
-                && d.time >= start
-                && d.time < end
-            {
-                d.bottom_lock = false;
-            }
-        }
+        sim::sensor_flight::lose_bottom_lock(&mut messages, start, end);
     }
-    let truth = Truth::new(
-        messages
-            .iter()
-            .filter_map(|m| match m {
-                Message::TruthPose(p) => Some(*p),
-                _ => None,
-            })
-            .collect(),
-    );
+    let truth = Truth::from_messages(&messages);
     let errors: Vec<[f64; 2]> = suite
         .pings()
         .iter()

@@ -7,7 +7,6 @@
 
 use inspecsub_nav as nav;
 use nav::{Evaluation, NavConfig, Truth, evaluate_estimates};
-use sim::{ScenarioConfig, SensorSuite, VehicleTruth};
 use types::Message;
 
 struct Dive {
@@ -19,55 +18,17 @@ struct Dive {
 }
 
 fn simulate(d: &Dive) -> (Vec<Message>, Truth) {
-    let mut cfg = ScenarioConfig::preset(d.preset).unwrap();
-    cfg.seed = d.seed;
-    cfg.duration_s = d.duration_s;
-    cfg.camera.enabled = false;
-    cfg.truth.orthophoto = false;
+    let mut cfg = sim::sensor_flight::sensor_scenario(d.preset, d.seed, d.duration_s).unwrap();
     if let Some(p) = d.outliers {
         cfg.sensors.usbl.outlier_probability = p;
     }
     cfg.validate("consistency test").unwrap();
     let seabed = sim::build_seabed(&cfg).unwrap();
-    let mut flyer = sim::survey::SurveyFlyer::new(cfg.survey.clone(), &seabed, cfg.seed);
-    let mut suite = SensorSuite::new(&cfg, &seabed);
-    let mut messages = Vec::new();
-    let ticks = (cfg.duration_s / cfg.tick_s).round() as u64;
-    for i in 0..=ticks {
-        let t = i as f64 * cfg.tick_s;
-        let s = flyer.advance(t, if i == 0 { 0.0 } else { cfg.tick_s }, &seabed);
-        suite.advance(VehicleTruth {
-            time: t,
-            eta: s.eta,
-            nu: s.nu,
-        });
-        messages.extend(suite.drain(t - 2.0));
-    }
-    messages.extend(
-        suite
-            .drain_all()
-            .into_iter()
-            .filter(|m| m.time() <= cfg.duration_s),
-    );
+    let (mut messages, _) = sim::fly_sensors(&cfg, &seabed);
     if let Some((start, end)) = d.lock_loss {
-        for m in &mut messages {
-            if let Message::Dvl(v) = m
-                && v.time >= start
-                && v.time < end
-            {
-                v.bottom_lock = false;
-            }
-        }
+        sim::sensor_flight::lose_bottom_lock(&mut messages, start, end);
     }
-    let truth = Truth::new(
-        messages
-            .iter()
-            .filter_map(|m| match m {
-                Message::TruthPose(p) => Some(*p),
-                _ => None,
-            })
-            .collect(),
-    );
+    let truth = Truth::from_messages(&messages);
     (messages, truth)
 }
 
@@ -81,16 +42,8 @@ fn figures(d: &Dive, cfg: &NavConfig) -> (Evaluation, Evaluation) {
     let s = evaluate_estimates(run.smoothed.as_ref().unwrap(), &truth).unwrap();
     for (name, e) in [("filtered", &f), ("smoothed", &s)] {
         eprintln!(
-            "{} seed {} {:.0} s {name:>9}: rmse {:.3} m  anees {:.2} band ({:.2}, {:.2}) n_eff {:.0}  inside 3σ {:.1}%",
-            d.preset,
-            d.seed,
-            d.duration_s,
-            e.rmse_horizontal_m,
-            e.anees,
-            e.anees_band.0,
-            e.anees_band.1,
-            e.effective_samples,
-            100.0 * e.inside_3sigma
+            "{} seed {} {:.0} s {name:>9}: {e}",
+            d.preset, d.seed, d.duration_s
         );
     }
     (f, s)

@@ -7,8 +7,8 @@
 
 use inspecsub_nav as nav;
 use nav::{Evaluation, NavConfig, NavEstimate, Sensor, Truth, evaluate_estimates, evaluate_fixes};
+use sim::ScenarioConfig;
 use sim::world::Seabed;
-use sim::{ScenarioConfig, SensorSuite, VehicleTruth};
 use std::sync::OnceLock;
 use types::{Message, VehicleFix};
 
@@ -44,36 +44,8 @@ fn simulate(seed: u64, outliers: f64) -> SimDive {
     cfg.sensors.usbl.outlier_probability = outliers;
     cfg.validate("mequinenza test").unwrap();
     let seabed = SEABEDS[(seed - 1) as usize].get_or_init(|| sim::build_seabed(&cfg).unwrap());
-    let mut flyer = sim::survey::SurveyFlyer::new(cfg.survey.clone(), seabed, cfg.seed);
-    let mut suite = SensorSuite::new(&cfg, seabed);
-    let mut messages = Vec::new();
-    let ticks = (cfg.duration_s / cfg.tick_s).round() as u64;
-    for i in 0..=ticks {
-        let t = i as f64 * cfg.tick_s;
-        let s = flyer.advance(t, if i == 0 { 0.0 } else { cfg.tick_s }, seabed);
-        suite.advance(VehicleTruth {
-            time: t,
-            eta: s.eta,
-            nu: s.nu,
-        });
-        // In the order the runner writes the log.
-        messages.extend(suite.drain(t - 2.0));
-    }
-    messages.extend(
-        suite
-            .drain_all()
-            .into_iter()
-            .filter(|m| m.time() <= cfg.duration_s),
-    );
-    let truth = Truth::new(
-        messages
-            .iter()
-            .filter_map(|m| match m {
-                Message::TruthPose(p) => Some(*p),
-                _ => None,
-            })
-            .collect(),
-    );
+    let (messages, suite) = sim::fly_sensors(&cfg, seabed);
+    let truth = Truth::from_messages(&messages);
     let pings = suite.pings();
     SimDive {
         inlier_fixes: pings
@@ -89,15 +61,7 @@ fn simulate(seed: u64, outliers: f64) -> SimDive {
 }
 
 fn show(name: &str, e: &Evaluation) {
-    eprintln!(
-        "{name:>12}: rmse {:.3} m  anees {:.2} band ({:.2}, {:.2}) n_eff {:.0}  inside 3σ {:.1}%",
-        e.rmse_horizontal_m,
-        e.anees,
-        e.anees_band.0,
-        e.anees_band.1,
-        e.effective_samples,
-        100.0 * e.inside_3sigma
-    );
+    eprintln!("{name:>12}: {e}");
 }
 
 struct Figures {

@@ -43,15 +43,7 @@ fn navigate(sc: &SynthConfig, cfg: &NavConfig) -> Figures {
 }
 
 fn show(name: &str, e: &Evaluation) {
-    eprintln!(
-        "{name:>10}: rmse {:.3} m  anees {:.2} band ({:.2}, {:.2}) n_eff {:.0}  inside 3σ {:.1}%",
-        e.rmse_horizontal_m,
-        e.anees,
-        e.anees_band.0,
-        e.anees_band.1,
-        e.effective_samples,
-        100.0 * e.inside_3sigma
-    );
+    eprintln!("{name:>10}: {e}");
 }
 
 #[test]
