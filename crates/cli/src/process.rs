@@ -16,7 +16,7 @@ use crate::stdout::out;
 use crate::{mosaic_cmd, navigate, report_cmd};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use mosaic::pipeline::digest::sha256_hex;
+use mosaic::digest::sha256_hex;
 use mosaic::pipeline::{Event, MosaicConfig, Observer};
 use serde::Deserialize;
 use state::{StageRecord, State};

@@ -14,6 +14,7 @@ use std::path::PathBuf;
 pub mod align;
 pub mod blend;
 pub mod bundle;
+pub mod digest;
 pub mod direct;
 pub mod features;
 pub mod geotiff;

@@ -12,12 +12,12 @@
 //! caller's business) and never prints.
 
 mod checkpoint;
-pub mod digest;
 
 pub use checkpoint::Prepared;
 
 use crate::blend::{BlendConfig, FileImages};
 use crate::bundle::{BundleStats, TiePoint};
+use crate::digest;
 use crate::inputs::{CameraPrior, MosaicInputs};
 use crate::output::staged::ProductSet;
 use crate::output::{GeoGrid, MosaicReport, OutputConfig, ProductInputs, plan_grid, write_products};

@@ -8,7 +8,7 @@
 //! was rewritten is hashed again and counts as changed only when its bytes did.
 
 use anyhow::{Context, Result};
-use mosaic::pipeline::digest::file_sha256_hex;
+use mosaic::digest::file_sha256_hex;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

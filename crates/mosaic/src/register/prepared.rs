@@ -84,20 +84,22 @@ fn prepare_pixels(
     Ok(normalise_illumination(&und, &cfg.normalise))
 }
 
+/// The cache entry's key: the detector and its settings, the illumination normalisation, the camera
+/// (the features are found on the undistorted image), and the SHA-256 of the image file's bytes, so
+/// that an image replaced under the same name (or copied with a new time) is never served stale
+/// features, and an unchanged one is found again wherever its time stamp says otherwise.
 fn cache_key(
     detector: &dyn FeatureDetector,
     cfg: &RegisterConfig,
     camera: &types::CameraModel,
     file: &Path,
-) -> String {
-    let meta = std::fs::metadata(file).ok();
-    let len = meta.as_ref().map_or(0, |m| m.len());
-    let mtime = meta
-        .and_then(|m| m.modified().ok())
-        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
-        .map_or(0, |d| d.as_nanos());
-    format!(
-        "{}|{:?}|{}x{} {} {} {} {} {:?}|{len}|{mtime}",
+) -> Result<String, MosaicError> {
+    let content = crate::digest::file_sha256_hex(file).map_err(|e| MosaicError::Image {
+        file: file.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    Ok(format!(
+        "{}|{:?}|{}x{} {} {} {} {} {:?}|{content}",
         detector.name(),
         cfg.normalise,
         camera.width,
@@ -107,7 +109,7 @@ fn cache_key(
         camera.cx,
         camera.cy,
         camera.distortion()
-    )
+    ))
 }
 
 fn cache_path(dir: &Path, file: &Path) -> PathBuf {
@@ -153,7 +155,7 @@ pub(super) fn prepare_one(
     }
     let features = match &cfg.cache_dir {
         Some(dir) => {
-            let key = cache_key(detector, cfg, camera, &pose.file);
+            let key = cache_key(detector, cfg, camera, &pose.file)?;
             let path = cache_path(dir, &pose.file);
             match read_cache(&path, &key)? {
                 Some(f) => f,
@@ -167,4 +169,34 @@ pub(super) fn prepare_one(
         None => detector.detect(&img),
     };
     Ok(PreparedImage::from_parts(&img, features))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An image rewritten in place with the same size and time stamp keys a new cache entry: the key
+    /// follows the bytes, not the file's metadata.
+    #[test]
+    fn the_cache_key_follows_the_image_bytes_not_its_time_stamp() {
+        let dir = std::env::temp_dir().join(format!("inspecsub-cache-key-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("frame.png");
+        let (surf, cfg) = (Surf::new(Default::default()), RegisterConfig::default());
+        let camera = types::CameraModel::ictineu_downward();
+        std::fs::write(&file, [1u8; 64]).unwrap();
+        let stamp = std::fs::metadata(&file).unwrap().modified().unwrap();
+        let first = cache_key(&surf, &cfg, &camera, &file).unwrap();
+        assert_eq!(first, cache_key(&surf, &cfg, &camera, &file).unwrap());
+        std::fs::write(&file, [2u8; 64]).unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(&file)
+            .unwrap()
+            .set_modified(stamp)
+            .unwrap();
+        let second = cache_key(&surf, &cfg, &camera, &file).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_ne!(first, second);
+    }
 }

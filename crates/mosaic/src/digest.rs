@@ -1,6 +1,6 @@
 //! SHA-256, the content hash of the resumable pipeline: a checkpoint is keyed by the digest of
-//! everything its result depends on, and `inspecsub process` records its stages' inputs and outputs by
-//! theirs. A cryptographic hash, not a fast 64-bit one, because a collision would silently reuse a stale
+//! everything its result depends on, a cached image's features by its file's, and `inspecsub process`
+//! records its stages' inputs and outputs by theirs. A cryptographic hash, not a fast 64-bit one, because a collision would silently reuse a stale
 //! result. The hash itself is RustCrypto's `sha2`; this module only feeds it and writes hex.
 
 use sha2::{Digest, Sha256};
