@@ -334,7 +334,8 @@ fn run_unnavigated(args: &MosaicArgs, images: &std::path::Path, mut config: Mosa
     };
     let (products, control_report) = match &control {
         Some(c) => {
-            let (p, r) = mosaic::inputs::gcps::run_with_control(&inputs, c, &config, &out, &mut progress)?;
+            let (p, r) =
+                mosaic::pipeline::control::run_with_control(&inputs, c, &config, &out, &mut progress)?;
             (p, Some(r))
         }
         None => (

@@ -12,6 +12,7 @@
 //! caller's business) and never prints.
 
 mod checkpoint;
+pub mod control;
 
 pub use checkpoint::Prepared;
 

@@ -36,8 +36,15 @@ pub use rows::{
 };
 pub use table::{CsvRow, CsvTable, Record, RowWriter, read_rows, write_rows};
 
-use crate::log::{IMAGES_DIR, INFO_FILE, LOG_FILE};
-
+/// The log file inside a dive folder.
+pub const LOG_FILE: &str = "log.mcap";
+/// The navigated trajectory in Foxglove's terms inside a dive folder
+/// ([`crate::log::foxglove::write_nav_log`]).
+pub const NAV_LOG_FILE: &str = "nav.mcap";
+/// The human-readable copy of the dive's [`types::DiveInfo`] inside a dive folder.
+pub const INFO_FILE: &str = "dive.toml";
+/// The folder of a dive that holds the image files its image events name.
+pub const IMAGES_DIR: &str = "images";
 /// The folder of the simulator's ground truth inside a dive folder.
 pub const TRUTH_DIR: &str = "truth";
 

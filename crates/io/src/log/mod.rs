@@ -29,14 +29,9 @@ pub use reader::{ChannelInfo, Damage, DamageKind, DiveReader, Messages, Recovery
 pub use stats::{ChannelStats, Gap, LogStats, TimeStep};
 pub use writer::{DiveSummary, DiveWriter, WriteConfig};
 
-/// The log file inside a dive folder.
-pub const LOG_FILE: &str = "log.mcap";
-/// The navigated trajectory in Foxglove's terms inside a dive folder ([`foxglove::write_nav_log`]).
-pub const NAV_LOG_FILE: &str = "nav.mcap";
-/// The human-readable copy of the dive's [`types::DiveInfo`] inside a dive folder.
-pub const INFO_FILE: &str = "dive.toml";
-/// The folder of a dive that holds the image files its image events name.
-pub const IMAGES_DIR: &str = "images";
+// The dive folder's file names belong to the folder (`crate::folder`, their one owner); the log's
+// modules use them from there.
+pub use crate::folder::{IMAGES_DIR, INFO_FILE, LOG_FILE, NAV_LOG_FILE};
 
 /// MCAP profile written in the header record.
 pub(crate) const PROFILE: &str = "inspecsub";

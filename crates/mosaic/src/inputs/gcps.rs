@@ -14,12 +14,11 @@
 //! similarity is fitted to the chained layout before the pipeline runs (so every stage works in the map
 //! frame), and again to the pipeline's placements after it: when the adjusted layout moved off the
 //! control by more than a quarter of the control's σ, the pipeline runs once more from the adjusted layout
-//! carried onto the map ([`run_with_control`]).
+//! carried onto the map (`pipeline::control::run_with_control`).
 
-use super::unnavigated::{CARRIER_ORIGIN, pose_of_similarity, reseed_from_placements};
+use super::unnavigated::{CARRIER_ORIGIN, pose_of_similarity};
 use super::{InputError, MosaicInputs};
 use crate::ImagePlacement;
-use crate::pipeline::{MosaicConfig, Observer, PipelineError, Products};
 use crate::register::{camera_matrix, nav_similarity};
 use dive_io::folder::CsvTable;
 use nalgebra::Matrix3;
@@ -301,7 +300,7 @@ fn weighted_similarity(from: &[[f64; 2]], to: &[[f64; 2]], w: &[f64]) -> Option<
 }
 
 /// A control point's undistorted pixel.
-fn undistorted(camera: &CameraModel, pixel: [f64; 2]) -> [f64; 2] {
+pub(crate) fn undistorted(camera: &CameraModel, pixel: [f64; 2]) -> [f64; 2] {
     let (xn, yn) = camera.unproject_normalised(pixel[0], pixel[1]);
     [camera.cx + camera.fx * xn, camera.cy + camera.fy * yn]
 }
@@ -422,83 +421,6 @@ pub fn placements_fit(
         }
     }
     Ok((t, fit_, moved))
-}
-
-/// Why a run with control failed.
-#[derive(Debug, thiserror::Error)]
-pub enum ControlError {
-    /// The control file or its points.
-    #[error(transparent)]
-    Input(#[from] InputError),
-    /// The pipeline.
-    #[error(transparent)]
-    Pipeline(#[from] PipelineError),
-}
-
-/// [`crate::pipeline::run`] on an unnavigated layout tied to `control` ([`tie_to_control`]); when the
-/// adjusted placements sit more than a quarter of the smallest σ off the control's similarity, the
-/// layout is carried onto it once more from those placements ([`reseed_from_placements`]) and the
-/// pipeline runs again.
-pub fn run_with_control(
-    inputs: &MosaicInputs,
-    control: &Control,
-    config: &MosaicConfig,
-    out: &Path,
-    observer: &mut dyn Observer,
-) -> Result<(Products, ControlReport), ControlError> {
-    let mut tied = inputs.clone();
-    let layout = tie_to_control(&mut tied, control)?;
-    let tolerance = 0.25
-        * control
-            .points
-            .iter()
-            .map(|p| p.sigma_m)
-            .fold(f64::INFINITY, f64::min);
-    let mut runs = 1;
-    let mut products = crate::pipeline::run(&tied, config, out, observer)?;
-    let camera = products
-        .registration
-        .camera
-        .clone()
-        .unwrap_or(tied.camera.clone());
-    let (t, _, moved) = placements_fit(&products.placements, &camera, control)?;
-    if moved > tolerance {
-        let carried: Vec<ImagePlacement> = products
-            .placements
-            .iter()
-            .map(|p| ImagePlacement {
-                image_to_world: t * p.image_to_world,
-                ..p.clone()
-            })
-            .collect();
-        reseed_from_placements(&mut tied, &carried);
-        runs = 2;
-        products = crate::pipeline::run(&tied, config, out, observer)?;
-    }
-    let camera = products
-        .registration
-        .camera
-        .clone()
-        .unwrap_or(tied.camera.clone());
-    let (_, mut mosaic, _) = placements_fit(&products.placements, &camera, control)?;
-    // The mosaic's own residuals: where it draws each point against where the control says it is.
-    mosaic.residuals = control
-        .points
-        .iter()
-        .filter_map(|p| {
-            let h = products
-                .placements
-                .iter()
-                .find(|q| q.file == p.file)?
-                .image_to_world;
-            let m = crate::homography::apply(&h, undistorted(&camera, p.pixel));
-            Some((p.line, [p.target[0] - m[0], p.target[1] - m[1]]))
-        })
-        .collect();
-    let d: Vec<f64> = mosaic.residuals.iter().map(|(_, r)| r[0].hypot(r[1])).collect();
-    mosaic.rms_m = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
-    mosaic.max_m = d.iter().copied().fold(0.0, f64::max);
-    Ok((products, ControlReport { layout, mosaic, runs }))
 }
 
 #[cfg(test)]

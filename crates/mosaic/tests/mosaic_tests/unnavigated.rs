@@ -434,7 +434,7 @@ fn ground_control_of_5_mm_ties_an_unnavigated_survey_to_the_map_within_1_cm() {
     let gcps = s.dir.join("gcps.csv");
     std::fs::write(&gcps, csv).unwrap();
     let control = mosaic::inputs::gcps::read_gcps(&gcps, &layout.files).unwrap();
-    let (products, report) = mosaic::inputs::gcps::run_with_control(
+    let (products, report) = mosaic::pipeline::control::run_with_control(
         &inputs,
         &control,
         &config,
