@@ -13,7 +13,7 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 
 /// Smooth multi-octave value noise in [0, 1] at (north, east) metres: a bottom with texture at every
 /// scale, so that features can be found.
-fn bottom(n: f64, e: f64) -> f64 {
+pub(crate) fn bottom(n: f64, e: f64) -> f64 {
     let hash = |i: i64, j: i64, k: u64| (testkit::lattice_hash(i, j, k) % 10_000) as f64 / 10_000.0;
     let mut v = 0.0;
     let mut amp = 0.5;

@@ -18,6 +18,7 @@ use types::{CameraModel, Geodetic};
 // The geotransform inverse of the shared file is for the coverage tests, not used here.
 #[allow(dead_code)]
 use crate::acfr;
+use crate::pipeline_user_data::bottom;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("inspecsub-unnav-{name}-{}", std::process::id()));
@@ -201,34 +202,6 @@ fn acfr_runs_without_their_georeference_give_one_piece_where_it_puts_the_frames(
         worst.1
     );
     let _ = std::fs::remove_dir_all(&work);
-}
-
-/// Smooth multi-octave value noise in [0, 1] at (north, east) metres (the bottom of
-/// `pipeline_user_data.rs`): texture at every scale, so that features can be found.
-fn bottom(n: f64, e: f64) -> f64 {
-    let hash = |i: i64, j: i64, k: u64| {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-            ^ k;
-        h ^= h >> 29;
-        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        h ^= h >> 32;
-        (h % 10_000) as f64 / 10_000.0
-    };
-    let mut v = 0.0;
-    let mut amp = 0.5;
-    for (k, cell) in [0.2f64, 0.08, 0.03, 0.012].iter().enumerate() {
-        let (x, y) = (n / cell, e / cell);
-        let (i, j) = (x.floor(), y.floor());
-        let s = |t: f64| t * t * (3.0 - 2.0 * t);
-        let (sx, sy) = (s(x - i), s(y - j));
-        let (i, j) = (i as i64, j as i64);
-        let a = hash(i, j, k as u64) * (1.0 - sy) + hash(i, j + 1, k as u64) * sy;
-        let b = hash(i + 1, j, k as u64) * (1.0 - sy) + hash(i + 1, j + 1, k as u64) * sy;
-        v += amp * (a * (1.0 - sx) + b * sx);
-        amp *= 0.6;
-    }
-    v / 1.2
 }
 
 /// The simulated survey: two lanes east and back west over a flat textured bottom, 1.5 m up, the
